@@ -1,0 +1,45 @@
+# cuebench: `make report` (main job) and `make test` work on a fresh machine.
+SHELL := /bin/bash
+PY_SYS ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# Small-matrix work: one BLAS thread is much faster on 2 cores (see README).
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+export MPLBACKEND ?= Agg
+export PYTHONHASHSEED ?= 0
+
+.PHONY: setup test report bench lab data clean distclean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@command -v $(PY_SYS) >/dev/null 2>&1 || { echo "need $(PY_SYS) on PATH" >&2; exit 1; }
+	@test -x $(PY) || $(PY_SYS) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+# Derived data (data/processed) is rebuilt from data/raw when missing.
+data: setup
+	$(PY) -m sim.build_data
+
+test: setup
+	$(PY) -m pytest -q -m "not bench" tests
+
+bench: setup
+	$(PY) -m sim.bench --out reports/benchmarks.md
+
+report: setup data
+	$(PY) -m sim.report --out reports
+
+lab: setup
+	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser notebooks
+
+clean:
+	rm -rf reports/*.html reports/studies reports/benchmarks.md data/processed/* .pytest_cache
+
+distclean: clean
+	rm -rf $(VENV)

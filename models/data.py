@@ -1,0 +1,257 @@
+"""Demonstration sets as xarray Datasets, and Table I's rescaling to a fixed duration.
+
+A demonstration set has dims ``demo`` and ``time`` (plus ``space`` = x, y, z
+and ``joint`` = the 4 arm joints). Every demonstration is resampled onto one
+time axis of ``n_steps`` points spanning ``duration`` seconds (Table I: "each
+demonstration is rescaled to a fixed duration T"). Variables:
+
+========================  ======================  =====================================
+name                      dims                    meaning
+========================  ======================  =====================================
+``hand``                  demo, time, space       hand point in the robot base frame (m)
+``joints``                demo, time, joint       arm joint angles (rad), HOAP-3 conventions
+``gripper``               demo, time              gripper command, 0 open .. 1 closed
+``position_<obj>``        demo, space             object position when the demo starts (m)
+``yaw_<obj>``             demo                    object orientation about z (rad)
+``grasp_time``            demo                    grasp event on the rescaled axis (s)
+``release_time``          demo                    release event on the rescaled axis (s)
+``duration``              demo                    the recording's own duration (s)
+``p_gaze``                demo, time, object      gaze saliency per object (Eq. 1), optional
+``p_speech``              demo, time              speech attention (Eq. 2), optional
+``head_position`` ...     demo, time, space       other per-sample traces, optional
+========================  ======================  =====================================
+
+Files are NetCDF (h5netcdf engine), written atomically.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from .checks import as_float_array
+from .errors import CuebenchError
+from .io import write_netcdf
+
+SPACE = ("x", "y", "z")
+JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_torsion", "elbow")
+DEFAULT_STEPS = 200
+DEFAULT_DURATION = 8.0
+EVENTS = ("grasp_time", "release_time")
+
+
+@dataclass
+class Recording:
+    """One demonstration as recorded, on its own clock.
+
+    Parameters
+    ----------
+    t : ndarray of shape (n,)
+        Strictly increasing sample times (s), starting anywhere.
+    hand : ndarray of shape (n, 3)
+    joints : ndarray of shape (n, 4)
+    gripper : ndarray of shape (n,)
+    objects : dict name -> (position (3,), yaw)
+    events : dict with ``grasp`` and ``release`` times on the recording's clock.
+    traces : dict name -> ndarray of shape (n, ...) of further per-sample signals.
+    """
+
+    t: np.ndarray
+    hand: np.ndarray
+    joints: np.ndarray
+    gripper: np.ndarray
+    objects: dict
+    events: dict
+    traces: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.t = as_float_array(self.t, "t", ndim=1, min_rows=2)
+        n = self.t.size
+        if np.any(np.diff(self.t) <= 0):
+            raise CuebenchError("t: sample times must be strictly increasing")
+        self.hand = as_float_array(self.hand, "hand", shape=(n, 3))
+        self.joints = as_float_array(self.joints, "joints", shape=(n, len(JOINTS)))
+        self.gripper = as_float_array(self.gripper, "gripper", shape=(n,))
+        if not self.objects:
+            raise CuebenchError("objects: a demonstration needs at least one object")
+        objs = {}
+        for name, (pos, yaw) in self.objects.items():
+            objs[str(name)] = (as_float_array(pos, f"position of {name}", shape=(3,)),
+                               float(as_float_array(yaw, f"yaw of {name}", ndim=0)))
+        self.objects = objs
+        for key in ("grasp", "release"):
+            if key not in self.events:
+                raise CuebenchError(f"events: missing '{key}' time")
+            v = float(self.events[key])
+            if not (self.t[0] <= v <= self.t[-1]):
+                raise CuebenchError(f"events: {key} time {v:.3f} s lies outside the recording")
+        traces = {}
+        for name, v in self.traces.items():
+            arr = as_float_array(v, f"trace {name}")
+            if arr.ndim == 0 or arr.shape[0] != n:
+                raise CuebenchError(f"trace {name}: expected {n} samples along its first axis, got {arr.shape}")
+            traces[name] = arr
+        self.traces = traces
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def rescale_time(t, t0: float, duration_own: float, duration: float) -> np.ndarray:
+    """Map times on a recording's clock onto the rescaled axis [0, duration]."""
+    return (np.asarray(t, dtype=float) - t0) * (duration / duration_own)
+
+
+def resample(t_src, values, t_dst) -> np.ndarray:
+    """Linear interpolation of ``values`` (n, ...) from ``t_src`` onto ``t_dst``, vectorized over trailing axes."""
+    t_src = np.asarray(t_src, float)
+    values = np.asarray(values, float)
+    flat = values.reshape(values.shape[0], -1)
+    idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, t_src.size - 2)
+    w = np.clip((t_dst - t_src[idx]) / (t_src[idx + 1] - t_src[idx]), 0.0, 1.0)[:, None]
+    out = flat[idx] * (1 - w) + flat[idx + 1] * w
+    return out.reshape((len(t_dst),) + values.shape[1:])
+
+
+def time_axis(n_steps: int = DEFAULT_STEPS, duration: float = DEFAULT_DURATION) -> np.ndarray:
+    if int(n_steps) < 2:
+        raise CuebenchError(f"n_steps: need at least 2 time steps, got {n_steps}")
+    if not np.isfinite(duration) or duration <= 0:
+        raise CuebenchError(f"duration: must be a positive number of seconds, got {duration}")
+    return np.linspace(0.0, float(duration), int(n_steps))
+
+
+def build_demo_set(recordings, n_steps: int = DEFAULT_STEPS, duration: float = DEFAULT_DURATION,
+                   attrs: dict | None = None) -> xr.Dataset:
+    """Rescale each :class:`Recording` to ``duration`` s on ``n_steps`` samples and stack them.
+
+    Event times (grasp, release) are mapped by the same linear time warp.
+    """
+    recordings = list(recordings)
+    if not recordings:
+        raise CuebenchError("recordings: need at least one demonstration")
+    tt = time_axis(n_steps, duration)
+    names = list(recordings[0].objects)
+    for i, rec in enumerate(recordings):
+        if list(rec.objects) != names:
+            raise CuebenchError(f"demonstration {i}: objects {list(rec.objects)} differ from {names}")
+        if set(rec.traces) != set(recordings[0].traces):
+            raise CuebenchError(f"demonstration {i}: traces {sorted(rec.traces)} differ from {sorted(recordings[0].traces)}")
+    per = []
+    for rec in recordings:
+        own = rescale_time(rec.t, rec.t[0], rec.duration, duration)
+        per.append(dict(
+            hand=resample(own, rec.hand, tt), joints=resample(own, rec.joints, tt),
+            gripper=resample(own, rec.gripper, tt),
+            traces={k: resample(own, v, tt) for k, v in rec.traces.items()},
+            grasp=rescale_time(rec.events["grasp"], rec.t[0], rec.duration, duration),
+            release=rescale_time(rec.events["release"], rec.t[0], rec.duration, duration),
+        ))
+    data = {
+        "hand": (("demo", "time", "space"), np.stack([p["hand"] for p in per])),
+        "joints": (("demo", "time", "joint"), np.stack([p["joints"] for p in per])),
+        "gripper": (("demo", "time"), np.stack([p["gripper"] for p in per])),
+        "grasp_time": ("demo", np.array([float(p["grasp"]) for p in per])),
+        "release_time": ("demo", np.array([float(p["release"]) for p in per])),
+        "duration": ("demo", np.array([r.duration for r in recordings])),
+    }
+    for name in names:
+        data[f"position_{name}"] = (("demo", "space"), np.stack([r.objects[name][0] for r in recordings]))
+        data[f"yaw_{name}"] = ("demo", np.array([r.objects[name][1] for r in recordings]))
+    for k in recordings[0].traces:
+        arr = np.stack([p["traces"][k] for p in per])
+        extra = tuple(f"{k}_dim{i}" for i in range(arr.ndim - 2))
+        if arr.ndim == 3 and arr.shape[2] == 3:
+            extra = ("space",)
+        data[k] = (("demo", "time") + extra, arr)
+    ds = xr.Dataset(data, coords={"demo": np.arange(len(recordings)), "time": tt,
+                                  "space": list(SPACE), "joint": list(JOINTS)})
+    ds["time"].attrs.update(units="s", long_name="rescaled time (Table I)")
+    ds.attrs.update({"objects": " ".join(names), "n_steps": int(n_steps), "duration": float(duration),
+                     **(attrs or {})})
+    return validate_demo_set(ds)
+
+
+def object_names(ds: xr.Dataset) -> list[str]:
+    """Objects of a set, in the order stored in ``attrs['objects']`` (else by variable name)."""
+    if "objects" in ds.attrs:
+        return str(ds.attrs["objects"]).split()
+    return sorted(v[len("position_"):] for v in ds.data_vars if str(v).startswith("position_"))
+
+
+def validate_demo_set(ds, min_demos: int = 1) -> xr.Dataset:
+    """Check dims, variables, finiteness and time monotonicity; return ``ds``.
+
+    Raises :class:`CuebenchError` naming the first problem found.
+    """
+    if not isinstance(ds, xr.Dataset):
+        raise CuebenchError(f"demonstration set: expected an xarray Dataset, got {type(ds).__name__}")
+    for dim in ("demo", "time"):
+        if dim not in ds.dims:
+            raise CuebenchError(f"demonstration set: missing dimension '{dim}'")
+    if ds.sizes["demo"] < min_demos:
+        raise CuebenchError(f"demonstration set: {ds.sizes['demo']} demonstration(s), need at least {min_demos}")
+    if ds.sizes["time"] < 2:
+        raise CuebenchError("demonstration set: need at least 2 time steps")
+    t = np.asarray(ds["time"].values, float)
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise CuebenchError("demonstration set: time coordinate must be finite and strictly increasing")
+    need = {"hand": ("demo", "time", "space"), "gripper": ("demo", "time")}
+    for name, dims in need.items():
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: missing variable '{name}'")
+        if tuple(ds[name].dims) != dims:
+            raise CuebenchError(f"demonstration set: '{name}' has dims {ds[name].dims}, expected {dims}")
+    if ds.sizes.get("space") != 3:
+        raise CuebenchError("demonstration set: 'space' must have 3 entries (x, y, z)")
+    names = object_names(ds)
+    if not names:
+        raise CuebenchError("demonstration set: no object positions (variables 'position_<object>')")
+    for name in names:
+        if f"position_{name}" not in ds:
+            raise CuebenchError(f"demonstration set: missing variable 'position_{name}'")
+    for name, var in ds.data_vars.items():
+        if np.issubdtype(var.dtype, np.number) and not np.all(np.isfinite(var.values)):
+            raise CuebenchError(f"demonstration set: variable '{name}' contains NaN or inf")
+    if "p_gaze" in ds and "object" not in ds["p_gaze"].dims:
+        raise CuebenchError("demonstration set: 'p_gaze' needs an 'object' dimension")
+    return ds
+
+
+def load_demo_set(path, min_demos: int = 1) -> xr.Dataset:
+    """Open a demonstration set from NetCDF, load it into memory and validate it."""
+    path = Path(path)
+    if not path.is_file():
+        raise CuebenchError(f"{path}: no such file")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            ds = ds.load()
+    except Exception as exc:  # h5py/netCDF raise many types for a corrupt file
+        raise CuebenchError(f"{path}: not a readable NetCDF demonstration set ({type(exc).__name__}: {exc})") from None
+    return validate_demo_set(ds, min_demos=min_demos)
+
+
+def save_demo_set(ds: xr.Dataset, path) -> Path:
+    """Validate and write atomically as NetCDF."""
+    validate_demo_set(ds)
+    return write_netcdf(ds, path)
+
+
+def select_demos(ds: xr.Dataset, idx) -> xr.Dataset:
+    """A subset of demonstrations (renumbered), e.g. the first n for incremental studies."""
+    out = ds.isel(demo=list(idx))
+    return out.assign_coords(demo=np.arange(out.sizes["demo"]))
+
+
+def concat_demo_sets(sets) -> xr.Dataset:
+    sets = list(sets)
+    if not sets:
+        raise CuebenchError("concat_demo_sets: nothing to concatenate")
+    for s in sets[1:]:
+        if not np.allclose(s["time"].values, sets[0]["time"].values):
+            raise CuebenchError("concat_demo_sets: sets have different time axes; rescale them to one duration first")
+    out = xr.concat(sets, dim="demo")
+    return validate_demo_set(out.assign_coords(demo=np.arange(out.sizes["demo"])))
