@@ -1,0 +1,238 @@
+"""Gaussian mixture encoding of demonstrations (Table I), K chosen by BIC.
+
+EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (k-means
+initialisation, ``reg_covar``, ``n_init``, fixed ``random_state``); this module
+adds the BIC sweep over K, the paper's model object (weights, means,
+covariances, BIC curve), input checks, plain-data save/load and the links to
+GMR (:mod:`models.gmr`) and incremental learning (:mod:`models.incremental`).
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from scipy.special import logsumexp
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.mixture import GaussianMixture
+
+from .checks import as_float_array
+from .errors import CuebenchError
+from .gmr import Conditioner
+from .io import write_netcdf
+
+
+def check_data(X, min_points: int = 2) -> np.ndarray:
+    """Data matrix (N, D): finite, 2-D, enough points, not degenerate."""
+    X = as_float_array(X, "X", ndim=2, min_rows=min_points)
+    if X.shape[1] < 1:
+        raise CuebenchError("X: needs at least one column")
+    spread = X.std(axis=0)
+    scale = np.maximum(np.abs(X).max(axis=0), 1.0)
+    flat = np.flatnonzero(spread <= 1e-12 * scale)
+    if flat.size:
+        raise CuebenchError(f"X: degenerate data, column(s) {flat.tolist()} are constant "
+                            "(a covariance would be singular); drop them or add variability")
+    sv = np.linalg.svd((X - X.mean(0)) / spread, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        raise CuebenchError("X: degenerate data, the columns are linearly dependent "
+                            "(the data lie on a lower-dimensional subspace)")
+    return X
+
+
+class GMM:
+    """Full-covariance Gaussian mixture with the number of components chosen by BIC.
+
+    Parameters
+    ----------
+    k_range : iterable of int
+        Candidate numbers of components; the one with the lowest BIC is kept.
+    reg_covar, n_init, max_iter, tol, random_state :
+        Passed to scikit-learn's EM.
+
+    Attributes
+    ----------
+    weights_ : ndarray of shape (K,)
+    means_ : ndarray of shape (K, D)
+    covariances_ : ndarray of shape (K, D, D)
+    n_components_ : int
+    n_samples_ : float
+        Number of data points the model summarises (used by incremental updates).
+    bic_ : dict {K: BIC}
+    """
+
+    def __init__(self, k_range=range(1, 11), reg_covar: float = 1e-6, n_init: int = 1,
+                 max_iter: int = 500, tol: float = 1e-4, random_state: int = 0):
+        self.k_range = k_range
+        self.reg_covar = reg_covar
+        self.n_init = n_init
+        self.max_iter = max_iter
+        self.tol = tol
+        self.random_state = random_state
+
+    # -- fitting -------------------------------------------------------
+    def _k_values(self, n_points: int) -> list[int]:
+        ks = sorted({int(k) for k in self.k_range})
+        if not ks:
+            raise CuebenchError("k_range: empty range of component numbers")
+        if ks[0] < 1:
+            raise CuebenchError(f"k_range: component numbers must be >= 1, got {ks[0]}")
+        if n_points < ks[-1]:
+            raise CuebenchError(f"X: too few points ({n_points}) for {ks[-1]} components")
+        return ks
+
+    def _engine(self, k: int, **init) -> GaussianMixture:
+        return GaussianMixture(n_components=k, covariance_type="full", reg_covar=self.reg_covar,
+                               n_init=self.n_init if not init else 1, max_iter=self.max_iter,
+                               tol=self.tol, init_params="kmeans", random_state=self.random_state,
+                               **init)
+
+    def fit(self, X) -> "GMM":
+        """Fit every K in ``k_range`` by EM and keep the lowest-BIC model."""
+        X = check_data(X)
+        ks = self._k_values(X.shape[0])
+        best, self.bic_ = None, {}
+        for k in ks:
+            gm = self._engine(k)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                gm.fit(X)
+            self.bic_[k] = float(gm.bic(X))
+            if best is None or self.bic_[k] < self.bic_[best[0]]:
+                best = (k, gm)
+        self._set(best[1].weights_, best[1].means_, best[1].covariances_, X.shape[0])
+        return self
+
+    def refit(self, X, max_iter: int | None = None) -> "GMM":
+        """EM on ``X`` started from the current parameters (same K)."""
+        X = check_data(X)
+        gm = self._engine(self.n_components_, weights_init=self.weights_, means_init=self.means_,
+                          precisions_init=np.linalg.inv(self.covariances_))
+        if max_iter is not None:
+            gm.max_iter = max_iter
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            gm.fit(X)
+        out = self._clone_params()
+        out._set(gm.weights_, gm.means_, gm.covariances_, X.shape[0])
+        return out
+
+    def _set(self, weights, means, covariances, n_samples):
+        self.weights_ = np.asarray(weights, float) / np.sum(weights)
+        self.means_ = np.asarray(means, float)
+        cov = np.asarray(covariances, float)
+        self.covariances_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        self.n_components_ = self.means_.shape[0]
+        self.n_samples_ = float(n_samples)
+        if not hasattr(self, "bic_"):
+            self.bic_ = {}
+
+    def _clone_params(self) -> "GMM":
+        out = GMM(self.k_range, self.reg_covar, self.n_init, self.max_iter, self.tol, self.random_state)
+        out.bic_ = dict(getattr(self, "bic_", {}))
+        return out
+
+    @classmethod
+    def from_params(cls, weights, means, covariances, n_samples: float = 0.0, **kwargs) -> "GMM":
+        from .gmr import _check_mixture
+        w, m, c = _check_mixture(weights, means, covariances)
+        try:
+            np.linalg.cholesky(c)
+        except np.linalg.LinAlgError:
+            raise CuebenchError("covariances: must be positive definite") from None
+        out = cls(**kwargs)
+        out._set(w, m, c, n_samples)
+        return out
+
+    # -- evaluation ----------------------------------------------------
+    def _check_fitted(self):
+        if not hasattr(self, "means_"):
+            raise CuebenchError("GMM: not fitted yet; call fit() first")
+
+    def score_samples(self, X) -> np.ndarray:
+        """log p(x_j) for each row, shape (N,); log-sum-exp over components."""
+        self._check_fitted()
+        X = as_float_array(X, "X", shape=(None, self.means_.shape[1]))
+        return logsumexp(self.log_joint(X), axis=1)
+
+    def log_joint(self, X) -> np.ndarray:
+        """log pi_k + log N(x_j; mu_k, Sigma_k), shape (N, K)."""
+        chol = np.linalg.cholesky(self.covariances_)
+        diff = X[None, :, :] - self.means_[:, None, :]                         # (K, N, D)
+        white = np.linalg.solve(chol[:, None], diff[..., None])[..., 0]       # batched L^-1 d
+        maha = np.einsum("knd,knd->kn", white, white)
+        logdet = 2 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(1)
+        D = X.shape[1]
+        with np.errstate(divide="ignore"):
+            lw = np.log(self.weights_)
+        return (lw[:, None] - 0.5 * (maha + logdet[:, None] + D * np.log(2 * np.pi))).T
+
+    def responsibilities(self, X) -> np.ndarray:
+        lj = self.log_joint(as_float_array(X, "X", shape=(None, self.means_.shape[1])))
+        return np.exp(lj - logsumexp(lj, axis=1, keepdims=True))
+
+    def score(self, X) -> float:
+        """Mean log-likelihood per point (scikit-learn's ``score``)."""
+        return float(np.mean(self.score_samples(X)))
+
+    def n_parameters(self) -> int:
+        K, D = self.means_.shape
+        return int(K * D * (D + 1) / 2 + K * D + K - 1)
+
+    def bic(self, X) -> float:
+        X = as_float_array(X, "X", ndim=2)
+        return float(-2 * self.score(X) * X.shape[0] + self.n_parameters() * np.log(X.shape[0]))
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        self._check_fitted()
+        counts = rng.multinomial(int(n), self.weights_)
+        out = [rng.multivariate_normal(m, c, size=k) for m, c, k in zip(self.means_, self.covariances_, counts)]
+        return np.concatenate(out)[rng.permutation(int(n))]
+
+    def conditioner(self, in_dims, out_dims) -> Conditioner:
+        """GMR on this mixture (Table I); see :func:`models.gmr.regress`."""
+        self._check_fitted()
+        return Conditioner(self.weights_, self.means_, self.covariances_, in_dims, out_dims)
+
+    def regress(self, x_in, in_dims, out_dims, covariance: str = "paper"):
+        return self.conditioner(in_dims, out_dims).regress(x_in, covariance=covariance)
+
+    # -- plain-data persistence ---------------------------------------------
+    def to_dataset(self) -> xr.Dataset:
+        self._check_fitted()
+        ks = np.array(sorted(self.bic_), dtype=int)
+        return xr.Dataset(
+            {"weights": ("component", self.weights_), "means": (("component", "dim"), self.means_),
+             "covariances": (("component", "dim", "dim_"), self.covariances_),
+             "bic": ("k", np.array([self.bic_[k] for k in ks], float))},
+            coords={"k": ks},
+            attrs={"n_samples": self.n_samples_, "reg_covar": self.reg_covar, "random_state": self.random_state,
+                   "kind": "cuebench.GMM"})
+
+    @classmethod
+    def from_dataset(cls, ds: xr.Dataset) -> "GMM":
+        if ds.attrs.get("kind") != "cuebench.GMM":
+            raise CuebenchError("not a cuebench GMM file (attribute kind != 'cuebench.GMM')")
+        out = cls.from_params(ds["weights"].values, ds["means"].values, ds["covariances"].values,
+                              n_samples=float(ds.attrs.get("n_samples", 0.0)),
+                              reg_covar=float(ds.attrs.get("reg_covar", 1e-6)),
+                              random_state=int(ds.attrs.get("random_state", 0)))
+        out.bic_ = {int(k): float(b) for k, b in zip(ds["k"].values, ds["bic"].values)}
+        return out
+
+    def save(self, path) -> Path:
+        return write_netcdf(self.to_dataset(), path)
+
+    @classmethod
+    def load(cls, path) -> "GMM":
+        path = Path(path)
+        if not path.is_file():
+            raise CuebenchError(f"{path}: no such file")
+        try:
+            with xr.open_dataset(path, engine="h5netcdf") as ds:
+                return cls.from_dataset(ds.load())
+        except CuebenchError:
+            raise
+        except Exception as exc:
+            raise CuebenchError(f"{path}: unreadable GMM file ({type(exc).__name__}: {exc})") from None

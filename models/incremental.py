@@ -1,0 +1,105 @@
+"""Incremental GMM learning without keeping old demonstrations (Calinon & Billard 2007).
+
+Two methods update a fitted :class:`~models.gmm.GMM` with one new demonstration:
+
+* **direct**: the old data enter only through their accumulated responsibilities
+  ``E0_k = N0 pi0_k`` and the old component moments; EM iterates on the new
+  points alone (FACTS.md, "Incremental EM, direct method");
+* **generative**: pseudo-demonstrations are sampled from the current model
+  (from its GMR conditional ``p(x_out | t)`` at the new demonstration's time
+  stamps, so they have the time structure of demonstrations), mixed with the
+  new demonstration, and EM is restarted from the old parameters.
+
+Neither keeps or needs the old data; the model's ``n_samples_`` counts what it summarises.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import CuebenchError
+from .gmm import GMM, check_data
+from .gmr import Conditioner
+
+
+def update_direct(gmm: GMM, X_new, max_iter: int = 200, tol: float = 1e-10) -> GMM:
+    """Direct incremental EM update; returns a new GMM summarising old + new data."""
+    gmm._check_fitted()
+    X = check_data(X_new)
+    if X.shape[1] != gmm.means_.shape[1]:
+        raise CuebenchError(f"X_new: expected {gmm.means_.shape[1]} columns, got {X.shape[1]}")
+    N, D = X.shape
+    N0 = gmm.n_samples_
+    if N0 <= 0:
+        raise CuebenchError("update_direct: the model records no previous data (n_samples_ = 0)")
+    E0 = N0 * gmm.weights_
+    mu0, S0 = gmm.means_, gmm.covariances_
+    cur = GMM.from_params(gmm.weights_, mu0, S0, n_samples=N0, reg_covar=gmm.reg_covar,
+                          random_state=gmm.random_state)
+    reg = gmm.reg_covar * np.eye(D)
+    prev = -np.inf
+    for _ in range(int(max_iter)):
+        r = cur.responsibilities(X)                                   # (N, K)
+        E = r.sum(axis=0)
+        tot = E0 + E
+        mu = (E0[:, None] * mu0 + r.T @ X) / tot[:, None]
+        d0 = mu0 - mu
+        dx = X[None, :, :] - mu[:, None, :]
+        S = (E0[:, None, None] * (S0 + np.einsum("ka,kb->kab", d0, d0))
+             + np.einsum("nk,kna,knb->kab", r, dx, dx)) / tot[:, None, None] + reg
+        cur._set(tot / (N0 + N), mu, S, N0 + N)
+        # Objective: new-data log-likelihood plus the old data's expected term (constant weights E0).
+        ll = float(cur.score_samples(X).sum())
+        if abs(ll - prev) <= tol * max(1.0, abs(ll)):
+            break
+        prev = ll
+    cur.bic_ = dict(gmm.bic_)
+    return cur
+
+
+def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
+                      n_pseudo: int | None = None, max_iter: int = 200) -> GMM:
+    """Generative incremental update.
+
+    Parameters
+    ----------
+    gmm : fitted GMM summarising ``gmm.n_samples_`` old points.
+    X_new : ndarray of shape (N, D), one new demonstration.
+    rng : numpy Generator for the pseudo-data.
+    in_dims : input dims of the demonstrations (time is column 0); pseudo
+        demonstrations are drawn from ``p(x_out | x_in)`` at the new demonstration's
+        inputs. ``None`` samples from the joint mixture instead.
+    n_pseudo : number of pseudo points (default: ``n_samples_``, the old data's size).
+    """
+    gmm._check_fitted()
+    X = check_data(X_new)
+    if X.shape[1] != gmm.means_.shape[1]:
+        raise CuebenchError(f"X_new: expected {gmm.means_.shape[1]} columns, got {X.shape[1]}")
+    n_pseudo = int(round(gmm.n_samples_)) if n_pseudo is None else int(n_pseudo)
+    if n_pseudo < 1:
+        raise CuebenchError("update_generative: nothing to regenerate (n_samples_ = 0)")
+    if in_dims is None:
+        pseudo = gmm.sample(n_pseudo, rng)
+    else:
+        pseudo = sample_conditional(gmm, X, in_dims, n_pseudo, rng)
+    out = gmm.refit(np.vstack([pseudo, X]), max_iter=max_iter)
+    out.bic_ = dict(gmm.bic_)
+    return out
+
+
+def sample_conditional(gmm: GMM, X_like, in_dims, n: int, rng: np.random.Generator) -> np.ndarray:
+    """Draw ``n`` points whose inputs cycle through ``X_like[:, in_dims]`` and whose outputs
+    are exact samples of the mixture conditional ``p(x_out | x_in)``."""
+    D = gmm.means_.shape[1]
+    in_dims = np.atleast_1d(np.asarray(in_dims, int))
+    out_dims = np.setdiff1d(np.arange(D), in_dims)
+    cond = Conditioner(gmm.weights_, gmm.means_, gmm.covariances_, in_dims, out_dims)
+    x_in = X_like[np.arange(n) % X_like.shape[0]][:, in_dims]
+    beta = np.exp(cond.log_beta(x_in))
+    k = (rng.random(n)[:, None] > np.cumsum(beta, axis=1)[:, :-1]).sum(axis=1)   # categorical draw
+    mean_k = cond.mu_o[k] + np.einsum("noi,ni->no", cond.gain[k], x_in - cond.mu_i[k])
+    chol = np.linalg.cholesky(cond.cond_cov)[k]
+    y = mean_k + np.einsum("nab,nb->na", chol, rng.standard_normal((n, out_dims.size)))
+    pts = np.empty((n, D))
+    pts[:, in_dims] = x_in
+    pts[:, out_dims] = y
+    return pts
