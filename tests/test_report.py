@@ -1,0 +1,267 @@
+"""The report machinery (sim.report, sim.studies) on tiny notebooks made in tmp_path."""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from models.errors import CuebenchError
+from sim import report, studies
+
+GOOD = '''\
+# %% [markdown]
+# # Alpha study
+# The mean of 100 standard normal draws.
+
+# %%
+import sys
+import matplotlib.pyplot as plt
+from sim import studies
+
+g = studies.rng(3, name="main")
+x = g.normal(size=100)
+studies.headline("mean", x.mean(), fmt=".6f", description="sample mean", ci=(x.min(), x.max()))
+studies.headline("kernel_python", sys.executable, description="kernel interpreter")
+
+# %%
+fig, ax = plt.subplots(figsize=(4, 3))
+ax.plot(sorted(x))
+studies.savefig(fig, "sorted")
+plt.show()
+'''
+
+BROKEN = '''\
+# %% [markdown]
+# # Broken study
+
+# %%
+from sim import studies
+studies.headline("before_error", 1, fmt="d")
+
+# %%
+1 / 0
+
+# %%
+studies.headline("after_error", 2, fmt="d")
+'''
+
+
+def run_cli(*args, cwd):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "sim.report", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A two-study report (one good, one failing), run once, then 01 again with --only."""
+    root = tmp_path_factory.mktemp("tiny")
+    nbdir = root / "notebooks"
+    nbdir.mkdir()
+    (nbdir / "01_alpha.py").write_text(GOOD)
+    (nbdir / "02_broken.py").write_text(BROKEN)
+    (nbdir / "README.md").write_text("not a study")
+    out = root / "reports"
+    first = run_cli("--out", str(out), "--notebooks", str(nbdir), cwd=root)
+    json1 = json.loads((out / "studies" / "01_alpha.json").read_text())
+    png1 = (out / "studies" / "01_alpha" / "sorted.png").read_bytes()
+    second = run_cli("--out", str(out), "--notebooks", str(nbdir), "--only", "1", cwd=root)
+    return {"root": root, "out": out, "first": first, "second": second, "json1": json1, "png1": png1}
+
+
+def test_cli_exit_status_and_console(tiny):
+    first, second = tiny["first"], tiny["second"]
+    assert first.returncode == 1, first.stderr
+    assert "Traceback" not in first.stderr
+    last = first.stderr.strip().splitlines()[-1]
+    assert last.startswith("report: 1 of 2 studies failed: 02_broken (ZeroDivisionError: division by zero)")
+    # progress: one line per study
+    assert "[1/2] 01_alpha: ok" in first.stderr and "[2/2] 02_broken: FAILED" in first.stderr
+    assert second.returncode == 0, second.stderr
+    assert "[1/1] 01_alpha: ok" in second.stderr and "02_broken: running" not in second.stderr
+
+
+def test_headline_numbers_are_the_notebooks_and_repeat(tiny):
+    rec = json.loads((tiny["out"] / "studies" / "01_alpha.json").read_text())
+    x = np.random.default_rng(3).normal(size=100)
+    assert rec["headlines"]["mean"]["value"] == float(x.mean())
+    assert rec["headlines"]["mean"]["ci"] == [float(x.min()), float(x.max())]
+    assert rec["seeds"] == {"main": 3}
+    # the kernel ran this virtualenv's interpreter
+    assert os.path.samefile(rec["headlines"]["kernel_python"]["value"], sys.executable)
+    # second run: same numbers, same figure bytes
+    assert rec == tiny["json1"]
+    assert (tiny["out"] / "studies" / "01_alpha" / "sorted.png").read_bytes() == tiny["png1"]
+
+
+def _img_sources(page: str):
+    return re.findall(r'<img[^>]*\ssrc="([^"]+)"', page)
+
+
+def test_study_page_is_self_contained_with_embedded_figure(tiny):
+    page = (tiny["out"] / "studies" / "01_alpha.html").read_text()
+    srcs = _img_sources(page)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    img = Image.open(io.BytesIO(base64.b64decode(srcs[0].split(",", 1)[1])))
+    w, h = img.size  # 4 x 3 in at 100 dpi, cropped tight by the inline backend
+    assert 200 < w <= 400 and 150 < h <= 300
+    assert np.asarray(img.convert("L")).std() > 1  # not a blank image
+    # nothing fetched from elsewhere: no script, stylesheet, font or image from a URL
+    assert not re.search(r'<script[^>]*\ssrc=', page)
+    assert not re.search(r'<link[^>]*\shref="https?:', page)
+    assert not re.search(r'(src|href)="(https?:)?//', page)
+    assert not re.search(r'@import|url\(\s*["\']?https?:', page)
+    assert "Alpha study" in page and "../index.html" in page
+
+
+def test_failed_study_page_and_log(tiny):
+    out = tiny["out"]
+    page = (out / "studies" / "02_broken.html").read_text()
+    assert 'id="cb-error"' in page and "ZeroDivisionError" in page and "code cell 2" in page
+    log = (out / "logs" / "02_broken.log").read_text()
+    assert "Traceback" in log and "1 / 0" in log and "\x1b[" not in log
+    rec = json.loads((out / "studies" / "02_broken.json").read_text())
+    assert set(rec["headlines"]) == {"before_error"}  # execution stopped at the error
+
+
+def test_index_links_summary_and_metadata(tiny):
+    out = tiny["out"]
+    index = (out / "index.html").read_text()
+    links = re.findall(r'<a href="([^"]+)"', index)
+    assert "studies/01_alpha.html" in links and "studies/02_broken.html" in links
+    assert all((out / link).is_file() for link in links)
+    rec = json.loads((out / "studies" / "01_alpha.json").read_text())
+    expected = studies.format_value(rec["headlines"]["mean"])
+    summary = index.split('id="summary"')[1].split('id="metadata"')[0]
+    assert f'<code>mean</code></td><td class="num">{expected}</td><td>sample mean' in summary
+    assert "before_error" in summary and "(failed run)" in summary  # 02 kept from the first run
+    assert '1 of 2 studies failed: 02_broken' in index
+    meta = json.loads((out / "run.json").read_text())["meta"]
+    assert meta["packages"]["numpy"] == np.__version__ and f"numpy</th><td>{np.__version__}" in index
+    assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", meta["git_commit"])
+    assert meta["machine"]["cores"] == os.cpu_count()
+    rows = {r["study"]: r for r in json.loads((out / "run.json").read_text())["studies"]}
+    assert rows["01_alpha"]["status"] == "ok" and rows["02_broken"]["status"] == "failed"
+    assert rows["01_alpha"]["wall_s"] > 0 and rows["01_alpha"]["seeds"] == {"main": 3}
+    assert "<td><code>main</code></td><td class=\"num\">3</td>" in index  # seeds table
+
+
+def test_bad_only_is_one_line_exit_2(tmp_path):
+    (tmp_path / "nb").mkdir()
+    (tmp_path / "nb" / "01_a.py").write_text("# %%\nx = 1\n")
+    res = run_cli("--out", str(tmp_path / "r"), "--notebooks", str(tmp_path / "nb"), "--only", "07",
+                  cwd=tmp_path)
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [
+        f"report: error: no study notebook matches 07 in {tmp_path / 'nb'}"]
+    res = run_cli("--out", str(tmp_path / "r"), "--notebooks", str(tmp_path / "missing"), cwd=tmp_path)
+    assert res.returncode == 2 and "does not exist" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_discover_order_and_filter(tmp_path):
+    for name in ["10_z.py", "02_b.py", "01_a.py", "1_bad.py", "03_c.txt", "00_smoke.py"]:
+        (tmp_path / name).write_text("")
+    assert [p.name for p in report.discover(tmp_path)] == ["00_smoke.py", "01_a.py", "02_b.py", "10_z.py"]
+    assert [p.name for p in report.discover(tmp_path, ["2", "10_z"])] == ["02_b.py", "10_z.py"]
+    with pytest.raises(CuebenchError, match="--only expects"):
+        report.discover(tmp_path, ["../x"])
+
+
+# ----------------------------------------------------------------- sim.studies without a kernel
+
+@pytest.fixture
+def report_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("CUEBENCH_REPORT_DIR", str(tmp_path))
+    monkeypatch.delenv("CUEBENCH_STUDY", raising=False)
+    return tmp_path
+
+
+def test_headline_merge_and_replace(report_dir):
+    studies.headline("a", np.float64(0.25), fmt=".1%", study="05_x")
+    studies.headline("b", np.int64(7), fmt="d", unit="demos", study="05_x")
+    studies.headline("a", 0.5, fmt=".1%", study="05_x")
+    studies.seed(11, "sampler", study="05_x")
+    rec = json.loads((report_dir / "studies" / "05_x.json").read_text())
+    assert rec["headlines"]["a"]["value"] == 0.5 and rec["headlines"]["b"]["value"] == 7
+    assert isinstance(rec["headlines"]["b"]["value"], int) and rec["seeds"] == {"sampler": 11}
+    assert studies.format_value(rec["headlines"]["a"]) == "50.0%"
+    assert studies.format_value(rec["headlines"]["b"]) == "7 demos"
+    assert not list((report_dir / "studies").glob(".*"))  # no temporary files left
+
+
+def test_study_from_environment(report_dir, monkeypatch):
+    monkeypatch.setenv("CUEBENCH_STUDY", "03_speech")
+    g = studies.rng(5, name="noise")
+    assert g.integers(1000) == np.random.default_rng(5).integers(1000)
+    assert studies.load_results()["seeds"] == {"noise": 5}
+
+
+def test_format_value_ci():
+    entry = {"value": 0.8, "fmt": ".2f", "ci": [0.7, 0.9], "unit": ""}
+    assert studies.format_value(entry) == "0.80 [0.70, 0.90]"
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(key="x", value=math.nan), "not a finite number"),
+    (dict(key="x", value=np.inf), "not a finite number"),
+    (dict(key="x", value=[1, 2]), "must be a number"),
+    (dict(key="", value=1), "non-empty string"),
+    (dict(key="x", value=1.5, fmt="d"), "cannot format"),
+    (dict(key="x", value=1, ci=(0, math.nan)), "interval bound"),
+])
+def test_headline_bad_input(report_dir, kwargs, match):
+    with pytest.raises(CuebenchError, match=match):
+        studies.headline(study="01_a", **kwargs)
+    assert not (report_dir / "studies" / "01_a.json").exists()
+
+
+def test_bad_study_seed_and_figure_names(report_dir):
+    with pytest.raises(CuebenchError, match="study name missing"):
+        studies.headline("x", 1)
+    with pytest.raises(CuebenchError, match="not of the form NN_name"):
+        studies.headline("x", 1, study="encoding")
+    with pytest.raises(CuebenchError, match="non-negative integer"):
+        studies.seed(-1, study="01_a")
+    with pytest.raises(CuebenchError, match="non-negative integer"):
+        studies.seed(1.5, study="01_a")
+    with pytest.raises(CuebenchError, match="plain file name"):
+        studies.savefig(None, "../x", study="01_a")
+    with pytest.raises(CuebenchError, match="unsupported image type"):
+        studies.embed_image(report_dir / "x.bmp")
+    with pytest.raises(CuebenchError, match="no such image"):
+        studies.embed_image(report_dir / "x.gif")
+
+
+def test_embed_image_gif_is_data_uri(tmp_path):
+    frames = [Image.new("RGB", (8, 8), c) for c in ("red", "blue")]
+    path = tmp_path / "anim.gif"
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=100, loop=0)
+    html = studies.embed_image(path, alt="anim").data
+    src = re.search(r'src="data:image/gif;base64,([^"]+)"', html).group(1)
+    assert base64.b64decode(src) == path.read_bytes()
+
+
+def test_render_index_escapes(tmp_path):
+    rows = [{"study": "01_<x>", "title": "<b>t</b>", "status": "ok", "wall_s": 1.0, "page": "p.html",
+             "page_exists": True, "headlines": {"k": {"value": "<i>", "fmt": "", "description": "&"}},
+             "seeds": {}}]
+    meta = {"generated": "now", "git_commit": "abc", "machine": report.machine_info(),
+            "packages": {"numpy": "1"}, "total_wall_s": 1.0, "command": "c", "benchmarks": ""}
+    text = report.render_index(rows, meta)
+    assert "<b>t</b>" not in text and "&lt;b&gt;t&lt;/b&gt;" in text and "&lt;i&gt;" in text
+
+
+def test_notebook_title():
+    import jupytext
+    nb = jupytext.reads(textwrap.dedent(GOOD), fmt="py:percent")
+    assert report.notebook_title(nb) == "Alpha study"
