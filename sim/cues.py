@@ -1,0 +1,199 @@
+"""Annotate a demonstration set with the social-cue traces of Section III (Eqs. 1-2).
+
+:func:`annotate` adds to a set (``models.data`` format)
+
+``p_gaze``      (demo, time, object)  gaze saliency of each object (Table II, Eq. 1)
+``p_speech``    (demo, time)          attention heard in the narration (Table III, Eq. 2)
+``gaze_flag``   (demo, time)          :mod:`models.gaze` flag of each step (0 = elliptical cut)
+
+Gaze comes from the set's traces ``head_position`` and ``head_direction``
+(demo, time, space; world frame) and each demonstration's initial object
+positions ``position_<obj>``. The cone of vision is cut by the table plane
+``z = table_height``: the set's ``attrs["table_height"]`` when present, else the
+lowest ``z`` of any object position in the set (objects rest on the table, so
+this is the table top, or at most an object's half height above it; saliency
+compares objects in plane coordinates, which do not depend on that height, and
+the ellipse size changes by a few per cent at most). Steps whose cut is not an
+ellipse ahead of the head (looking up, grazing the table) get the uniform
+saliency of :mod:`models.gaze`.
+
+Speech: each demonstration is narrated "You take THIS and you put it THERE" by
+:func:`sim.voice.narrate` with the stresses at that demo's grasp and release on
+its own clock (``t_own = t_rescaled * duration / set_duration``); the detector
+(``models.prosody.default_detector()`` unless given) turns the audio into
+``p^S`` every 10 ms, which is put onto the set's rescaled axis by
+:func:`models.fusion.resample_cues_to`.
+
+Error models for robustness studies
+-----------------------------------
+``gaze_error``: ``None``; a float ``s`` = independent angular noise of ``s``
+radians (standard deviation per axis) on the head direction at every step;
+``"swap"`` = the teacher attends to the wrong object (saliency columns reversed).
+``speech_error``: passed to ``narrate(..., error=speech_error)`` (e.g. ``"swap"``,
+stress on the wrong words) when the narrator accepts an ``error`` keyword; a
+narrator without one raises :class:`CuebenchError` for any value but ``None``.
+"""
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import xarray as xr
+
+from models import gaze
+from models.checks import as_float_array
+from models.data import object_names, validate_demo_set
+from models.errors import CuebenchError
+from models.fusion import resample_cues_to
+
+DEFAULT_HALF_ANGLE = float(np.deg2rad(5.0))
+
+
+def table_height(ds: xr.Dataset) -> float:
+    """Height of the table plane: ``attrs['table_height']``, else the lowest object ``z`` of the set."""
+    if "table_height" in ds.attrs:
+        return float(as_float_array(ds.attrs["table_height"], "attrs table_height", ndim=0))
+    return float(min(ds[f"position_{o}"].sel(space="z").min() for o in object_names(ds)))
+
+
+def _perturb(direction, sigma, rng):
+    """Rotate each unit direction by small random angles (sd ``sigma`` rad about two perpendicular axes)."""
+    d = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    a = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(d, a)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(d, e1)
+    w = rng.normal(0.0, sigma, size=(d.shape[0], 2))
+    return d + np.tan(w[:, :1]) * e1 + np.tan(w[:, 1:]) * e2
+
+
+def _check_gaze_error(gaze_error):
+    if gaze_error is None or (isinstance(gaze_error, str) and gaze_error == "swap"):
+        return gaze_error
+    if isinstance(gaze_error, str):
+        raise CuebenchError(f"gaze_error: expected None, 'swap' or an angle in radians, got {gaze_error!r}")
+    s = float(as_float_array(gaze_error, "gaze_error", ndim=0))
+    if s < 0:
+        raise CuebenchError(f"gaze_error: angular noise must be >= 0 rad, got {s}")
+    return s
+
+
+def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_error=None, rng=None):
+    """Gaze saliency of every demonstration: ``(p (demo, time, object), flags (demo, time))``."""
+    for name in ("head_position", "head_direction"):
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: missing trace '{name}' (demo, time, space) needed for gaze")
+        if set(ds[name].dims) != {"demo", "time", "space"}:
+            raise CuebenchError(f"demonstration set: '{name}' has dims {ds[name].dims}, expected (demo, time, space)")
+    gaze_error = _check_gaze_error(gaze_error)
+    rng = np.random.default_rng(rng)
+    names = object_names(ds)
+    origin, axes = gaze.table_plane(table_height(ds))
+    head = ds["head_position"].transpose("demo", "time", "space").values
+    look = ds["head_direction"].transpose("demo", "time", "space").values
+    objs = np.stack([ds[f"position_{o}"].transpose("demo", "space").values for o in names], axis=1)
+    n_demo, n_t = head.shape[:2]
+    p = np.empty((n_demo, n_t, len(names)))
+    flags = np.empty((n_demo, n_t), dtype=np.int8)
+    for k in range(n_demo):                    # per demonstration: its own object positions
+        d = look[k]
+        if isinstance(gaze_error, float) and gaze_error > 0:
+            d = _perturb(d, gaze_error, rng)
+        try:
+            p[k], flags[k] = gaze.saliency(head[k], d, half_angle, origin, axes, objs[k], return_flags=True)
+        except CuebenchError as exc:
+            raise CuebenchError(f"demo {k}: {exc}") from None
+    if gaze_error == "swap":
+        p = p[:, :, ::-1]
+    return p, flags
+
+
+def _default_narrate():
+    try:
+        from sim.voice import narrate
+    except ImportError as exc:
+        raise CuebenchError(f"speech cue: sim.voice.narrate is not available ({exc})") from None
+    return narrate
+
+
+def _default_detector():
+    try:
+        from models.prosody import default_detector
+    except ImportError as exc:
+        raise CuebenchError(f"speech cue: models.prosody.default_detector is not available ({exc})") from None
+    return default_detector()
+
+
+def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, narrate=None, seed=0):
+    """Speech attention of every demonstration on the set's axis, ``(demo, time)``."""
+    narrate = narrate or _default_narrate()
+    detector = detector or _default_detector()
+    kwargs = {}
+    if speech_error is not None:
+        try:
+            accepts = "error" in inspect.signature(narrate).parameters
+        except (TypeError, ValueError):
+            accepts = False
+        if not accepts:
+            raise CuebenchError(f"speech_error={speech_error!r}: the narrator takes no 'error' argument")
+        kwargs["error"] = speech_error
+    set_duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    seeds = np.random.SeedSequence([int(seed), 1]).spawn(ds.sizes["demo"])
+    out = np.empty((ds.sizes["demo"], ds.sizes["time"]))
+    for k in range(ds.sizes["demo"]):
+        dur = float(ds["duration"].values[k])
+        scale = dur / set_duration
+        grasp = float(ds["grasp_time"].values[k]) * scale
+        release = float(ds["release_time"].values[k]) * scale
+        audio, sr = narrate(grasp, release, dur, voice=voice, rng=np.random.default_rng(seeds[k]), **kwargs)
+        times, p = detector.attention(audio, sr)
+        out[k] = resample_cues_to(ds, times, p, k)
+    return out
+
+
+def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE,
+             gaze_error=None, speech_error=None, voice=None, narrate=None, speech: bool = True) -> xr.Dataset:
+    """Return a copy of ``ds`` with ``p_gaze``, ``gaze_flag`` and (``speech=True``) ``p_speech``.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Demonstration set with ``head_position``, ``head_direction`` (demo, time, space),
+        ``grasp_time``, ``release_time`` and ``duration``.
+    detector : object with ``attention(audio, sr) -> (times (m,), p (m,))``, optional
+        Default ``models.prosody.default_detector()``.
+    seed : int
+        Seeds the gaze noise and the narration (same seed, same traces).
+    half_angle : float
+        Cone of vision half angle, radians (default 5 degrees).
+    gaze_error, speech_error
+        Error models, see the module docstring.
+    voice : optional
+        Passed to the narrator.
+    narrate : callable, optional
+        ``narrate(grasp_t, release_t, duration, voice=None, rng=None) -> (audio, sr)``;
+        default :func:`sim.voice.narrate`.
+    speech : bool
+        ``False`` annotates gaze only (no audio synthesis).
+    """
+    ds = validate_demo_set(ds)
+    half_angle = float(as_float_array(half_angle, "half_angle", ndim=0))
+    names = object_names(ds)
+    rng_gaze = np.random.default_rng(np.random.SeedSequence([int(seed), 0]))
+    p_gaze, flags = gaze_traces(ds, half_angle, gaze_error, rng_gaze)
+    out = ds.drop_vars([v for v in ("p_gaze", "p_speech", "gaze_flag") if v in ds])
+    if "object" in out.coords:
+        out = out.drop_vars("object")
+    out = out.assign_coords(object=names)
+    out["p_gaze"] = (("demo", "time", "object"), p_gaze)
+    out["p_gaze"].attrs.update(long_name="gaze saliency (Eq. 1)", half_angle=half_angle)
+    out["gaze_flag"] = (("demo", "time"), flags)
+    out["gaze_flag"].attrs.update(long_name="gaze cut flag", flag_values=np.arange(len(gaze.FLAG_NAMES)),
+                                  flag_meanings=" ".join(gaze.FLAG_NAMES))
+    if speech:
+        out["p_speech"] = (("demo", "time"), speech_traces(ds, detector, speech_error, voice, narrate, seed))
+        out["p_speech"].attrs.update(long_name="speech attention (Eq. 2)")
+    out.attrs.update(table_height=table_height(ds), cue_seed=int(seed),
+                     gaze_error="none" if gaze_error is None else str(gaze_error),
+                     speech_error="none" if speech_error is None else str(speech_error))
+    return validate_demo_set(out)

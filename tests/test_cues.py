@@ -1,0 +1,195 @@
+"""Annotating demonstration sets with gaze and speech cue traces (sim.cues).
+
+The narrator and detector here are test stand-ins (``_standin_narrate``,
+``_StandinDetector``): an amplitude-modulated tone whose loud parts sit at the
+stressed words, and an energy detector over the last 0.5 s. They check the
+plumbing and the clocks; the real ``sim.voice`` / ``models.prosody`` pair is
+exercised by ``test_real_speech_pipeline`` when both are present.
+"""
+import importlib.util
+
+import numpy as np
+import pytest
+
+from models import gaze
+from models.data import Recording, build_demo_set, load_demo_set, save_demo_set
+from models.errors import CuebenchError
+from models.fusion import joint_cue_of_set
+from sim import cues
+
+CYL = np.array([0.25, -0.12, 0.03])
+CUBE = np.array([0.28, 0.12, 0.02])
+HEAD = np.array([0.85, 0.0, 0.45])
+
+
+def _standin_teacher_recording(duration, shift, rng, t0=0.0, n=120):
+    """Stand-in for sim.teacher: looks at the cylinder until shortly after the grasp,
+    at the cube until the release, then looks up (away from the table)."""
+    t = t0 + np.linspace(0, duration, n)
+    grasp, release = t0 + 0.35 * duration, t0 + 0.7 * duration
+    cyl, cube = CYL + [shift, 0, 0], CUBE + [0, shift, 0]
+    head = HEAD + rng.normal(0, 0.005, (n, 3))
+    target = np.where((t < grasp + 0.1 * duration)[:, None], cyl, cube)
+    look = target - head
+    up = t > release + 0.1 * duration
+    look[up] = [-0.3, 0.2, 0.8]
+    s = np.linspace(0, 1, n)
+    return Recording(t=t, hand=np.c_[s, s, s], joints=np.zeros((n, 4)), gripper=(t > grasp) & (t < release),
+                     objects={"cylinder": (cyl, 0.0), "cube": (cube, 0.0)},
+                     events={"grasp": grasp, "release": release},
+                     traces={"head_position": head, "head_direction": look})
+
+
+SR = 4000
+
+
+def _standin_narrate(grasp_t, release_t, duration, voice=None, rng=None):
+    """Tone at 150 Hz, quiet except around the two stressed words."""
+    rng = np.random.default_rng(rng)
+    t = np.arange(int(duration * SR)) / SR
+    env = 0.05 + np.exp(-0.5 * ((t - grasp_t) / 0.1) ** 2) + np.exp(-0.5 * ((t - release_t) / 0.1) ** 2)
+    return env * np.sin(2 * np.pi * 150 * t) + rng.normal(0, 0.01, t.size), SR
+
+
+def _standin_narrate_err(grasp_t, release_t, duration, voice=None, rng=None, error=None):
+    if error == "swap":          # stress where nothing happens: at 10% and 90% of the recording
+        grasp_t, release_t = 0.1 * duration, 0.9 * duration
+    return _standin_narrate(grasp_t, release_t, duration, voice, rng)
+
+
+class _StandinDetector:
+    """Mean energy of the last 0.5 s, every 10 ms, squashed into [0, 1]."""
+
+    def attention(self, audio, sr):
+        hop = sr // 100
+        frames = audio[: audio.size // hop * hop].reshape(-1, hop)
+        e = np.sqrt((frames ** 2).mean(axis=1))
+        c = np.cumsum(np.r_[0.0, e])
+        k = np.arange(1, e.size + 1)
+        lo = np.maximum(0, k - 50)
+        win = (c[k] - c[lo]) / (k - lo)
+        return (k * hop) / sr, np.clip(win / 0.3, 0.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def demo_set():
+    rng = np.random.default_rng(7)
+    recs = [_standin_teacher_recording(d, s, rng, t0=t0)
+            for d, s, t0 in [(6.0, 0.0, 0.0), (9.0, 0.03, 1.5), (7.5, -0.02, 0.0)]]
+    return build_demo_set(recs, n_steps=160, duration=8.0)
+
+
+@pytest.fixture(scope="module")
+def annotated(demo_set):
+    return cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, seed=3)
+
+
+def test_gaze_follows_the_attended_object(demo_set, annotated):
+    p = annotated["p_gaze"]
+    assert p.dims == ("demo", "time", "object") and list(p["object"].values) == ["cylinder", "cube"]
+    np.testing.assert_allclose(p.sum("object"), 1.0, atol=1e-12)
+    tt = annotated["time"].values
+    for k in range(demo_set.sizes["demo"]):
+        g, r = float(demo_set["grasp_time"][k]), float(demo_set["release_time"][k])
+        before, between = tt < g, (tt > g + 0.1 * 8 + 0.1) & (tt < r)
+        assert np.all(p.sel(object="cylinder").values[k, before] > 0.9)
+        assert np.all(p.sel(object="cube").values[k, between] > 0.9)
+        away = tt > r + 0.1 * 8 + 0.1
+        np.testing.assert_array_equal(annotated["gaze_flag"].values[k, away], gaze.BEHIND)
+        np.testing.assert_allclose(p.values[k, away], 0.5)
+
+
+def test_speech_peaks_at_the_stressed_words_on_the_rescaled_axis(demo_set, annotated):
+    ps = annotated["p_speech"].values
+    tt = annotated["time"].values
+    assert ps.shape == (3, 160) and ps.min() >= 0 and ps.max() <= 1
+    for k in range(3):
+        for ev in ("grasp_time", "release_time"):
+            t_ev = float(demo_set[ev][k])
+            near = np.abs(tt - t_ev) < 1.0
+            far = np.abs(tt - t_ev) > 1.5
+            # The trailing 0.5 s window peaks just after the word: within 0.6 s on the 8 s axis.
+            t_peak = tt[near][np.argmax(ps[k, near])]
+            assert 0.0 <= t_peak - t_ev <= 0.6 * 8 / float(demo_set["duration"][k]) + 0.06
+            assert ps[k, near].max() > 3 * np.median(ps[k, far])
+
+
+def test_same_seed_same_traces_and_netcdf_round_trip(demo_set, annotated, tmp_path):
+    again = cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, seed=3)
+    np.testing.assert_array_equal(again["p_speech"].values, annotated["p_speech"].values)
+    np.testing.assert_array_equal(again["p_gaze"].values, annotated["p_gaze"].values)
+    other = cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, seed=4)
+    assert not np.array_equal(other["p_speech"].values, annotated["p_speech"].values)
+    path = save_demo_set(annotated, tmp_path / "cues.nc")
+    back = load_demo_set(path)
+    np.testing.assert_array_equal(back["p_gaze"].values, annotated["p_gaze"].values)
+    np.testing.assert_array_equal(back["gaze_flag"].values, annotated["gaze_flag"].values)
+    joint = joint_cue_of_set(back)
+    np.testing.assert_allclose(joint.sel(object="cube").values,
+                               back["p_gaze"].sel(object="cube").mean("demo").values
+                               * back["p_speech"].mean("demo").values)
+    # Re-annotating replaces the traces instead of failing on existing ones.
+    cues.annotate(back, speech=False)
+
+
+def test_gaze_error_models(demo_set, annotated):
+    swap = cues.annotate(demo_set, speech=False, gaze_error="swap")
+    np.testing.assert_allclose(swap["p_gaze"].values, annotated["p_gaze"].values[:, :, ::-1])
+    a = cues.annotate(demo_set, speech=False, gaze_error=0.02, seed=1)
+    b = cues.annotate(demo_set, speech=False, gaze_error=0.02, seed=1)
+    c = cues.annotate(demo_set, speech=False, gaze_error=0.4, seed=1)
+    np.testing.assert_array_equal(a["p_gaze"].values, b["p_gaze"].values)
+    clean = annotated["p_gaze"].values
+    agree = lambda x: np.mean(np.argmax(x["p_gaze"].values, -1) == np.argmax(clean, -1))  # noqa: E731
+    assert not np.array_equal(a["p_gaze"].values, clean)
+    assert agree(a) > 0.95 and agree(c) < agree(a)
+    assert "p_speech" not in a
+
+
+def test_speech_error_is_passed_to_the_narrator(demo_set, annotated):
+    swapped = cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate_err,
+                            speech_error="swap", seed=3)
+    tt = annotated["time"].values
+    g = float(demo_set["grasp_time"][0])
+    near = np.abs(tt - g - 0.2) < 0.3
+    assert swapped["p_speech"].values[0, near].mean() < 0.5 * annotated["p_speech"].values[0, near].mean()
+    assert swapped.attrs["speech_error"] == "swap"
+    with pytest.raises(CuebenchError, match="takes no 'error' argument"):
+        cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, speech_error="swap")
+
+
+def test_table_height_from_attrs_or_objects(demo_set):
+    assert cues.table_height(demo_set) == pytest.approx(CUBE[2])
+    ds = demo_set.assign_attrs(table_height=-0.5)
+    assert cues.table_height(ds) == -0.5
+    a = cues.annotate(ds, speech=False)
+    assert a.attrs["table_height"] == -0.5
+    # A lower table makes the ellipses larger: saliency less peaked, still on the same objects.
+    b = cues.annotate(demo_set, speech=False)
+    ok = b["gaze_flag"].values == 0
+    assert np.all(a["p_gaze"].values.max(-1)[ok] <= b["p_gaze"].values.max(-1)[ok] + 1e-12)
+
+
+def test_bad_inputs(demo_set):
+    with pytest.raises(CuebenchError, match="missing trace 'head_direction'"):
+        cues.annotate(demo_set.drop_vars("head_direction"), speech=False)
+    with pytest.raises(CuebenchError, match="gaze_error"):
+        cues.annotate(demo_set, speech=False, gaze_error="blink")
+    with pytest.raises(CuebenchError, match="gaze_error"):
+        cues.annotate(demo_set, speech=False, gaze_error=-0.1)
+    with pytest.raises(CuebenchError, match="half_angle"):
+        cues.annotate(demo_set, speech=False, half_angle=2.0)
+    bad = demo_set.copy()
+    bad["head_direction"] = bad["head_direction"] * 0.0
+    with pytest.raises(CuebenchError, match="demo 0: direction: zero vector"):
+        cues.annotate(bad, speech=False)
+    with pytest.raises(CuebenchError, match="expected an xarray Dataset"):
+        cues.annotate({"hand": 1})
+
+
+@pytest.mark.skipif(importlib.util.find_spec("models.prosody") is None or importlib.util.find_spec("sim.voice") is None,
+                    reason="speech helper's models.prosody / sim.voice not present yet")
+def test_real_speech_pipeline(demo_set):
+    out = cues.annotate(demo_set.isel(demo=[0]), seed=0)
+    ps = out["p_speech"].values[0]
+    assert np.all(np.isfinite(ps)) and ps.min() >= 0 and ps.max() <= 1
