@@ -1,0 +1,250 @@
+"""The generated report renders in headless Chromium: no console errors, every
+image loads, every study page linked from the index exists and renders, and
+nothing is fetched from the network.
+
+Uses Debian's ``/usr/bin/chromium`` (``make browser`` installs it; ``make test``
+depends on that target) driven through the Chrome DevTools protocol over a
+websocket on 127.0.0.1 (``websocket-client``). Pages are opened as ``file://``
+URLs, so no server is needed. Without Chromium this test fails, it does not skip.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = os.environ.get("CUEBENCH_CHROMIUM", "/usr/bin/chromium")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--disable-extensions", "--disable-dev-shm-usage", "--remote-debugging-address=127.0.0.1",
+         "--remote-debugging-port=0", "--window-size=1200,1600"]
+
+STUDY = '''\
+# %% [markdown]
+# # Browser study
+# A figure and a headline number.
+
+# %%
+import matplotlib.pyplot as plt
+from sim import studies
+studies.headline("answer", 42, fmt="d", description="the answer")
+fig, ax = plt.subplots(figsize=(4, 3))
+ax.plot([0, 1, 2], [1, 0, 1])
+plt.show()
+'''
+
+BROKEN = '''\
+# %% [markdown]
+# # Broken study
+
+# %%
+raise RuntimeError("deliberate failure")
+'''
+
+PAGE_PROBE = """(async () => {
+  const imgs = [...document.images];
+  await Promise.all(imgs.map(i => i.decode().catch(() => null)));
+  return {
+    title: document.title,
+    images: imgs.map(i => ({src: i.src.slice(0, 60), ok: i.complete && i.naturalWidth > 0,
+                            w: i.naturalWidth, h: i.naturalHeight})),
+    links: [...document.querySelectorAll('a[href]')].map(a => a.getAttribute('href')),
+    tables: document.querySelectorAll('table').length,
+    text: document.body ? document.body.innerText : ''
+  };
+})()"""
+
+
+class Chromium:
+    """A headless Chromium and a minimal DevTools-protocol client (flattened sessions)."""
+
+    def __init__(self, profile: Path):
+        import websocket  # websocket-client
+
+        self.proc = subprocess.Popen([CHROMIUM, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        port_file = profile / "DevToolsActivePort"
+        deadline = time.monotonic() + 60
+        while not (port_file.exists() and len(port_file.read_text().splitlines()) >= 2):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                self.close()
+                raise RuntimeError(f"{CHROMIUM} did not start its DevTools endpoint")
+            time.sleep(0.1)
+        port, path = port_file.read_text().splitlines()[:2]
+        self.ws = websocket.create_connection(f"ws://127.0.0.1:{port}{path}", timeout=60,
+                                              suppress_origin=True)
+        self._id = 0
+        self.events: list[dict] = []
+
+    def call(self, method, session=None, **params):
+        self._id += 1
+        msg = {"id": self._id, "method": method, "params": params}
+        if session:
+            msg["sessionId"] = session
+        self.ws.send(json.dumps(msg))
+        while True:
+            reply = json.loads(self.ws.recv())
+            if reply.get("id") == self._id:
+                if "error" in reply:
+                    raise RuntimeError(f"{method}: {reply['error']}")
+                return reply.get("result", {})
+            self.events.append(reply)
+
+    def wait_for(self, method, session, timeout=60):
+        deadline = time.monotonic() + timeout
+        while True:
+            for ev in self.events:
+                if ev.get("method") == method and ev.get("sessionId") == session:
+                    return ev
+            if time.monotonic() > deadline:
+                raise TimeoutError(method)
+            self.ws.settimeout(max(0.1, deadline - time.monotonic()))
+            self.events.append(json.loads(self.ws.recv()))
+
+    def drain(self, seconds):
+        import websocket
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self.ws.settimeout(left)
+            try:
+                self.events.append(json.loads(self.ws.recv()))
+            except websocket.WebSocketTimeoutException:
+                break
+
+    def visit(self, url: str, screenshot: Path | None = None) -> dict:
+        """Open ``url`` in a new tab; return what the page shows and every problem seen."""
+        target = self.call("Target.createTarget", url="about:blank")["targetId"]
+        sid = self.call("Target.attachToTarget", targetId=target, flatten=True)["sessionId"]
+        for domain in ("Page", "Runtime", "Log", "Network"):
+            self.call(f"{domain}.enable", sid)
+        self.events = [e for e in self.events if e.get("sessionId") != sid]
+        nav = self.call("Page.navigate", sid, url=url)
+        if nav.get("errorText"):
+            raise AssertionError(f"{url}: {nav['errorText']}")
+        self.wait_for("Page.loadEventFired", sid)
+        self.drain(0.5)  # late console messages and failed loads
+        probe = self.call("Runtime.evaluate", sid, expression=PAGE_PROBE, awaitPromise=True,
+                          returnByValue=True)["result"]["value"]
+        if screenshot is not None:
+            self.call("Emulation.setDeviceMetricsOverride", sid, width=1200, height=1600,
+                      deviceScaleFactor=1, mobile=False)
+            shot = self.call("Page.captureScreenshot", sid, format="png")["data"]
+            screenshot.parent.mkdir(parents=True, exist_ok=True)
+            screenshot.write_bytes(base64.b64decode(shot))
+        problems, requests = [], []
+        for ev in self.events:
+            if ev.get("sessionId") != sid:
+                continue
+            p = ev.get("params", {})
+            m = ev.get("method")
+            if m == "Runtime.exceptionThrown":
+                problems.append(f"exception: {p['exceptionDetails'].get('text')}")
+            elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert", "warning"):
+                problems.append(f"console.{p['type']}: {[a.get('value') for a in p.get('args', [])]}")
+            elif m == "Log.entryAdded" and p["entry"].get("level") in ("error", "warning"):
+                problems.append(f"log {p['entry']['level']}: {p['entry'].get('text')} {p['entry'].get('url', '')}")
+            elif m == "Network.requestWillBeSent":
+                requests.append(p["request"]["url"])
+            elif m == "Network.loadingFailed":
+                problems.append(f"load failed: {p.get('errorText')}")
+        self.call("Target.closeTarget", targetId=target)
+        probe["problems"] = problems
+        probe["remote_requests"] = [u for u in requests if not u.startswith(("file:", "data:", "about:"))]
+        return probe
+
+    def close(self):
+        with __import__("contextlib").suppress(Exception):
+            self.ws.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    if not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
+        pytest.fail(f"{CHROMIUM} not found: run `make browser` (make test does) to install Debian's chromium")
+    b = Chromium(tmp_path_factory.mktemp("chromium-profile"))
+    yield b
+    b.close()
+
+
+@pytest.fixture(scope="module")
+def tiny_report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("browser-report")
+    (root / "notebooks").mkdir()
+    (root / "notebooks" / "01_browser.py").write_text(STUDY)
+    (root / "notebooks" / "02_broken.py").write_text(BROKEN)
+    res = subprocess.run([sys.executable, "-m", "sim.report", "--out", str(root / "reports"),
+                          "--notebooks", str(root / "notebooks")], capture_output=True, text=True,
+                         timeout=300, cwd=root)
+    assert res.returncode == 1 and "02_broken" in res.stderr.splitlines()[-1], res.stderr
+    return root / "reports" / "index.html"
+
+
+def _is_blank(png: Path) -> bool:
+    return np.asarray(Image.open(io.BytesIO(png.read_bytes())).convert("L")).std() < 1
+
+
+def check_report(browser, index: Path, screenshot: Path):
+    page = browser.visit(index.resolve().as_uri(), screenshot=screenshot)
+    assert page["problems"] == [], page["problems"]
+    assert page["remote_requests"] == []
+    assert page["title"] and page["tables"] >= 2
+    assert all(img["ok"] for img in page["images"]), page["images"]
+    assert not _is_blank(screenshot)
+    study_links = [link for link in page["links"] if re.fullmatch(r"studies/\d{2}_\w+\.html", link)]
+    assert study_links, page["links"]
+    for link in page["links"]:
+        if not re.match(r"[a-z]+:", link) and not link.startswith("#"):
+            assert (index.parent / link).is_file(), f"index links to missing {link}"
+    pages = {}
+    for link in study_links:
+        sp = browser.visit((index.parent / link).resolve().as_uri())
+        assert sp["problems"] == [], (link, sp["problems"])
+        assert sp["remote_requests"] == [], (link, sp["remote_requests"])
+        assert all(img["ok"] for img in sp["images"]), (link, sp["images"])
+        assert "../index.html" in sp["links"]
+        pages[link] = sp
+    return page, pages
+
+
+def test_tiny_report_renders(browser, tiny_report, tmp_path):
+    page, pages = check_report(browser, tiny_report, tmp_path / "index.png")
+    assert "42" in page["text"] and "the answer" in page["text"]
+    assert "1 of 2 studies failed: 02_broken" in page["text"]
+    fig = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/png")]
+    assert len(fig) == 1 and fig[0]["w"] > 200 and fig[0]["h"] > 150
+    assert "deliberate failure" in pages["studies/02_broken.html"]["text"]
+
+
+def test_browser_reports_a_missing_image(browser, tmp_path):
+    """The check itself can fail: a page with a broken image and a console error."""
+    bad = tmp_path / "bad.html"
+    bad.write_text('<html><body><img src="missing.png"><script>console.error("boom")</script></body></html>')
+    page = browser.visit(bad.as_uri())
+    assert not all(img["ok"] for img in page["images"])
+    assert any("boom" in p for p in page["problems"])
+
+
+@pytest.mark.skipif(not (ROOT / "reports" / "index.html").exists(),
+                    reason="no reports/index.html yet (make report builds it)")
+def test_repo_report_renders(browser):
+    shot = ROOT / "reports" / "screenshots" / "index.png"
+    check_report(browser, ROOT / "reports" / "index.html", shot)
+    assert shot.is_file()
