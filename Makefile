@@ -11,7 +11,7 @@ export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup test report bench lab data clean distclean
+.PHONY: setup test report bench lab data browser clean distclean
 
 setup: $(STAMP)
 
@@ -26,7 +26,17 @@ $(STAMP): pyproject.toml
 data: setup
 	$(PY) -m sim.build_data
 
-test: setup
+# Headless browser for tests/test_report_browser.py: Debian's chromium (no downloaded browser).
+CHROMIUM := /usr/bin/chromium
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+browser: $(CHROMIUM)
+
+$(CHROMIUM):
+	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install chromium" >&2; exit 1; }
+	$(SUDO) apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium
+
+test: setup browser
 	$(PY) -m pytest -q -m "not bench" tests
 
 bench: setup
