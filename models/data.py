@@ -164,11 +164,17 @@ def build_demo_set(recordings, n_steps: int = DEFAULT_STEPS, duration: float = D
     for k in recordings[0].traces:
         arr = np.stack([p["traces"][k] for p in per])
         extra = tuple(f"{k}_dim{i}" for i in range(arr.ndim - 2))
-        if arr.ndim == 3 and arr.shape[2] == 3:
+        if k == "p_gaze":  # per-object saliency (Eq. 1)
+            if arr.ndim != 3 or arr.shape[2] != len(names):
+                raise CuebenchError(f"trace p_gaze: expected one column per object {names}, got {arr.shape[2:]}")
+            extra = ("object",)
+        elif arr.ndim == 3 and arr.shape[2] == 3:
             extra = ("space",)
         data[k] = (("demo", "time") + extra, arr)
-    ds = xr.Dataset(data, coords={"demo": np.arange(len(recordings)), "time": tt,
-                                  "space": list(SPACE), "joint": list(JOINTS)})
+    coords = {"demo": np.arange(len(recordings)), "time": tt, "space": list(SPACE), "joint": list(JOINTS)}
+    if "p_gaze" in recordings[0].traces:
+        coords["object"] = names
+    ds = xr.Dataset(data, coords=coords)
     ds["time"].attrs.update(units="s", long_name="rescaled time (Table I)")
     ds.attrs.update({"objects": " ".join(names), "n_steps": int(n_steps), "duration": float(duration),
                      **(attrs or {})})

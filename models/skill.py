@@ -1,0 +1,200 @@
+"""A skill learned in the frames of the objects (Section II-B, Figs. 2 and 5).
+
+For each object ``n`` the hand path relative to that object, ``(t, x^(n))``, is
+encoded by a GMM (K by BIC) and generalized by GMR (Table I) into
+``xhat^(n)_t, Sigmahat^(n)_t``; optional social priors rescale those
+covariances (Eq. 3, or a Bayesian replacement); for a new situation each
+frame's Gaussians are mapped to the world and fused by their product.
+Robot-side channels that are not positions (gripper command, elbow elevation)
+are encoded by one more GMM over ``(t, channels)``.
+
+The model can be updated one demonstration at a time (:mod:`models.incremental`)
+without keeping the demonstrations: cue traces are kept as running means.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+
+from .data import object_names, validate_demo_set
+from .errors import CuebenchError
+from .frames import Frame, fuse_frames
+from .fusion import apply_alpha, check_alpha
+from .gmm import GMM
+from .incremental import update_direct, update_generative
+
+PRIORS = ("none", "alpha", "scale")
+
+
+@dataclass
+class Generalization:
+    """The generalized skill for one situation, on the model's time axis.
+
+    ``frame_mean``/``frame_cov`` are each frame's GMR output mapped to the world
+    (object, time, 3[, 3]); ``local_mean``/``local_cov`` the same in the object frames;
+    ``mean``/``cov`` the fused result (time, 3[, 3]); ``channels`` maps a channel
+    name to its GMR mean (time,).
+    """
+
+    times: np.ndarray
+    objects: list
+    mean: np.ndarray
+    cov: np.ndarray
+    frame_mean: np.ndarray
+    frame_cov: np.ndarray
+    local_mean: np.ndarray
+    local_cov: np.ndarray
+    channels: dict
+
+
+def frame_data(ds: xr.Dataset, obj: str) -> np.ndarray:
+    """Hand path of every demo in ``obj``'s frame, shape (demo, time, 3)."""
+    hand = ds["hand"].values
+    pos = ds[f"position_{obj}"].values
+    yaw = ds[f"yaw_{obj}"].values if f"yaw_{obj}" in ds else np.zeros(ds.sizes["demo"])
+    return np.stack([Frame.from_pose(p, y).to_local(h) for h, p, y in zip(hand, pos, yaw)])
+
+
+class SkillModel:
+    """GMM/GMR skill in object frames, with cue priors on the covariances.
+
+    Parameters
+    ----------
+    k_range : candidate component numbers for BIC.
+    covariance : GMR covariance mode, ``"paper"`` (Table I) or ``"total"``.
+    channels : names of per-(demo, time) variables encoded beside time (e.g. ``gripper``).
+    reg_covar, random_state : passed to EM.
+    """
+
+    def __init__(self, k_range=range(2, 11), covariance: str = "paper", channels=("gripper",),
+                 reg_covar: float = 1e-6, random_state: int = 0):
+        self.k_range = k_range
+        self.covariance = covariance
+        self.channels = tuple(channels)
+        self.reg_covar = reg_covar
+        self.random_state = random_state
+
+    def _gmm(self) -> GMM:
+        return GMM(self.k_range, reg_covar=self.reg_covar, random_state=self.random_state)
+
+    def _check_set(self, ds, min_demos=1):
+        ds = validate_demo_set(ds, min_demos=min_demos)
+        for c in self.channels:
+            if c not in ds:
+                raise CuebenchError(f"demonstration set: missing channel variable '{c}'")
+        return ds
+
+    def _data(self, ds):
+        t = ds["time"].values
+        n_d, n_t = ds.sizes["demo"], ds.sizes["time"]
+        tt = np.tile(t, n_d)[:, None]
+        frames = {o: np.hstack([tt, frame_data(ds, o).reshape(-1, 3)]) for o in self.objects_}
+        chan = np.hstack([tt] + [ds[c].values.reshape(n_d * n_t, 1) for c in self.channels]) if self.channels else None
+        return frames, chan
+
+    def fit(self, ds: xr.Dataset) -> "SkillModel":
+        """Encode a demonstration set (at least 2 demonstrations)."""
+        ds = self._check_set(ds, min_demos=2)
+        self.objects_ = object_names(ds)
+        self.times_ = ds["time"].values.copy()
+        frames, chan = self._data(ds)
+        self.frame_gmms_ = {o: self._gmm().fit(X) for o, X in frames.items()}
+        self.channel_gmm_ = self._gmm().fit(chan) if chan is not None else None
+        self._cue_sums, self.n_seen_ = None, 0
+        self._accumulate_cues(ds)
+        self.n_demos_ = self.n_seen_ = ds.sizes["demo"]
+        return self
+
+    def _accumulate_cues(self, ds):
+        """Keep running sums of the cue traces (so Eq. 3 needs no stored demonstrations)."""
+        if "p_gaze" not in ds or "p_speech" not in ds or (self._cue_sums is None and self.n_seen_ > 0):
+            self._cue_sums = None      # one demonstration without cues makes the mean undefined
+            return
+        pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=self.objects_).values
+        ps = ds["p_speech"].transpose("demo", "time").values
+        new = (pg.sum(0), ps.sum(0), ds.sizes["demo"])
+        old = self._cue_sums or (0.0, 0.0, 0)
+        self._cue_sums = (old[0] + new[0], old[1] + new[1], old[2] + new[2])
+
+    def joint_cue(self) -> np.ndarray:
+        """Eq. 3's joint spotlight, mean over demonstrations seen, shape (time, object)."""
+        if self._cue_sums is None:
+            raise CuebenchError("cue priors asked for, but the demonstrations carry no cue traces "
+                                "(p_gaze, p_speech); annotate them first (sim.cues.annotate)")
+        pg, ps, n = self._cue_sums
+        return (pg / n) * (ps / n)[:, None]
+
+    def update(self, ds_new: xr.Dataset, method: str = "direct", rng: np.random.Generator | None = None):
+        """Add demonstrations one at a time without the old ones (direct or generative EM)."""
+        self._check_fitted()
+        ds_new = self._check_set(ds_new)
+        if object_names(ds_new) != self.objects_:
+            raise CuebenchError(f"update: objects {object_names(ds_new)} differ from the model's {self.objects_}")
+        if not np.allclose(ds_new["time"].values, self.times_):
+            raise CuebenchError("update: the new demonstration's time axis differs from the model's")
+        if method not in ("direct", "generative"):
+            raise CuebenchError(f"update: method must be 'direct' or 'generative', got {method!r}")
+        rng = rng or np.random.default_rng(self.random_state + self.n_demos_)
+        for d in range(ds_new.sizes["demo"]):
+            one = ds_new.isel(demo=[d])
+            frames, chan = self._data(one)
+
+            def upd(g, X):
+                return update_direct(g, X) if method == "direct" else update_generative(g, X, rng)
+            self.frame_gmms_ = {o: upd(self.frame_gmms_[o], X) for o, X in frames.items()}
+            if chan is not None:
+                self.channel_gmm_ = upd(self.channel_gmm_, chan)
+            self._accumulate_cues(one)
+            self.n_demos_ += 1
+            self.n_seen_ = self.n_demos_
+        return self
+
+    def _check_fitted(self):
+        if not hasattr(self, "frame_gmms_"):
+            raise CuebenchError("SkillModel: not fitted yet; call fit() first")
+
+    def local(self, times=None):
+        """Each frame's GMR in its own coordinates: (object, time, 3), (object, time, 3, 3)."""
+        self._check_fitted()
+        t = self.times_ if times is None else np.asarray(times, float)
+        out = [self.frame_gmms_[o].regress(t, [0], [1, 2, 3], covariance=self.covariance) for o in self.objects_]
+        return np.stack([m for m, _ in out]), np.stack([c for _, c in out])
+
+    def generalize(self, poses: dict, priors: str = "none", alpha: float = 0.5,
+                   cov_scale: np.ndarray | None = None) -> Generalization:
+        """Generalize to a situation.
+
+        Parameters
+        ----------
+        poses : dict object -> (position (3,), yaw)
+        priors : ``"none"``; ``"alpha"`` (Eq. 3 with the demonstrations' mean cues);
+            ``"scale"`` (multiply each frame's covariances by ``cov_scale`` (object, time),
+            e.g. a Bayesian model's posterior covariance scale).
+        """
+        self._check_fitted()
+        if priors not in PRIORS:
+            raise CuebenchError(f"priors: must be one of {PRIORS}, got {priors!r}")
+        missing = [o for o in self.objects_ if o not in poses]
+        if missing:
+            raise CuebenchError(f"situation: missing pose of {missing}")
+        mean_l, cov_l = self.local()
+        if priors == "alpha":
+            cov_l = apply_alpha(cov_l, self.joint_cue(), check_alpha(alpha))
+        elif priors == "scale":
+            if cov_scale is None:
+                raise CuebenchError("priors='scale' needs cov_scale of shape (object, time)")
+            s = np.asarray(cov_scale, float)
+            if s.shape != cov_l.shape[:2] or not np.all(np.isfinite(s)) or np.any(s <= 0):
+                raise CuebenchError(f"cov_scale: expected positive finite (object, time) = {cov_l.shape[:2]}, got {s.shape}")
+            cov_l = cov_l * s[:, :, None, None]
+        frames = [Frame.from_pose(*poses[o]) for o in self.objects_]
+        w = [f.to_world(m, c) for f, m, c in zip(frames, mean_l, cov_l)]
+        mean, cov = fuse_frames(frames, mean_l, cov_l)
+        channels = {}
+        if self.channel_gmm_ is not None:
+            cm, _ = self.channel_gmm_.regress(self.times_, [0], list(range(1, 1 + len(self.channels))))
+            channels = {c: cm[:, i] for i, c in enumerate(self.channels)}
+        return Generalization(self.times_.copy(), list(self.objects_), mean, cov,
+                              np.stack([m for m, _ in w]), np.stack([c for _, c in w]), mean_l, cov_l, channels)
