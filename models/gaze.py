@@ -95,14 +95,15 @@ def _check_rays(apex, direction):
 def _ellipses(t1, d, theta, t2, axes):
     """Core of Table II on checked inputs. Returns mean (n,2), R (n,2,2), ab2 (n,2), flags (n,)."""
     n = t1.shape[0]
-    # Cone of vision as a quadric: M = d d^T - cos^2(theta) I   (n, 3, 3)
-    M = d[:, :, None] * d[:, None, :] - np.cos(theta) ** 2 * np.eye(3)
+    # Cone of vision as a quadric, M = d d^T - cos^2(theta) I, applied without forming M:
+    # u^T M v = (d.u)(d.v) - cos^2(theta) u.v. Conic coefficients c1..c6 from x = t2 + x1 d21 + x2 d22.
+    c2th = np.cos(theta) ** 2
     t12 = t2[None, :] - t1                                          # (n, 3)
-    # Conic coefficients c1..c6 by substituting x = t2 + x1 d21 + x2 d22.
-    MA = np.einsum("nij,kj->nik", M, axes)                          # M d2k   (n, 3, 2)
-    C_R = np.einsum("ki,nil->nkl", axes, MA)                        # [[c1, c2], [c2, c3]]
-    C_t = np.einsum("ni,nik->nk", t12, MA)                          # (c4, c5)
-    c6 = np.einsum("ni,nij,nj->n", t12, M, t12)
+    dA = d @ axes.T                                                 # d . d2k          (n, 2)
+    dt = np.einsum("ni,ni->n", d, t12)                              # d . t12          (n,)
+    C_R = dA[:, :, None] * dA[:, None, :] - c2th * (axes @ axes.T)  # [[c1, c2], [c2, c3]]
+    C_t = dt[:, None] * dA - c2th * (t12 @ axes.T)                  # (c4, c5)
+    c6 = dt * dt - c2th * np.einsum("ni,ni->n", t12, t12)
     C_R = 0.5 * (C_R + np.swapaxes(C_R, 1, 2))                      # exact symmetry for eigh
     # Canonical form by diagonalising C_R (PCA): C_R = R Lambda R^T, eigenvalues ascending.
     lam, R = np.linalg.eigh(C_R)
