@@ -124,7 +124,19 @@ def machine_info() -> dict:
         "platform": platform.platform(),
         "python": platform.python_version(),
         "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
+        "blas": _blas_info(),
     }
+
+
+def _blas_info() -> str:
+    """BLAS libraries loaded in this process and their current thread counts."""
+    try:
+        from threadpoolctl import threadpool_info
+        info = [i for i in threadpool_info() if i.get("user_api") == "blas"]
+    except Exception:  # threadpoolctl cannot inspect every build; the page says so
+        return "unknown"
+    return ", ".join(f"{i.get('internal_api')} {i.get('version')} ({i.get('num_threads')} threads)"
+                     for i in info) or "none loaded"
 
 
 def git_commit(root=ROOT) -> str:
@@ -374,7 +386,7 @@ def render_index(results: list[dict], meta: dict) -> str:
     m = meta["machine"]
     machine = [("CPU", m["cpu"]), ("cores", f'{m["cores"]} ({m["usable_cores"]} usable)'),
                ("memory", f'{m["memory_gib"]} GiB'), ("platform", m["platform"]),
-               ("Python", m["python"]), ("BLAS threads", m["blas_threads"]),
+               ("Python", m["python"]), ("BLAS", f'{m["blas"]}; OPENBLAS_NUM_THREADS={m["blas_threads"]}'),
                ("git commit", meta["git_commit"]), ("generated", meta["generated"]),
                ("total wall time", f'{meta["total_wall_s"]:.1f} s'), ("command", meta["command"])]
     banner = ""

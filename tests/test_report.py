@@ -265,3 +265,94 @@ def test_notebook_title():
     import jupytext
     nb = jupytext.reads(textwrap.dedent(GOOD), fmt="py:percent")
     assert report.notebook_title(nb) == "Alpha study"
+
+
+# ----------------------------------------------------------------- sim.bench
+
+BENCH_OK = '''
+def run():
+    return [dict(name="fast | thing", ours_s=1e-4, peer="numpy", peer_s=2e-3, ratio=20.0,
+                 goal=">= 10x", note="same to 1e-12"),
+            dict(name="alone", ours_s=2.5, peer=None, peer_s=None, ratio=None, goal="< 5 s", note="")]
+'''
+
+
+def test_bench_page_rows_failures_and_exit(tmp_path, capsys):
+    from sim import bench
+
+    d = tmp_path / "bench"
+    d.mkdir()
+    (d / "bench_a.py").write_text(BENCH_OK)
+    (d / "bench_b.py").write_text("def run():\n    raise RuntimeError('boom')\n")
+    (d / "bench_c.py").write_text("def run():\n    return [dict(name='x', ours_s=1.0)]\n")
+    (d / "helper.py").write_text("raise SystemExit('not a benchmark, must not be imported')\n")
+    out = tmp_path / "b.md"
+    assert bench.main(["--out", str(out), "--dir", str(d)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"bench: 2 of 3 benchmark modules failed: bench_b.py, bench_c.py (details in {out})"
+    page = out.read_text()
+    assert "| fast \\| thing | `bench_a.py` | 100 µs | numpy | 2 ms | 20x | >= 10x | same to 1e-12 |" in page
+    assert "| alone | `bench_a.py` | 2.5 s | – | – | – | < 5 s | – |" in page
+    assert "| **FAILED** | `bench_b.py` |" in page and "RuntimeError: boom" in page
+    assert "lacks keys ['peer', 'peer_s', 'ratio', 'goal', 'note']" in page
+    assert "## Machine" in page and f"{os.cpu_count()} cores" in page and f"numpy {np.__version__}" in page
+    assert bench.main(["--out", str(out), "--dir", str(d), "--only", "a"]) == 0
+    assert "FAILED" not in out.read_text()
+    assert bench.main(["--out", str(out), "--dir", str(d), "--only", "zz"]) == 2
+
+
+def test_fmt_time():
+    from sim.bench import fmt_time
+    assert [fmt_time(x) for x in (None, 1.5, 0.00123, 4.5e-6, 3e-10)] == ["–", "1.5 s", "1.23 ms", "4.5 µs", "0.3 ns"]
+
+
+# ----------------------------------------------------------------- sim.build_data
+
+def test_build_data_registry(tmp_path, monkeypatch):
+    from sim import build_data as bd
+
+    pkg = tmp_path / "mods"
+    pkg.mkdir()
+    (pkg / "cb_builders.py").write_text(textwrap.dedent('''
+        from pathlib import Path
+        CALLS = []
+        def make(path, force=False):
+            CALLS.append(force)
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            Path(path).write_text("x")
+        def forgetful():
+            pass
+        def broken(path):
+            raise ValueError("bad corpus\\nsecond line")
+    '''))
+    monkeypatch.syspath_prepend(str(pkg))
+    builders = (
+        bd.Builder("good", "data/processed/good.txt", "cb_builders:make"),
+        bd.Builder("later", "data/processed/later.npz", "cb_not_written_yet:build"),
+        bd.Builder("nofunc", "data/processed/nofunc.npz", "cb_builders:absent"),
+        bd.Builder("forgetful", "data/processed/f.npz", "cb_builders:forgetful"),
+        bd.Builder("broken", "data/processed/b.npz", "cb_builders:broken"),
+    )
+    lines = []
+    res = bd.build_all(root=tmp_path, builders=builders, say=lines.append)
+    assert [o.status for o in res] == ["built", "skipped", "skipped", "failed", "failed"]
+    assert (tmp_path / "data/processed/good.txt").read_text() == "x"
+    assert "module cb_not_written_yet does not exist yet" in lines[1]
+    assert "has no function absent()" in lines[2]
+    assert "returned without creating data/processed/f.npz" in lines[3]
+    assert lines[4].endswith("FAILED (ValueError: bad corpus)")
+    import cb_builders
+    assert cb_builders.CALLS == [False]
+    # second run: present, builder not called; --force rebuilds through force=True
+    again = bd.build_all(["good"], root=tmp_path, builders=builders, say=lines.append)
+    assert again[0].status == "present" and cb_builders.CALLS == [False]
+    bd.build_all(["good"], root=tmp_path, builders=builders, force=True, say=lines.append)
+    assert cb_builders.CALLS == [False, True]
+    with pytest.raises(CuebenchError, match="unknown derivative 'nope'"):
+        bd.build_all(["nope"], root=tmp_path, builders=builders)
+
+
+def test_build_data_cli_unknown_name(capsys):
+    from sim import build_data as bd
+    assert bd.main(["nope"]) == 2
+    assert capsys.readouterr().err.strip().startswith("data: error: unknown derivative 'nope'")
