@@ -1,0 +1,523 @@
+"""The stacking world of Fig. 3 in PyBullet: HOAP-3 right arm, a table, a red cylinder, a yellow cube.
+
+The robot grasps the cylinder and drops it on the cube (Sec. II-B, Fig. 3).
+Physics follows FACTS.md (PyBullet 3.2.7): DIRECT mode, joint position control,
+a fixed-constraint grasp made only if the hand point is at the cylinder when the
+gripper closes (the constraint keeps the cylinder upright, since the 4-DOF arm
+cannot orient the wrist), removed when the gripper opens; friction 0.8,
+restitution 0, timestep 1/240 s. Success ("the cylinder rests on the cube") is
+FACTS.md's check: cylinder-cube contact, no cylinder-table contact, cylinder
+bottom within 5 mm of the cube top, horizontal offset under the cube half-width,
+tilt under 10 deg, speed under 1 cm/s, all after 1.5 s of settling.
+
+Frame: robot base (waist), x forward, y left, z up (m). Object positions are
+their centres resting on the table.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from models.checks import as_float_array, check_probability
+from models.errors import CuebenchError
+
+from . import ik
+from .kinematics import JOINT_LIMITS, JOINT_NAMES, check_joint_trajectory, shoulder_position
+from .robot import urdf_path
+from .robot.urdf import FINGER_JOINT, HAND_LINK, VELOCITY
+
+TABLE_Z = -0.03           # table top height in the base frame (m)
+CYL_RADIUS = 0.015
+CYL_HEIGHT = 0.06
+CYL_MASS = 0.03
+CUBE_SIZE = 0.04
+CUBE_MASS = 0.05
+FRICTION = 0.8
+TIMESTEP = 1.0 / 240.0
+GRASP_TOL = 0.02          # hand point to cylinder centre (m) for the grasp to take
+GRASP_FORCE = 20.0        # N, the grasp constraint's maxForce
+SETTLE = 1.5              # s after the trajectory before the success check
+RELEASE_CLEARANCE = 0.006  # nominal cylinder-bottom height over the cube top at release (m)
+FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
+
+# Reachable part of the table: an annulus about the shoulder's vertical axis (horizontal radius, m;
+# azimuth from the x axis, rad, positive to the left), checked point by point with the closed-form IK.
+REGION_RADIUS = (0.176, 0.214)
+REGION_AZIMUTH = (np.radians(-50.0), np.radians(42.0))
+MIN_DISTANCE = 0.07
+MAX_DISTANCE = 0.16
+JOINT_MARGIN = np.radians(3.0)
+
+
+def cylinder_z() -> float:
+    return TABLE_Z + CYL_HEIGHT / 2
+
+
+def cube_z() -> float:
+    return TABLE_Z + CUBE_SIZE / 2
+
+
+def grasp_height() -> float:
+    """Hand point height when grasping: the cylinder's centre."""
+    return cylinder_z()
+
+
+def release_height() -> float:
+    """Hand point height when releasing over the cube (cylinder bottom RELEASE_CLEARANCE above the cube top)."""
+    return TABLE_Z + CUBE_SIZE + RELEASE_CLEARANCE + CYL_HEIGHT / 2
+
+
+@dataclass
+class Situation:
+    """Initial object poses: centres resting on the table (3,) and yaws (rad)."""
+
+    cylinder: np.ndarray
+    cylinder_yaw: float
+    cube: np.ndarray
+    cube_yaw: float
+
+    def __post_init__(self):
+        self.cylinder = as_float_array(self.cylinder, "cylinder position", shape=(3,))
+        self.cube = as_float_array(self.cube, "cube position", shape=(3,))
+        self.cylinder_yaw = float(as_float_array(self.cylinder_yaw, "cylinder yaw", ndim=0))
+        self.cube_yaw = float(as_float_array(self.cube_yaw, "cube yaw", ndim=0))
+        for name, pos, z in (("cylinder", self.cylinder, cylinder_z()), ("cube", self.cube, cube_z())):
+            if abs(pos[2] - z) > 1e-3:
+                raise CuebenchError(f"{name} position: z = {pos[2]:.4f} m, but resting on the table its centre is at "
+                                    f"z = {z:.4f} m")
+
+    @classmethod
+    def on_table(cls, cylinder_xy, cube_xy, cylinder_yaw=0.0, cube_yaw=0.0) -> "Situation":
+        cx = as_float_array(cylinder_xy, "cylinder xy", shape=(2,))
+        bx = as_float_array(cube_xy, "cube xy", shape=(2,))
+        return cls(np.r_[cx, cylinder_z()], cylinder_yaw, np.r_[bx, cube_z()], cube_yaw)
+
+    def objects(self) -> dict:
+        """``{"cylinder": (position, yaw), "cube": (position, yaw)}`` as :class:`models.data.Recording` wants."""
+        return {"cylinder": (self.cylinder.copy(), self.cylinder_yaw), "cube": (self.cube.copy(), self.cube_yaw)}
+
+    def distance(self) -> float:
+        return float(np.linalg.norm(self.cylinder[:2] - self.cube[:2]))
+
+
+def key_points(s: Situation, peak: float = 0.06) -> np.ndarray:
+    """Hand points (5, 3) a stacking needs: above the cylinder, at it, lifted, over the midpoint at peak height, release."""
+    g = np.r_[s.cylinder[:2], grasp_height()]
+    r = np.r_[s.cube[:2], release_height()]
+    top = release_height() + peak
+    mid = np.r_[(s.cylinder[:2] + s.cube[:2]) / 2, top]
+    return np.array([g + [0, 0, 0.04], g, np.r_[g[:2], top - 0.01], mid, r])
+
+
+def _polar(xy):
+    d = np.asarray(xy)[..., :2] - shoulder_position()[:2]
+    return np.hypot(d[..., 0], d[..., 1]), np.arctan2(d[..., 1], d[..., 0])
+
+
+def reachable_elevations(points, elevations=np.radians(np.arange(0.0, 61.0, 5.0)), margin=JOINT_MARGIN):
+    """Elevations (rad) at which every point (m, 3) has a closed-form IK solution ``margin`` inside the ranges."""
+    points = np.asarray(points, float)
+    good = []
+    for psi in elevations:
+        q, ok = ik.geometric(points, np.full(len(points), psi), strict=False)
+        inside = np.all((q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin), axis=1)
+        if ok.all() and inside.all():
+            good.append(float(psi))
+    return np.array(good)
+
+
+def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situation:
+    """Raise :class:`CuebenchError` if the objects overlap, lie off the reachable table area, or cannot be stacked."""
+    if not isinstance(s, Situation):
+        raise CuebenchError(f"situation: expected a Situation, got {type(s).__name__}")
+    if s.distance() < min_distance:
+        raise CuebenchError(f"situation: objects {s.distance():.3f} m apart, need at least {min_distance:.3f} m")
+    r, a = _polar(np.stack([s.cylinder, s.cube]))
+    if np.any(r < REGION_RADIUS[0] - 0.01) or np.any(r > REGION_RADIUS[1] + 0.01) or \
+            np.any(a < REGION_AZIMUTH[0] - 0.1) or np.any(a > REGION_AZIMUTH[1] + 0.1):
+        raise CuebenchError("situation: an object lies outside the arm's reachable table area "
+                            f"(radius {REGION_RADIUS[0]:.3f}..{REGION_RADIUS[1]:.3f} m from the shoulder axis)")
+    if reachable_elevations(key_points(s), margin=0.0).size == 0:
+        raise CuebenchError("situation: the arm cannot reach the grasp, transport and release points "
+                            "within the HOAP-3 joint ranges")
+    return s
+
+
+def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_distance: float = MAX_DISTANCE,
+                      center=None, spread=None, max_tries: int = 200) -> list[Situation]:
+    """Sample ``n`` stackable situations over the reachable table area.
+
+    Parameters
+    ----------
+    n : int
+    rng : numpy.random.Generator or int seed
+    min_distance, max_distance : float
+        Bounds on the cylinder-cube centre distance (m).
+    center : Situation, optional
+        Sample around this situation (each object's xy jittered by ``spread`` m, normal) instead of
+        uniformly over the area; used for the naive teacher's near-identical demonstrations.
+    spread : float, optional
+        Standard deviation of that jitter (m); default 0.005.
+    """
+    if int(n) < 1:
+        raise CuebenchError(f"n: need at least 1 situation, got {n}")
+    if not (0 < min_distance < max_distance):
+        raise CuebenchError(f"min_distance/max_distance: need 0 < min < max, got {min_distance}, {max_distance}")
+    rng = np.random.default_rng(rng)
+    out = []
+    while len(out) < n:
+        for _ in range(max_tries):
+            yaw = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi / 4, np.pi / 4)
+            if center is None:
+                r = rng.uniform(*REGION_RADIUS, 2)
+                a = rng.uniform(*REGION_AZIMUTH, 2)
+                xy = shoulder_position()[:2] + np.stack([r * np.cos(a), r * np.sin(a)], -1)
+            else:
+                xy = np.stack([center.cylinder[:2], center.cube[:2]]) + rng.normal(0, spread or 0.005, (2, 2))
+            s = Situation.on_table(xy[0], xy[1], *yaw)
+            if not (min_distance <= s.distance() <= max_distance):
+                continue
+            try:
+                check_situation(s, min_distance)
+            except CuebenchError:
+                continue
+            if reachable_elevations(key_points(s)).size >= 2:
+                out.append(s)
+                break
+        else:
+            raise CuebenchError(f"sample_situations: no stackable situation found in {max_tries} tries "
+                                "(region or distance bounds too tight)")
+    return out
+
+
+@dataclass
+class Outcome:
+    """Result of one episode.
+
+    success : bool, FACTS.md's stacking check. grasped : whether the grasp took.
+    grasp_error : hand point to cylinder centre at the grasp command (m, NaN if none).
+    drop_error : horizontal cylinder-to-cube-centre distance at release (m, NaN if no release while holding).
+    final_cylinder, final_cube : positions (3,); cylinder_tilt (deg); cylinder_speed (m/s).
+    checks : the individual success conditions. wall_time (s), sim_time (s), frames (paths written).
+    """
+
+    success: bool
+    grasped: bool
+    grasp_error: float
+    drop_error: float
+    final_cylinder: np.ndarray
+    final_cylinder_yaw: float
+    final_cube: np.ndarray
+    cylinder_tilt: float
+    cylinder_speed: float
+    checks: dict
+    wall_time: float
+    sim_time: float
+    frames: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["final_cylinder"] = self.final_cylinder.tolist()
+        d["final_cube"] = self.final_cube.tolist()
+        d["frames"] = [str(f) for f in self.frames]
+        return d
+
+
+class StackingWorld:
+    """PyBullet scene: fixed-base HOAP-3 right arm, table, red cylinder, yellow cube.
+
+    Parameters
+    ----------
+    situation : Situation, optional
+        Initial object poses (can be changed with :meth:`reset`).
+    gui : bool
+        Open the PyBullet GUI instead of DIRECT mode (needs a display).
+    timestep : float
+        Physics step (s).
+    """
+
+    def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP):
+        import pybullet as p
+
+        self.p = p
+        self.timestep = float(timestep)
+        self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        c = dict(physicsClientId=self.cid)
+        p.setGravity(0, 0, -9.81, **c)
+        p.setTimeStep(self.timestep, **c)
+        self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
+        info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
+        jidx = {i[1].decode(): i[0] for i in info}
+        lidx = {i[12].decode(): i[0] for i in info}
+        self.arm = [jidx[n] for n in JOINT_NAMES]
+        self.finger = jidx[FINGER_JOINT]
+        self.hand = lidx[HAND_LINK]
+        self.links = list(lidx.values())
+        tbl_half = [0.2, 0.3, 0.01]
+        self.table = p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_BOX, halfExtents=tbl_half, **c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=tbl_half, rgbaColor=[0.55, 0.4, 0.28, 1], **c),
+            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **c)
+        floor_half = [2, 2, 0.05]
+        self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=floor_half, **c),
+                                       basePosition=[0, 0, -0.6], **c)
+        self.cylinder = p.createMultiBody(
+            CYL_MASS, p.createCollisionShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, height=CYL_HEIGHT, **c),
+            p.createVisualShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, length=CYL_HEIGHT, rgbaColor=[0.85, 0.1, 0.1, 1], **c),
+            basePosition=[0.15, -0.1, cylinder_z()], **c)
+        h = CUBE_SIZE / 2
+        self.cube = p.createMultiBody(
+            CUBE_MASS, p.createCollisionShape(p.GEOM_BOX, halfExtents=[h, h, h], **c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.95, 0.8, 0.1, 1], **c),
+            basePosition=[0.15, -0.2, cube_z()], **c)
+        for body in (self.table, self.cylinder, self.cube):
+            p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=1e-4,
+                             spinningFriction=1e-4, **c)
+        for link in self.links:
+            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
+        # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
+        for link in (self.hand, self.finger, self.arm[3]):
+            p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
+        self._grasp = None
+        self.situation = None
+        if situation is not None:
+            self.reset(situation)
+
+    # -- episode ---------------------------------------------------------------------------------
+    def reset(self, situation: Situation, q0=None) -> None:
+        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
+        p, c = self.p, dict(physicsClientId=self.cid)
+        if not isinstance(situation, Situation):
+            raise CuebenchError(f"situation: expected a Situation, got {type(situation).__name__}")
+        self._release()
+        self.situation = situation
+        q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
+        for j, v in zip(self.arm, q0):
+            p.resetJointState(self.robot, j, float(v), 0.0, **c)
+        p.resetJointState(self.robot, self.finger, float(FINGER_OPEN), 0.0, **c)
+        for body, pos, yaw in ((self.cylinder, situation.cylinder, situation.cylinder_yaw),
+                               (self.cube, situation.cube, situation.cube_yaw)):
+            p.resetBasePositionAndOrientation(body, pos.tolist(), p.getQuaternionFromEuler([0, 0, yaw]), **c)
+            p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], **c)
+
+    def hand_pose(self):
+        """Hand link centre-of-mass frame: position (3,), quaternion (4,) (the constraint's parent frame)."""
+        s = self.p.getLinkState(self.robot, self.hand, computeForwardKinematics=True, physicsClientId=self.cid)
+        return s[0], s[1]
+
+    def hand_point(self) -> np.ndarray:
+        s = self.p.getLinkState(self.robot, self.hand, computeForwardKinematics=True, physicsClientId=self.cid)
+        return np.array(s[4])
+
+    def joint_positions(self) -> np.ndarray:
+        return np.array([s[0] for s in self.p.getJointStates(self.robot, self.arm, physicsClientId=self.cid)])
+
+    def _try_grasp(self) -> float:
+        p, c = self.p, dict(physicsClientId=self.cid)
+        cyl_pos, cyl_orn = p.getBasePositionAndOrientation(self.cylinder, **c)
+        err = float(np.linalg.norm(self.hand_point() - np.array(cyl_pos)))
+        if err > GRASP_TOL:
+            return err
+        hp, ho = self.hand_pose()
+        yaw = p.getEulerFromQuaternion(cyl_orn)[2]
+        q_up = p.getQuaternionFromEuler([0, 0, yaw])
+        r_local = p.multiplyTransforms(*p.invertTransform(hp, ho), cyl_pos, q_up)[0]  # cylinder centre, hand frame
+        for link in self.links:
+            p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
+        cpos, corn = self._child_frame(hp, ho, r_local, q_up)
+        cid = p.createConstraint(self.robot, self.hand, self.cylinder, -1, p.JOINT_FIXED, [0, 0, 0],
+                                 parentFramePosition=[0, 0, 0], childFramePosition=cpos,
+                                 parentFrameOrientation=[0, 0, 0, 1], childFrameOrientation=corn, **c)
+        p.changeConstraint(cid, maxForce=GRASP_FORCE, **c)
+        self._grasp = (cid, r_local, q_up)
+        return err
+
+    def _child_frame(self, hp, ho, r_local, q_up):
+        # Cylinder kept upright at its grasp yaw, centre at the hand-fixed point r_local: child frame = T_cyl^-1 T_hand.
+        p = self.p
+        cyl_pos = p.multiplyTransforms(hp, ho, r_local, [0, 0, 0, 1])[0]
+        return p.multiplyTransforms(*p.invertTransform(cyl_pos, q_up), hp, ho)
+
+    def _update_grasp(self):
+        cid, r_local, q_up = self._grasp
+        cpos, corn = self._child_frame(*self.hand_pose(), r_local, q_up)
+        self.p.changeConstraint(cid, jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                                physicsClientId=self.cid)
+
+    def _release(self):
+        if self._grasp is not None:
+            p, c = self.p, dict(physicsClientId=self.cid)
+            p.removeConstraint(self._grasp[0], **c)
+            for link in self.links:
+                if link not in (self.hand, self.finger, self.arm[3]):
+                    p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 1, **c)
+            self._grasp = None
+
+    def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
+                    frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240)) -> Outcome:
+        """Execute a joint trajectory with a gripper command, then check the stacking.
+
+        Parameters
+        ----------
+        q : array (n, 4)
+            Joint angles (rad) at times ``0, dt, ..., (n-1) dt``, inside the HOAP-3 ranges; the arm
+            starts at ``q[0]``. Position control follows the linear interpolation at the physics rate.
+        gripper : array (n,)
+            Gripper command, 0 open .. 1 closed. Rising through 0.5 tries the grasp (it takes only if the
+            hand point is within GRASP_TOL of the cylinder centre); falling through 0.5 releases.
+        dt : float
+            Sample period of ``q`` and ``gripper`` (s).
+        situation : Situation, optional
+            Reset the objects to it first (default: the current one).
+        settle : float
+            Seconds holding the last command before the success check.
+        frames_dir, gif : path, optional
+            Write PNG frames (every ``frame_every`` s) into ``frames_dir`` and/or an animated GIF.
+
+        Returns
+        -------
+        Outcome
+        """
+        t_wall = time.perf_counter()
+        q = check_joint_trajectory(q, "q")
+        n = q.shape[0]
+        if n < 2:
+            raise CuebenchError("q: need at least 2 samples")
+        g = check_probability(as_float_array(gripper, "gripper", shape=(n,)), "gripper")
+        dt = float(as_float_array(dt, "dt", ndim=0))
+        if not dt > 0:
+            raise CuebenchError(f"dt: must be positive, got {dt}")
+        speed = np.abs(np.diff(q, axis=0)).max() / dt
+        if speed > VELOCITY:
+            raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
+        if situation is not None or self.situation is None:
+            if situation is None:
+                raise CuebenchError("situation: the world has no situation; pass one")
+            self.reset(situation, q[0])
+        else:
+            self.reset(self.situation, q[0])
+        p, c = self.p, dict(physicsClientId=self.cid)
+        T = (n - 1) * dt
+        n_run = int(np.ceil(T / self.timestep)) + 1
+        n_all = n_run + int(np.ceil(settle / self.timestep))
+        ts = np.minimum(np.arange(n_all) * self.timestep, T)
+        src = np.arange(n) * dt
+        Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
+        Vc = np.gradient(Qc, self.timestep, axis=0)
+        Vc[n_run:] = 0.0
+        Gc = np.interp(ts, src, g) >= 0.5
+        finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
+        forces = [4.0] * 4
+        frames, images = [], []
+        every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
+        grasp_error, drop_error, grasped, closed = np.nan, np.nan, False, False
+        for i in range(n_all):
+            p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
+                                        targetVelocities=Vc[i], forces=forces, positionGains=[0.3] * 4,
+                                        velocityGains=[1.0] * 4, **c)
+            if Gc[i] != closed:
+                closed = bool(Gc[i])
+                p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(finger[i]), force=0.5, **c)
+                if closed and self._grasp is None and np.isnan(grasp_error):
+                    grasp_error = self._try_grasp()
+                    grasped = grasped or self._grasp is not None
+                elif not closed and self._grasp is not None:
+                    cp = np.array(p.getBasePositionAndOrientation(self.cylinder, **c)[0])
+                    bp = np.array(p.getBasePositionAndOrientation(self.cube, **c)[0])
+                    drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
+                    self._release()
+            if self._grasp is not None:
+                self._update_grasp()
+            p.stepSimulation(**c)
+            if every and i % every == 0:
+                images.append(self.render(size))
+        out = self._check()
+        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_all * self.timestep)
+        if frames_dir:
+            frames = self._write_frames(images, frames_dir)
+        if gif:
+            frames.append(self._write_gif(images, gif, frame_every))
+        self._release()
+        return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
+
+    def _check(self) -> dict:
+        p, c = self.p, dict(physicsClientId=self.cid)
+        cp, co = p.getBasePositionAndOrientation(self.cylinder, **c)
+        bp, bo = p.getBasePositionAndOrientation(self.cube, **c)
+        cp, bp = np.array(cp), np.array(bp)
+        axis = np.array(p.getMatrixFromQuaternion(co)).reshape(3, 3)[:, 2]
+        tilt = float(np.degrees(np.arccos(np.clip(abs(axis[2]), -1, 1))))
+        v = float(np.linalg.norm(p.getBaseVelocity(self.cylinder, **c)[0]))
+        # Offset in the cube's frame: inside the half-width along both of its horizontal axes.
+        Rb = np.array(p.getMatrixFromQuaternion(bo)).reshape(3, 3)
+        off = Rb.T @ (cp - bp)
+        bottom = cp[2] - CYL_HEIGHT / 2
+        top = bp[2] + CUBE_SIZE / 2
+        checks = dict(
+            cube_contact=len(p.getContactPoints(self.cylinder, self.cube, **c)) > 0,
+            no_table_contact=len(p.getContactPoints(self.cylinder, self.table, **c)) == 0,
+            on_top=abs(bottom - top) < 0.005,
+            centred=bool(np.all(np.abs(off[:2]) < CUBE_SIZE / 2)),
+            upright=tilt < 10.0,
+            at_rest=v < 0.01,
+        )
+        yaw = p.getEulerFromQuaternion(co)[2]
+        return dict(success=bool(all(checks.values())), final_cylinder=cp, final_cylinder_yaw=float(yaw),
+                    final_cube=bp, cylinder_tilt=tilt, cylinder_speed=v, checks=checks)
+
+    # -- rendering -------------------------------------------------------------------------------
+    def render(self, size=(320, 240)) -> np.ndarray:
+        """One RGB frame (h, w, 3) uint8 from a fixed camera in front-left of the robot (TinyRenderer, headless)."""
+        p = self.p
+        w, h = int(size[0]), int(size[1])
+        view = p.computeViewMatrix(cameraEyePosition=[0.55, 0.25, 0.3], cameraTargetPosition=[0.08, -0.08, 0.02],
+                                   cameraUpVector=[0, 0, 1])
+        proj = p.computeProjectionMatrixFOV(fov=45, aspect=w / h, nearVal=0.05, farVal=3.0)
+        img = p.getCameraImage(w, h, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.cid)[2]
+        return np.asarray(img, np.uint8).reshape(h, w, 4)[:, :, :3]
+
+    @staticmethod
+    def _write_frames(images, frames_dir) -> list:
+        import imageio.v2 as imageio
+
+        from models.io import atomic_path
+
+        d = Path(frames_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for i, img in enumerate(images):
+            path = d / f"frame_{i:04d}.png"
+            with atomic_path(path, suffix=".png") as tmp:
+                imageio.imwrite(tmp, img, format="png")
+            paths.append(path)
+        return paths
+
+    @staticmethod
+    def _write_gif(images, gif, frame_every) -> Path:
+        import imageio.v2 as imageio
+
+        from models.io import atomic_path
+
+        with atomic_path(gif, suffix=".gif") as tmp:
+            imageio.mimsave(tmp, images, format="gif", duration=frame_every, loop=0)
+        return Path(gif)
+
+    def close(self):
+        if self.cid is not None:
+            self.p.disconnect(self.cid)
+            self.cid = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
