@@ -235,10 +235,76 @@ def _error_summary(exc) -> tuple[str, str]:
     return ANSI_RE.sub("", one).strip().splitlines()[0] if one.strip() else type(exc).__name__, full
 
 
+# --------------------------------------------------------------------------- TeX without MathJax
+
+_CODE_RE = re.compile(r"(```.*?```|~~~.*?~~~|`[^`\n]*`)", re.S)
+_DISPLAY_RE = re.compile(r"\$\$(.+?)\$\$", re.S)
+_INLINE_RE = re.compile(r"(?<![\\$\w])\$(?=\S)([^$\n]+?)(?<=\S)\$(?![$\w])")
+
+
+def math_image(tex: str, display: bool = False) -> str | None:
+    """``<img>`` of a TeX formula drawn by matplotlib's mathtext (SVG data URI), or None.
+
+    This replaces MathJax (a remote script) so pages render offline. mathtext
+    covers the common subset (fractions, sums, sub/superscripts, Greek,
+    ``\\mathcal``, ``\\mathbf``, ``\\left( \\right)``); a formula it cannot parse is
+    left as TeX source. The SVG carries no date, so pages repeat byte for byte.
+    """
+    import io
+
+    import matplotlib
+    from matplotlib.figure import Figure
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.mathtext import MathTextParser
+
+    s = f"${' '.join(tex.split())}$"
+    prop = FontProperties(size=15 if display else 13, math_fontfamily="cm")
+    try:
+        with matplotlib.rc_context({"svg.hashsalt": "cuebench", "svg.fonttype": "path"}):
+            width, height, depth, _, _ = MathTextParser("path").parse(s, dpi=72, prop=prop)
+            fig = Figure(figsize=(width / 72, height / 72))
+            fig.text(0, depth / height, s, fontproperties=prop)
+            buf = io.BytesIO()
+            fig.savefig(buf, dpi=72, format="svg", transparent=True, metadata={"Date": None})
+    except (ValueError, RuntimeError):
+        return None
+    import base64
+    data = base64.b64encode(buf.getvalue()).decode("ascii")
+    style = "display:block;margin:0.6em auto" if display else f"vertical-align:{-depth:.2f}pt"
+    return (f'<img class="cb-math" alt="{html.escape(tex.strip(), quote=True)}" style="{style}" '
+            f'src="data:image/svg+xml;base64,{data}">')
+
+
+def render_math(source: str, cache: dict | None = None) -> str:
+    """Replace ``$$...$$`` and ``$...$`` outside code in markdown by :func:`math_image` images."""
+    cache = {} if cache is None else cache
+
+    def sub(display):
+        def repl(m):
+            key = (m.group(1), display)
+            if key not in cache:
+                cache[key] = math_image(m.group(1), display)
+            return cache[key] or m.group(0)
+        return repl
+
+    parts = _CODE_RE.split(source)
+    for i in range(0, len(parts), 2):  # even parts are outside code
+        parts[i] = _INLINE_RE.sub(sub(False), _DISPLAY_RE.sub(sub(True), parts[i]))
+    return "".join(parts)
+
+
 def export_html(nb, path, info: dict) -> Path:
     """Write one study page (nbconvert lab template, self-contained) atomically."""
+    import copy
+
     import jinja2
     from nbconvert import HTMLExporter
+
+    nb = copy.deepcopy(nb)
+    cache: dict = {}
+    for cell in nb.cells:
+        if cell.cell_type == "markdown" and "$" in cell.source:
+            cell.source = render_math(cell.source, cache)
 
     exporter = HTMLExporter(template_name="lab", embed_images=True,
                             extra_loaders=[jinja2.DictLoader({"cuebench_page.html.j2": PAGE_TEMPLATE})])
@@ -286,6 +352,8 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
         full = res.error
     if nb is not None:
         res.title = notebook_title(nb)
+        for i, cell in enumerate(nb.cells):  # jupytext draws random ids; pages should repeat
+            cell.id = f"cell-{i}"
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         code_idx = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"]
         res.n_cells = len(code_idx)
@@ -305,7 +373,9 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
         with open(log, "w") as kernel_log, _environ(
                 CUEBENCH_REPORT_DIR=out.resolve(), CUEBENCH_STUDY=stem,
                 MPLBACKEND="module://matplotlib_inline.backend_inline",
-                PYTHONHASHSEED="0", PYDEVD_DISABLE_FILE_VALIDATION="1"):
+                PYTHONHASHSEED="0", PYDEVD_DISABLE_FILE_VALIDATION="1",
+                **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                         "MKL_NUM_THREADS")}):
             try:
                 # The kernel's own stdout/stderr (warnings, crashes) go to the log.
                 client.execute(stdout=kernel_log, stderr=kernel_log)
@@ -512,6 +582,9 @@ def main(argv=None) -> int:
     except CuebenchError as exc:
         print(f"report: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("report: interrupted", file=sys.stderr)
+        return 130
     failed = [r for r in results if r.status != "ok"]
     if failed:
         print(f"report: {len(failed)} of {len(results)} studies failed: "

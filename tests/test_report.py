@@ -18,10 +18,9 @@ from PIL import Image
 from models.errors import CuebenchError
 from sim import report, studies
 
-GOOD = '''\
-# %% [markdown]
+GOOD = r'''# %% [markdown]
 # # Alpha study
-# The mean of 100 standard normal draws.
+# The mean $\bar{x} = \frac{1}{n}\sum_i x_i$ of 100 standard normal draws (`$not math$`).
 
 # %%
 import sys
@@ -75,8 +74,10 @@ def tiny(tmp_path_factory):
     first = run_cli("--out", str(out), "--notebooks", str(nbdir), cwd=root)
     json1 = json.loads((out / "studies" / "01_alpha.json").read_text())
     png1 = (out / "studies" / "01_alpha" / "sorted.png").read_bytes()
+    page1 = (out / "studies" / "01_alpha.html").read_text()
     second = run_cli("--out", str(out), "--notebooks", str(nbdir), "--only", "1", cwd=root)
-    return {"root": root, "out": out, "first": first, "second": second, "json1": json1, "png1": png1}
+    return {"root": root, "out": out, "first": first, "second": second, "json1": json1, "png1": png1,
+            "page1": page1}
 
 
 def test_cli_exit_status_and_console(tiny):
@@ -102,6 +103,11 @@ def test_headline_numbers_are_the_notebooks_and_repeat(tiny):
     # second run: same numbers, same figure bytes
     assert rec == tiny["json1"]
     assert (tiny["out"] / "studies" / "01_alpha" / "sorted.png").read_bytes() == tiny["png1"]
+    # and the same page, but for the wall time in its header
+    page2 = (tiny["out"] / "studies" / "01_alpha.html").read_text()
+    wall = re.compile(r"\u00b7 [0-9.]+ s</div>")
+    assert len(wall.findall(page2)) == 1
+    assert wall.sub("", page2) == wall.sub("", tiny["page1"])
 
 
 def _img_sources(page: str):
@@ -111,8 +117,11 @@ def _img_sources(page: str):
 def test_study_page_is_self_contained_with_embedded_figure(tiny):
     page = (tiny["out"] / "studies" / "01_alpha.html").read_text()
     srcs = _img_sources(page)
-    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
-    img = Image.open(io.BytesIO(base64.b64decode(srcs[0].split(",", 1)[1])))
+    png = [s for s in srcs if s.startswith("data:image/png;base64,")]
+    svg = [s for s in srcs if s.startswith("data:image/svg+xml;base64,")]
+    assert len(png) == 1 and len(svg) == 1 and len(srcs) == 2  # the figure and the formula
+    assert "<code>$not math$</code>" in page
+    img = Image.open(io.BytesIO(base64.b64decode(png[0].split(",", 1)[1])))
     w, h = img.size  # 4 x 3 in at 100 dpi, cropped tight by the inline backend
     assert 200 < w <= 400 and 150 < h <= 300
     assert np.asarray(img.convert("L")).std() > 1  # not a blank image
@@ -356,3 +365,15 @@ def test_build_data_cli_unknown_name(capsys):
     from sim import build_data as bd
     assert bd.main(["nope"]) == 2
     assert capsys.readouterr().err.strip().startswith("data: error: unknown derivative 'nope'")
+
+
+def test_render_math():
+    text = r"Cost $5 and $10; $\alpha_k$ and `$x$` and $$\frac{a}{b}$$ and $\begin{aligned}a\end{aligned}$"
+    out = report.render_math(text)
+    imgs = re.findall(r'<img class="cb-math" alt="([^"]*)" style="([^"]*)" src="data:image/svg\+xml;base64,([^"]+)">', out)
+    assert [(alt, "display:block" in style) for alt, style, _ in imgs] == [("\\alpha_k", False), ("\\frac{a}{b}", True)]
+    svg = base64.b64decode(imgs[0][2]).decode()
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg and "<dc:date>" not in svg
+    assert out.startswith("Cost $5 and $10; <img") and "`$x$`" in out
+    assert out.endswith(r"$\begin{aligned}a\end{aligned}$")  # mathtext cannot: left as TeX
+    assert report.render_math(text) == out  # same bytes again

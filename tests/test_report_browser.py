@@ -33,7 +33,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 STUDY = '''\
 # %% [markdown]
 # # Browser study
-# A figure and a headline number.
+# A figure, a headline number and a formula $x^2 + y_k$.
 
 # %%
 import matplotlib.pyplot as plt
@@ -230,6 +230,8 @@ def test_tiny_report_renders(browser, tiny_report, tmp_path):
     assert "1 of 2 studies failed: 02_broken" in page["text"]
     fig = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/png")]
     assert len(fig) == 1 and fig[0]["w"] > 200 and fig[0]["h"] > 150
+    math = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/svg")]
+    assert len(math) == 1 and math[0]["ok"] and math[0]["w"] > 10
     assert "deliberate failure" in pages["studies/02_broken.html"]["text"]
 
 
