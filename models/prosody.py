@@ -1,0 +1,826 @@
+"""Speech attention from prosody: Table III and Eq. 2 of Calinon & Billard.
+
+Offline training phase (Table III): pitch and energy traces of 10 attentional
+and 10 neutral utterances train two 3-state HMMs with 2-D Gaussian outputs
+(``lambda^A``, ``lambda^N``) by Baum-Welch (hmmlearn). Online recognition
+phase: at every 10 ms step ``t_j`` the last ``W = 0.5`` s of features (fewer at
+the start) are scored by the forward procedure under both models and
+
+    p^S_j = L^A_j / (L^A_j + L^N_j) = expit(log L^A_j - log L^N_j)     (Eq. 2)
+
+Features
+--------
+One frame every 10 ms on a fixed grid ``t_k = 0.02 + 0.01 k`` s (audio is
+16 kHz mono; other rates are resampled first). Pitch comes from Parselmouth
+(``method="ac"``: Praat autocorrelation, floor 75 Hz, ceiling 600 Hz, the
+default; ``"shs"``: Praat subharmonic summation) or Sun's SHR
+(``"shr"``, :mod:`models.shr`, the paper's choice). Energy is Praat intensity
+(dB). Normalisation per utterance: pitch in semitones and energy in dB, both
+relative to the mean over the voiced frames of the utterance. The values are
+*not* divided by their spread, because the wider pitch range and energy swings
+of an attentional bid are the cue itself.
+
+Unvoiced frames
+---------------
+Unvoiced frames never reach an HMM as 0 Hz: they are *masked*, i.e. removed
+from the sequence (training sees the voiced frames of each utterance in order;
+in the forward procedure a masked frame is the identity, which is the same as
+deleting it). A window that holds fewer than ``min_voiced`` voiced frames has
+no utterance to test; its ``p^S`` is ``silent_p`` (0 by default: no voice,
+no attentional bid).
+
+Streaming
+---------
+:class:`StreamingDetector` takes audio chunks (or feature frames) as they come.
+Features of the newest frames are computed on a trailing buffer (``context``
+seconds of past audio) and held back ``lookahead`` frames until the pitch
+tracker has seen enough of the future; on arrival a frame is normalised by the
+running mean of the voiced frames so far (the causal form of per-utterance
+normalisation) and never revisited. The forward procedure over a window is the
+product ``pi^T D_s A D_{s+1} ... A D_t 1`` of per-frame matrices (augmented by
+a start state so that masked frames can be identities), carried in log space
+as (matrix renormalised to sum 1, log scale) pairs -- Rabiner's scaled forward:
+the log-likelihood is a sum of log scale factors and is never exponentiated.
+The sliding window is evaluated with block prefix and suffix products (van
+Herk / Gil-Werman): each new frame costs one prefix product plus, once per
+block of ``W`` frames, a suffix scan, whatever ``W``. Within a chunk the scans
+are Hillis-Steele doublings (one block) or loops over block positions
+vectorized over blocks (many), so the Python work per chunk does not grow with
+its number of frames. Results equal hmmlearn's ``score`` on the same window
+(tests, to 1e-9).
+
+Detector files are NPZ of plain arrays (load with ``allow_pickle=False``).
+"""
+from __future__ import annotations
+
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.special import expit
+
+from .checks import as_float_array
+from .errors import CuebenchError
+from .io import write_npz
+
+SR = 16000                 # analysis rate (Hz); other rates are resampled
+STEP = 0.010               # frame step (s)
+HOP = 160                  # samples per step at SR
+SEG = 640                  # 40 ms analysis frame at SR
+T0 = SEG / 2 / SR          # centre of frame 0 (s)
+METHODS = ("ac", "shs", "shr")
+WINDOW = 0.5               # W of Table III (s)
+LABELS = ("attentional", "neutral")
+_NEG = -1e100              # log(0) stand-in: keeps log-semiring sums finite
+_REPO = Path(__file__).resolve().parents[1]
+DEFAULT_DETECTOR = "data/processed/speech_detector.npz"
+DEFAULT_CORPUS = "data/raw/speech"
+
+
+# --------------------------------------------------------------------------- audio
+
+def as_audio(audio, sr, name: str = "audio") -> tuple[np.ndarray, int]:
+    """Validate a mono signal and bring it to 16 kHz float64.
+
+    Parameters
+    ----------
+    audio : array_like of shape (n,) or (n, channels)
+        Samples; integer PCM is scaled to [-1, 1]; several channels are mixed
+        down to mono by averaging (documented conversion).
+    sr : int
+        Its sampling rate in Hz (4 kHz .. 384 kHz); other rates than 16 kHz are
+        resampled (polyphase, scipy).
+
+    Returns
+    -------
+    audio : ndarray of shape (m,)
+    sr : int
+        Always :data:`SR`.
+    """
+    arr = np.asarray(audio)
+    if np.issubdtype(arr.dtype, np.integer):
+        info = np.iinfo(arr.dtype)
+        arr = (arr.astype(float) - (info.max + info.min + 1) / 2) / (info.max + 1 - (info.max + info.min + 1) / 2)
+    arr = as_float_array(arr, name, ndim=(1, 2))
+    if arr.ndim == 2:
+        arr = arr.mean(axis=1) if arr.shape[1] <= 8 else arr.mean(axis=0)
+    try:
+        sr_f = float(sr)
+    except (TypeError, ValueError):
+        raise CuebenchError(f"{name}: sampling rate must be a number, got {sr!r}") from None
+    if not np.isfinite(sr_f) or sr_f != int(sr_f) or not 4000 <= sr_f <= 384000:
+        raise CuebenchError(f"{name}: unsupported sampling rate {sr} Hz (need an integer rate in 4-384 kHz)")
+    sr = int(sr_f)
+    if arr.size == 0:
+        raise CuebenchError(f"{name}: empty signal")
+    if sr != SR:
+        from math import gcd
+
+        from scipy.signal import resample_poly
+        g = gcd(SR, sr)
+        arr = resample_poly(arr, SR // g, sr // g)
+    return arr, SR
+
+
+def read_wav(path) -> tuple[np.ndarray, int]:
+    """Read a WAV file as 16 kHz mono float64 (see :func:`as_audio` for conversions).
+
+    Raises
+    ------
+    CuebenchError
+        Missing, unreadable, empty, silent or oddly sampled files.
+    """
+    from scipy.io import wavfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise CuebenchError(f"{path}: no such file")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", wavfile.WavFileWarning)
+            sr, data = wavfile.read(path)
+    except Exception as exc:  # scipy raises ValueError/EOFError/... on corrupt files
+        raise CuebenchError(f"{path}: unreadable WAV ({exc})") from None
+    audio, sr = as_audio(data, sr, name=str(path))
+    if np.max(np.abs(audio)) < 1e-5:
+        raise CuebenchError(f"{path}: silent recording (peak below -100 dBFS)")
+    return audio, sr
+
+
+# --------------------------------------------------------------------------- features
+
+@dataclass(frozen=True)
+class Features:
+    """Frame features on the 10 ms grid.
+
+    Attributes
+    ----------
+    times : ndarray of shape (m,)
+        Frame centres (s).
+    f0 : ndarray of shape (m,)
+        Pitch in Hz, 0 where unvoiced.
+    energy : ndarray of shape (m,)
+        Praat intensity (dB).
+    voiced : ndarray of shape (m,), bool
+    """
+    times: np.ndarray
+    f0: np.ndarray
+    energy: np.ndarray
+    voiced: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.times.size)
+
+    def normalised(self) -> np.ndarray:
+        """Per-utterance normalised (semitones, dB) of every frame, shape (m, 2); NaN pitch where unvoiced.
+
+        References are the means over the voiced frames.
+        """
+        if not self.voiced.any():
+            raise CuebenchError("no voiced frames in the utterance")
+        st = np.full(self.f0.shape, np.nan)
+        st[self.voiced] = 12 * np.log2(self.f0[self.voiced])
+        st -= st[self.voiced].mean()
+        e = self.energy - self.energy[self.voiced].mean()
+        return np.column_stack([st, e])
+
+    def observations(self) -> np.ndarray:
+        """The HMM's observation sequence: normalised voiced frames only, shape (n_voiced, 2)."""
+        return self.normalised()[self.voiced]
+
+
+def n_frames(n_samples: int) -> int:
+    """Number of complete 40 ms frames on the 10 ms grid for ``n_samples`` at 16 kHz."""
+    return max(0, (int(n_samples) - SEG) // HOP + 1)
+
+
+def _check_method(method: str) -> str:
+    if method not in METHODS:
+        raise CuebenchError(f"pitch method must be one of {', '.join(METHODS)}; got {method!r}")
+    return method
+
+
+def pitch(audio, sr, method: str = "ac", start_time: float = 0.0, times=None) -> tuple[np.ndarray, np.ndarray]:
+    """Pitch every 10 ms.
+
+    Parameters
+    ----------
+    audio : array_like of shape (n,)
+    sr : int
+    method : {"ac", "shs", "shr"}
+        Praat autocorrelation (floor 75 Hz, ceiling 600 Hz), Praat subharmonic
+        summation (50-500 Hz, 1250 Hz ceiling), or Sun's SHR (50-500 Hz).
+    start_time : float
+        Time of the first sample (used by the streaming detector's buffers).
+    times : array_like of shape (m,), optional
+        Frame times to report (default: the grid frames inside the signal).
+
+    Returns
+    -------
+    times : ndarray of shape (m,)
+    f0 : ndarray of shape (m,)
+        Hz, 0 where unvoiced.
+    """
+    _check_method(method)
+    audio, sr = as_audio(audio, sr)
+    if times is None:
+        times = start_time + T0 + STEP * np.arange(n_frames(audio.size))
+    times = np.asarray(times, dtype=float)
+    if times.size == 0:
+        return times, np.zeros(0)
+    if method == "shr":
+        from .shr import shr_pitch
+        res = shr_pitch(audio, sr)
+        src_t, src_f = start_time + res.times, res.f0
+    else:
+        import parselmouth
+        snd = parselmouth.Sound(audio, sampling_frequency=sr, start_time=start_time)
+        try:
+            if method == "ac":
+                p = snd.to_pitch_ac(time_step=STEP, pitch_floor=75.0, pitch_ceiling=600.0)
+            else:
+                p = snd.to_pitch_shs(time_step=STEP, minimum_pitch=50.0, maximum_frequency_component=1250.0,
+                                     ceiling=500.0)
+        except parselmouth.PraatError as exc:
+            raise CuebenchError(f"Praat pitch failed: {exc}") from None
+        src_t, src_f = np.asarray(p.xs()), p.selected_array["frequency"]
+    if src_t.size == 0:
+        return times, np.zeros(times.size)
+    # nearest analysis frame (Praat centres frames in the signal, up to 5 ms off the grid)
+    dt = src_t[1] - src_t[0] if src_t.size > 1 else STEP
+    idx = np.rint((times - src_t[0]) / dt).astype(int)
+    inside = (idx >= 0) & (idx < src_t.size)
+    f0 = np.where(inside, src_f[np.clip(idx, 0, src_t.size - 1)], 0.0)
+    return times, np.nan_to_num(f0)
+
+
+def energy(audio, sr, start_time: float = 0.0, times=None) -> tuple[np.ndarray, np.ndarray]:
+    """Praat intensity (dB, minimum pitch 100 Hz) at the 10 ms grid frames; edges held constant.
+
+    Returns
+    -------
+    times : ndarray of shape (m,)
+    energy : ndarray of shape (m,)
+    """
+    import parselmouth
+
+    audio, sr = as_audio(audio, sr)
+    if times is None:
+        times = start_time + T0 + STEP * np.arange(n_frames(audio.size))
+    times = np.asarray(times, dtype=float)
+    snd = parselmouth.Sound(audio, sampling_frequency=sr, start_time=start_time)
+    try:
+        inten = snd.to_intensity(minimum_pitch=100.0, time_step=STEP, subtract_mean=False)
+        src_t, src_e = np.asarray(inten.xs()), inten.values[0]
+    except parselmouth.PraatError:
+        src_t, src_e = np.zeros(0), np.zeros(0)
+    if src_t.size == 0:  # too short for Praat's window: RMS of the whole signal
+        rms = np.sqrt(np.mean(audio ** 2)) + 1e-10
+        return times, np.full(times.size, 20 * np.log10(rms / 2e-5))
+    src_e = np.maximum(src_e, -50.0)  # digital silence gives -300 dB; floor it
+    return times, np.interp(times, src_t, src_e)
+
+
+def extract(audio, sr, method: str = "ac") -> Features:
+    """Pitch and energy of a whole signal on the 10 ms grid.
+
+    Parameters
+    ----------
+    audio : array_like of shape (n,) or (n, channels)
+    sr : int
+    method : {"ac", "shs", "shr"}
+
+    Returns
+    -------
+    Features
+    """
+    _check_method(method)
+    audio, sr = as_audio(audio, sr)
+    if audio.size < SEG:
+        raise CuebenchError(f"audio too short: {audio.size / sr * 1e3:.0f} ms, need at least {SEG / SR * 1e3:.0f} ms")
+    t, f0 = pitch(audio, sr, method)
+    _, e = energy(audio, sr, times=t)
+    return Features(times=t, f0=f0, energy=e, voiced=f0 > 0)
+
+
+# --------------------------------------------------------------------------- HMMs
+
+def _hmm(n_states: int, random_state: int, n_iter: int = 100):
+    from hmmlearn.hmm import GaussianHMM
+    return GaussianHMM(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-4,
+                       random_state=random_state, min_covar=1e-3)
+
+
+def fit_hmm(sequences, n_states: int = 3, random_state: int = 0, n_iter: int = 100):
+    """Baum-Welch fit of one GaussianHMM on a list of (n_i, 2) observation sequences.
+
+    Returns
+    -------
+    hmmlearn.hmm.GaussianHMM
+    """
+    seqs = [as_float_array(s, "observation sequence", shape=(None, 2)) for s in sequences]
+    seqs = [s for s in seqs if len(s) > 0]
+    total = sum(len(s) for s in seqs)
+    if not seqs or total < 10 * n_states:
+        raise CuebenchError(f"too few voiced frames to train a {n_states}-state HMM ({total}, need {10 * n_states})")
+    model = _hmm(n_states, random_state, n_iter)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # hmmlearn warns on non-monotone EM steps near convergence
+        model.fit(np.concatenate(seqs), lengths=[len(s) for s in seqs])
+    return model
+
+
+class SpeechDetector:
+    """The pair of HMMs of Table III and Eq. 2.
+
+    Parameters
+    ----------
+    startprob : ndarray of shape (2, K)
+    transmat : ndarray of shape (2, K, K)
+    means : ndarray of shape (2, K, 2)
+    covars : ndarray of shape (2, K, 2, 2)
+        Model 0 is attentional, model 1 neutral.
+    method : {"ac", "shs", "shr"}
+        Pitch method the models were trained with (features must match).
+    window : float
+        W of Table III in seconds.
+    min_voiced : int
+        Windows with fewer voiced frames give ``silent_p``.
+    silent_p : float
+    """
+
+    def __init__(self, startprob, transmat, means, covars, method: str = "ac", window: float = WINDOW,
+                 min_voiced: int = 3, silent_p: float = 0.0):
+        self.startprob = as_float_array(startprob, "startprob", ndim=2)
+        k = self.startprob.shape[1]
+        if self.startprob.shape[0] != 2:
+            raise CuebenchError(f"startprob: expected 2 models, got shape {self.startprob.shape}")
+        self.transmat = as_float_array(transmat, "transmat", shape=(2, k, k))
+        self.means = as_float_array(means, "means", shape=(2, k, 2))
+        self.covars = as_float_array(covars, "covars", shape=(2, k, 2, 2))
+        try:
+            self._chol = np.linalg.cholesky(self.covars)
+        except np.linalg.LinAlgError:
+            raise CuebenchError("covars: covariance matrices must be positive definite") from None
+        for name, arr in (("startprob", self.startprob), ("transmat", self.transmat)):
+            if arr.min() < 0 or not np.allclose(arr.sum(-1), 1.0, atol=1e-6):
+                raise CuebenchError(f"{name}: rows must be probability distributions")
+        self.method = _check_method(method)
+        if not STEP <= window <= 10.0:
+            raise CuebenchError(f"window must lie in [{STEP}, 10] s, got {window}")
+        self.window = float(window)
+        self.min_voiced = int(min_voiced)
+        self.silent_p = float(silent_p)
+        self.n_states = k
+        with np.errstate(divide="ignore"):
+            self._logpi = np.maximum(np.log(self.startprob), _NEG)
+            self._logA = np.maximum(np.log(self.transmat), _NEG)
+        self._logdet = 2 * np.log(np.diagonal(self._chol, axis1=-2, axis2=-1)).sum(-1)  # (2, K)
+
+    # ---- construction, files
+    @classmethod
+    def fit(cls, attentional, neutral, n_states: int = 3, random_state: int = 0, method: str = "ac",
+            n_iter: int = 100, **kwargs) -> "SpeechDetector":
+        """Train both HMMs (Baum-Welch) from lists of :class:`Features` or (n_i, 2) observation arrays."""
+        models = []
+        for label, items in zip(LABELS, (attentional, neutral)):
+            if len(items) == 0:
+                raise CuebenchError(f"no {label} utterances to train on")
+            seqs = [it.observations() if isinstance(it, Features) else it for it in items]
+            models.append(fit_hmm(seqs, n_states, random_state, n_iter))
+        return cls.from_hmmlearn(*models, method=method, **kwargs)
+
+    @classmethod
+    def from_hmmlearn(cls, attentional, neutral, **kwargs) -> "SpeechDetector":
+        ms = (attentional, neutral)
+        return cls(np.stack([m.startprob_ for m in ms]), np.stack([m.transmat_ for m in ms]),
+                   np.stack([m.means_ for m in ms]), np.stack([m.covars_ for m in ms]), **kwargs)
+
+    def to_hmmlearn(self, which: int):
+        """hmmlearn GaussianHMM with the parameters of model ``which`` (0 attentional, 1 neutral)."""
+        m = _hmm(self.n_states, 0)
+        m.n_features = 2
+        m.startprob_ = self.startprob[which].copy()
+        m.transmat_ = self.transmat[which].copy()
+        m.means_ = self.means[which].copy()
+        m.covars_ = self.covars[which].copy()
+        return m
+
+    def save(self, path) -> Path:
+        """Write the detector as an NPZ of plain arrays (atomic)."""
+        meta = {"method": self.method, "window": self.window, "min_voiced": self.min_voiced,
+                "silent_p": self.silent_p, "labels": list(LABELS), "format": "cuebench-speech-detector-1"}
+        return write_npz(path, startprob=self.startprob, transmat=self.transmat, means=self.means,
+                         covars=self.covars, meta=np.array(json.dumps(meta)))
+
+    @classmethod
+    def load(cls, path) -> "SpeechDetector":
+        """Read a detector written by :meth:`save` (``allow_pickle=False``: loading runs no code)."""
+        path = Path(path)
+        if not path.is_file():
+            raise CuebenchError(f"{path}: no such detector file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in ("startprob", "transmat", "means", "covars", "meta")}
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            raise CuebenchError(f"{path}: not a speech detector file ({exc})") from None
+        try:
+            meta = json.loads(str(arrays.pop("meta")))
+        except json.JSONDecodeError:
+            raise CuebenchError(f"{path}: corrupt detector metadata") from None
+        return cls(**arrays, method=meta.get("method", "ac"), window=meta.get("window", WINDOW),
+                   min_voiced=meta.get("min_voiced", 3), silent_p=meta.get("silent_p", 0.0))
+
+    # ---- scoring
+    def emission_loglik(self, obs) -> np.ndarray:
+        """log N(y_t; mu_hk, Sigma_hk) for every frame, model and state, shape (n, 2, K)."""
+        obs = np.asarray(obs, dtype=float)
+        d = obs[:, None, None, :] - self.means[None]  # (n, 2, K, 2)
+        # solve L z = d for the 2x2 lower-triangular factors, written out (no per-frame solves)
+        L = self._chol
+        z0 = d[..., 0] / L[None, :, :, 0, 0]
+        z1 = (d[..., 1] - L[None, :, :, 1, 0] * z0) / L[None, :, :, 1, 1]
+        return -0.5 * (z0 ** 2 + z1 ** 2 + self._logdet[None] + 2 * np.log(2 * np.pi))
+
+    def log_likelihood(self, obs) -> np.ndarray:
+        """log L^A, log L^N of one whole observation sequence (forward procedure), shape (2,)."""
+        obs = as_float_array(obs, "observations", shape=(None, 2), min_rows=1)
+        b = self.emission_loglik(obs)
+        alpha = self._logpi + b[0]
+        for t in range(1, len(b)):  # whole-utterance scoring only; streaming uses the block scans
+            alpha = _lse(alpha[..., :, None] + self._logA, axis=-2) + b[t]
+        return _lse(alpha, axis=-1)
+
+    def score(self, features) -> float:
+        """log L^A - log L^N of a whole utterance (:class:`Features` or (n, 2) observations)."""
+        obs = features.observations() if isinstance(features, Features) else features
+        la, ln = self.log_likelihood(obs)
+        return float(la - ln)
+
+    def stream(self, sr: int = SR, **kwargs) -> "StreamingDetector":
+        """A fresh :class:`StreamingDetector` using these models."""
+        return StreamingDetector(self, sr=sr, **kwargs)
+
+    def attention(self, audio, sr, return_features: bool = False):
+        """p^S every 10 ms for a whole recording (the streaming detector fed in one chunk).
+
+        Parameters
+        ----------
+        audio : array_like of shape (n,) or (n, channels)
+        sr : int
+        return_features : bool
+            Also return the frame :class:`Features` and the normalised
+            observations (m, 2) the HMMs saw (NaN pitch where unvoiced).
+
+        Returns
+        -------
+        times : ndarray of shape (m,)
+        p : ndarray of shape (m,)
+        features : Features, optional
+        observations : ndarray of shape (m, 2), optional
+        """
+        audio, sr = as_audio(audio, sr)
+        det = self.stream(sr)
+        det.push(audio)
+        det.flush()
+        t, p = det.times, det.p
+        if return_features:
+            return t, p, det.features, det.observations
+        return t, p
+
+
+def _lse(x, axis):
+    m = np.max(x, axis=axis, keepdims=True)
+    return np.squeeze(m, axis) + np.log(np.sum(np.exp(x - m), axis=axis))
+
+
+def _pmm(X, sx, Y, sy):
+    """Product of log-scaled matrices: (X e^sx)(Y e^sy) = P e^s with P renormalised to sum 1."""
+    P = X @ Y
+    n = np.maximum(P.sum(axis=(-2, -1)), 1e-300)  # a zero sum only if every path underflowed
+    return P / n[..., None, None], sx + sy + np.log(n)
+
+
+def _scan(E, s, reverse: bool = False, sequential: bool = False):
+    """Inclusive prefix (or suffix) products of log-scaled matrices along axis 1.
+
+    E : (nb, S, ..., K1, K1) with log scales s : (nb, S, ...). Returns (P, sp)
+    with P[:, p] e^sp[:, p] = M[:, 0] ... M[:, p] (or M[:, p] ... M[:, S-1] when
+    ``reverse``). ``sequential`` loops over the S positions (vectorized over the
+    nb blocks; least work), otherwise Hillis-Steele doubling (log2 S steps;
+    fewest calls for a single block).
+    """
+    P, sp = E.copy(), s.copy()
+    S = E.shape[1]
+    if sequential:
+        for p in (range(S - 2, -1, -1) if reverse else range(1, S)):
+            if reverse:
+                P[:, p], sp[:, p] = _pmm(P[:, p], sp[:, p], P[:, p + 1], sp[:, p + 1])
+            else:
+                P[:, p], sp[:, p] = _pmm(P[:, p - 1], sp[:, p - 1], P[:, p], sp[:, p])
+        return P, sp
+    d = 1
+    while d < S:
+        if reverse:
+            P[:, : S - d], sp[:, : S - d] = _pmm(P[:, : S - d], sp[:, : S - d], P[:, d:], sp[:, d:])
+        else:
+            P[:, d:], sp[:, d:] = _pmm(P[:, : S - d], sp[:, : S - d], P[:, d:], sp[:, d:])
+        d *= 2
+    return P, sp
+
+
+class StreamingDetector:
+    """Online recognition phase of Table III: p^S at every 10 ms step from the last W seconds.
+
+    Parameters
+    ----------
+    detector : SpeechDetector
+    sr : int
+        Sampling rate of the chunks; must be 16 kHz (resample beforehand).
+    context : float
+        Seconds of past audio the pitch tracker sees with each new chunk.
+    lookahead : int
+        Frames held back until the pitch tracker has this much future.
+
+    Attributes
+    ----------
+    times, p : ndarray of shape (m,)
+        Every step emitted so far.
+    features : Features
+        Raw pitch/energy of the emitted frames.
+    observations : ndarray of shape (m, 2)
+        The normalised (semitone, dB) frames; NaN pitch where unvoiced.
+    """
+
+    def __init__(self, detector: SpeechDetector, sr: int = SR, context: float = 1.0, lookahead: int = 5):
+        if int(sr) != SR:
+            raise CuebenchError(f"streaming needs {SR} Hz chunks (got {sr} Hz); resample first")
+        self.det = detector
+        self.B = max(1, int(round(detector.window / STEP)))  # frames per window (and per block)
+        self.context = int(context * SR)
+        self.lookahead = int(lookahead)
+        k1 = detector.n_states + 1
+        self._ident = np.broadcast_to(np.eye(k1), (2, k1, k1)).copy()
+        self._final = np.r_[0.0, np.ones(k1 - 1)]  # end in any real state (not the start state)
+        # audio buffer
+        self._audio = np.zeros(0)
+        self._audio_start = 0            # sample index of _audio[0]
+        self._n_samples = 0
+        self._next_frame = 0             # next grid frame to extract
+        # running normalisation (sums over voiced frames so far)
+        self._nv = 0
+        self._sum_st = 0.0
+        self._sum_e = 0.0
+        # window scorer state
+        self._n = 0                      # frames scored
+        self._block_M = np.zeros((0, 2, k1, k1))   # scaled M of the current block so far
+        self._block_s = np.zeros((0, 2))           # and their log scales
+        self._prefix = self._ident.copy()          # product of _block_M (scaled) ...
+        self._prefix_s = np.zeros(2)               # ... and its log scale
+        self._prev_suffix = None                   # (B, 2, k1) row 0 of the previous block's suffixes
+        self._prev_suffix_s = None                 # (B, 2) their log scales
+        self._voiced_hist = np.zeros(0, dtype=bool)  # last B-1 voicing flags
+        self._out_t, self._out_p, self._out_f0, self._out_e, self._out_obs = [], [], [], [], []
+
+    # ---- results
+    @property
+    def times(self) -> np.ndarray:
+        return np.concatenate(self._out_t) if self._out_t else np.zeros(0)
+
+    @property
+    def p(self) -> np.ndarray:
+        return np.concatenate(self._out_p) if self._out_p else np.zeros(0)
+
+    @property
+    def observations(self) -> np.ndarray:
+        return np.concatenate(self._out_obs) if self._out_obs else np.zeros((0, 2))
+
+    @property
+    def features(self) -> Features:
+        f0 = np.concatenate(self._out_f0) if self._out_f0 else np.zeros(0)
+        e = np.concatenate(self._out_e) if self._out_e else np.zeros(0)
+        return Features(times=self.times, f0=f0, energy=e, voiced=f0 > 0)
+
+    # ---- audio in
+    def push(self, chunk) -> tuple[np.ndarray, np.ndarray]:
+        """Add audio samples; return (times, p) of the steps completed by this chunk.
+
+        chunk : array_like of shape (n,), 16 kHz mono (float in [-1, 1] or int PCM).
+        """
+        chunk = np.asarray(chunk)
+        if chunk.size == 0:
+            return np.zeros(0), np.zeros(0)
+        chunk, _ = as_audio(chunk, SR, name="audio chunk")
+        self._audio = np.concatenate([self._audio, chunk])
+        self._n_samples += chunk.size
+        return self._extract(final=False)
+
+    def flush(self) -> tuple[np.ndarray, np.ndarray]:
+        """Emit the frames held back for lookahead (end of the recording)."""
+        return self._extract(final=True)
+
+    def _extract(self, final: bool):
+        last = n_frames(self._n_samples) - 1 - (0 if final else self.lookahead)
+        if last < self._next_frame:
+            return np.zeros(0), np.zeros(0)
+        k = np.arange(self._next_frame, last + 1)
+        times = T0 + STEP * k
+        start = max(self._audio_start, self._next_frame * HOP - self.context)
+        seg = self._audio[start - self._audio_start:]
+        t0 = start / SR
+        _, f0 = pitch(seg, SR, self.det.method, start_time=t0, times=times)
+        _, e = energy(seg, SR, start_time=t0, times=times)
+        self._next_frame = last + 1
+        # drop audio no later call needs
+        keep_from = max(0, self._next_frame * HOP - self.context)
+        if keep_from > self._audio_start:
+            self._audio = self._audio[keep_from - self._audio_start:]
+            self._audio_start = keep_from
+        return self.push_features(f0, e, times)
+
+    # ---- features in
+    def push_features(self, f0, energy_db, times=None) -> tuple[np.ndarray, np.ndarray]:
+        """Add raw frames (pitch Hz with 0 = unvoiced, energy dB); return their (times, p).
+
+        Frames are normalised on arrival by the running means of the voiced frames so far.
+        """
+        f0 = as_float_array(f0, "f0", ndim=1)
+        energy_db = as_float_array(energy_db, "energy", shape=(f0.size,))
+        if times is None:
+            times = T0 + STEP * (self._n + np.arange(f0.size))
+        voiced = f0 > 0
+        st = np.where(voiced, 12 * np.log2(np.where(voiced, f0, 1.0)), 0.0)
+        nv = self._nv + np.cumsum(voiced)
+        ref_st = (self._sum_st + np.cumsum(st * voiced)) / np.maximum(nv, 1)
+        ref_e = (self._sum_e + np.cumsum(energy_db * voiced)) / np.maximum(nv, 1)
+        self._nv, self._sum_st, self._sum_e = int(nv[-1]) if f0.size else self._nv, \
+            float(self._sum_st + (st * voiced).sum()), float(self._sum_e + (energy_db * voiced).sum())
+        obs = np.column_stack([np.where(voiced, st - ref_st, np.nan), energy_db - ref_e])
+        p = self.push_observations(obs, voiced)
+        self._out_t.append(np.asarray(times, dtype=float))
+        self._out_p.append(p)
+        self._out_f0.append(f0)
+        self._out_e.append(energy_db)
+        self._out_obs.append(obs)
+        return self._out_t[-1], p
+
+    # ---- normalised observations in: the incremental forward procedure
+    def push_observations(self, obs, voiced=None, return_loglik: bool = False):
+        """Score normalised frames; returns p^S (c,) of each new step.
+
+        Parameters
+        ----------
+        obs : array_like of shape (c, 2)
+            Normalised (semitone, dB) frames.
+        voiced : array_like of shape (c,), bool, optional
+            Mask; masked frames are skipped by the forward procedure.
+        return_loglik : bool
+            Also return the window log-likelihoods (c, 2) of both models
+            (meaningless where the window holds no voiced frame).
+        """
+        obs = np.asarray(obs, dtype=float)
+        c = obs.shape[0]
+        if c == 0:
+            return (np.zeros(0), np.zeros((0, 2))) if return_loglik else np.zeros(0)
+        voiced = np.ones(c, dtype=bool) if voiced is None else np.asarray(voiced, dtype=bool)
+        B, det = self.B, self.det
+        k1 = det.n_states + 1
+        # per-frame augmented matrices M_t: start row -> pi * b_t, state rows -> A * b_t, kept as
+        # E_t e^{m_t} with E_t = exp(log M_t - m_t) and m_t the largest log entry
+        b = np.zeros((c, 2, k1 - 1))
+        if voiced.any():
+            b[voiced] = det.emission_loglik(obs[voiced])
+        L = np.empty((c, 2, k1, k1))
+        L[:, :, :, 0] = _NEG
+        L[:, :, 0, 1:] = det._logpi + b
+        L[:, :, 1:, 1:] = det._logA + b[:, :, None, :]
+        m = L.reshape(c, 2, -1).max(axis=-1)
+        E = np.exp(L - m[..., None, None])
+        E[~voiced] = self._ident
+        m[~voiced] = 0.0
+        n_old = self._block_M.shape[0]            # frames of the current block already seen
+        p0 = self._n % B
+        nb = (p0 + c - 1) // B + 1
+        if nb == 1:
+            # common streaming case: the chunk stays inside one block -> scan just the new span
+            pre, spre = _scan(E[None], m[None])
+            pre, spre = _pmm(self._prefix, self._prefix_s, pre[0], spre[0])
+            pre_col = pre @ self._final                       # (c, 2, k1)
+            pos = p0 + np.arange(c)
+            loglik = spre + np.log(np.maximum(pre_col[..., 0], 1e-300))
+            if self._prev_suffix is not None:
+                use = pos < B - 1
+                su, ss = self._prev_suffix[pos[use] + 1], self._prev_suffix_s[pos[use] + 1]
+                loglik[use] = ss + spre[use] + np.log(np.maximum(
+                    np.einsum("...i,...i->...", su, pre_col[use]), 1e-300))
+            if p0 + c == B:  # block completed: its suffixes serve the next block
+                full = np.concatenate([self._block_M, E])[None]
+                full_s = np.concatenate([self._block_s, m])[None]
+                suf, ssuf = _scan(full, full_s, reverse=True)
+                self._prev_suffix, self._prev_suffix_s = suf[0, :, :, 0, :], ssuf[0]
+                self._block_M, self._block_s = self._block_M[:0], self._block_s[:0]
+                self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
+            else:
+                self._block_M = np.concatenate([self._block_M, E])
+                self._block_s = np.concatenate([self._block_s, m])
+                self._prefix, self._prefix_s = pre[-1], spre[-1]
+        else:
+            grid = np.broadcast_to(self._ident, (nb * B, 2, k1, k1)).copy()
+            grid_s = np.zeros((nb * B, 2))
+            grid[p0: p0 + c], grid_s[p0: p0 + c] = E, m
+            grid[:n_old], grid_s[:n_old] = self._block_M, self._block_s
+            grid, grid_s = grid.reshape(nb, B, 2, k1, k1), grid_s.reshape(nb, B, 2)
+            pre, spre = _scan(grid, grid_s, sequential=True)   # products from each block's start
+            pre_col = (pre @ self._final).reshape(nb * B, 2, k1)[p0: p0 + c]
+            spre_f = spre.reshape(nb * B, 2)[p0: p0 + c]
+            n_done = (p0 + c) // B                     # blocks finished in this chunk
+            suf, ssuf = _scan(grid[:n_done], grid_s[:n_done], reverse=True, sequential=True)
+            suf = suf[:, :, :, 0, :]                   # (n_done, B, 2, k1): row 0 is all a query needs
+            if self._prev_suffix is not None:
+                suf = np.concatenate([self._prev_suffix[None], suf])
+                ssuf = np.concatenate([self._prev_suffix_s[None], ssuf])
+            off = 0 if self._prev_suffix is None else 1  # table row of block j - 1 is j - 1 + off
+            loc = p0 + np.arange(c)
+            blk, pos = loc // B, loc % B
+            loglik = spre_f + np.log(np.maximum(pre_col[..., 0], 1e-300))
+            use = (pos < B - 1) & (blk - 1 + off >= 0)
+            r, q = blk[use] - 1 + off, pos[use] + 1
+            loglik[use] = ssuf[r, q] + spre_f[use] + np.log(np.maximum(
+                np.einsum("...i,...i->...", suf[r, q], pre_col[use]), 1e-300))
+            last_pos = (p0 + c - 1) % B
+            if n_done:
+                self._prev_suffix, self._prev_suffix_s = suf[-1], ssuf[-1]
+            if last_pos == B - 1:
+                self._block_M, self._block_s = self._block_M[:0], self._block_s[:0]
+                self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
+            else:
+                self._block_M = grid[-1, : last_pos + 1].copy()
+                self._block_s = grid_s[-1, : last_pos + 1].copy()
+                self._prefix, self._prefix_s = pre[-1, last_pos].copy(), spre[-1, last_pos].copy()
+        # voiced frames per window (t - B, t]
+        hist = np.concatenate([self._voiced_hist, voiced])
+        cs = np.cumsum(hist)
+        j = self._voiced_hist.size + np.arange(c)
+        lo = j - B
+        count = cs[j] - np.where(lo >= 0, cs[np.maximum(lo, 0)], 0)
+        p = expit(loglik[:, 0] - loglik[:, 1])
+        p = np.where(count >= det.min_voiced, p, det.silent_p)
+        self._voiced_hist = hist[-(B - 1):] if B > 1 else hist[:0]
+        self._n += c
+        return (p, loglik) if return_loglik else p
+
+
+# --------------------------------------------------------------------------- corpus & defaults
+
+def _resolve(path) -> Path:
+    path = Path(path)
+    return path if path.is_absolute() else _REPO / path
+
+
+def wav_features(paths, method: str = "ac") -> list[Features]:
+    """Features of each WAV file (16 kHz mono after conversion)."""
+    out = []
+    for pth in paths:
+        audio, sr = read_wav(pth)
+        f = extract(audio, sr, method)
+        if f.voiced.sum() < 3:
+            raise CuebenchError(f"{pth}: fewer than 3 voiced frames (is it speech?)")
+        out.append(f)
+    return out
+
+
+def wav_files(directory) -> list[Path]:
+    """Sorted *.wav files of a directory (error if none)."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise CuebenchError(f"{directory}: not a directory")
+    files = sorted(p for p in directory.iterdir() if p.suffix.lower() == ".wav")
+    if not files:
+        raise CuebenchError(f"{directory}: no .wav files")
+    return files
+
+
+def train_detector(dir_attentional, dir_neutral, method: str = "ac", random_state: int = 0,
+                   n_states: int = 3) -> SpeechDetector:
+    """Table III's offline phase on two folders of WAV utterances."""
+    att = wav_features(wav_files(dir_attentional), method)
+    neu = wav_features(wav_files(dir_neutral), method)
+    return SpeechDetector.fit(att, neu, n_states=n_states, random_state=random_state, method=method)
+
+
+def ensure_default_detector(path=DEFAULT_DETECTOR, corpus=DEFAULT_CORPUS, method: str = "ac",
+                            force: bool = False) -> Path:
+    """Train the default detector from the committed corpus and save it, unless it exists."""
+    path = _resolve(path)
+    if force or not path.is_file():
+        corpus = _resolve(corpus)
+        det = train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral", method=method)
+        det.save(path)
+    return path
+
+
+def default_detector(path=DEFAULT_DETECTOR) -> SpeechDetector:
+    """The detector trained on ``data/raw/speech`` (trained and saved atomically if missing)."""
+    return SpeechDetector.load(ensure_default_detector(path))

@@ -1,0 +1,206 @@
+"""Sun's subharmonic-to-harmonic ratio (SHR) pitch tracker, vectorized over frames.
+
+The paper (Table III, "offline training phase") extracts f0 with the SHR method
+of Sun (2002, "Pitch determination and voice quality analysis using
+subharmonic-to-harmonic ratio", ICASSP). No maintained Python package carries
+it, so it is written here from the published algorithm:
+
+1. 40 ms Hamming frames every 10 ms; amplitude spectrum up to a 1250 Hz ceiling.
+2. The spectrum is resampled onto a uniform log2-frequency axis (step = the
+   finest log spacing of the FFT bins, at the ceiling).
+3. Copies of the log spectrum shifted by log2(i), i = 1..N, are summed with
+   alternating sign: ``D(f) = sum_k A(2k f) - sum_k A((2k-1) f)``. For a voice
+   of fundamental f0, ``D`` peaks at ``f0 / 2``.
+4. The global peak is searched in [log2(f0_min/2), log2(f0_max/2)]; a second
+   peak is searched one octave (+-1/16 octave) above it.
+   ``SHR = (m1 - m2) / (m1 + m2)``; below the 0.4 threshold the subharmonic is
+   weak and the upper (harmonic) peak is taken, otherwise the lower one.
+   No maximum above zero means unvoiced.
+
+Every step after the FFT is linear (interpolation, shift-and-sum) and is done
+for all frames at once with two (sparse) matrix products; peak picking is a
+masked argmax. Beyond Sun: (a) the peak location is refined by a parabola
+through the three log-axis samples around it (the log grid alone quantises f0
+to about 1.3 %); (b) because silence and breath noise also give a positive
+maximum, frames are further declared unvoiced when their energy is more than
+``silence_db`` below the loudest frame or their normalised autocorrelation at
+the estimated period is below ``voicing_threshold`` (Boersma's window-corrected
+autocorrelation, the same quantity Praat thresholds at 0.45).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy import sparse
+
+from .checks import as_float_array
+from .errors import CuebenchError
+
+
+@dataclass(frozen=True)
+class ShrResult:
+    """Output of :func:`shr_pitch`.
+
+    Attributes
+    ----------
+    times : ndarray of shape (m,)
+        Frame centres in seconds.
+    f0 : ndarray of shape (m,)
+        Fundamental frequency in Hz; 0 where the frame is unvoiced.
+    shr : ndarray of shape (m,)
+        Subharmonic-to-harmonic ratio of each frame (0 when only one peak).
+    voiced : ndarray of shape (m,), bool
+    """
+    times: np.ndarray
+    f0: np.ndarray
+    shr: np.ndarray
+    voiced: np.ndarray
+
+
+@lru_cache(maxsize=8)
+def _design(sr: int, seg: int, f0_min: float, f0_max: float, ceiling: float):
+    """Matrices shared by all frames: FFT size, log-axis interpolation and shift-sum."""
+    fftlen = 1
+    while fftlen < seg * 1.5:  # Sun's interpolation depth of 0.5
+        fftlen *= 2
+    freq = sr * np.arange(1, fftlen // 2 + 1) / fftlen  # bin k >= 1 (no DC: log axis)
+    limit = int(np.searchsorted(freq, ceiling))  # first bin at or above the ceiling
+    limit = min(limit, freq.size - 1)
+    freq = freq[: limit + 1]
+    logf = np.log2(freq)
+    min_bin = logf[-1] - logf[-2]
+    interp_logf = np.arange(logf[0], logf[-1] + 1e-12, min_bin)
+    n_interp = interp_logf.size
+    # linear interpolation of the FFT bins onto the log axis, as a sparse matrix
+    j = np.clip(np.searchsorted(logf, interp_logf, side="right") - 1, 0, logf.size - 2)
+    w = (interp_logf - logf[j]) / (logf[j + 1] - logf[j])
+    rows = np.concatenate([np.arange(n_interp)] * 2)
+    cols = np.concatenate([j, j + 1]) + 1  # +1: spectrum column 0 is DC
+    vals = np.concatenate([1.0 - w, w])
+    interp = sparse.csr_matrix((vals, (rows, cols)), shape=(n_interp, limit + 2))
+    # shift-and-sum: D[p] = sum_i sign_i a[p + s_i], s_i = round(log2(i)/min_bin)
+    n_shift = int(ceiling // f0_min)
+    n_shift = (n_shift - n_shift % 2) * 4
+    i = np.arange(1, n_shift + 1)
+    s = np.rint(np.log2(i) / min_bin).astype(int)
+    sign = np.where(i % 2 == 0, 1.0, -1.0)
+    r_list, c_list, v_list = [], [], []
+    p = np.arange(n_interp)
+    for si, sg in zip(s, sign):  # design time only (<= 100 shifts), not per frame
+        keep = p + si < n_interp
+        r_list.append(p[keep]); c_list.append(p[keep] + si); v_list.append(np.full(keep.sum(), sg))
+    shift = sparse.csr_matrix((np.concatenate(v_list), (np.concatenate(r_list), np.concatenate(c_list))),
+                              shape=(n_interp, n_interp))
+    shift.sum_duplicates()
+    lower = int(np.argmax(interp_logf >= np.log2(f0_min / 2)))
+    upper = int(np.argmax(interp_logf >= np.log2(f0_max / 2))) if interp_logf[-1] >= np.log2(f0_max / 2) \
+        else n_interp - 1
+    return fftlen, limit, interp, shift, interp_logf, min_bin, lower, upper
+
+
+def shr_pitch(x, sr: int, f0_min: float = 50.0, f0_max: float = 500.0, frame_length: float = 0.040,
+              step: float = 0.010, ceiling: float = 1250.0, threshold: float = 0.4,
+              silence_db: float = 40.0, voicing_threshold: float = 0.45) -> ShrResult:
+    """Pitch of a mono signal by Sun's SHR algorithm.
+
+    Parameters
+    ----------
+    x : array_like of shape (n,)
+        Samples (any scale).
+    sr : int
+        Sampling rate in Hz; must exceed ``2 * ceiling``.
+    f0_min, f0_max : float
+        Search range in Hz (Sun's default 50-500).
+    frame_length, step : float
+        Frame length and hop in seconds (40 ms, 10 ms).
+    ceiling : float
+        Highest frequency of the spectrum used, Hz.
+    threshold : float
+        SHR threshold choosing the subharmonic (0.4).
+    silence_db, voicing_threshold : float
+        Extra voicing gates (module docstring); ``voicing_threshold=0`` and
+        ``silence_db=inf`` keep Sun's rule alone.
+
+    Returns
+    -------
+    ShrResult
+        Frame ``k`` covers samples ``[k * hop, k * hop + seg)`` and is centred
+        at ``(k * hop + seg / 2) / sr``.
+    """
+    x = as_float_array(x, "signal", ndim=1)
+    if sr <= 2 * ceiling:
+        raise CuebenchError(f"sampling rate {sr} Hz too low for a {ceiling} Hz spectrum ceiling")
+    if not 0 < f0_min < f0_max:
+        raise CuebenchError(f"need 0 < f0_min < f0_max, got {f0_min}, {f0_max}")
+    seg = int(round(frame_length * sr))
+    hop = int(round(step * sr))
+    if x.size < seg:
+        raise CuebenchError(f"signal too short for one {frame_length * 1e3:.0f} ms frame ({x.size} samples)")
+    fftlen, limit, interp, shift, interp_logf, min_bin, lower, upper = _design(
+        int(sr), seg, float(f0_min), float(f0_max), float(ceiling))
+    frames = np.lib.stride_tricks.sliding_window_view(x, seg)[::hop]  # (m, seg) view
+    m = frames.shape[0]
+    frames = frames - frames.mean(axis=1, keepdims=True)
+    spec = np.abs(np.fft.rfft(frames * np.hamming(seg), fftlen, axis=1))  # (m, fftlen/2+1)
+    amp = (interp @ spec[:, : limit + 2].T).T  # (m, L) on the log axis
+    amp -= amp.min(axis=1, keepdims=True)
+    diff = (shift @ amp.T).T  # (m, L) even minus odd shifted sums
+    L = diff.shape[1]
+    search = diff[:, lower: upper + 1]
+    idx1 = lower + np.argmax(search, axis=1)
+    mag1 = diff[np.arange(m), idx1]
+    # second peak one octave above, inside the search region
+    top = min(L - 1, upper)
+    start = idx1 + int(round(np.log2(2 - 0.0625) / min_bin))
+    stop = np.minimum(idx1 + int(round(np.log2(2 + 0.0625) / min_bin)), top)
+    cols = np.arange(L)[None, :]
+    window = (cols >= start[:, None]) & (cols <= stop[:, None])
+    has_window = start <= top
+    masked = np.where(window, diff, -np.inf)
+    idx2 = np.argmax(masked, axis=1)
+    mag2 = np.where(has_window, masked[np.arange(m), idx2], -np.inf)
+    two = has_window & (mag2 > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        shr = np.where(two, (mag1 - mag2) / (mag1 + mag2), 0.0)
+    peak = np.where(two & (shr <= threshold), idx2, idx1)
+    # parabolic refinement of the chosen peak on the log axis
+    pc = np.clip(peak, 1, L - 2)
+    y0, y1, y2 = diff[np.arange(m), pc - 1], diff[np.arange(m), pc], diff[np.arange(m), pc + 1]
+    den = y0 - 2 * y1 + y2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        delta = np.where((den < 0) & (pc == peak), 0.5 * (y0 - y2) / den, 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    f0 = 2.0 * 2.0 ** (interp_logf[pc] + delta * min_bin)
+    f0 = np.where(f0 > f0_max, f0 / 2, f0)
+    voiced = mag1 > 0
+    # extra voicing gates: energy and periodicity at the estimated period
+    energy = np.sum(frames ** 2, axis=1)
+    e_db = 10 * np.log10(energy + 1e-20)
+    voiced &= e_db > e_db.max() - silence_db
+    if voicing_threshold > 0:
+        voiced &= _periodicity(frames, sr / f0) >= voicing_threshold
+    f0 = np.where(voiced, f0, 0.0)
+    times = (np.arange(m) * hop + seg / 2) / sr
+    return ShrResult(times=times, f0=f0, shr=np.where(voiced, shr, 0.0), voiced=voiced)
+
+
+def _periodicity(frames: np.ndarray, lag: np.ndarray) -> np.ndarray:
+    """Window-corrected normalised autocorrelation of each frame at a fractional lag (samples)."""
+    m, seg = frames.shape
+    win = np.hanning(seg + 2)[1:-1]
+    nfft = 1 << int(np.ceil(np.log2(2 * seg)))
+    r = np.fft.irfft(np.abs(np.fft.rfft(frames * win, nfft, axis=1)) ** 2, nfft, axis=1)[:, :seg]
+    rw = np.fft.irfft(np.abs(np.fft.rfft(win, nfft)) ** 2, nfft)[:seg]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rn = (r / r[:, :1]) / (rw / rw[0])
+    rn = np.nan_to_num(rn)
+    lag = np.clip(lag, 1, seg - 2)
+    lo = np.floor(lag).astype(int)
+    frac = lag - lo
+    rows = np.arange(m)
+    # the autocorrelation peak may sit a sample away from the estimate: take the best of lo-1..lo+2
+    cand = np.stack([rn[rows, np.clip(lo + d, 0, seg - 1)] for d in (-1, 0, 1, 2)], axis=1)
+    interp = (1 - frac) * rn[rows, lo] + frac * rn[rows, lo + 1]
+    return np.maximum(interp, cand.max(axis=1))
