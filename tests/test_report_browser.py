@@ -202,6 +202,8 @@ def _is_blank(png: Path) -> bool:
 
 
 def check_report(browser, index: Path, screenshot: Path):
+    """Every study the report recorded (its run.json) is linked, exists and renders cleanly."""
+    recorded = json.loads((index.parent / "run.json").read_text())["studies"]
     page = browser.visit(index.resolve().as_uri(), screenshot=screenshot)
     assert page["problems"] == [], page["problems"]
     assert page["remote_requests"] == []
@@ -209,7 +211,8 @@ def check_report(browser, index: Path, screenshot: Path):
     assert all(img["ok"] for img in page["images"]), page["images"]
     assert not _is_blank(screenshot)
     study_links = [link for link in page["links"] if re.fullmatch(r"studies/\d{2}_\w+\.html", link)]
-    assert study_links, page["links"]
+    assert sorted(study_links) == sorted(f"studies/{r['study']}.html" for r in recorded
+                                         if r["status"] != "not run"), page["links"]
     for link in page["links"]:
         if not re.match(r"[a-z]+:", link) and not link.startswith("#"):
             assert (index.parent / link).is_file(), f"index links to missing {link}"
@@ -226,6 +229,7 @@ def check_report(browser, index: Path, screenshot: Path):
 
 def test_tiny_report_renders(browser, tiny_report, tmp_path):
     page, pages = check_report(browser, tiny_report, tmp_path / "index.png")
+    assert sorted(pages) == ["studies/01_browser.html", "studies/02_broken.html"]
     assert "42" in page["text"] and "the answer" in page["text"]
     assert "1 of 2 studies failed: 02_broken" in page["text"]
     fig = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/png")]
