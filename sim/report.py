@@ -15,7 +15,8 @@ each one this module
 2. exports ``<out>/studies/NN_name.html`` with nbconvert's ``lab`` template,
    figures embedded as data URIs and no script, font or style loaded from
    elsewhere (require.js, MathJax and mermaid references are removed; TeX in
-   markdown stays as written source);
+   markdown, ``$...$`` and ``$$...$$``, is drawn by matplotlib's mathtext as
+   embedded SVG, see :func:`render_math`);
 3. reads the headline numbers and seeds the notebook recorded through
    :mod:`sim.studies` (``<out>/studies/NN_name.json``).
 
@@ -446,7 +447,9 @@ def render_index(results: list[dict], meta: dict) -> str:
             except CuebenchError as exc:
                 text = f"(unformattable: {exc})"
             mark = " (failed run)" if r["status"] == "failed" else ""
-            heads.append(f'<tr><td>{e(r["study"])}{mark}</td><td><code>{e(key)}</code></td>'
+            name = (f'<a href="{e(r["page"])}">{e(r["study"])}</a>' if r.get("page_exists")
+                    else e(r["study"]))
+            heads.append(f'<tr><td>{name}{mark}</td><td><code>{e(key)}</code></td>'
                          f'<td class="num">{e(text)}</td><td>{e(entry.get("description", ""))}</td></tr>')
     seeds = []
     for r in results:

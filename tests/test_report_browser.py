@@ -211,13 +211,13 @@ def check_report(browser, index: Path, screenshot: Path):
     assert all(img["ok"] for img in page["images"]), page["images"]
     assert not _is_blank(screenshot)
     study_links = [link for link in page["links"] if re.fullmatch(r"studies/\d{2}_\w+\.html", link)]
-    assert sorted(study_links) == sorted(f"studies/{r['study']}.html" for r in recorded
+    assert sorted(set(study_links)) == sorted(f"studies/{r['study']}.html" for r in recorded
                                          if r["status"] != "not run"), page["links"]
     for link in page["links"]:
         if not re.match(r"[a-z]+:", link) and not link.startswith("#"):
             assert (index.parent / link).is_file(), f"index links to missing {link}"
     pages = {}
-    for link in study_links:
+    for link in sorted(set(study_links)):
         sp = browser.visit((index.parent / link).resolve().as_uri())
         assert sp["problems"] == [], (link, sp["problems"])
         assert sp["remote_requests"] == [], (link, sp["remote_requests"])
