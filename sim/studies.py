@@ -16,12 +16,13 @@ sets it, as well as ``CUEBENCH_STUDY``), else ``<repo>/reports``. Paths to
 inputs should be built from :data:`ROOT` so a notebook runs the same from the
 report (working directory: ``notebooks/``) and from Jupyter Lab.
 
-Example
+Example (the top of ``notebooks/01_encoding.py``)
 -------
 >>> from sim import studies
->>> g = studies.rng(0, name="teacher", study="01_encoding")      # doctest: +SKIP
+>>> studies.start("01_encoding")     # names the study; checked against the file name  # doctest: +SKIP
+>>> g = studies.rng(0, name="teacher")                             # doctest: +SKIP
 >>> studies.headline("rmse_3_demos", 0.0123, fmt=".4f", unit="m",
-...                  description="GMR RMSE after 3 demos", study="01_encoding")  # doctest: +SKIP
+...                  description="GMR RMSE after 3 demos")           # doctest: +SKIP
 """
 from __future__ import annotations
 
@@ -54,13 +55,34 @@ def data_path(*parts) -> Path:
     return ROOT.joinpath("data", *parts)
 
 
-def _study(study: str | None) -> str:
-    study = study or os.environ.get("CUEBENCH_STUDY")
-    if not study:
-        raise CuebenchError("study name missing: pass study='NN_name' (or run through python -m sim.report)")
-    if not STUDY_RE.match(study):
+_current: str | None = None
+
+
+def _check_name(study) -> str:
+    if not isinstance(study, str) or not STUDY_RE.match(study):
         raise CuebenchError(f"study name {study!r} is not of the form NN_name (two digits, underscore, name)")
     return study
+
+
+def start(study: str) -> None:
+    """Name the study this notebook is (call once, at the top); later calls default to it.
+
+    Under ``python -m sim.report`` the name must match the notebook's file name
+    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming.
+    """
+    global _current
+    _check_name(study)
+    env = os.environ.get("CUEBENCH_STUDY")
+    if env and env != study:
+        raise CuebenchError(f"this notebook calls itself {study!r} but is the file {env}.py")
+    _current = study
+
+
+def _study(study: str | None) -> str:
+    study = study or _current or os.environ.get("CUEBENCH_STUDY")
+    if not study:
+        raise CuebenchError("study name missing: call studies.start('NN_name') first (or pass study=)")
+    return _check_name(study)
 
 
 def results_path(study: str | None = None) -> Path:

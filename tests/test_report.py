@@ -27,6 +27,7 @@ import sys
 import matplotlib.pyplot as plt
 from sim import studies
 
+studies.start("01_alpha")
 g = studies.rng(3, name="main")
 x = g.normal(size=100)
 studies.headline("mean", x.mean(), fmt=".6f", description="sample mean", ci=(x.min(), x.max()))
@@ -208,7 +209,20 @@ def test_headline_merge_and_replace(report_dir):
     assert not list((report_dir / "studies").glob(".*"))  # no temporary files left
 
 
+def test_start_names_the_study(report_dir, monkeypatch):
+    monkeypatch.setattr(studies, "_current", None)
+    studies.start("04_priors")
+    studies.headline("k", 3, fmt="d")
+    assert studies.load_results("04_priors")["headlines"]["k"]["value"] == 3
+    monkeypatch.setenv("CUEBENCH_STUDY", "05_bayes")
+    with pytest.raises(CuebenchError, match="calls itself '04_priors' but is the file 05_bayes.py"):
+        studies.start("04_priors")
+    with pytest.raises(CuebenchError, match="not of the form"):
+        studies.start("priors")
+
+
 def test_study_from_environment(report_dir, monkeypatch):
+    monkeypatch.setattr(studies, "_current", None)
     monkeypatch.setenv("CUEBENCH_STUDY", "03_speech")
     g = studies.rng(5, name="noise")
     assert g.integers(1000) == np.random.default_rng(5).integers(1000)
@@ -234,7 +248,8 @@ def test_headline_bad_input(report_dir, kwargs, match):
     assert not (report_dir / "studies" / "01_a.json").exists()
 
 
-def test_bad_study_seed_and_figure_names(report_dir):
+def test_bad_study_seed_and_figure_names(report_dir, monkeypatch):
+    monkeypatch.setattr(studies, "_current", None)
     with pytest.raises(CuebenchError, match="study name missing"):
         studies.headline("x", 1)
     with pytest.raises(CuebenchError, match="not of the form NN_name"):
