@@ -102,6 +102,15 @@ def fmt_time(s) -> str:
     return str(s)
 
 
+def fmt_ratio(r) -> str:
+    """Peer / ours as ``1,690x``, ``2.71x`` or ``0.45x``; ``–`` when there is no peer."""
+    if r is None:
+        return "–"
+    if not isinstance(r, (int, float)) or not math.isfinite(r):
+        return _cell(r)
+    return f"{r:,.0f}x" if r >= 100 else f"{r:.3g}x"
+
+
 def _cell(x) -> str:
     text = "–" if x is None or x == "" else str(x)
     return text.replace("|", "\\|").replace("\n", " ")
@@ -124,7 +133,7 @@ def render(results: list[dict], meta: dict) -> str:
             continue
         for row in r["rows"]:
             ratio = row["ratio"]
-            ratio = f"{ratio:.3g}x" if isinstance(ratio, (int, float)) and math.isfinite(ratio) else _cell(ratio)
+            ratio = fmt_ratio(ratio)
             lines.append(f"| {_cell(row['name'])} | `{r['module']}` | {fmt_time(row['ours_s'])} | "
                          f"{_cell(row['peer'])} | {fmt_time(row['peer_s'])} | {ratio} | "
                          f"{_cell(row['goal'])} | {_cell(row['note'])} |")

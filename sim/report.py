@@ -461,7 +461,9 @@ def render_index(results: list[dict], meta: dict) -> str:
                ("memory", f'{m["memory_gib"]} GiB'), ("platform", m["platform"]),
                ("Python", m["python"]), ("BLAS", f'{m["blas"]}; OPENBLAS_NUM_THREADS={m["blas_threads"]}'),
                ("git commit", meta["git_commit"]), ("generated", meta["generated"]),
-               ("total wall time", f'{meta["total_wall_s"]:.1f} s'), ("command", meta["command"])]
+               ("total wall time", f'{meta["total_wall_s"]:.1f} s of the {BUDGET_S:.0f} s budget'
+                                   + (" (OVER BUDGET)" if meta["total_wall_s"] > BUDGET_S else "")),
+               ("command", meta["command"])]
     banner = ""
     if failed:
         banner = (f'<p class="banner" id="failed">{len(failed)} of {len(results)} studies failed: '
@@ -502,6 +504,10 @@ cues to teach a humanoid robot new skills&rdquo;. Generated {e(meta["generated"]
 
 
 # --------------------------------------------------------------------------- the whole report
+
+#: ``make report`` must finish within this on 2 cores (issue 7); the index says how it fared.
+BUDGET_S = 900.0
+
 
 def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -> list[StudyResult]:
     """Run the selected studies and (re)write the index; return this run's results.
@@ -567,7 +573,9 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -
     write_json({"meta": meta, "studies": rows}, run_json)
     with atomic_path(out / "index.html") as tmp:
         tmp.write_text(render_index(rows, meta), encoding="utf-8")
-    say(f"report: wrote {out / 'index.html'} ({len(rows)} studies, {time.perf_counter() - t_all:.1f} s)")
+    say(f"report: wrote {out / 'index.html'} ({len(rows)} studies, {meta['total_wall_s']:.1f} s)")
+    if meta["total_wall_s"] > BUDGET_S:
+        say(f"report: warning: took {meta['total_wall_s']:.0f} s, over the {BUDGET_S:.0f} s budget")
     return this_run
 
 

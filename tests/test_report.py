@@ -326,7 +326,8 @@ def test_bench_page_rows_failures_and_exit(tmp_path, capsys):
 
 
 def test_fmt_time():
-    from sim.bench import fmt_time
+    from sim.bench import fmt_ratio, fmt_time
+    assert [fmt_ratio(x) for x in (None, 1690.4, 2.714, 0.4512)] == ["–", "1,690x", "2.71x", "0.451x"]
     assert [fmt_time(x) for x in (None, 1.5, 0.00123, 4.5e-6, 3e-10)] == ["–", "1.5 s", "1.23 ms", "4.5 µs", "0.3 ns"]
 
 
