@@ -9,8 +9,9 @@
 Gaze comes from the set's traces ``head_position`` and ``head_direction``
 (demo, time, space; world frame) and each demonstration's initial object
 positions ``position_<obj>``. The cone of vision is cut by the table plane
-``z = table_height``: the set's ``attrs["table_height"]`` when present, else the
-lowest ``z`` of any object position in the set (objects rest on the table, so
+``z = table_height``: the set's ``attrs["table_height"]`` when present, else
+``attrs["table_z"]`` (what :mod:`sim.teacher` writes), else the lowest ``z`` of any
+object position in the set (objects rest on the table, so
 this is the table top, or at most an object's half height above it; saliency
 compares objects in plane coordinates, which do not depend on that height, and
 the ellipse size changes by a few per cent at most). Steps whose cut is not an
@@ -18,8 +19,10 @@ ellipse ahead of the head (looking up, grazing the table) get the uniform
 saliency of :mod:`models.gaze`.
 
 Speech: each demonstration is narrated "You take THIS and you put it THERE" by
-:func:`sim.voice.narrate` with the stresses at that demo's grasp and release on
-its own clock (``t_own = t_rescaled * duration / set_duration``); the detector
+:func:`sim.voice.narrate` with the stresses at the times the teacher says "this"
+and "there" (the set's ``this_time`` / ``there_time`` when present, as
+:mod:`sim.teacher` writes them, else ``grasp_time`` / ``release_time``), mapped
+onto the demo's own clock (``t_own = t_rescaled * duration / set_duration``); the detector
 (``models.prosody.default_detector()`` unless given) turns the audio into
 ``p^S`` every 10 ms, which is put onto the set's rescaled axis by
 :func:`models.fusion.resample_cues_to`.
@@ -29,9 +32,10 @@ Error models for robustness studies
 ``gaze_error``: ``None``; a float ``s`` = independent angular noise of ``s``
 radians (standard deviation per axis) on the head direction at every step;
 ``"swap"`` = the teacher attends to the wrong object (saliency columns reversed).
-``speech_error``: passed to ``narrate(..., error=speech_error)`` (e.g. ``"swap"``,
-stress on the wrong words) when the narrator accepts an ``error`` keyword; a
-narrator without one raises :class:`CuebenchError` for any value but ``None``.
+``speech_error``: passed to the narrator as ``narrate(..., stress=speech_error)``:
+``"swap"`` stresses "take" and "put it" (the wrong words, heard just before each
+event), ``"none"`` stresses nothing (see :func:`sim.voice.narrate`). A narrator
+without a ``stress`` keyword raises :class:`CuebenchError` for any value but ``None``.
 """
 from __future__ import annotations
 
@@ -50,9 +54,10 @@ DEFAULT_HALF_ANGLE = float(np.deg2rad(5.0))
 
 
 def table_height(ds: xr.Dataset) -> float:
-    """Height of the table plane: ``attrs['table_height']``, else the lowest object ``z`` of the set."""
-    if "table_height" in ds.attrs:
-        return float(as_float_array(ds.attrs["table_height"], "attrs table_height", ndim=0))
+    """Height of the table plane: ``attrs['table_height']`` or ``attrs['table_z']``, else the lowest object ``z``."""
+    for key in ("table_height", "table_z"):
+        if key in ds.attrs:
+            return float(as_float_array(ds.attrs[key], f"attrs {key}", ndim=0))
     return float(min(ds[f"position_{o}"].sel(space="z").min() for o in object_names(ds)))
 
 
@@ -131,22 +136,30 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
     kwargs = {}
     if speech_error is not None:
         try:
-            accepts = "error" in inspect.signature(narrate).parameters
+            accepts = "stress" in inspect.signature(narrate).parameters
         except (TypeError, ValueError):
             accepts = False
         if not accepts:
-            raise CuebenchError(f"speech_error={speech_error!r}: the narrator takes no 'error' argument")
-        kwargs["error"] = speech_error
+            raise CuebenchError(f"speech_error={speech_error!r}: the narrator takes no 'stress' argument")
+        kwargs["stress"] = str(speech_error)
     set_duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    say_this, say_there = ("this_time", "there_time") if {"this_time", "there_time"} <= set(ds) \
+        else ("grasp_time", "release_time")
+    for name in (say_this, say_there, "duration"):
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: missing variable '{name}' needed for the narration")
     seeds = np.random.SeedSequence([int(seed), 1]).spawn(ds.sizes["demo"])
     out = np.empty((ds.sizes["demo"], ds.sizes["time"]))
     for k in range(ds.sizes["demo"]):
         dur = float(ds["duration"].values[k])
         scale = dur / set_duration
-        grasp = float(ds["grasp_time"].values[k]) * scale
-        release = float(ds["release_time"].values[k]) * scale
-        audio, sr = narrate(grasp, release, dur, voice=voice, rng=np.random.default_rng(seeds[k]), **kwargs)
-        times, p = detector.attention(audio, sr)
+        grasp = float(ds[say_this].values[k]) * scale
+        release = float(ds[say_there].values[k]) * scale
+        try:
+            audio, sr = narrate(grasp, release, dur, voice=voice, rng=np.random.default_rng(seeds[k]), **kwargs)
+            times, p = detector.attention(audio, sr)
+        except CuebenchError as exc:
+            raise CuebenchError(f"demo {k}: {exc}") from None
         out[k] = resample_cues_to(ds, times, p, k)
     return out
 
@@ -159,7 +172,7 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
     ----------
     ds : xarray.Dataset
         Demonstration set with ``head_position``, ``head_direction`` (demo, time, space),
-        ``grasp_time``, ``release_time`` and ``duration``.
+        ``duration`` and ``grasp_time``, ``release_time`` (or ``this_time``, ``there_time``).
     detector : object with ``attention(audio, sr) -> (times (m,), p (m,))``, optional
         Default ``models.prosody.default_detector()``.
     seed : int

@@ -51,8 +51,8 @@ def _standin_narrate(grasp_t, release_t, duration, voice=None, rng=None):
     return env * np.sin(2 * np.pi * 150 * t) + rng.normal(0, 0.01, t.size), SR
 
 
-def _standin_narrate_err(grasp_t, release_t, duration, voice=None, rng=None, error=None):
-    if error == "swap":          # stress where nothing happens: at 10% and 90% of the recording
+def _standin_narrate_err(grasp_t, release_t, duration, voice=None, rng=None, stress="correct"):
+    if stress == "swap":          # stress where nothing happens: at 10% and 90% of the recording
         grasp_t, release_t = 0.1 * duration, 0.9 * duration
     return _standin_narrate(grasp_t, release_t, duration, voice, rng)
 
@@ -154,7 +154,7 @@ def test_speech_error_is_passed_to_the_narrator(demo_set, annotated):
     near = np.abs(tt - g - 0.2) < 0.3
     assert swapped["p_speech"].values[0, near].mean() < 0.5 * annotated["p_speech"].values[0, near].mean()
     assert swapped.attrs["speech_error"] == "swap"
-    with pytest.raises(CuebenchError, match="takes no 'error' argument"):
+    with pytest.raises(CuebenchError, match="takes no 'stress' argument"):
         cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, speech_error="swap")
 
 
@@ -187,9 +187,55 @@ def test_bad_inputs(demo_set):
         cues.annotate({"hand": 1})
 
 
-@pytest.mark.skipif(importlib.util.find_spec("models.prosody") is None or importlib.util.find_spec("sim.voice") is None,
-                    reason="speech helper's models.prosody / sim.voice not present yet")
-def test_real_speech_pipeline(demo_set):
-    out = cues.annotate(demo_set.isel(demo=[0]), seed=0)
-    ps = out["p_speech"].values[0]
-    assert np.all(np.isfinite(ps)) and ps.min() >= 0 and ps.max() <= 1
+_HAVE_SPEECH = importlib.util.find_spec("models.prosody") is not None and importlib.util.find_spec("sim.voice") is not None
+needs_speech = pytest.mark.skipif(not _HAVE_SPEECH, reason="models.prosody / sim.voice not present")
+
+
+@needs_speech
+def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
+    """sim.voice.narrate + models.prosody.default_detector: p^S is high just after THIS and THERE."""
+    ds = demo_set.isel(demo=[0, 1])
+    out = cues.annotate(ds, seed=0)
+    swap = cues.annotate(ds, seed=0, speech_error="swap")
+    none = cues.annotate(ds, seed=0, speech_error="none")
+    tt = out["time"].values
+    for k in range(2):
+        ps = out["p_speech"].values[k]
+        assert np.all(np.isfinite(ps)) and ps.min() >= 0 and ps.max() <= 1
+        scale = 8.0 / float(ds["duration"][k])
+        hits = []
+        for ev in ("grasp_time", "release_time"):
+            t_ev = float(ds[ev][k])
+            near = (tt >= t_ev - 0.1 * scale) & (tt <= t_ev + 0.6 * scale)
+            hits.append(ps[near].max())
+            # Swapped stress falls on the words before: less attention right after the event.
+            assert swap["p_speech"].values[k, near].mean() < ps[near].mean()
+        quiet = np.ones(tt.size, bool)
+        for ev in ("grasp_time", "release_time"):
+            quiet &= np.abs(tt - float(ds[ev][k])) > 1.5 * scale
+        assert min(hits) > 0.8 and np.mean(ps[quiet]) < 0.2
+        assert none["p_speech"].values[k].mean() < ps.mean()
+    with pytest.raises(CuebenchError, match="stress"):
+        cues.annotate(ds, speech_error="mumble")
+
+
+@needs_speech
+def test_real_teacher_gives_fig7_like_cues():
+    """sim.teacher's head traces and narration events: the joint cue (Eq. 3) peaks at the grasp for the
+    cylinder and at the release for the cube, as in Fig. 7."""
+    teacher = pytest.importorskip("sim.teacher")
+    ds = teacher.Teacher("expert", seed=1).demo_set(3, n_steps=200)
+    out = cues.annotate(ds, seed=0)
+    assert out.attrs["table_height"] == pytest.approx(float(ds.attrs["table_z"]))
+    tt = out["time"].values
+    pg = out["p_gaze"]
+    for k in range(3):
+        g, r = float(ds["grasp_time"][k]), float(ds["release_time"][k])
+        before = (tt > g - 0.2) & (tt < g)
+        carrying = (tt > g + 0.6) & (tt < r - 0.1)
+        assert pg.sel(object="cylinder").values[k, before].mean() > 0.6
+        assert pg.sel(object="cube").values[k, carrying].mean() > 0.6
+    joint = joint_cue_of_set(out)
+    g, r = float(ds["grasp_time"].mean()), float(ds["release_time"].mean())
+    assert abs(tt[np.argmax(joint.sel(object="cylinder").values)] - g) < 0.7
+    assert abs(tt[np.argmax(joint.sel(object="cube").values)] - r) < 0.7
