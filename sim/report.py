@@ -46,6 +46,7 @@ import shutil
 import subprocess
 import sys
 import time
+import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -294,8 +295,12 @@ def render_math(source: str, cache: dict | None = None) -> str:
     return "".join(parts)
 
 
-def export_html(nb, path, info: dict) -> Path:
-    """Write one study page (nbconvert lab template, self-contained) atomically."""
+def export_html(nb, path, info: dict, nb_dir=None) -> Path:
+    """Write one study page (nbconvert lab template, self-contained) atomically.
+
+    ``nb_dir`` is where relative image paths in markdown are looked up (they
+    are embedded as data URIs).
+    """
     import copy
 
     import jinja2
@@ -310,7 +315,9 @@ def export_html(nb, path, info: dict) -> Path:
     exporter = HTMLExporter(template_name="lab", embed_images=True,
                             extra_loaders=[jinja2.DictLoader({"cuebench_page.html.j2": PAGE_TEMPLATE})])
     exporter.template_file = "cuebench_page.html.j2"
-    body, _ = exporter.from_notebook_node(nb, resources={"cuebench": info})
+    nb.metadata["title"] = f'{info["study"]}: {info["title"]}' if info.get("title") else info["study"]
+    resources = {"cuebench": info, "metadata": {"name": info["study"], "path": str(nb_dir or ".")}}
+    body, _ = exporter.from_notebook_node(nb, resources=resources)
     with atomic_path(path) as tmp:
         tmp.write_text(body, encoding="utf-8")
     return Path(path)
@@ -397,12 +404,21 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
 
     rec = studies.load_results(path=results)
     res.headlines, res.seeds = rec["headlines"], rec["seeds"]
-    info = {"study": stem, "status": res.status, "wall_s": res.wall_s, "error": res.error,
-            "error_cell": res.error_cell, "log": res.log}
+    import nbformat
+
     if nb is None:
-        import nbformat
         nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(f"# {stem}")])
-    export_html(nb, page, info)
+    info = {"study": stem, "title": res.title, "status": res.status, "wall_s": res.wall_s,
+            "error": res.error, "error_cell": res.error_cell, "log": res.log}
+    try:
+        export_html(nb, page, info, nb_dir=path.parent.resolve())
+    except Exception as exc:  # an output nbconvert cannot render: still give the study a page
+        res.status, res.error = "failed", f"page export failed: {type(exc).__name__}: {exc}".splitlines()[0]
+        with open(log, "a") as fh:
+            fh.write(f"\n=== {stem}: page export failed ===\n{traceback.format_exc()}\n")
+        info.update(status=res.status, error=res.error, error_cell=None)
+        export_html(nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(f"# {stem}")]),
+                    page, info)
     return res
 
 
