@@ -1,0 +1,288 @@
+"""Speech features, Sun's SHR, the HMM pair and the streaming detector (Table III, Eq. 2)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.signal import lfilter
+from scipy.special import expit
+
+from models import prosody
+from models.errors import CuebenchError
+from models.prosody import SR, Features, SpeechDetector, fit_hmm, pitch
+from models.shr import shr_pitch
+
+CORPUS = Path(__file__).resolve().parents[1] / "data" / "raw" / "speech"
+
+
+# ------------------------------------------------------------------ synthetic voiced signals
+
+def contour(t: np.ndarray, base: float) -> np.ndarray:
+    """A speech-like f0 contour (Hz): a glide, a rise-fall and a little vibrato around ``base``."""
+    return base * (1 + 0.25 * np.sin(2 * np.pi * 0.6 * t) + 0.15 * t / t[-1] + 0.02 * np.sin(2 * np.pi * 5 * t))
+
+
+def harmonic(f0: np.ndarray, snr_db: float, rng) -> np.ndarray:
+    """Sum of harmonics (1/k amplitudes, random phases) below 7 kHz plus white noise."""
+    phase = 2 * np.pi * np.cumsum(f0) / SR
+    k = np.arange(1, int(7000 / f0.min()) + 1)
+    alive = k[:, None] * f0[None, :] < 7000  # no aliasing when f0 rises
+    x = (np.sin(k[:, None] * phase[None, :] + rng.uniform(0, 2 * np.pi, (k.size, 1))) / k[:, None] * alive).sum(0)
+    return _noisy(x, snr_db, rng)
+
+
+def glottal(f0: np.ndarray, snr_db: float, rng) -> np.ndarray:
+    """Rosenberg glottal pulses (open 40 %, closing 16 %), lip radiation, three formants, white noise."""
+    u = np.mod(np.cumsum(f0) / SR, 1.0)
+    tp, tn = 0.40, 0.16
+    g = np.where(u < tp, 0.5 * (1 - np.cos(np.pi * u / tp)),
+                 np.where(u < tp + tn, np.cos(np.pi * (u - tp) / (2 * tn)), 0.0))
+    x = np.diff(g, prepend=0.0)
+    for fc, bw in ((600, 80), (1400, 100), (2600, 150)):
+        r = np.exp(-np.pi * bw / SR)
+        x = lfilter([1 - r], [1, -2 * r * np.cos(2 * np.pi * fc / SR), r * r], x)
+    return _noisy(x, snr_db, rng)
+
+
+def _noisy(x, snr_db, rng):
+    x = x / np.abs(x).max() * 0.5
+    return x + rng.normal(0, x.std() * 10 ** (-snr_db / 20), x.size)
+
+
+def gross_error(t_est, f0_est, t_true, f0_true) -> tuple[float, float]:
+    """(gross pitch error rate over frames voiced in the estimate, voicing recall); 20 % tolerance."""
+    ref = np.interp(t_est, t_true, f0_true)
+    inside = (t_est >= t_true[0]) & (t_est <= t_true[-1])
+    v = (f0_est > 0) & inside
+    gpe = float(np.mean(np.abs(f0_est[v] - ref[v]) > 0.2 * ref[v])) if v.any() else 1.0
+    return gpe, float(v.sum() / inside.sum())
+
+
+SIGNALS = [(gen, base, snr) for gen in (harmonic, glottal) for base in (110.0, 220.0) for snr in (20.0, 10.0)]
+
+
+@pytest.mark.parametrize("method", ["ac", "shr"])
+@pytest.mark.parametrize("gen,base,snr", SIGNALS, ids=[f"{g.__name__}-{b:.0f}Hz-{s:.0f}dB" for g, b, s in SIGNALS])
+def test_gross_pitch_error_below_2_percent(method, gen, base, snr):
+    rng = np.random.default_rng(int(base + snr))
+    t = np.arange(int(1.5 * SR)) / SR
+    f0 = contour(t, base)
+    x = gen(f0, snr, rng)
+    te, fe = pitch(x, SR, method)
+    gpe, recall = gross_error(te, fe, t, f0)
+    assert gpe < 0.02
+    assert recall > 0.95  # voiced frames are found, not skipped
+
+
+def test_shr_fine_accuracy_and_frame_grid():
+    t = np.arange(SR) / SR
+    f0 = contour(t, 150.0)
+    res = shr_pitch(harmonic(f0, 30.0, np.random.default_rng(0)), SR)
+    np.testing.assert_allclose(res.times, 0.02 + 0.01 * np.arange(res.times.size))
+    err = np.abs(res.f0 - np.interp(res.times, t, f0)) / np.interp(res.times, t, f0)
+    assert np.median(err) < 0.01  # parabolic refinement beats the 1.3 % log-grid step
+
+
+def test_shr_picks_the_subharmonic_under_period_doubling():
+    # every other glottal period attenuated: strong subharmonic at f0/2 -> SHR above threshold
+    t = np.arange(SR) / SR
+    f0 = np.full(t.size, 200.0)
+    phase = 2 * np.pi * np.cumsum(f0) / SR
+    x = sum(np.sin(k * phase) / k for k in range(1, 30)) + sum(0.9 * np.sin((k - 0.5) * phase) / k for k in range(1, 30))
+    res = shr_pitch(x, SR)
+    v = res.voiced
+    assert v.mean() > 0.9
+    assert np.median(res.f0[v]) == pytest.approx(100.0, rel=0.03)
+    assert np.median(res.shr[v]) > 0.4
+    plain = shr_pitch(sum(np.sin(k * phase) / k for k in range(1, 30)), SR)
+    assert np.median(plain.f0[plain.voiced]) == pytest.approx(200.0, rel=0.03)
+    assert np.median(plain.shr[plain.voiced]) < 0.4
+
+
+def test_silence_and_noise_are_unvoiced():
+    rng = np.random.default_rng(1)
+    x = np.concatenate([np.zeros(SR // 2), harmonic(np.full(SR // 2, 140.0), 30, rng), rng.normal(0, 0.01, SR // 2)])
+    for method in prosody.METHODS:
+        t, f0 = pitch(x, SR, method)
+        assert not (f0[(t > 0.05) & (t < 0.45)] > 0).any(), method
+        assert (f0[(t > 0.6) & (t < 0.9)] > 0).mean() > 0.9, method
+        assert (f0[(t > 1.1) & (t < 1.45)] > 0).mean() < 0.2, method
+
+
+# ------------------------------------------------------------------ features
+
+def test_features_normalised_per_utterance_and_no_zero_hz():
+    audio, sr = prosody.read_wav(CORPUS / "train" / "neutral" / "n01.wav")
+    f = prosody.extract(audio, sr)
+    obs = f.observations()
+    assert obs.shape == (f.voiced.sum(), 2)
+    assert np.isfinite(obs).all()
+    np.testing.assert_allclose(obs.mean(axis=0), 0.0, atol=1e-9)  # semitones and dB re voiced means
+    # pitch feature is 12 log2(f0 / mean) of the voiced frames: 0 Hz frames never appear
+    st = 12 * np.log2(f.f0[f.voiced])
+    np.testing.assert_allclose(obs[:, 0], st - st.mean())
+    np.testing.assert_allclose(np.diff(f.times), 0.01)
+
+
+def test_as_audio_conversions():
+    x = np.sin(np.linspace(0, 200, 8000))
+    stereo = np.column_stack([x, x])
+    np.testing.assert_allclose(prosody.as_audio(stereo, 16000)[0], x)
+    pcm = (x * 32767).astype(np.int16)
+    np.testing.assert_allclose(prosody.as_audio(pcm, 16000)[0], x, atol=1e-4)
+    y, sr = prosody.as_audio(x, 8000)
+    assert sr == 16000 and y.size == 2 * x.size
+
+
+@pytest.mark.parametrize("audio,sr,msg", [
+    (np.zeros(0), 16000, "empty"),
+    (np.full(1000, np.nan), 16000, "NaN"),
+    (np.zeros(1000), 1000, "sampling rate"),
+    (np.zeros(1000), 22050.5, "sampling rate"),
+    (np.zeros((2, 3, 4)), 16000, "expected"),
+])
+def test_bad_audio(audio, sr, msg):
+    with pytest.raises(CuebenchError, match=msg):
+        prosody.as_audio(audio, sr)
+
+
+def test_bad_method_and_short_audio():
+    with pytest.raises(CuebenchError, match="pitch method"):
+        pitch(np.zeros(2000), SR, "yin")
+    with pytest.raises(CuebenchError, match="too short"):
+        prosody.extract(np.zeros(100), SR)
+
+
+# ------------------------------------------------------------------ HMMs and the streaming forward
+
+@pytest.fixture(scope="module")
+def toy_detector():
+    rng = np.random.default_rng(1)
+    a = fit_hmm([rng.normal(size=(200, 2)) * [3, 4] + [1, 0]], random_state=0)
+    n = fit_hmm([rng.normal(size=(200, 2))], random_state=0)
+    return SpeechDetector.from_hmmlearn(a, n)
+
+
+def _reference_loglik(det, obs, voiced, B=50):
+    """hmmlearn's score on the voiced frames of every window (t - W, t]."""
+    ma, mn = det.to_hmmlearn(0), det.to_hmmlearn(1)
+    out = np.full((len(obs), 2), np.nan)
+    for t in range(len(obs)):
+        w = slice(max(0, t - B + 1), t + 1)
+        o = obs[w][voiced[w]]
+        if len(o):
+            out[t] = ma.score(o), mn.score(o)
+    return out
+
+
+@settings(max_examples=15, deadline=None)
+@given(cuts=st.lists(st.integers(1, 130), min_size=1, max_size=12), seed=st.integers(0, 10 ** 6),
+       p_unvoiced=st.sampled_from([0.0, 0.3]))
+def test_streaming_equals_hmmlearn_score_per_window(toy_detector, cuts, seed, p_unvoiced):
+    rng = np.random.default_rng(seed)
+    n = 260
+    obs = rng.normal(size=(n, 2)) * 2
+    voiced = rng.random(n) >= p_unvoiced
+    ref = _reference_loglik(toy_detector, obs, voiced)
+    s = toy_detector.stream()
+    got, i = [], 0
+    for c in cuts + [n]:
+        if i >= n:
+            break
+        got.append(s.push_observations(obs[i:i + c], voiced[i:i + c], return_loglik=True)[1])
+        i += c
+    got = np.concatenate(got)
+    ok = ~np.isnan(ref[:, 0])
+    np.testing.assert_allclose(got[ok], ref[ok], rtol=0, atol=1e-9)
+
+
+def test_p_is_expit_of_loglik_difference_and_silent_windows(toy_detector):
+    rng = np.random.default_rng(3)
+    obs = rng.normal(size=(120, 2))
+    voiced = np.ones(120, bool)
+    voiced[60:115] = False  # a 0.55 s pause: windows inside it hold no voiced frame
+    p, ll = toy_detector.stream().push_observations(obs, voiced, return_loglik=True)
+    count = np.array([voiced[max(0, t - 49): t + 1].sum() for t in range(120)])
+    np.testing.assert_allclose(p[count >= 3], expit(ll[count >= 3, 0] - ll[count >= 3, 1]))
+    assert (p[count < 3] == 0.0).all() and (count < 3).any()
+
+
+def test_whole_sequence_loglik_matches_hmmlearn(toy_detector):
+    obs = np.random.default_rng(5).normal(size=(80, 2))
+    ll = toy_detector.log_likelihood(obs)
+    np.testing.assert_allclose(ll, [toy_detector.to_hmmlearn(i).score(obs) for i in (0, 1)], atol=1e-9)
+
+
+def test_streaming_audio_chunks_agree_with_one_shot():
+    det = prosody.default_detector()
+    from sim.voice import narrate
+    audio, sr = narrate(1.5, 3.5, 4.5, rng=np.random.default_rng(2))
+    t1, p1 = det.attention(audio, sr)
+    s = det.stream()
+    for i in range(0, audio.size, 1600):  # 100 ms chunks, as a sound card delivers them
+        s.push(audio[i:i + 1600])
+    s.flush()
+    np.testing.assert_allclose(s.times, t1)
+    f1 = det.attention(audio, sr, return_features=True)[2]
+    both = (f1.f0 > 0) & (s.features.f0 > 0)
+    assert both.sum() > 0.9 * (f1.f0 > 0).sum()
+    assert np.median(np.abs(s.features.f0[both] / f1.f0[both] - 1)) < 0.01
+    assert np.mean(np.abs(s.p - p1) < 0.1) > 0.95
+
+
+def test_save_load_roundtrip_and_no_pickle(tmp_path, toy_detector):
+    path = toy_detector.save(tmp_path / "det.npz")
+    with np.load(path, allow_pickle=False) as z:  # plain arrays only
+        assert set(z.files) == {"startprob", "transmat", "means", "covars", "meta"}
+        assert json.loads(str(z["meta"]))["method"] == "ac"
+    back = SpeechDetector.load(path)
+    obs = np.random.default_rng(0).normal(size=(70, 2))
+    np.testing.assert_array_equal(back.stream().push_observations(obs), toy_detector.stream().push_observations(obs))
+    bad = tmp_path / "evil.npz"
+    np.savez(bad, startprob=np.array([object()], dtype=object))
+    with pytest.raises(CuebenchError, match="not a speech detector"):
+        SpeechDetector.load(bad)
+    with pytest.raises(CuebenchError, match="no such"):
+        SpeechDetector.load(tmp_path / "missing.npz")
+
+
+def test_detector_parameter_checks(toy_detector):
+    d = toy_detector
+    with pytest.raises(CuebenchError, match="rows must be probability"):
+        SpeechDetector(d.startprob * 2, d.transmat, d.means, d.covars)
+    with pytest.raises(CuebenchError, match="positive definite"):
+        SpeechDetector(d.startprob, d.transmat, d.means, -d.covars)
+    with pytest.raises(CuebenchError, match="shape"):
+        SpeechDetector(d.startprob, d.transmat[:, :2], d.means, d.covars)
+    with pytest.raises(CuebenchError, match="16000 Hz"):
+        d.stream(sr=44100)
+    with pytest.raises(CuebenchError, match="too few voiced frames"):
+        fit_hmm([np.zeros((5, 2))])
+
+
+# ------------------------------------------------------------------ training on the corpus, held-out AUC
+
+def test_default_detector_trains_saves_and_reloads(tmp_path):
+    path = tmp_path / "sub" / "det.npz"
+    det = prosody.default_detector(path)
+    assert path.is_file() and not [p for p in path.parent.iterdir() if p.name.startswith(".")]
+    again = prosody.default_detector(path)  # loaded, not retrained
+    np.testing.assert_array_equal(again.means, det.means)
+    retrained = SpeechDetector.load(prosody.ensure_default_detector(tmp_path / "b.npz"))
+    np.testing.assert_allclose(retrained.means, det.means)  # fixed random_state: same models
+
+
+def test_heldout_auc_at_least_0_9():
+    from sklearn.metrics import roc_auc_score
+
+    from sim.voice import manifest
+    det = prosody.default_detector()
+    held = [u for u in manifest()["utterances"] if u["split"] == "heldout"]
+    feats = prosody.wav_features([CORPUS / u["file"] for u in held], det.method)
+    scores = [det.score(f) for f in feats]
+    auc = roc_auc_score([u["label"] == "attentional" for u in held], scores)
+    print(f"held-out AUC ({det.method}): {auc:.3f} on {len(held)} utterances")
+    assert auc >= 0.9
