@@ -16,13 +16,28 @@ sets it, as well as ``CUEBENCH_STUDY``), else ``<repo>/reports``. Paths to
 inputs should be built from :data:`ROOT` so a notebook runs the same from the
 report (working directory: ``notebooks/``) and from Jupyter Lab.
 
-Example (the top of ``notebooks/01_encoding.py``)
--------
->>> from sim import studies
->>> studies.start("01_encoding")     # names the study; checked against the file name  # doctest: +SKIP
->>> g = studies.rng(0, name="teacher")                             # doctest: +SKIP
->>> studies.headline("rmse_3_demos", 0.0123, fmt=".4f", unit="m",
-...                  description="GMR RMSE after 3 demos")           # doctest: +SKIP
+A study notebook, ``notebooks/01_encoding.py`` (jupytext percent format; the
+first markdown heading is its title in the index; ``$...$`` TeX is drawn)::
+
+    # %% [markdown]
+    # # Encoding and generalization (Fig. 2)
+    # Question, data, model ... with $\\hat{\\xi}_t$ from GMR.
+
+    # %%
+    import matplotlib.pyplot as plt
+    from sim import studies
+
+    studies.start("01_encoding")          # must match the file name
+    g = studies.rng(0, name="teacher")   # seeded Generator, seed listed in the report
+
+    # %%
+    fig, ax = plt.subplots()             # shown figures are embedded in the page
+    ...
+    plt.show()
+    studies.headline("rmse_3_demos", rmse, fmt=".4f", unit="m",
+                     description="GMR RMSE after 3 demonstrations")
+
+Run it alone with ``python -m sim.report --only 01``.
 """
 from __future__ import annotations
 
