@@ -16,6 +16,7 @@ import xarray as xr
 from scipy.special import logsumexp
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
 from .checks import as_float_array
 from .errors import CuebenchError
@@ -95,7 +96,8 @@ class GMM:
         best, self.bic_ = None, {}
         for k in ks:
             gm = self._engine(k)
-            with warnings.catch_warnings():
+            # k-means (OpenMP) and EM (BLAS) on small matrices: one thread is far faster on 2 cores
+            with warnings.catch_warnings(), threadpool_limits(limits=1):
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 gm.fit(X)
             self.bic_[k] = float(gm.bic(X))
@@ -111,7 +113,7 @@ class GMM:
                           precisions_init=np.linalg.inv(self.covariances_))
         if max_iter is not None:
             gm.max_iter = max_iter
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), threadpool_limits(limits=1):
             warnings.simplefilter("ignore", ConvergenceWarning)
             gm.fit(X)
         out = self._clone_params()

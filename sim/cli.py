@@ -43,7 +43,7 @@ def main(argv=None) -> int:
         parser.print_help()
         return 0
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with threadpool_limits(limits=1):
             return int(args._run(args) or 0)
     except CuebenchError as exc:
         print(f"cuebench: error: {exc}", file=sys.stderr)

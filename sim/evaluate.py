@@ -1,0 +1,146 @@
+"""Evaluation of the teaching loop: success in situations the robot never saw.
+
+A session is: a simulated teacher gives N demonstrations (optionally annotated
+with gaze and speech cues), the robot learns the skill and reproduces it in M
+new situations drawn from the same seed. Everything derives from one seed
+through :class:`numpy.random.SeedSequence`, so a seed gives the same numbers.
+Situations run in parallel with joblib (locally) or on a Dask cluster
+(``scheduler=ADDRESS``, joblib's dask backend); results are identical.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+
+import numpy as np
+import xarray as xr
+
+from models.errors import CuebenchError
+
+from .reproduce import learn, reproduce
+from .teacher import PROFILES, Teacher
+from .world import Situation, StackingWorld, sample_situations
+
+PRIORS = ("none", "alpha", "bayes")
+_WORLD: StackingWorld | None = None     # one PyBullet client per worker process
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion k/n."""
+    if n <= 0:
+        raise CuebenchError("wilson: need at least one trial")
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return float(max(0.0, c - h)), float(min(1.0, c + h))
+
+
+def seeds(seed: int) -> dict:
+    """Independent streams of one session: teacher, test situations, cues, model."""
+    if not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise CuebenchError(f"seed: must be a non-negative integer, got {seed!r}")
+    ss = np.random.SeedSequence(int(seed)).spawn(4)
+    return {k: int(s.generate_state(1)[0]) for k, s in zip(("teacher", "situations", "cues", "model"), ss)}
+
+
+def session_demos(teacher: str, n_demos: int, seed: int, cues: bool = True, *, gaze_error=None,
+                  speech_error=None, sensor_noise: float = 1.0, detector=None) -> xr.Dataset:
+    """The teacher's demonstrations of one session, annotated with cue traces when ``cues``."""
+    if teacher not in PROFILES:
+        raise CuebenchError(f"teacher: expected one of {PROFILES}, got {teacher!r}")
+    if int(n_demos) < 2:
+        raise CuebenchError(f"demos: need at least 2 demonstrations to learn from, got {n_demos}")
+    s = seeds(seed)
+    ds = Teacher(teacher, seed=s["teacher"], gaze_error=gaze_error, sensor_noise=sensor_noise).demo_set(int(n_demos))
+    if cues:
+        from .cues import annotate
+        ds = annotate(ds, detector=detector, seed=s["cues"], speech_error=speech_error)
+    return ds
+
+
+def new_situations(n: int, seed: int) -> list[Situation]:
+    if int(n) < 1:
+        raise CuebenchError(f"situations: need at least 1, got {n}")
+    return sample_situations(int(n), np.random.default_rng(seeds(seed)["situations"]))
+
+
+def _run_one(model, situation, kwargs):
+    global _WORLD
+    if _WORLD is None:
+        _WORLD = StackingWorld()
+    r = reproduce(model, situation, _WORLD, **kwargs)
+    d = r.as_dict()
+    d.update(cylinder=situation.cylinder.tolist(), cube=situation.cube.tolist(),
+             cylinder_yaw=situation.cylinder_yaw, cube_yaw=situation.cube_yaw)
+    return d
+
+
+@contextlib.contextmanager
+def _backend(scheduler):
+    if scheduler is None:
+        yield None
+        return
+    import joblib
+    from distributed import Client
+
+    client = Client(scheduler, timeout=20)
+    try:
+        with joblib.parallel_config(backend="dask"):
+            yield client
+    finally:
+        client.close()
+
+
+def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=None, progress: bool = False):
+    """Reproduce in each situation; joblib over situations, optionally on a Dask cluster."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    if int(jobs) < 1:
+        raise CuebenchError(f"jobs: must be >= 1, got {jobs}")
+    tasks = (delayed(_run_one)(model, s, kwargs) for s in situations)
+    with _backend(scheduler):
+        if scheduler is None and int(jobs) == 1:
+            it = (_run_one(model, s, kwargs) for s in situations)
+        else:
+            it = Parallel(n_jobs=-1 if scheduler else int(jobs), return_as="generator")(tasks)
+        return list(tqdm(it, total=len(situations), disable=not progress, desc="situations", leave=False))
+
+
+def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
+             seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
+             bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
+             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None) -> dict:
+    """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``)."""
+    if priors not in PRIORS:
+        raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
+    t0 = time.perf_counter()
+    if demos is None:
+        demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
+                              speech_error=speech_error)
+    t_demo = time.perf_counter()
+    model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31))
+    kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
+    bayes_info = None
+    if priors == "bayes":
+        from .bayes_priors import covariance_scale
+        scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed)
+        kwargs["cov_scale"] = scale
+    t_learn = time.perf_counter()
+    sits = new_situations(n_situations, seed)
+    rows = run_situations(model, sits, kwargs, jobs=jobs, scheduler=scheduler, progress=progress)
+    t_run = time.perf_counter()
+    k = int(sum(r["success"] for r in rows))
+    lo, hi = wilson(k, len(rows))
+    return {
+        "teacher": demos.attrs.get("teacher", teacher), "demos": int(demos.sizes["demo"]), "priors": priors,
+        "alpha": alpha if priors == "alpha" else None, "bayes_model": bayes_info, "covariance": covariance,
+        "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
+        "success_rate": k / len(rows), "ci95": [lo, hi],
+        "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
+        "outcomes": rows,
+        "timings": {"demonstrations_s": t_demo - t0, "learning_s": t_learn - t_demo,
+                    "reproduction_s": t_run - t_learn, "total_s": t_run - t0,
+                    "per_episode_s": float(np.mean([r["wall_time"] for r in rows]))},
+    }
