@@ -1,0 +1,123 @@
+"""``cuebench speech`` and ``cuebench train-speech``: outputs, conversions and clear errors."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.io import wavfile
+
+from models.prosody import SpeechDetector
+from sim import voice
+from sim.cli import main
+
+CORPUS = voice.CORPUS
+
+
+@pytest.fixture(scope="module")
+def narration(tmp_path_factory):
+    path = tmp_path_factory.mktemp("wav") / "narr.wav"
+    audio, sr = voice.narrate(1.8, 4.2, 5.5, rng=np.random.default_rng(0))
+    wavfile.write(path, sr, (audio * 32767).astype(np.int16))
+    return path, audio
+
+
+def _csv(path):
+    lines = Path(path).read_text().splitlines()
+    return lines[0], np.loadtxt(path, delimiter=",", skiprows=1)
+
+
+def test_speech_csv_and_plot(tmp_path, narration, capsys):
+    path, _ = narration
+    assert main(["speech", str(path), "--csv", str(tmp_path / "o.csv"), "--plot", str(tmp_path / "o.png")]) == 0
+    header, table = _csv(tmp_path / "o.csv")
+    assert header == "time,f0,energy,p_attention"
+    t, f0, e, p = table.T
+    np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-6)
+    assert ((p >= 0) & (p <= 1)).all() and (f0 >= 0).all()
+    assert p[(t > 1.7) & (t < 2.1)].mean() > 0.8 and p[t < 1.0].max() < 0.1
+    assert (tmp_path / "o.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "max p_attention" in capsys.readouterr().out
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["o.csv", "o.png"]  # no temporaries left
+
+
+def test_stereo_and_other_rates_are_converted(tmp_path, narration):
+    path, audio = narration
+    main(["speech", str(path), "--csv", str(tmp_path / "mono.csv")])
+    stereo = tmp_path / "stereo.wav"
+    pcm = (audio * 32767).astype(np.int16)
+    wavfile.write(stereo, 16000, np.column_stack([pcm, pcm]))
+    assert main(["speech", str(stereo), "--csv", str(tmp_path / "stereo.csv")]) == 0
+    np.testing.assert_allclose(_csv(tmp_path / "stereo.csv")[1], _csv(tmp_path / "mono.csv")[1])
+    from scipy.signal import resample_poly
+    hi = tmp_path / "44k.wav"
+    wavfile.write(hi, 44100, resample_poly(audio, 441, 160).astype(np.float32))
+    assert main(["speech", str(hi), "--csv", str(tmp_path / "44k.csv")]) == 0
+    a, b = _csv(tmp_path / "44k.csv")[1], _csv(tmp_path / "mono.csv")[1]
+    n = min(len(a), len(b))
+    assert np.mean(np.abs(a[:n, 3] - b[:n, 3]) < 0.1) > 0.9
+
+
+def _bad_files(tmp):
+    files = {}
+    files["missing"] = (tmp / "nope.wav", "no such file")
+    (tmp / "garbage.wav").write_bytes(b"RIFF this is not a wave file at all")
+    files["garbage"] = (tmp / "garbage.wav", "unreadable")
+    wavfile.write(tmp / "empty.wav", 16000, np.zeros(0, np.int16))
+    files["empty"] = (tmp / "empty.wav", "empty")
+    wavfile.write(tmp / "silent.wav", 16000, np.zeros(16000, np.int16))
+    files["silent"] = (tmp / "silent.wav", "silent")
+    wavfile.write(tmp / "short.wav", 16000, (np.random.default_rng(0).normal(0, 0.1, 300) * 3e4).astype(np.int16))
+    files["short"] = (tmp / "short.wav", "too short")
+    wavfile.write(tmp / "odd.wav", 2000, (np.random.default_rng(0).normal(0, 0.1, 4000) * 3e4).astype(np.int16))
+    files["odd rate"] = (tmp / "odd.wav", "sampling rate")
+    nan = np.full(16000, np.nan, np.float32)
+    wavfile.write(tmp / "nan.wav", 16000, nan)
+    files["nan"] = (tmp / "nan.wav", "NaN")
+    return files
+
+
+@pytest.mark.parametrize("case", ["missing", "garbage", "empty", "silent", "short", "odd rate", "nan"])
+def test_bad_wavs_give_one_line_errors(tmp_path, case, capsys):
+    path, msg = _bad_files(tmp_path)[case]
+    out = tmp_path / "out"
+    out.mkdir()
+    assert main(["speech", str(path), "--csv", str(out / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cuebench: error:") and msg in err and "\n" not in err
+    assert list(out.iterdir()) == []
+
+
+def test_train_speech_roundtrip(tmp_path, narration, capsys):
+    out = tmp_path / "mine.npz"
+    args = ["train-speech", str(CORPUS / "train" / "attentional"), str(CORPUS / "train" / "neutral"),
+            "--out", str(out), "--method", "shr"]
+    assert main(args) == 0
+    det = SpeechDetector.load(out)
+    assert det.method == "shr" and det.n_states == 3
+    assert main(["speech", str(narration[0]), "--model", str(out), "--csv", str(tmp_path / "o.csv")]) == 0
+    assert _csv(tmp_path / "o.csv")[1].shape[1] == 4
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["train-speech", "/nonexistent", "/nonexistent", "--out", "x.npz"], "not a directory"),
+    (["train-speech", ".", ".", "--out", "x.pkl"], "must end in .npz"),
+])
+def test_train_speech_bad_input(tmp_path, args, msg, capsys):
+    assert main(args) == 2
+    assert msg in capsys.readouterr().err
+
+
+def test_train_speech_empty_folder(tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    assert main(["train-speech", str(tmp_path / "a"), str(CORPUS / "train" / "neutral"),
+                 "--out", str(tmp_path / "x.npz")]) == 2
+    assert "no .wav files" in capsys.readouterr().err
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_speech_bad_model_file(tmp_path, narration, capsys):
+    bogus = tmp_path / "bogus.npz"
+    bogus.write_bytes(b"not a zip")
+    assert main(["speech", str(narration[0]), "--model", str(bogus)]) == 2
+    assert "not a speech detector" in capsys.readouterr().err
