@@ -83,7 +83,8 @@ def _check_gaze_error(gaze_error):
     return s
 
 
-def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_error=None, rng=None):
+def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_error=None, rng=None,
+                on_degenerate: str = "uniform"):
     """Gaze saliency of every demonstration: ``(p (demo, time, object), flags (demo, time))``."""
     for name in ("head_position", "head_direction"):
         if name not in ds:
@@ -105,7 +106,8 @@ def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_err
         if isinstance(gaze_error, float) and gaze_error > 0:
             d = _perturb(d, gaze_error, rng)
         try:
-            p[k], flags[k] = gaze.saliency(head[k], d, half_angle, origin, axes, objs[k], return_flags=True)
+            p[k], flags[k] = gaze.saliency(head[k], d, half_angle, origin, axes, objs[k],
+                                           on_degenerate=on_degenerate, return_flags=True)
         except CuebenchError as exc:
             raise CuebenchError(f"demo {k}: {exc}") from None
     if gaze_error == "swap":
@@ -165,7 +167,8 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
 
 
 def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE,
-             gaze_error=None, speech_error=None, voice=None, narrate=None, speech: bool = True) -> xr.Dataset:
+             gaze_error=None, speech_error=None, voice=None, narrate=None, speech: bool = True,
+             on_degenerate: str = "uniform") -> xr.Dataset:
     """Return a copy of ``ds`` with ``p_gaze``, ``gaze_flag`` and (``speech=True``) ``p_speech``.
 
     Parameters
@@ -188,18 +191,22 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
         default :func:`sim.voice.narrate`.
     speech : bool
         ``False`` annotates gaze only (no audio synthesis).
+    on_degenerate : {"uniform", "zero"}
+        Gaze saliency on steps whose cut is not an ellipse ahead of the head
+        (:func:`models.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
     """
     ds = validate_demo_set(ds)
     half_angle = float(as_float_array(half_angle, "half_angle", ndim=0))
     names = object_names(ds)
     rng_gaze = np.random.default_rng(np.random.SeedSequence([int(seed), 0]))
-    p_gaze, flags = gaze_traces(ds, half_angle, gaze_error, rng_gaze)
+    p_gaze, flags = gaze_traces(ds, half_angle, gaze_error, rng_gaze, on_degenerate)
     out = ds.drop_vars([v for v in ("p_gaze", "p_speech", "gaze_flag") if v in ds])
     if "object" in out.coords:
         out = out.drop_vars("object")
     out = out.assign_coords(object=names)
     out["p_gaze"] = (("demo", "time", "object"), p_gaze)
-    out["p_gaze"].attrs.update(long_name="gaze saliency (Eq. 1)", half_angle=half_angle)
+    out["p_gaze"].attrs.update(long_name="gaze saliency (Eq. 1)", half_angle=half_angle,
+                               on_degenerate=on_degenerate)
     out["gaze_flag"] = (("demo", "time"), flags)
     out["gaze_flag"].attrs.update(long_name="gaze cut flag", flag_values=np.arange(len(gaze.FLAG_NAMES)),
                                   flag_meanings=" ".join(gaze.FLAG_NAMES))

@@ -97,6 +97,11 @@ def test_gaze_follows_the_attended_object(demo_set, annotated):
         away = tt > r + 0.1 * 8 + 0.1
         np.testing.assert_array_equal(annotated["gaze_flag"].values[k, away], gaze.BEHIND)
         np.testing.assert_allclose(p.values[k, away], 0.5)
+    zero = cues.annotate(demo_set, speech=False, on_degenerate="zero")
+    flagged = annotated["gaze_flag"].values != gaze.ELLIPSE
+    assert flagged.any()
+    np.testing.assert_allclose(zero["p_gaze"].values[flagged], 0.0)
+    np.testing.assert_allclose(zero["p_gaze"].values[~flagged], p.values[~flagged])
 
 
 def test_speech_peaks_at_the_stressed_words_on_the_rescaled_axis(demo_set, annotated):
