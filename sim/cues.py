@@ -11,12 +11,17 @@ Gaze comes from the set's traces ``head_position`` and ``head_direction``
 positions ``position_<obj>``. The cone of vision is cut by the table plane
 ``z = table_height``: the set's ``attrs["table_height"]`` when present, else
 ``attrs["table_z"]`` (what :mod:`sim.teacher` writes), else the lowest ``z`` of any
-object position in the set (objects rest on the table, so
-this is the table top, or at most an object's half height above it; saliency
-compares objects in plane coordinates, which do not depend on that height, and
-the ellipse size changes by a few per cent at most). Steps whose cut is not an
-ellipse ahead of the head (looking up, grazing the table) get the uniform
-saliency of :mod:`models.gaze`.
+object position in the set (objects rest on the table, so this is the table
+top, or at most an object's half height above it: saliency compares objects in
+plane coordinates, which do not depend on that height, but the ellipse then
+shrinks in proportion to the head's height over the plane). Steps whose cut is
+not an ellipse ahead of the head (looking up, grazing the table) get the uniform
+saliency of :mod:`models.gaze` (or 0 with ``on_degenerate="zero"``).
+
+The default half angle, 5 degrees, is a choice (the paper gives none): in the
+HOAP-3 scene of :mod:`sim.teacher` (head about 0.3 m above the table, objects
+7-16 cm apart) the attended object then gets a mean saliency of about 0.98
+(0.78-0.83 at 10 degrees, 0.59 at 20), measured on an expert set (seed 1).
 
 Speech: each demonstration is narrated "You take THIS and you put it THERE" by
 :func:`sim.voice.narrate` with the stresses at the times the teacher says "this"
@@ -31,7 +36,9 @@ Error models for robustness studies
 -----------------------------------
 ``gaze_error``: ``None``; a float ``s`` = independent angular noise of ``s``
 radians (standard deviation per axis) on the head direction at every step;
-``"swap"`` = the teacher attends to the wrong object (saliency columns reversed).
+``"swap"`` = the teacher attends to the wrong object (saliency columns reversed,
+after the fact; ``sim.teacher.Teacher(gaze_error="swap"|"wander")`` instead
+changes where the simulated head actually looks).
 ``speech_error``: passed to the narrator as ``narrate(..., stress=speech_error)``:
 ``"swap"`` stresses "take" and "put it" (the wrong words, heard just before each
 event), ``"none"`` stresses nothing (see :func:`sim.voice.narrate`). A narrator
