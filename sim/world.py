@@ -201,7 +201,8 @@ class Outcome:
     grasp_error : hand point to cylinder centre at the grasp command (m, NaN if none).
     drop_error : horizontal cylinder-to-cube-centre distance at release (m, NaN if no release while holding).
     final_cylinder, final_cube : positions (3,); cylinder_tilt (deg); cylinder_speed (m/s).
-    checks : the individual success conditions. wall_time (s), sim_time (s), frames (paths written).
+    checks : the individual success conditions. tracking_error : largest joint deviation from the
+    command during the trajectory (rad). wall_time (s), sim_time (s), frames (paths written).
     """
 
     success: bool
@@ -214,6 +215,7 @@ class Outcome:
     cylinder_tilt: float
     cylinder_speed: float
     checks: dict
+    tracking_error: float
     wall_time: float
     sim_time: float
     frames: list = field(default_factory=list)
@@ -406,17 +408,17 @@ class StackingWorld:
         ts = np.minimum(np.arange(n_all) * self.timestep, T)
         src = np.arange(n) * dt
         Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
-        Vc = np.gradient(Qc, self.timestep, axis=0)
-        Vc[n_run:] = 0.0
+        # No velocity feed-forward: a recorded trajectory's sample-to-sample jitter would reach the servos as
+        # velocity spikes and shake the held cylinder (measured: a cylinder left rolling on its rim on the cube).
         Gc = np.interp(ts, src, g) >= 0.5
         finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
-        forces = [4.0] * 4
+        forces, zero_v = [4.0] * 4, [0.0] * 4
         frames, images = [], []
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        grasp_error, drop_error, grasped, closed = np.nan, np.nan, False, False
+        grasp_error, drop_error, grasped, closed, track_err = np.nan, np.nan, False, False, 0.0
         for i in range(n_all):
             p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
-                                        targetVelocities=Vc[i], forces=forces, positionGains=[0.3] * 4,
+                                        targetVelocities=zero_v, forces=forces, positionGains=[0.3] * 4,
                                         velocityGains=[1.0] * 4, **c)
             if Gc[i] != closed:
                 closed = bool(Gc[i])
@@ -432,10 +434,13 @@ class StackingWorld:
             if self._grasp is not None:
                 self._update_grasp()
             p.stepSimulation(**c)
+            if i % 8 == 0 and i < n_run:
+                track_err = max(track_err, float(np.abs(self.joint_positions() - Qc[i]).max()))
             if every and i % every == 0:
                 images.append(self.render(size))
         out = self._check()
-        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_all * self.timestep)
+        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_all * self.timestep,
+                   tracking_error=track_err)
         if frames_dir:
             frames = self._write_frames(images, frames_dir)
         if gif:

@@ -1,0 +1,145 @@
+"""The PyBullet stacking world: situations, the constraint grasp, FACTS.md's success check, rendering."""
+import numpy as np
+import pytest
+
+from models.errors import CuebenchError
+from sim import kinematics as k
+from sim import world as W
+from sim.teacher import Teacher
+
+
+@pytest.fixture(scope="module")
+def world():
+    with W.StackingWorld() as w:
+        yield w
+
+
+@pytest.fixture(scope="module")
+def scripted():
+    """A noiseless teacher plan (true joints) for a fixed situation, replayed at 100 Hz."""
+    s = W.Situation.on_table([0.15, -0.04], [0.16, -0.15], 0.3, 0.2)
+    plan = Teacher("expert", seed=3, sensor_noise=0).plan(s)
+    return s, plan
+
+
+def test_situation_validation():
+    s = W.Situation.on_table([0.15, -0.05], [0.15, -0.15], 0.0, 0.1)
+    assert s.cylinder[2] == pytest.approx(W.TABLE_Z + W.CYL_HEIGHT / 2)
+    assert s.cube[2] == pytest.approx(W.TABLE_Z + W.CUBE_SIZE / 2)
+    assert set(s.objects()) == {"cylinder", "cube"}
+    with pytest.raises(CuebenchError, match="resting on the table"):
+        W.Situation([0.15, -0.05, 0.2], 0.0, s.cube, 0.0)
+    with pytest.raises(CuebenchError, match="cube position"):
+        W.Situation(s.cylinder, 0.0, [0.1, 0.2], 0.0)
+    with pytest.raises(CuebenchError, match="NaN"):
+        W.Situation(s.cylinder, np.nan, s.cube, 0.0)
+
+
+def test_check_situation_rejects_bad_layouts():
+    with pytest.raises(CuebenchError, match="apart"):
+        W.check_situation(W.Situation.on_table([0.15, -0.05], [0.15, -0.08]))
+    with pytest.raises(CuebenchError, match="reachable table area"):
+        W.check_situation(W.Situation.on_table([0.40, -0.05], [0.15, -0.15]))
+    with pytest.raises(CuebenchError, match="Situation"):
+        W.check_situation("not a situation")
+
+
+def test_sample_situations_seeded_and_valid():
+    a = W.sample_situations(40, np.random.default_rng(7))
+    b = W.sample_situations(40, np.random.default_rng(7))
+    np.testing.assert_array_equal([s.cylinder for s in a], [s.cylinder for s in b])
+    for s in a:
+        assert W.MIN_DISTANCE <= s.distance() <= W.MAX_DISTANCE
+        W.check_situation(s)
+        # Every key point of the task has a closed-form IK solution inside the ranges.
+        assert W.reachable_elevations(W.key_points(s)).size >= 2
+    # Broad: the samples spread over the annulus, not one spot.
+    xy = np.array([s.cylinder[:2] for s in a])
+    assert np.ptp(xy[:, 1]) > 0.15
+    with pytest.raises(CuebenchError, match="at least 1"):
+        W.sample_situations(0, 0)
+    with pytest.raises(CuebenchError, match="min_distance"):
+        W.sample_situations(3, 0, min_distance=0.2, max_distance=0.1)
+
+
+def test_stacking_episode_succeeds(world, scripted):
+    s, plan = scripted
+    out = world.run_episode(plan["joints"], plan["gripper"], 0.01, s)
+    assert out.grasped and out.success, out.checks
+    assert out.grasp_error < 0.005 and out.drop_error < 0.005
+    # The cylinder ends on the cube: bottom on the top face, centred.
+    assert out.final_cylinder[2] - W.CYL_HEIGHT / 2 == pytest.approx(out.final_cube[2] + W.CUBE_SIZE / 2, abs=0.003)
+    assert np.linalg.norm(out.final_cylinder[:2] - s.cube[:2]) < 0.01
+    assert out.cylinder_tilt < 2.0 and out.tracking_error < np.radians(3)
+    assert out.sim_time > plan["t"][-1] + W.SETTLE - 0.05
+
+
+def test_grasp_fails_when_hand_is_not_at_cylinder(world, scripted):
+    s, plan = scripted
+    moved = W.Situation.on_table(s.cylinder[:2] + [0.0, 0.04], s.cube[:2], s.cylinder_yaw, s.cube_yaw)
+    out = world.run_episode(plan["joints"], plan["gripper"], 0.01, moved)
+    assert not out.grasped and not out.success
+    assert out.grasp_error > W.GRASP_TOL
+    # The cylinder stays on the table where it was.
+    np.testing.assert_allclose(out.final_cylinder[:2], moved.cylinder[:2], atol=0.01)
+
+
+def test_drop_beside_cube_fails_check(world, scripted):
+    s, plan = scripted
+    moved = W.Situation.on_table(s.cylinder[:2], s.cube[:2] + [0.0, -0.06], s.cylinder_yaw, s.cube_yaw)
+    out = world.run_episode(plan["joints"], plan["gripper"], 0.01, moved)
+    assert out.grasped and not out.success
+    assert not out.checks["on_top"] and not out.checks["cube_contact"]
+
+
+@pytest.mark.parametrize("q, g, dt, msg", [
+    (np.zeros((10, 3)), np.zeros(10), 0.01, "shape"),
+    (np.zeros((10, 4)), np.zeros(10), 0.01, "outside the HOAP-3 joint ranges"),
+    (None, np.full(10, 2.0), 0.01, r"\[0, 1\]"),
+    (None, np.zeros(9), 0.01, "gripper"),
+    (None, np.zeros(10), 0.0, "dt"),
+    (None, np.zeros(10), np.nan, "NaN"),
+])
+def test_bad_trajectories(world, scripted, q, g, dt, msg):
+    s, plan = scripted
+    if q is None:
+        q = plan["joints"][:10]
+    else:
+        q = q.copy()
+        if q.shape[1] == 4:
+            q[:, 3] = 0.5  # elbow beyond its +1 deg limit
+    with pytest.raises(CuebenchError, match=msg):
+        world.run_episode(q, g, dt, s)
+
+
+def test_too_fast_trajectory_rejected(world, scripted):
+    s, plan = scripted
+    q = np.array([plan["joints"][0], plan["joints"][0] + [0.5, 0, 0, 0]])
+    with pytest.raises(CuebenchError, match="joint speed"):
+        world.run_episode(q, np.zeros(2), 0.01, s)
+
+
+def test_world_without_situation_raises():
+    with W.StackingWorld() as w:
+        with pytest.raises(CuebenchError, match="no situation"):
+            w.run_episode(np.tile([1.0, -0.2, 0.0, -1.2], (5, 1)), np.zeros(5), 0.01)
+
+
+def test_fk_matches_world_hand_point(world, scripted):
+    s, plan = scripted
+    world.reset(s, plan["joints"][100])
+    np.testing.assert_allclose(world.hand_point(), k.forward(plan["joints"][100]), atol=1e-6)
+
+
+def test_render_frames_and_gif(world, scripted, tmp_path):
+    s, plan = scripted
+    n = 60
+    out = world.run_episode(plan["joints"][:n], np.zeros(n), 0.01, s, settle=0.0, frames_dir=tmp_path / "f",
+                            gif=tmp_path / "ep.gif", frame_every=0.2, size=(64, 48))
+    pngs = sorted((tmp_path / "f").glob("*.png"))
+    assert len(pngs) == 3 and (tmp_path / "ep.gif").stat().st_size > 100
+    import imageio.v2 as imageio
+
+    img = imageio.imread(pngs[0])
+    assert img.shape == (48, 64, 3) and img.std() > 5  # not a blank frame
+    assert len(out.frames) == 4
