@@ -57,6 +57,7 @@ from sim import studies
 ROOT = studies.ROOT
 NOTEBOOK_RE = re.compile(r"^(\d{2})_[A-Za-z0-9_]+\.py$")
 ANSI_RE = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+WIDGET_MIME = "application/vnd.jupyter.widget-view+json"
 
 #: Packages whose versions the report and the benchmark page list.
 KEY_PACKAGES = ("numpy", "scipy", "scikit-learn", "xarray", "h5netcdf", "matplotlib", "pymc",
@@ -69,6 +70,7 @@ PAGE_TEMPLATE = r"""{%- extends 'index.html.j2' -%}
 {%- block html_head_js_requirejs -%}{%- endblock html_head_js_requirejs -%}
 {%- block html_head_js_mathjax -%}{%- endblock html_head_js_mathjax -%}
 {%- block html_head_js_mermaidjs -%}{%- endblock html_head_js_mermaidjs -%}
+{%- block jupyter_widgets -%}{%- endblock jupyter_widgets -%}
 {%- block extra_css -%}
 <style type="text/css">
 .cb-header { font-family: sans-serif; padding: 8px 16px; border-bottom: 1px solid #ccc; }
@@ -308,9 +310,15 @@ def export_html(nb, path, info: dict, nb_dir=None) -> Path:
 
     nb = copy.deepcopy(nb)
     cache: dict = {}
+    nb.metadata.pop("widgets", None)  # widget state needs the remote widget manager script
     for cell in nb.cells:
         if cell.cell_type == "markdown" and "$" in cell.source:
             cell.source = render_math(cell.source, cache)
+        for output in cell.get("outputs", []):
+            # progress bars and other widgets: keep their text/plain fallback only
+            data = output.get("data", {})
+            if WIDGET_MIME in data and len(data) > 1:
+                del data[WIDGET_MIME]
 
     exporter = HTMLExporter(template_name="lab", embed_images=True,
                             extra_loaders=[jinja2.DictLoader({"cuebench_page.html.j2": PAGE_TEMPLATE})])
@@ -373,7 +381,7 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
                 progress(done["n"], len(code_idx))
 
         client = NotebookClient(
-            nb, timeout=timeout, kernel_name="python3", allow_errors=False,
+            nb, timeout=timeout, kernel_name="python3", allow_errors=False, store_widget_state=False,
             resources={"metadata": {"path": str(path.parent.resolve())}},
             on_cell_executed=on_cell_executed)
         t0 = time.perf_counter()

@@ -393,3 +393,18 @@ def test_render_math():
     assert out.startswith("Cost $5 and $10; <img") and "`$x$`" in out
     assert out.endswith(r"$\begin{aligned}a\end{aligned}$")  # mathtext cannot: left as TeX
     assert report.render_math(text) == out  # same bytes again
+
+
+def test_export_strips_widgets_and_remote_scripts(tmp_path):
+    import nbformat
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("bar()", outputs=[
+        nbformat.v4.new_output("display_data", data={
+            "application/vnd.jupyter.widget-view+json": {"model_id": "abc", "version_major": 2,
+                                                         "version_minor": 0},
+            "text/plain": "progress 100%"})])])
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
+    info = {"study": "01_w", "title": "", "status": "ok", "wall_s": 1.0, "error": "",
+            "error_cell": None, "log": "logs/01_w.log"}
+    page = report.export_html(nb, tmp_path / "p.html", info).read_text()
+    assert "progress 100%" in page
+    assert "<script" not in page and "widget-view+json" not in page and "widget-state" not in page
