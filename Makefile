@@ -49,7 +49,7 @@ lab: setup
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser notebooks
 
 clean:
-	rm -rf reports/*.html reports/studies reports/benchmarks.md data/processed/* .pytest_cache
+	rm -rf reports/*.html reports/studies reports/logs reports/screenshots reports/run.json reports/summary.md reports/benchmarks.md data/processed/* .pytest_cache
 
 distclean: clean
 	rm -rf $(VENV)

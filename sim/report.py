@@ -22,8 +22,8 @@ each one this module
 
 Then it writes ``<out>/index.html`` (links to every study page, the summary
 table of headline numbers, run metadata: package versions, seeds, wall time
-per study, machine, git commit) and ``<out>/run.json`` (the same metadata as
-data). All files are written atomically.
+per study, machine, git commit), ``<out>/run.json`` (the same metadata as
+data) and ``<out>/summary.md`` (the headline table in Markdown). All files are written atomically.
 
 A failing study does not stop the others. Its page shows the notebook up to
 the failing cell with the error; the full traceback and the kernel's own
@@ -527,6 +527,30 @@ cues to teach a humanoid robot new skills&rdquo;. Generated {e(meta["generated"]
 """
 
 
+def render_summary_md(results: list[dict], meta: dict) -> str:
+    """The headline numbers as a Markdown table (``summary.md``, for notes and issues)."""
+    def cell(x):
+        return str(x).replace("|", "\\|").replace("\n", " ")
+
+    lines = [f"Headline numbers, {meta['generated']}, commit `{meta['git_commit']}`, "
+             f"{meta['machine']['cpu']} ({meta['machine']['usable_cores']} cores), "
+             f"total {meta['total_wall_s']:.0f} s.", "",
+             "| study | status | wall time | key | value | what it is |", "|---|---|---:|---|---:|---|"]
+    for r in results:
+        wall = f"{r['wall_s']:.1f} s" if r.get("wall_s") is not None else "–"
+        heads = r.get("headlines") or {}
+        if not heads:
+            lines.append(f"| {r['study']} | {r['status']} | {wall} | – | – | {cell(r.get('error') or '')} |")
+        for key, entry in heads.items():
+            try:
+                text = studies.format_value(entry)
+            except CuebenchError:
+                text = repr(entry.get("value"))
+            lines.append(f"| {r['study']} | {r['status']} | {wall} | `{cell(key)}` | {cell(text)} | "
+                         f"{cell(entry.get('description', ''))} |")
+    return "\n".join(lines) + "\n"
+
+
 # --------------------------------------------------------------------------- the whole report
 
 #: ``make report`` must finish within this on 2 cores (issue 7); the index says how it fared.
@@ -597,6 +621,8 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -
     write_json({"meta": meta, "studies": rows}, run_json)
     with atomic_path(out / "index.html") as tmp:
         tmp.write_text(render_index(rows, meta), encoding="utf-8")
+    with atomic_path(out / "summary.md") as tmp:
+        tmp.write_text(render_summary_md(rows, meta), encoding="utf-8")
     say(f"report: wrote {out / 'index.html'} ({len(rows)} studies, {meta['total_wall_s']:.1f} s)")
     if meta["total_wall_s"] > BUDGET_S:
         say(f"report: warning: took {meta['total_wall_s']:.0f} s, over the {BUDGET_S:.0f} s budget")

@@ -164,6 +164,9 @@ def test_index_links_summary_and_metadata(tiny):
     assert rows["01_alpha"]["status"] == "ok" and rows["02_broken"]["status"] == "failed"
     assert rows["01_alpha"]["wall_s"] > 0 and rows["01_alpha"]["seeds"] == {"main": 3}
     assert "<td><code>main</code></td><td class=\"num\">3</td>" in index  # seeds table
+    md = (out / "summary.md").read_text()
+    assert f"| 01_alpha | ok | {rows['01_alpha']['wall_s']:.1f} s | `mean` | {expected} | sample mean |" in md
+    assert "| 02_broken | failed |" in md and "`before_error` | 1 |" in md
 
 
 def test_bad_only_is_one_line_exit_2(tmp_path):
