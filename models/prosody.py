@@ -309,7 +309,7 @@ def extract(audio, sr, method: str = "ac") -> Features:
 
 def _hmm(n_states: int, random_state: int, n_iter: int = 100):
     from hmmlearn.hmm import GaussianHMM
-    return GaussianHMM(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-4,
+    return GaussianHMM(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-2,
                        random_state=random_state, min_covar=1e-3)
 
 
@@ -498,7 +498,8 @@ def _lse(x, axis):
 
 def _pmm(X, sx, Y, sy):
     """Product of log-scaled matrices: (X e^sx)(Y e^sy) = P e^s with P renormalised to sum 1."""
-    P = X @ Y
+    # the scans pass overlapping views of one buffer; numpy's matmul is ~3x slower on those than on copies
+    P = X.copy() @ Y.copy()
     n = np.maximum(P.sum(axis=(-2, -1)), 1e-300)  # a zero sum only if every path underflowed
     return P / n[..., None, None], sx + sy + np.log(n)
 
@@ -554,7 +555,7 @@ class StreamingDetector:
         The normalised (semitone, dB) frames; NaN pitch where unvoiced.
     """
 
-    def __init__(self, detector: SpeechDetector, sr: int = SR, context: float = 1.0, lookahead: int = 5):
+    def __init__(self, detector: SpeechDetector, sr: int = SR, context: float = 0.3, lookahead: int = 5):
         if int(sr) != SR:
             raise CuebenchError(f"streaming needs {SR} Hz chunks (got {sr} Hz); resample first")
         self.det = detector

@@ -1,0 +1,96 @@
+"""Benchmarks of the speech cue (Table III, Eq. 2; issue 4).
+
+* Streaming detector: p^S at every 10 ms step from the last W = 0.5 s, fed in
+  100 ms chunks (what a sound card delivers) and in one chunk, on the features
+  of a 20 s narration. Peer: hmmlearn ``GaussianHMM.score`` of both models on
+  each window (the direct way to run Table III's online phase), over the same
+  steps in the same run. The real-time factor is audio seconds / our seconds.
+* End to end from audio (pitch + intensity on a trailing buffer + HMMs), no peer.
+* Pitch extraction on 10 s of speech per method; Sun's SHR (ours, vectorized
+  over frames) against Praat's subharmonic summation, its closest relative.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.special import expit
+from threadpoolctl import threadpool_limits
+
+
+def _best(fn, repeat=3):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def run() -> list[dict]:
+    from models import prosody
+    from sim.voice import narrate
+
+    rows = []
+    with threadpool_limits(limits=1, user_api="blas"):
+        det = prosody.default_detector()
+        audio, sr = narrate(5.0, 15.0, 20.0, rng=np.random.default_rng(0))
+        secs = audio.size / sr
+        _, _, feats, obs = det.attention(audio, sr, return_features=True)
+        voiced = feats.voiced
+        n = len(feats)
+
+        def ours(chunk):
+            def go():
+                s = det.stream()
+                for i in range(0, n, chunk):
+                    s.push_observations(obs[i:i + chunk], voiced[i:i + chunk])
+            return go
+
+        ma, mn = det.to_hmmlearn(0), det.to_hmmlearn(1)
+        B = int(round(det.window / prosody.STEP))
+
+        def peer():
+            out = np.zeros(n)
+            for t in range(n):
+                w = slice(max(0, t - B + 1), t + 1)
+                o = obs[w][voiced[w]]
+                if len(o) >= det.min_voiced:
+                    out[t] = expit(ma.score(o) - mn.score(o))
+            return out
+
+        t_peer = _best(peer, repeat=2)
+        for chunk, label in ((10, "100 ms chunks"), (50, "0.5 s chunks"), (n, "one chunk")):
+            t_ours = _best(ours(chunk), repeat=5)
+            rows.append(dict(
+                name=f"speech: streaming p^S, {label} ({secs:.0f} s of features)", ours_s=t_ours,
+                peer="hmmlearn score per window (2 models)", peer_s=t_peer, ratio=t_peer / t_ours,
+                goal="real-time factor >= 1000x",
+                note=f"RTF {secs / t_ours:.0f}x (peer {secs / t_peer:.0f}x), {n} steps, W = {det.window} s"))
+
+        def end_to_end():
+            s = det.stream()
+            for i in range(0, audio.size, 1600):
+                s.push(audio[i:i + 1600])
+            s.flush()
+        t_e2e = _best(end_to_end, repeat=2)
+        rows.append(dict(name=f"speech: streaming from audio, 100 ms chunks ({secs:.0f} s, Praat AC pitch)",
+                         ours_s=t_e2e, peer=None, peer_s=None, ratio=None, goal="real time (RTF > 1)",
+                         note=f"RTF {secs / t_e2e:.0f}x; pitch and intensity (Praat) on a 0.3 s trailing buffer per chunk dominate"))
+
+        ten, _ = narrate(2.0, 7.0, 10.0, rng=np.random.default_rng(1))
+        ten = ten.astype(float)
+        times = {m: _best(lambda m=m: prosody.pitch(ten, sr, m), repeat=5) for m in prosody.METHODS}
+        rows.append(dict(name="pitch 10 s: Praat autocorrelation (Parselmouth)", ours_s=times["ac"], peer=None,
+                         peer_s=None, ratio=None, goal="-", note=f"{10 / times['ac']:.0f}x real time"))
+        rows.append(dict(name="pitch 10 s: Praat subharmonic summation (Parselmouth)", ours_s=times["shs"],
+                         peer=None, peer_s=None, ratio=None, goal="-", note=f"{10 / times['shs']:.0f}x real time"))
+        rows.append(dict(name="pitch 10 s: Sun's SHR (ours, vectorized over frames)", ours_s=times["shr"],
+                         peer="Praat SHS (C++)", peer_s=times["shs"], ratio=times["shs"] / times["shr"],
+                         goal="same order as Praat", note=f"{10 / times['shr']:.0f}x real time"))
+    return rows
+
+
+if __name__ == "__main__":
+    for r in run():
+        print(r)
