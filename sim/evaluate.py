@@ -22,7 +22,6 @@ from .teacher import PROFILES, Teacher
 from .world import Situation, StackingWorld, sample_situations
 
 PRIORS = ("none", "alpha", "bayes")
-_WORLD: StackingWorld | None = None     # one PyBullet client per worker process
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -66,10 +65,10 @@ def new_situations(n: int, seed: int) -> list[Situation]:
 
 
 def _run_one(model, situation, kwargs):
-    global _WORLD
-    if _WORLD is None:
-        _WORLD = StackingWorld()
-    r = reproduce(model, situation, _WORLD, **kwargs)
+    # A fresh PyBullet client per episode (~20 ms): the contact solver warm-starts from past
+    # episodes, so a reused world would make outcomes depend on what ran before.
+    with StackingWorld() as world:
+        r = reproduce(model, situation, world, **kwargs)
     d = r.as_dict()
     d.update(cylinder=situation.cylinder.tolist(), cube=situation.cube.tolist(),
              cylinder_yaw=situation.cylinder_yaw, cube_yaw=situation.cube_yaw)

@@ -1,0 +1,104 @@
+"""The teaching loop on small cases: learn, reproduce in new situations, evaluate."""
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.stats import binomtest
+
+from models.data import select_demos
+from models.errors import CuebenchError
+from sim.evaluate import evaluate, new_situations, run_situations, seeds, session_demos, wilson
+from sim.reproduce import learn, plan, rate_limit, reproduce, with_elevation
+from sim.world import Situation, StackingWorld, grasp_height
+
+
+@pytest.fixture(scope="module")
+def expert():
+    ds = session_demos("expert", 6, seed=0, cues=False)
+    return ds, learn(ds, random_state=0)
+
+
+def test_expert_reproduces_in_new_situations(expert):
+    ds, model = expert
+    sits = new_situations(3, seed=11)
+    with StackingWorld() as world:
+        results = [reproduce(model, s, world, keep_plan=True) for s in sits]
+    assert sum(r.success for r in results) >= 2
+    for r, s in zip(results, sits):
+        p = r.plan
+        i = int(np.argmax(p.gripper > 0.5))
+        # the fused path reaches the cylinder when the gripper closes (the cylinder frame dominates)
+        assert np.linalg.norm(p.generalization.mean[i] - np.r_[s.cylinder[:2], grasp_height()]) < 0.03
+        if r.success:
+            assert r.grasp_error < 0.02 and r.drop_error < 0.02
+
+
+def test_elevation_channel_matches_demonstrations(expert):
+    ds, model = expert
+    e = with_elevation(ds)["elevation"].values
+    g = model.generalize(new_situations(1, seed=3)[0].objects())
+    # GMR of the elevation channel stays within the demonstrated range
+    assert e.min() - 0.05 <= g.channels["elevation"].min() and g.channels["elevation"].max() <= e.max() + 0.05
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(0.01, 3.0))
+def test_rate_limit_bounds_speed_and_keeps_slow_paths(seed, scale):
+    rng = np.random.default_rng(seed)
+    q = np.cumsum(rng.normal(0, scale, (50, 4)), axis=0)
+    out, frac = rate_limit(q, dt=0.04, vmax=6.0)
+    assert np.all(np.abs(np.diff(out, axis=0)) <= 6.0 * 0.04 + 1e-12)
+    if frac == 0:
+        np.testing.assert_allclose(out, q)
+    slow = q * 1e-3
+    np.testing.assert_allclose(rate_limit(slow, 0.04, 6.0)[0], slow)
+
+
+@pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (10, 10), (57, 100)])
+def test_wilson_matches_scipy(k, n):
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    np.testing.assert_allclose(wilson(k, n), (ci.low, ci.high), atol=1e-9)
+
+
+def test_evaluate_is_deterministic_and_parallel_equal(tmp_path):
+    ds = session_demos("expert", 3, seed=5, cues=False)
+    a = evaluate("expert", 3, "none", 2, seed=5, demos=ds, jobs=1)
+    b = evaluate("expert", 3, "none", 2, seed=5, demos=ds, jobs=2)
+    strip = lambda r: [{k: v for k, v in o.items() if k != "wall_time"} for o in r["outcomes"]]
+    assert strip(a) == strip(b)
+    assert a["success_rate"] == b["success_rate"] and len(a["outcomes"]) == 2
+    assert a["ci95"][0] <= a["success_rate"] <= a["ci95"][1]
+    json.dumps(a)  # JSON-ready
+
+
+def test_dask_cluster_gives_local_results():
+    distributed = pytest.importorskip("distributed")
+    ds = session_demos("expert", 3, seed=6, cues=False)
+    model = learn(ds)
+    sits = new_situations(2, seed=6)
+    local = run_situations(model, sits, dict(priors="none"), jobs=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None, processes=True) as cluster:
+        remote = run_situations(model, sits, dict(priors="none"), scheduler=cluster.scheduler_address)
+    strip = lambda rows: [{k: v for k, v in o.items() if k != "wall_time"} for o in rows]
+    assert strip(local) == strip(remote)
+
+
+def test_bad_inputs(expert):
+    ds, model = expert
+    with pytest.raises(CuebenchError, match="at least 2"):
+        learn(select_demos(ds, [0]))
+    with pytest.raises(CuebenchError, match="no cue traces"):
+        plan(model, new_situations(1, seed=1)[0], priors="alpha")
+    far = Situation.on_table([0.5, -0.3], [0.5, 0.3])
+    with pytest.raises(CuebenchError, match="reachable"):
+        plan(model, far)
+    with pytest.raises(CuebenchError, match="ik"):
+        plan(model, new_situations(1, seed=1)[0], ik_method="magic")
+    with pytest.raises(CuebenchError, match="at least 2 demonstrations"):
+        session_demos("expert", 1, seed=0)
+    with pytest.raises(CuebenchError, match="seed"):
+        seeds(-1)
+    with pytest.raises(CuebenchError, match="priors"):
+        evaluate(priors="strong", demos=ds)
