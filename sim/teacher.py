@@ -268,10 +268,11 @@ class Teacher:
                 fix += [(tgl, second), (tgl + 0.3, first)]
             fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
             tk = ev["release"] + rng.uniform(0.1, 0.3)
-            back_to_cyl = rng.random() < 0.5
+            # Half the time one of the first two fixations after the release is the cylinder's initial place.
+            k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
             k = 0
             while tk < t[-1]:
-                fix.append((tk, cyl if (back_to_cyl and k == int(rng.integers(0, 2))) else wander()))
+                fix.append((tk, cyl if k == k_back else wander()))
                 tk += rng.uniform(0.4, 1.0)
                 k += 1
         times = np.array([f[0] for f in fix])

@@ -36,6 +36,9 @@ CYL_MASS = 0.03
 CUBE_SIZE = 0.04
 CUBE_MASS = 0.05
 FRICTION = 0.8
+# Rolling/spinning friction: with 1e-4 a released cylinder could keep rolling on its rim on the cube
+# for seconds (measured); 1e-3 damps that as wood on wood does.
+ROLLING_FRICTION = 1e-3
 TIMESTEP = 1.0 / 240.0
 GRASP_TOL = 0.02          # hand point to cylinder centre (m) for the grasp to take
 GRASP_FORCE = 20.0        # N, the grasp constraint's maxForce
@@ -247,9 +250,17 @@ class StackingWorld:
         self.p = p
         self.timestep = float(timestep)
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        self._build()
+        self.situation = None
+        if situation is not None:
+            self.reset(situation)
+
+    def _build(self):
+        p = self.p
         c = dict(physicsClientId=self.cid)
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
         self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
         info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
         jidx = {i[1].decode(): i[0] for i in info}
@@ -276,17 +287,15 @@ class StackingWorld:
             p.createVisualShape(p.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.95, 0.8, 0.1, 1], **c),
             basePosition=[0.15, -0.2, cube_z()], **c)
         for body in (self.table, self.cylinder, self.cube):
-            p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=1e-4,
-                             spinningFriction=1e-4, **c)
+            p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
+                             spinningFriction=ROLLING_FRICTION, **c)
         for link in self.links:
             p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
         # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
         for link in (self.hand, self.finger, self.arm[3]):
             p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
         self._grasp = None
-        self.situation = None
-        if situation is not None:
-            self.reset(situation)
+        self._dirty = False
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, situation: Situation, q0=None) -> None:
@@ -295,11 +304,18 @@ class StackingWorld:
         if not isinstance(situation, Situation):
             raise CuebenchError(f"situation: expected a Situation, got {type(situation).__name__}")
         self._release()
+        if self._dirty:
+            # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState
+            # does not clear (measured: 5e-5 m differences in outcome), so an episode's result would depend
+            # on the episodes before it. Rebuilding costs about 30 ms.
+            p.resetSimulation(**c)
+            self._build()
         self.situation = situation
         q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
         for j, v in zip(self.arm, q0):
             p.resetJointState(self.robot, j, float(v), 0.0, **c)
         p.resetJointState(self.robot, self.finger, float(FINGER_OPEN), 0.0, **c)
+        p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(FINGER_OPEN), force=0.5, **c)
         for body, pos, yaw in ((self.cylinder, situation.cylinder, situation.cylinder_yaw),
                                (self.cube, situation.cube, situation.cube_yaw)):
             p.resetBasePositionAndOrientation(body, pos.tolist(), p.getQuaternionFromEuler([0, 0, yaw]), **c)
@@ -402,6 +418,7 @@ class StackingWorld:
         else:
             self.reset(self.situation, q[0])
         p, c = self.p, dict(physicsClientId=self.cid)
+        self._dirty = True
         T = (n - 1) * dt
         n_run = int(np.ceil(T / self.timestep)) + 1
         n_all = n_run + int(np.ceil(settle / self.timestep))
