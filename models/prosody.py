@@ -541,9 +541,11 @@ class StreamingDetector:
     sr : int
         Sampling rate of the chunks; must be 16 kHz (resample beforehand).
     context : float
-        Seconds of past audio the pitch tracker sees with each new chunk.
+        Seconds of past audio the pitch tracker sees before the first new
+        frame of each chunk (0.3 s: streamed pitch then matches whole-file
+        pitch on the narrations, see the tests).
     lookahead : int
-        Frames held back until the pitch tracker has this much future.
+        Frames held back until the pitch tracker has this much future (50 ms).
 
     Attributes
     ----------
@@ -578,6 +580,7 @@ class StreamingDetector:
         self._n = 0                      # frames scored
         self._block_M = np.zeros((0, 2, k1, k1))   # scaled M of the current block so far
         self._block_s = np.zeros((0, 2))           # and their log scales
+        self._block_v = np.zeros(0, dtype=bool)    # and their voicing
         self._prefix = self._ident.copy()          # product of _block_M (scaled) ...
         self._prefix_s = np.zeros(2)               # ... and its log scale
         self._prev_suffix = None                   # (B, 2, k1) row 0 of the previous block's suffixes
@@ -705,9 +708,18 @@ class StreamingDetector:
         p0 = self._n % B
         nb = (p0 + c - 1) // B + 1
         if nb == 1:
-            # common streaming case: the chunk stays inside one block -> scan just the new span
-            pre, spre = _scan(E[None], m[None])
-            pre, spre = _pmm(self._prefix, self._prefix_s, pre[0], spre[0])
+            # common streaming case: the chunk stays inside one block. Masked frames are
+            # identities, so only voiced frames are multiplied; the others repeat the product so far.
+            vi = np.flatnonzero(voiced)
+            if vi.size:
+                pv, sv = _scan(E[vi][None], m[vi][None])
+                pv, sv = _pmm(self._prefix, self._prefix_s, pv[0], sv[0])
+                k = np.cumsum(voiced)
+                pre = np.concatenate([self._prefix[None], pv])[k]
+                spre = np.concatenate([self._prefix_s[None], sv])[k]
+            else:
+                pre = np.broadcast_to(self._prefix, (c,) + self._prefix.shape)
+                spre = np.broadcast_to(self._prefix_s, (c, 2))
             pre_col = pre @ self._final                       # (c, 2, k1)
             pos = p0 + np.arange(c)
             loglik = spre + np.log(np.maximum(pre_col[..., 0], 1e-300))
@@ -716,17 +728,27 @@ class StreamingDetector:
                 su, ss = self._prev_suffix[pos[use] + 1], self._prev_suffix_s[pos[use] + 1]
                 loglik[use] = ss + spre[use] + np.log(np.maximum(
                     np.einsum("...i,...i->...", su, pre_col[use]), 1e-300))
-            if p0 + c == B:  # block completed: its suffixes serve the next block
-                full = np.concatenate([self._block_M, E])[None]
-                full_s = np.concatenate([self._block_s, m])[None]
-                suf, ssuf = _scan(full, full_s, reverse=True)
-                self._prev_suffix, self._prev_suffix_s = suf[0, :, :, 0, :], ssuf[0]
-                self._block_M, self._block_s = self._block_M[:0], self._block_s[:0]
+            block_v = np.concatenate([self._block_v, voiced])
+            block_M = np.concatenate([self._block_M, E])
+            block_s = np.concatenate([self._block_s, m])
+            if p0 + c == B:  # block completed: its suffixes (voiced frames only) serve the next block
+                vb = np.flatnonzero(block_v)
+                rows = np.zeros((B + 1, 2, k1))
+                rows[:, :, 0] = 1.0        # e_0: the empty product's start row
+                srow = np.zeros((B + 1, 2))
+                if vb.size:
+                    suf, ssuf = _scan(block_M[vb][None], block_s[vb][None], reverse=True)
+                    # position q uses the suffix from the first voiced frame at or after q
+                    j = np.searchsorted(vb, np.arange(B))
+                    have = j < vb.size
+                    rows[:B][have] = suf[0, j[have], :, 0, :]
+                    srow[:B][have] = ssuf[0, j[have]]
+                self._prev_suffix, self._prev_suffix_s = rows[:B], srow[:B]
+                self._block_M, self._block_s, self._block_v = block_M[:0], block_s[:0], block_v[:0]
                 self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
             else:
-                self._block_M = np.concatenate([self._block_M, E])
-                self._block_s = np.concatenate([self._block_s, m])
-                self._prefix, self._prefix_s = pre[-1], spre[-1]
+                self._block_M, self._block_s, self._block_v = block_M, block_s, block_v
+                self._prefix, self._prefix_s = pre[-1].copy(), spre[-1].copy()
         else:
             grid = np.broadcast_to(self._ident, (nb * B, 2, k1, k1)).copy()
             grid_s = np.zeros((nb * B, 2))
@@ -755,10 +777,12 @@ class StreamingDetector:
                 self._prev_suffix, self._prev_suffix_s = suf[-1], ssuf[-1]
             if last_pos == B - 1:
                 self._block_M, self._block_s = self._block_M[:0], self._block_s[:0]
+                self._block_v = self._block_v[:0]
                 self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
             else:
                 self._block_M = grid[-1, : last_pos + 1].copy()
                 self._block_s = grid_s[-1, : last_pos + 1].copy()
+                self._block_v = voiced[c - last_pos - 1:].copy()  # the last block began in this chunk
                 self._prefix, self._prefix_s = pre[-1, last_pos].copy(), spre[-1, last_pos].copy()
         # voiced frames per window (t - B, t]
         hist = np.concatenate([self._voiced_hist, voiced])

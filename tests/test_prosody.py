@@ -286,3 +286,19 @@ def test_heldout_auc_at_least_0_9():
     auc = roc_auc_score([u["label"] == "attentional" for u in held], scores)
     print(f"held-out AUC ({det.method}): {auc:.3f} on {len(held)} utterances")
     assert auc >= 0.9
+
+
+@pytest.mark.parametrize("window,cuts", [(0.13, [5, 1, 30, 7, 100]), (0.01, [3, 50]), (1.0, [150, 1, 99])])
+def test_streaming_other_windows(toy_detector, window, cuts):
+    d = toy_detector
+    det = SpeechDetector(d.startprob, d.transmat, d.means, d.covars, window=window)
+    rng = np.random.default_rng(11)
+    obs, voiced = rng.normal(size=(250, 2)), rng.random(250) > 0.2
+    ref = _reference_loglik(det, obs, voiced, B=int(round(window / 0.01)))
+    s, got, i = det.stream(), [], 0
+    for c in cuts:
+        got.append(s.push_observations(obs[i:i + c], voiced[i:i + c], return_loglik=True)[1])
+        i += c
+    got = np.concatenate(got)
+    ok = ~np.isnan(ref[:i, 0])
+    np.testing.assert_allclose(got[ok], ref[:i][ok], atol=1e-9)

@@ -68,6 +68,25 @@ def run() -> list[dict]:
                 goal="real-time factor >= 1000x",
                 note=f"RTF {secs / t_ours:.0f}x (peer {secs / t_peer:.0f}x), {n} steps, W = {det.window} s"))
 
+        # worst case: every frame voiced (no masked frame to skip), same number of steps
+        all_v = np.ones(n, dtype=bool)
+        obs_v = np.where(np.isnan(obs), 0.0, obs)
+
+        def ours_voiced():
+            s = det.stream()
+            for i in range(0, n, 10):
+                s.push_observations(obs_v[i:i + 10], all_v[i:i + 10])
+
+        def peer_voiced():
+            for t in range(n):
+                o = obs_v[max(0, t - B + 1): t + 1]
+                expit(ma.score(o) - mn.score(o))
+        t_o, t_p = _best(ours_voiced, repeat=5), _best(peer_voiced, repeat=2)
+        rows.append(dict(
+            name=f"speech: streaming p^S, 100 ms chunks, every frame voiced ({secs:.0f} s)", ours_s=t_o,
+            peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
+            goal="real-time factor >= 1000x", note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case"))
+
         def end_to_end():
             s = det.stream()
             for i in range(0, audio.size, 1600):
