@@ -1,0 +1,779 @@
+"""Bayesian cue models: a hierarchical envelope model around Eq. 3 (Section III-C).
+
+The paper shrinks each object frame's GMR covariance by the joint spotlight,
+``Sigma'_j = Sigma_j (1 - alpha pbar^G pbar^S)`` with ``alpha = 0.5`` chosen by
+hand (Eq. 3). Here the factor is *learned*: per object frame ``j``, demonstration
+``d`` and time step ``t`` the demonstrations' deviations from the GMR mean are
+
+    x_djt - mu_jt ~ N(0, s_djt^2 Sigma_jt),
+
+and the log scale has a linear predictor (model (a), ``link="log-linear"``)
+
+    log s_djt = a_j + b c_djt + f_j(t),
+
+with ``c_djt = p^G_dj(t) p^S_d(t)`` the joint cue of *that* demonstration (per
+demonstration timing is what identifies ``b`` against the smooth term), ``a_j``
+a per-frame intercept (how well the GMR covariance is calibrated), and ``f_j`` a
+smooth term over time: a Hilbert-space GP (``smooth="hsgp"``) or a random walk
+on knots (``smooth="rw"``). The paper's rule is the nested case
+``link="alpha"``: ``log s^2 = log1p(-alpha c)`` with no intercept or smooth term
+("alpha estimated" puts ``alpha ~ Beta(2, 2)``; ``alpha = 0.5`` is Eq. 3 itself).
+
+The likelihood is evaluated on whitened residuals: one triangular solve with the
+Cholesky factor ``L_jt`` of the (fixed) GMR covariance over all residuals, done once
+in NumPy, so ``z = L^-1 (x - mu) ~ N(0, s^2 I)``; the Jacobian ``-sum log diag L``
+is a constant added back when densities are reported in frame coordinates
+(FACTS.md: 3-6x faster than a batched MvNormal, same density).
+
+Priors (log scale relative to the GMR covariance, cue in [0, 1]):
+
+* ``a_j ~ N(0, 1)``: the GMR covariance is about right; a factor e^{+-2} in sd is
+  within two prior sd.
+* ``b ~ N(0, 1)`` (generic) or the calibrated prior from sessions (model (c),
+  :func:`calibrate`): a full cue changes the sd by ``e^b``.
+* HSGP (ExpQuad): amplitude ``eta ~ HalfNormal(0.5)``; length scale fixed at
+  0.2 of the movement by default (``EnvelopeSpec(ell=None)`` learns it with
+  ``ell ~ LogNormal(log 0.25, 0.35)``; with 5 demonstrations it is weakly
+  identified and cut the bulk ESS by 3x, see tests/bench/bench_bayes.py); 16 basis
+  functions, boundary factor 1.5, enough for ``ell >= 0.1``. Random walk:
+  ``sigma_rw ~ HalfNormal(0.3)`` per knot.
+* Across sessions (model (c)): ``b_s = mu_b + tau_b eps_s``, ``mu_b ~ N(0, 1)``,
+  ``tau_b ~ HalfNormal(0.5)``; the predictive ``b`` of a new session, moment-matched
+  to a Normal, is the calibrated prior (:class:`CuePrior`, saved as JSON).
+
+Sampling is NUTS with fixed seeds: nutpie (PyMC model, numba backend, low-rank
+mass-matrix adaptation) when installed, else PyMC's own NUTS; :func:`diagnostics` reports R-hat, bulk
+and tail ESS and divergences for every fit. The conjugate model (b) lives in
+:mod:`models.bayes_niw`, the comparison table in :mod:`models.bayes_compare`.
+"""
+from __future__ import annotations
+
+import json
+import time as _time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from scipy.special import logsumexp
+
+from .checks import as_float_array, check_probability, check_spd
+from .errors import CuebenchError
+from .io import write_json, write_netcdf
+
+LINKS = ("log-linear", "alpha")
+SMOOTHS = ("hsgp", "rw", None)
+MIN_DEMOS = 2
+RHAT_MAX = 1.01
+ESS_MIN = 400
+LOG_2PI = float(np.log(2 * np.pi))
+
+
+# ---------------------------------------------------------------------------
+# inputs
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EnvelopeData:
+    """One session's checked inputs and their whitened residuals.
+
+    Attributes
+    ----------
+    x : ndarray (demo, frame, time, D)     hand position in each object's frame
+    mean : ndarray (frame, time, D)        GMR mean of each frame
+    cov : ndarray (frame, time, D, D)      GMR covariance of each frame (SPD)
+    cue : ndarray (demo, frame, time)      joint cue p^G_dj p^S_d in [0, 1]
+    tau : ndarray (time,)                  time rescaled to [0, 1]
+    z : ndarray (demo, frame, time, D)     whitened residuals L^-1 (x - mean)
+    log_jac : ndarray (frame, time)        -sum log diag L (density Jacobian)
+    """
+
+    x: np.ndarray
+    mean: np.ndarray
+    cov: np.ndarray
+    cue: np.ndarray
+    tau: np.ndarray
+    z: np.ndarray
+    log_jac: np.ndarray
+
+    @property
+    def shape(self):
+        """(demo, frame, time, D)."""
+        return self.x.shape
+
+    @property
+    def cue_mean(self) -> np.ndarray:
+        """Demonstration-averaged cue (frame, time): what reproduction uses."""
+        return self.cue.mean(axis=0)
+
+    def subset(self, demos) -> "EnvelopeData":
+        """The same session restricted to some demonstrations (GMR unchanged)."""
+        demos = np.asarray(demos, int)
+        return EnvelopeData(self.x[demos], self.mean, self.cov, self.cue[demos], self.tau,
+                            self.z[demos], self.log_jac)
+
+
+def prepare(x, mean, cov, cue, time=None, min_demos: int = MIN_DEMOS) -> EnvelopeData:
+    """Check the envelope inputs and whiten the residuals once.
+
+    Parameters
+    ----------
+    x : array (demo, frame, time, D)
+        Hand positions relative to each object frame.
+    mean : array (frame, time, D)
+        GMR mean per frame and time step.
+    cov : array (frame, time, D, D)
+        GMR covariance per frame and time step, symmetric positive definite.
+    cue : array (demo, frame, time)
+        Joint cue per demonstration, ``p_gaze[..., obj] * p_speech``, in [0, 1].
+    time : array (time,), optional
+        Strictly increasing time stamps; default ``0..T-1``.
+    min_demos : int
+        Fewest demonstrations accepted (the cue coefficient needs several).
+
+    Raises
+    ------
+    CuebenchError
+        NaN or inf, wrong shapes, mismatched lengths, cues outside [0, 1],
+        non-SPD covariances, too few demonstrations or time steps.
+    """
+    x = as_float_array(x, "x", ndim=4)
+    n_demo, n_frame, n_t, dim = x.shape
+    if n_demo < min_demos:
+        raise CuebenchError(f"x: too few demonstrations ({n_demo}, need at least {min_demos})")
+    if n_frame < 1 or dim < 1:
+        raise CuebenchError(f"x: empty frame or space axis in shape {x.shape}")
+    if n_t < 3:
+        raise CuebenchError(f"x: too few time steps ({n_t}, need at least 3)")
+    mean = as_float_array(mean, "mean", ndim=3)
+    if mean.shape != (n_frame, n_t, dim):
+        raise CuebenchError(f"mean: expected (frame, time, D) = {(n_frame, n_t, dim)} to match x {x.shape}, "
+                            f"got {mean.shape}")
+    cov = as_float_array(cov, "cov", ndim=4)
+    if cov.shape != (n_frame, n_t, dim, dim):
+        raise CuebenchError(f"cov: expected (frame, time, D, D) = {(n_frame, n_t, dim, dim)}, got {cov.shape}")
+    cov = check_spd(cov, "cov")
+    cue = as_float_array(cue, "cue", ndim=3)
+    if cue.shape != (n_demo, n_frame, n_t):
+        raise CuebenchError(f"cue: expected (demo, frame, time) = {(n_demo, n_frame, n_t)}, got {cue.shape} "
+                            "(one joint cue per demonstration, frame and time step)")
+    cue = check_probability(cue, "cue")
+    if time is None:
+        time = np.arange(n_t, dtype=float)
+    time = as_float_array(time, "time", ndim=1)
+    if time.size != n_t:
+        raise CuebenchError(f"time: {time.size} time stamps for {n_t} time steps")
+    if np.any(np.diff(time) <= 0):
+        raise CuebenchError("time: time stamps must be strictly increasing")
+    tau = (time - time[0]) / (time[-1] - time[0])
+    chol = np.linalg.cholesky(cov)                                            # (J, T, D, D)
+    resid = x - mean[None]                                                   # (N, J, T, D)
+    # One batched triangular solve over every residual (FACTS.md: whitening).
+    z = np.linalg.solve(np.broadcast_to(chol, resid.shape + (dim,)), resid[..., None])[..., 0]
+    log_jac = -np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
+    return EnvelopeData(x, mean, cov, cue, tau, z, log_jac)
+
+
+def envelope_logpdf(data: EnvelopeData, scale2) -> np.ndarray:
+    """Log density of every demonstration point under ``N(mean, scale2 * cov)``.
+
+    Parameters
+    ----------
+    data : EnvelopeData
+    scale2 : array broadcastable to (..., demo, frame, time)
+        Variance factor ``s^2`` (leading axes, e.g. posterior draws, are kept).
+
+    Returns
+    -------
+    ndarray (..., demo, frame, time)
+        ``log N(x_djt; mu_jt, s^2 Sigma_jt)`` in frame coordinates, computed from
+        the whitened residuals plus the Jacobian.
+    """
+    s2 = np.asarray(scale2, float)
+    q = np.einsum("njtd,njtd->njt", data.z, data.z)
+    dim = data.z.shape[-1]
+    return (-0.5 * dim * (LOG_2PI + np.log(s2)) - 0.5 * q / s2 + data.log_jac)
+
+
+# ---------------------------------------------------------------------------
+# priors and model specification
+# ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CuePrior:
+    """Normal prior on the cue coefficient ``b`` (log sd per unit of joint cue).
+
+    ``CuePrior()`` is the generic prior N(0, 1); :func:`calibrate` returns the
+    predictive for a new session learned across sessions. Plain data: JSON.
+    """
+
+    b_mu: float = 0.0
+    b_sd: float = 1.0
+    source: str = "generic"
+    n_sessions: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not (np.isfinite(self.b_mu) and np.isfinite(self.b_sd) and self.b_sd > 0):
+            raise CuebenchError(f"CuePrior: need finite b_mu and b_sd > 0, got {self.b_mu}, {self.b_sd}")
+
+    def to_dict(self) -> dict:
+        return {"kind": "cuebench.CuePrior", **asdict(self)}
+
+    def save(self, path) -> Path:
+        return write_json(self.to_dict(), path)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CuePrior":
+        if d.get("kind") != "cuebench.CuePrior":
+            raise CuebenchError("not a cuebench cue prior (kind != 'cuebench.CuePrior')")
+        try:
+            return cls(float(d["b_mu"]), float(d["b_sd"]), str(d.get("source", "")),
+                       int(d.get("n_sessions", 0)), dict(d.get("extra", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CuebenchError(f"cue prior: bad field ({exc})") from None
+
+    @classmethod
+    def load(cls, path) -> "CuePrior":
+        path = Path(path)
+        if not path.is_file():
+            raise CuebenchError(f"{path}: no such file")
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, ValueError) as exc:
+            raise CuebenchError(f"{path}: unreadable cue prior ({exc})") from None
+        return cls.from_dict(d)
+
+
+@dataclass(frozen=True)
+class EnvelopeSpec:
+    """Which envelope model to build.
+
+    link : "log-linear" (model (a), ``b c``) or "alpha" (Eq. 3's ``0.5 log1p(-alpha c)``).
+    intercept : per-frame ``a_j``.
+    smooth : "hsgp", "rw" or None.
+    alpha : fixed alpha for ``link="alpha"`` (None: ``alpha ~ Beta(2, 2)``).
+    n_basis : HSGP basis functions or random-walk knots.
+    centered : HSGP weights drawn directly with their prior sd (True) or as
+        standard normals times it (False, non-centred).
+    eta, ell : fixed HSGP amplitude and length scale (on time in [0, 1]); None
+        puts the priors of the module docstring on them.
+    """
+
+    link: str = "log-linear"
+    intercept: bool = True
+    smooth: str | None = "hsgp"
+    alpha: float | None = None
+    n_basis: int = 16
+    centered: bool = False
+    eta: float | None = None
+    ell: float | None = 0.2
+
+    def __post_init__(self):
+        if self.link not in LINKS:
+            raise CuebenchError(f"link: must be one of {LINKS}, got {self.link!r}")
+        if self.smooth not in SMOOTHS:
+            raise CuebenchError(f"smooth: must be one of {SMOOTHS}, got {self.smooth!r}")
+        if self.alpha is not None and not (0.0 <= self.alpha < 1.0):
+            raise CuebenchError(f"alpha: must lie in [0, 1), got {self.alpha}")
+        if int(self.n_basis) < 2:
+            raise CuebenchError(f"n_basis: need at least 2, got {self.n_basis}")
+
+
+MODEL_A = EnvelopeSpec()
+ALPHA_ESTIMATED = EnvelopeSpec(link="alpha", intercept=False, smooth=None)
+
+
+def hsgp_basis(tau, m: int, c: float = 1.5):
+    """Hilbert-space GP basis on [0, 1] (Solin & Sarkka; as ``pm.gp.HSGP``).
+
+    Returns ``phi`` (len(tau), m), columns centred over ``tau``, and the square
+    roots of the Laplacian eigenvalues ``omega`` (m,), for inputs centred on 0 with
+    half-range 0.5.
+    """
+    xs = np.asarray(tau, float) - 0.5
+    L = c * 0.5
+    omega = np.arange(1, m + 1) * np.pi / (2 * L)
+    phi = np.sqrt(1 / L) * np.sin(omega[None, :] * (xs[:, None] + L))
+    # Centred columns: f has zero mean over the movement, so it does not compete
+    # with the intercept a_j (which mixes badly under a diagonal mass matrix).
+    return phi - phi.mean(axis=0), omega
+
+
+def rw_basis(tau, k: int) -> np.ndarray:
+    """Linear interpolation weights (len(tau), k) from k equispaced knots on [0, 1]."""
+    knots = np.linspace(0.0, 1.0, k)
+    eye = np.eye(k)
+    return np.stack([np.interp(tau, knots, eye[i]) for i in range(k)], axis=1)
+
+
+# ---------------------------------------------------------------------------
+# model building
+# ---------------------------------------------------------------------------
+def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None = None):
+    """The PyMC envelope model for one session or, hierarchically, several.
+
+    Parameters
+    ----------
+    sessions : EnvelopeData or list of EnvelopeData
+        One session: ``b`` gets ``prior``. Several: ``b_s`` are partially pooled
+        (model (c)); ``prior`` is then unused.
+    spec : EnvelopeSpec
+    prior : CuePrior, optional (default generic N(0, 1))
+
+    Returns
+    -------
+    pymc.Model with one observed block of whitened residuals per session,
+    ``z`` (demo, frame, time, dim) or ``z_<s>`` for several sessions.
+    """
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    if isinstance(sessions, EnvelopeData):
+        sessions = [sessions]
+    sessions = list(sessions)
+    if not sessions:
+        raise CuebenchError("sessions: need at least one session")
+    prior = prior or CuePrior()
+    n_sess = len(sessions)
+    J = sessions[0].z.shape[1]
+    if any(s.z.shape[1] != J for s in sessions):
+        raise CuebenchError("sessions: every session needs the same object frames")
+    coords = {"frame": np.arange(J), "session": np.arange(n_sess), "basis": np.arange(int(spec.n_basis))}
+    with pm.Model(coords=coords) as model:
+        if spec.intercept:
+            a = pm.Normal("a", 0.0, 1.0, dims=("session", "frame") if n_sess > 1 else "frame")
+        if spec.link == "log-linear":
+            if n_sess == 1:
+                b = pm.Normal("b", prior.b_mu, prior.b_sd)
+            else:
+                mu_b = pm.Normal("mu_b", 0.0, 1.0)
+                tau_b = pm.HalfNormal("tau_b", 0.5)
+                eps_b = pm.Normal("eps_b", 0.0, 1.0, dims="session")
+                b = pm.Deterministic("b_session", mu_b + tau_b * eps_b, dims="session")
+        else:
+            alpha = (pm.Beta("alpha", 2.0, 2.0) if spec.alpha is None
+                     else pt.as_tensor_variable(float(spec.alpha)))
+        dims_w = ("session", "frame", "basis") if n_sess > 1 else ("frame", "basis")
+        if spec.smooth == "hsgp":
+            eta = pm.HalfNormal("eta", 0.5) if spec.eta is None else pt.as_tensor_variable(float(spec.eta))
+            ell = (pm.LogNormal("ell", np.log(0.25), 0.35) if spec.ell is None
+                   else pt.as_tensor_variable(float(spec.ell)))
+            omega0 = hsgp_basis(sessions[0].tau, int(spec.n_basis))[1]
+            # ExpQuad spectral density, square-rooted (the prior sd of each basis weight).
+            sqrt_psd = eta * pt.sqrt(np.sqrt(2 * np.pi) * ell) * pt.exp(-0.25 * ell ** 2 * omega0 ** 2)
+            if spec.centered:   # data inform every weight strongly: centred mixes better
+                w_all = pm.Normal("beta", 0.0, sqrt_psd, dims=dims_w)
+            else:
+                w_all = pm.Normal("beta_raw", 0.0, 1.0, dims=dims_w) * sqrt_psd
+        elif spec.smooth == "rw":
+            sigma_rw = pm.HalfNormal("sigma_rw", 0.3)
+            steps = pm.Normal("steps", 0.0, 1.0, dims=dims_w)
+        for s, d in enumerate(sessions):
+            pick = (lambda v: v[s]) if n_sess > 1 else (lambda v: v)
+            log_s = pt.zeros(d.cue.shape)                                   # (demo, frame, time)
+            if spec.intercept:
+                log_s = log_s + pick(a)[None, :, None]
+            if spec.link == "log-linear":
+                log_s = log_s + pick(b) * d.cue
+            else:
+                log_s = log_s + 0.5 * pt.log1p(-alpha * d.cue)
+            if spec.smooth == "hsgp":
+                phi = hsgp_basis(d.tau, int(spec.n_basis))[0]
+                f = pt.dot(pick(w_all), phi.T)                                # (frame, time)
+                log_s = log_s + f[None]
+            elif spec.smooth == "rw":
+                phi = rw_basis(d.tau, int(spec.n_basis))
+                walk = pt.cumsum(pick(steps) * sigma_rw, axis=1)
+                walk = walk - walk.mean(axis=1, keepdims=True)
+                log_s = log_s + pt.dot(walk, phi.T)[None]
+            name = "z" if n_sess == 1 else f"z_{s}"
+            pm.Normal(name, 0.0, pt.exp(log_s)[..., None], observed=d.z)
+    return model
+
+
+def _has_free(spec: EnvelopeSpec) -> bool:
+    return spec.intercept or spec.smooth is not None or spec.link == "log-linear" or spec.alpha is None
+
+
+# ---------------------------------------------------------------------------
+# fitting
+# ---------------------------------------------------------------------------
+@dataclass
+class EnvelopeFit:
+    """A fitted envelope model: posterior draws plus what reproduction needs."""
+
+    idata: object
+    spec: EnvelopeSpec
+    data: EnvelopeData
+    prior: CuePrior
+    seconds: float = 0.0
+
+    def draws(self, name: str) -> np.ndarray:
+        """Posterior draws of a variable, chains stacked: (S, ...)."""
+        da = self.idata.posterior[name]
+        return da.values.reshape((-1,) + da.shape[2:])
+
+    def log_scale_draws(self, cue=None) -> np.ndarray:
+        """Posterior draws of ``log s`` (S, frame, time) at a cue (frame, time).
+
+        Default cue: the demonstrations' average, as reproduction uses.
+        """
+        J, T = self.data.cov.shape[:2]
+        cue = self.data.cue_mean if cue is None else check_probability(
+            as_float_array(cue, "cue", shape=(J, T)), "cue")
+        return _log_scale(self.idata.posterior, self.spec, self.data.tau, cue)
+
+    def covariance_scale(self, cue=None, statistic: str = "mean") -> np.ndarray:
+        """Factor ``s^2`` (frame, time) multiplying the GMR covariances (replaces Eq. 3's).
+
+        ``statistic``: "mean" (posterior mean of s^2) or "median".
+        """
+        s2 = np.exp(2 * self.log_scale_draws(cue))
+        if statistic == "mean":
+            return s2.mean(0)
+        if statistic == "median":
+            return np.median(s2, 0)
+        raise CuebenchError(f"statistic: 'mean' or 'median', got {statistic!r}")
+
+    def diagnostics(self) -> dict:
+        return diagnostics(self.idata)
+
+    def save(self, path) -> Path:
+        return write_netcdf(self.idata, path)
+
+
+def _log_scale(posterior, spec: EnvelopeSpec, tau, cue, session: int | None = None) -> np.ndarray:
+    """log s (S, frame, time) from posterior draws at cue (frame, time).
+
+    ``session`` picks one session of a hierarchical (model (c)) posterior.
+    """
+    def get(name):
+        da = posterior[name]
+        v = da.values.reshape((-1,) + da.shape[2:])
+        return v if session is None else v[:, session]
+
+    n_draw = posterior.sizes["chain"] * posterior.sizes["draw"]
+    out = np.zeros((n_draw,) + cue.shape)
+    if spec.intercept:
+        out += get("a")[:, :, None]
+    if spec.link == "log-linear":
+        b = get("b") if "b" in posterior else get("b_session")
+        out += b[:, None, None] * cue[None]
+    else:
+        alpha = posterior["alpha"].values.reshape(-1) if spec.alpha is None else np.full(n_draw, spec.alpha)
+        out += 0.5 * np.log1p(-alpha[:, None, None] * cue[None])
+    if spec.smooth == "hsgp":
+        phi, omega = hsgp_basis(tau, int(spec.n_basis))
+        eta, ell = (posterior[k].values.reshape(-1) if getattr(spec, k) is None else np.full(n_draw, getattr(spec, k))
+                    for k in ("eta", "ell"))
+        sqrt_psd = eta[:, None] * np.sqrt(np.sqrt(2 * np.pi) * ell[:, None]) * np.exp(
+            -0.25 * ell[:, None] ** 2 * omega[None] ** 2)
+        w = get("beta") if spec.centered else get("beta_raw") * sqrt_psd[:, None, :]
+        out += np.einsum("tm,sjm->sjt", phi, w)
+    elif spec.smooth == "rw":
+        phi = rw_basis(tau, int(spec.n_basis))
+        sig = posterior["sigma_rw"].values.reshape(-1)
+        walk = np.cumsum(get("steps") * sig[:, None, None], axis=2)
+        walk -= walk.mean(axis=2, keepdims=True)
+        out += np.einsum("tk,sjk->sjt", phi, walk)
+    return out
+
+
+def default_sampler() -> str:
+    """"nutpie" when importable (measured faster), else "pymc"."""
+    try:
+        import nutpie  # noqa: F401
+    except ImportError:
+        return "pymc"
+    return "nutpie"
+
+
+def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True):
+    import pymc as pm
+
+    if sampler == "auto":
+        sampler = default_sampler()
+    if sampler not in ("pymc", "nutpie"):
+        raise CuebenchError(f"sampler: 'auto', 'pymc' or 'nutpie', got {sampler!r}")
+    with model:
+        if sampler == "nutpie":
+            # Low-rank mass matrix: b and the smooth term are correlated through the cue's
+            # time course, which a diagonal mass matrix mixes slowly.
+            return pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, random_seed=seed,
+                             target_accept=target_accept, nuts_sampler="nutpie", progressbar=False,
+                             nuts_sampler_kwargs={"low_rank_modified_mass_matrix": low_rank})
+        return pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, random_seed=seed,
+                         target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
+
+
+def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None = None,
+                 draws: int = 1000, tune: int = 1000, chains: int = 2, cores: int = 2, seed: int = 0,
+                 target_accept: float = 0.9, predictive: int = 100, sampler: str = "auto") -> EnvelopeFit:
+    """Fit the envelope model to one session by NUTS.
+
+    Parameters
+    ----------
+    data : EnvelopeData
+        From :func:`prepare`.
+    spec : EnvelopeSpec
+        ``MODEL_A`` (default), ``ALPHA_ESTIMATED`` or any variant.
+    prior : CuePrior, optional
+        Prior on ``b`` (generic N(0, 1) by default; calibrated from :func:`calibrate`).
+    draws, tune, chains, cores, seed, target_accept :
+        NUTS settings; ``seed`` fixes every random number.
+    predictive : int
+        Prior and posterior predictive draws stored in the InferenceData (0: none).
+    sampler : "auto" (nutpie if installed), "pymc" or "nutpie".
+
+    Returns
+    -------
+    EnvelopeFit
+        ``idata`` holds posterior, sample_stats, observed_data, prior and
+        posterior predictive groups and a ``log_likelihood`` by whole
+        demonstration (``z`` with dims chain, draw, demo).
+    """
+    if not isinstance(data, EnvelopeData):
+        raise CuebenchError("data: expected EnvelopeData from models.bayes.prepare(...)")
+    prior = prior or CuePrior()
+    t0 = _time.perf_counter()
+    model = build_model(data, spec, prior)
+    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler)
+    _attach(idata, model, data, spec, predictive, seed)
+    idata.posterior.attrs.update({"cuebench_spec": json.dumps(asdict(spec)),
+                                  "cuebench_prior": json.dumps(prior.to_dict())})
+    return EnvelopeFit(idata, spec, data, prior, _time.perf_counter() - t0)
+
+
+def _attach(idata, model, data: EnvelopeData, spec, predictive: int, seed: int):
+    """Predictive checks and the by-demonstration log-likelihood group."""
+    import pymc as pm
+
+    if predictive:
+        with model:
+            prior_pred = pm.sample_prior_predictive(draws=predictive, random_seed=seed + 1)
+            post = idata.posterior
+            n_keep = max(1, predictive // post.sizes["chain"])
+            step = max(1, post.sizes["draw"] // n_keep)
+            thin = idata.sel(draw=slice(None, None, step))
+            post_pred = pm.sample_posterior_predictive(thin, random_seed=seed + 2, progressbar=False)
+        idata.extend(prior_pred)
+        idata.add_groups(posterior_predictive=post_pred.posterior_predictive)
+    # Whole-demonstration log-likelihood, so az.loo over demonstrations is possible.
+    lp = demo_log_lik(idata.posterior, spec, data)
+    C, S = idata.posterior.sizes["chain"], idata.posterior.sizes["draw"]
+    idata.add_groups(log_likelihood=xr.Dataset(
+        {"z": (("chain", "draw", "demo"), lp.reshape(C, S, -1))},
+        coords={"chain": idata.posterior["chain"].values, "draw": idata.posterior["draw"].values,
+                "demo": np.arange(lp.shape[-1])}))
+
+
+def demo_log_lik(posterior, spec: EnvelopeSpec, data: EnvelopeData) -> np.ndarray:
+    """Per-draw log-likelihood of each demonstration with its own cues: (S, demo).
+
+    Sums ``log N(x_djt; mu_jt, s_djt^2 Sigma_jt)`` over frames, time and space.
+    """
+    out = []
+    for d in range(data.shape[0]):
+        ls = _log_scale(posterior, spec, data.tau, data.cue[d])                 # (S, J, T)
+        lp = envelope_logpdf(data.subset([d]), np.exp(2 * ls)[:, None])         # (S, 1, J, T)
+        out.append(lp.sum(axis=(1, 2, 3)))
+    return np.stack(out, axis=1)
+
+
+def predictive_log_density(fit: EnvelopeFit, test: EnvelopeData, cue=None) -> np.ndarray:
+    """Held-out log predictive density of each test demonstration: (demo,).
+
+    ``log mean_s exp(sum_{j,t} log N(x_djt; mu_jt, s_s(j,t)^2 Sigma_jt))``: the whole
+    demonstration is the unit (time steps are not exchangeable). The scale is taken
+    at ``cue`` (frame, time), default the training demonstrations' average cue (the
+    envelope reproduction would use).
+    """
+    ls = fit.log_scale_draws(cue)                                               # (S, J, T)
+    lp = envelope_logpdf(test, np.exp(2 * ls)[:, None]).sum(axis=(2, 3))        # (S, demo)
+    return logsumexp(lp, axis=0) - np.log(lp.shape[0])
+
+
+# ---------------------------------------------------------------------------
+# diagnostics and predictive checks
+# ---------------------------------------------------------------------------
+def diagnostics(idata, var_names=None) -> dict:
+    """Convergence summary of a fit: max R-hat, min bulk/tail ESS, divergences.
+
+    ``ok`` is True when R-hat <= 1.01, bulk ESS >= 400 and no divergence.
+    Deterministic and observed variables are excluded.
+    """
+    import arviz as az
+
+    post = idata.posterior
+    # Free parameters only: no deterministics, no nutpie's transformed copies.
+    names = var_names or [v for v in post.data_vars if v not in ("b_session",) and not v.endswith("__")]
+    if not names:
+        return {"rhat_max": float("nan"), "ess_bulk_min": float("nan"), "ess_tail_min": float("nan"),
+                "divergences": 0, "n_draws": 0, "ok": True}
+    rhat = az.rhat(post, var_names=names)
+    ess_b = az.ess(post, var_names=names, method="bulk")
+    ess_t = az.ess(post, var_names=names, method="tail")
+    mx = lambda ds, f: float(f([f(ds[v].values) for v in ds.data_vars]))  # noqa: E731
+    div = int(idata.sample_stats["diverging"].values.sum()) if "sample_stats" in idata.groups() else 0
+    out = {"rhat_max": mx(rhat, np.max), "ess_bulk_min": mx(ess_b, np.min), "ess_tail_min": mx(ess_t, np.min),
+           "divergences": div, "n_draws": int(post.sizes["chain"] * post.sizes["draw"])}
+    out["ok"] = bool(out["rhat_max"] <= RHAT_MAX and out["ess_bulk_min"] >= ESS_MIN and div == 0)
+    return out
+
+
+def predictive_checks(fit: EnvelopeFit) -> dict:
+    """Prior and posterior predictive checks on whitened squared residuals.
+
+    Statistics per frame: mean of ``log |z|^2`` (overall envelope width) and its
+    correlation with the cue (does width follow the cue?). Returns, for each,
+    the observed value and the tail probability ``P(T_rep >= T_obs)`` under the
+    prior and posterior predictive (values near 0 or 1 flag misfit), plus the
+    prior predictive 5-95% range of the variance factor.
+    """
+    idata = fit.idata
+    if "posterior_predictive" not in idata.groups():
+        raise CuebenchError("fit has no predictive draws (fit with predictive > 0)")
+    J = fit.data.z.shape[1]
+    cue = np.moveaxis(fit.data.cue, 1, 0).reshape(J, -1)                    # (frame, demo*time)
+    cue = cue - cue.mean(1, keepdims=True)
+
+    def stats(zz):                     # zz (..., demo, frame, time, dim)
+        lq = np.log(np.einsum("...njtd,...njtd->...njt", zz, zz))
+        lq = np.moveaxis(lq, -2, -3).reshape(lq.shape[:-3] + (J, -1))       # (..., frame, demo*time)
+        m = lq.mean(-1)
+        x = lq - m[..., None]
+        corr = (x * cue).sum(-1) / (np.sqrt((x ** 2).sum(-1) * (cue ** 2).sum(-1)) + 1e-300)
+        return m, corr
+
+    obs = idata.observed_data["z"].values
+    m_obs, c_obs = stats(obs)
+    out = {"frame": list(range(J)), "mean_log_q_obs": m_obs.tolist(), "cue_corr_obs": c_obs.tolist()}
+    for group in ("prior_predictive", "posterior_predictive"):
+        if group not in idata.groups():
+            continue
+        rep = idata[group]["z"].values
+        rep = rep.reshape((-1,) + rep.shape[2:])
+        m_rep, c_rep = stats(rep)
+        key = group.split("_")[0]
+        out[f"p_mean_log_q_{key}"] = (m_rep >= m_obs).mean(0).tolist()
+        out[f"p_cue_corr_{key}"] = (c_rep >= c_obs).mean(0).tolist()
+    if "prior" in idata.groups():
+        import pymc as pm  # noqa: F401  (prior group exists only after a PyMC fit)
+        pri = fit.idata.prior
+        fake = xr.Dataset({k: pri[k] for k in pri.data_vars if k in idata.posterior})
+        ls = _log_scale(fake, fit.spec, fit.data.tau, fit.data.cue_mean)
+        q = np.quantile(np.exp(2 * ls), [0.05, 0.95])
+        out["prior_scale2_5_95"] = [float(q[0]), float(q[1])]
+    return out
+
+
+# ---------------------------------------------------------------------------
+# calibration across sessions (model (c))
+# ---------------------------------------------------------------------------
+@dataclass
+class Calibration:
+    """Hierarchical fit over sessions and the prior it implies for a new session."""
+
+    prior: CuePrior
+    idata: object
+    spec: EnvelopeSpec
+    seconds: float = 0.0
+
+    def diagnostics(self) -> dict:
+        return diagnostics(self.idata)
+
+    def save(self, idata_path=None, prior_path=None):
+        out = {}
+        if idata_path is not None:
+            out["idata"] = write_netcdf(self.idata, idata_path)
+        if prior_path is not None:
+            out["prior"] = self.prior.save(prior_path)
+        return out
+
+
+def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 2,
+              cores: int = 2, seed: int = 0, target_accept: float = 0.9, sampler: str = "auto",
+              source: str = "calibrated") -> Calibration:
+    """Learn the cue-tightness relation across sessions (model (c)).
+
+    Parameters
+    ----------
+    sessions : list of EnvelopeData
+        Sessions where cross-situational statistics are informative (expert
+        teachers, several seeds or layouts); at least 2.
+    spec : EnvelopeSpec with ``link="log-linear"``.
+
+    Returns
+    -------
+    Calibration
+        ``prior``: Normal moment-matched to the predictive of ``b`` for a new
+        session, ``b_new ~ N(mu_b, tau_b)`` integrated over the posterior.
+    """
+    sessions = list(sessions) if not isinstance(sessions, EnvelopeData) else [sessions]
+    if len(sessions) < 2:
+        raise CuebenchError(f"sessions: calibration needs at least 2 sessions, got {len(sessions)}")
+    if not all(isinstance(s, EnvelopeData) for s in sessions):
+        raise CuebenchError("sessions: expected EnvelopeData items from models.bayes.prepare(...)")
+    if spec.link != "log-linear":
+        raise CuebenchError("calibrate: needs the log-linear cue link (a cue coefficient to calibrate)")
+    t0 = _time.perf_counter()
+    model = build_model(sessions, spec)
+    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler)
+    mu = idata.posterior["mu_b"].values.reshape(-1)
+    tb = idata.posterior["tau_b"].values.reshape(-1)
+    rng = np.random.default_rng(seed)
+    b_new = rng.normal(mu, tb)
+    per = idata.posterior["b_session"].values.reshape(-1, len(sessions))
+    prior = CuePrior(float(b_new.mean()), float(b_new.std(ddof=1)), source, len(sessions),
+                     {"mu_b_mean": float(mu.mean()), "tau_b_mean": float(tb.mean()),
+                      "b_session_mean": per.mean(0).tolist(), "b_session_sd": per.std(0, ddof=1).tolist(),
+                      "diagnostics": diagnostics(idata)})
+    idata.posterior.attrs.update({"cuebench_spec": json.dumps(asdict(spec)),
+                                  "cuebench_calibrated_prior": json.dumps(prior.to_dict())})
+    return Calibration(prior, idata, spec, _time.perf_counter() - t0)
+
+
+# ---------------------------------------------------------------------------
+# synthetic sessions with a known cue effect
+# ---------------------------------------------------------------------------
+def simulate_session(rng: np.random.Generator, n_demos: int = 5, n_frames: int = 2, n_steps: int = 200,
+                     b: float = -1.0, a=None, smooth_amp: float = 0.3, jitter: float = 0.08, dim: int = 3):
+    """A synthetic session whose true cue effect ``b`` is known.
+
+    Each demonstration's joint cue is a bump per frame at a demonstration-specific
+    time (centre jittered by ``jitter`` of the duration); the GMR covariance is a
+    smooth SPD field; deviations are drawn with ``log s = a_j + b c + f_j(t)``,
+    ``f_j`` a sum of two random sinusoids of amplitude ``smooth_amp``.
+
+    Returns
+    -------
+    dict with x (demo, frame, time, D), mean (frame, time, D), cov (frame, time, D, D),
+    cue (demo, frame, time), time (time,), log_s (demo, frame, time).
+    """
+    T, J, N = int(n_steps), int(n_frames), int(n_demos)
+    tau = np.linspace(0, 1, T)
+    a = np.zeros(J) if a is None else np.broadcast_to(np.asarray(a, float), (J,))
+    centres = np.linspace(0.3, 0.7, J)[None, :] + jitter * rng.standard_normal((N, J))
+    width = 0.06
+    cue = np.exp(-0.5 * ((tau[None, None, :] - centres[..., None]) / width) ** 2)
+    cue *= rng.uniform(0.7, 1.0, (N, J, 1))
+    freq = rng.uniform(0.5, 1.5, (J, 2))
+    phase = rng.uniform(0, 2 * np.pi, (J, 2))
+    f = smooth_amp * np.sin(2 * np.pi * freq[..., None] * tau + phase[..., None]).mean(1)  # (J, T)
+    log_s = a[None, :, None] + b * cue + f[None]
+    mean = np.stack([np.stack([np.sin(2 * np.pi * (k + 1) * tau / 3 + j) * 0.1 for k in range(dim)], -1)
+                     for j in range(J)])
+    A = rng.standard_normal((J, dim, dim)) * 0.02
+    base = A @ np.swapaxes(A, 1, 2) + 1e-4 * np.eye(dim)
+    width_t = 1.0 + 0.5 * np.sin(2 * np.pi * tau)[None, :, None, None]
+    cov = base[:, None] * width_t
+    chol = np.linalg.cholesky(cov)
+    eps = rng.standard_normal((N, J, T, dim))
+    x = mean[None] + np.exp(log_s)[..., None] * np.einsum("jtab,njtb->njta", chol, eps)
+    return {"x": x, "mean": mean, "cov": cov, "cue": cue, "time": tau * 8.0, "log_s": log_s}
+
+
+def __getattr__(name):  # the comparison table lives in its own module
+    if name in ("compare_models", "comparison_rows"):
+        from . import bayes_compare
+        return getattr(bayes_compare, name)
+    raise AttributeError(name)
