@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 from scipy.special import expit
 
-from .checks import as_float_array
+from .checks import as_float_array, check_probability
 from .errors import CuebenchError
 from .io import write_npz
 
@@ -372,8 +372,11 @@ class SpeechDetector:
             raise CuebenchError(f"window must lie in [{STEP}, 10] s, got {window}")
         self.window = float(window)
         self.min_voiced = int(min_voiced)
-        self.silent_p = float(silent_p)
+        if self.min_voiced < 1:
+            raise CuebenchError(f"min_voiced must be at least 1, got {min_voiced}")
+        self.silent_p = float(check_probability(silent_p, "silent_p"))
         self.n_states = k
+        self._hmms = None
         with np.errstate(divide="ignore"):
             self._logpi = np.maximum(np.log(self.startprob), _NEG)
             self._logA = np.maximum(np.log(self.transmat), _NEG)
@@ -445,13 +448,11 @@ class SpeechDetector:
         return -0.5 * (z0 ** 2 + z1 ** 2 + self._logdet[None] + 2 * np.log(2 * np.pi))
 
     def log_likelihood(self, obs) -> np.ndarray:
-        """log L^A, log L^N of one whole observation sequence (forward procedure), shape (2,)."""
+        """log L^A, log L^N of one whole observation sequence, shape (2,) (hmmlearn's forward pass)."""
         obs = as_float_array(obs, "observations", shape=(None, 2), min_rows=1)
-        b = self.emission_loglik(obs)
-        alpha = self._logpi + b[0]
-        for t in range(1, len(b)):  # whole-utterance scoring only; streaming uses the block scans
-            alpha = _lse(alpha[..., :, None] + self._logA, axis=-2) + b[t]
-        return _lse(alpha, axis=-1)
+        if self._hmms is None:
+            self._hmms = (self.to_hmmlearn(0), self.to_hmmlearn(1))
+        return np.array([m.score(obs) for m in self._hmms])
 
     def score(self, features) -> float:
         """log L^A - log L^N of a whole utterance (:class:`Features` or (n, 2) observations)."""

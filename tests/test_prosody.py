@@ -210,10 +210,13 @@ def test_p_is_expit_of_loglik_difference_and_silent_windows(toy_detector):
     assert (p[count < 3] == 0.0).all() and (count < 3).any()
 
 
-def test_whole_sequence_loglik_matches_hmmlearn(toy_detector):
-    obs = np.random.default_rng(5).normal(size=(80, 2))
-    ll = toy_detector.log_likelihood(obs)
-    np.testing.assert_allclose(ll, [toy_detector.to_hmmlearn(i).score(obs) for i in (0, 1)], atol=1e-9)
+def test_utterance_score_equals_one_long_window(toy_detector):
+    d = toy_detector
+    long = SpeechDetector(d.startprob, d.transmat, d.means, d.covars, window=10.0)
+    obs = np.random.default_rng(5).normal(size=(300, 2))
+    _, ll = long.stream().push_observations(obs, return_loglik=True)
+    np.testing.assert_allclose(ll[-1], d.log_likelihood(obs), atol=1e-9)
+    assert d.score(obs) == pytest.approx(ll[-1, 0] - ll[-1, 1], abs=1e-9)
 
 
 def test_streaming_audio_chunks_agree_with_one_shot():
@@ -261,6 +264,10 @@ def test_detector_parameter_checks(toy_detector):
         d.stream(sr=44100)
     with pytest.raises(CuebenchError, match="too few voiced frames"):
         fit_hmm([np.zeros((5, 2))])
+    with pytest.raises(CuebenchError, match="silent_p"):
+        SpeechDetector(d.startprob, d.transmat, d.means, d.covars, silent_p=2.0)
+    with pytest.raises(CuebenchError, match="window"):
+        SpeechDetector(d.startprob, d.transmat, d.means, d.covars, window=0.0)
 
 
 # ------------------------------------------------------------------ training on the corpus, held-out AUC
