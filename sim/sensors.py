@@ -4,8 +4,9 @@
   right lower arm, back of the head) give absolute orientations as unit
   quaternions (scalar last, x y z w, as scipy and PyBullet) at 100 Hz. Each
   reading is the true segment orientation times a small error rotation in the
-  sensor frame: white noise plus a slowly drifting bias (an Ornstein-Uhlenbeck
-  process per axis, bounded as a magnetometer-aided filter keeps it).
+  sensor frame: white noise (resolution), a smooth error of the fusion filter
+  during motion, and a slowly drifting bias (both stationary, bounded as a
+  magnetometer-aided filter keeps them).
   :func:`joints_from_orientations` decomposes the relative orientations into the
   HOAP-3 joint angles (the paper's "decompose the 3D absolute orientation of
   each segment into a set of joint angles"); FK then gives the hand path.
@@ -57,21 +58,27 @@ class OrientationNoise:
                                 self.drift_tau)
 
 
-def _ou(n, rate, sd_deg, tau, rng):
-    """Ornstein-Uhlenbeck samples (n, 3) in rad, exact discretisation as a first-order linear filter, stationary start."""
+def _smooth_ou(n, rate, sd_deg, tau, rng):
+    """Smooth correlated errors (n, 3) in rad: white noise through two first-order low-passes (time constant
+    ``tau``), scaled to stationary std ``sd_deg``. Two poles give the error a finite rate of change, as a fusion
+    filter's output has (a single-pole Ornstein-Uhlenbeck path is rough and would shake the hand path).
+    """
     from scipy.signal import lfilter
 
     a = np.exp(-1.0 / (rate * tau))
-    sd = np.radians(sd_deg)
-    e = rng.normal(0.0, sd * np.sqrt(1 - a ** 2), (n, 3))
-    e[0] = rng.normal(0.0, sd, 3)
-    return lfilter([1.0], [1.0, -a], e, axis=0)
+    burn = int(np.ceil(8 * tau * rate))  # start in the stationary regime
+    # Stationary variance of the double AR(1) filter driven by unit white noise: (1 + a^2) / (1 - a^2)^3.
+    scale = np.radians(sd_deg) / np.sqrt((1 + a ** 2) / (1 - a ** 2) ** 3)
+    e = rng.normal(0.0, 1.0, (n + burn, 3))
+    y = lfilter([1.0], [1.0, -a], lfilter([1.0], [1.0, -a], e, axis=0), axis=0)
+    return scale * y[burn:]
 
 
 def error_rotvecs(n: int, rate: float, noise: OrientationNoise, rng) -> np.ndarray:
-    """Error rotation vectors (n, 3) in rad: fast and slow OU errors plus white noise."""
+    """Error rotation vectors (n, 3) in rad: a smooth fast error, a slow drift, and white noise."""
     rng = np.random.default_rng(rng)
-    return (_ou(n, rate, noise.dynamic_deg, noise.dynamic_tau, rng) + _ou(n, rate, noise.drift_deg, noise.drift_tau, rng)
+    return (_smooth_ou(n, rate, noise.dynamic_deg, noise.dynamic_tau, rng)
+            + _smooth_ou(n, rate, noise.drift_deg, noise.drift_tau, rng)
             + rng.normal(0.0, np.radians(noise.white_deg), (n, 3)))
 
 

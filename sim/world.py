@@ -10,6 +10,12 @@ FACTS.md's check: cylinder-cube contact, no cylinder-table contact, cylinder
 bottom within 5 mm of the cube top, horizontal offset under the cube half-width,
 tilt under 10 deg, speed under 1 cm/s, all after 1.5 s of settling.
 
+Modelling choices: the hand, finger and forearm never collide with the
+cylinder (they wrap it in a grasp, which the constraint stands for); the
+servos get position targets without velocity feed-forward; rolling friction
+1e-3; the scene is rebuilt before each episode after the first, so an
+episode's outcome depends only on its situation and commands.
+
 Frame: robot base (waist), x forward, y left, z up (m). Object positions are
 their centres resting on the table.
 """
@@ -51,6 +57,7 @@ FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
 REGION_RADIUS = (0.176, 0.214)
 REGION_AZIMUTH = (np.radians(-50.0), np.radians(42.0))
 MIN_DISTANCE = 0.07
+NO_OVERLAP = CYL_RADIUS + CUBE_SIZE / np.sqrt(2) + 0.002  # centre distance below which the objects may overlap
 MAX_DISTANCE = 0.16
 JOINT_MARGIN = np.radians(3.0)
 
@@ -73,7 +80,7 @@ def release_height() -> float:
     return TABLE_Z + CUBE_SIZE + RELEASE_CLEARANCE + CYL_HEIGHT / 2
 
 
-@dataclass
+@dataclass(eq=False)
 class Situation:
     """Initial object poses: centres resting on the table (3,) and yaws (rad)."""
 
@@ -301,8 +308,9 @@ class StackingWorld:
     def reset(self, situation: Situation, q0=None) -> None:
         """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
         p, c = self.p, dict(physicsClientId=self.cid)
-        if not isinstance(situation, Situation):
-            raise CuebenchError(f"situation: expected a Situation, got {type(situation).__name__}")
+        # Overlapping objects, or objects off the reachable table area, are errors; any layout that
+        # leaves the task possible is allowed (a learner may be tested on unusual situations).
+        check_situation(situation, min_distance=NO_OVERLAP)
         self._release()
         if self._dirty:
             # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState

@@ -143,3 +143,10 @@ def test_render_frames_and_gif(world, scripted, tmp_path):
     img = imageio.imread(pngs[0])
     assert img.shape == (48, 64, 3) and img.std() > 5  # not a blank frame
     assert len(out.frames) == 4
+
+
+def test_world_rejects_overlapping_or_unreachable_situation(world):
+    with pytest.raises(CuebenchError, match="apart"):
+        world.reset(W.Situation.on_table([0.15, -0.05], [0.15, -0.08]))
+    with pytest.raises(CuebenchError, match="reachable"):
+        world.reset(W.Situation.on_table([0.35, -0.05], [0.15, -0.15]))
