@@ -131,12 +131,13 @@ class GMM:
             self.bic_ = {}
 
     def _clone_params(self) -> "GMM":
-        out = GMM(self.k_range, self.reg_covar, self.n_init, self.max_iter, self.tol, self.random_state)
+        out = GMM(self.k_range, self.reg_covar, self.n_init, self.max_iter, self.tol, self.random_state)  # same settings
         out.bic_ = dict(getattr(self, "bic_", {}))
         return out
 
     @classmethod
     def from_params(cls, weights, means, covariances, n_samples: float = 0.0, **kwargs) -> "GMM":
+        """A GMM from given parameters (``kwargs`` are the constructor's, e.g. ``k_range``)."""
         from .gmr import _check_mixture
         w, m, c = _check_mixture(weights, means, covariances)
         try:
@@ -210,7 +211,7 @@ class GMM:
              "bic": ("k", np.array([self.bic_[k] for k in ks], float))},
             coords={"k": ks},
             attrs={"n_samples": self.n_samples_, "reg_covar": self.reg_covar, "random_state": self.random_state,
-                   "kind": "cuebench.GMM"})
+                   "k_range": np.array(sorted({int(k) for k in self.k_range}), dtype=int), "kind": "cuebench.GMM"})
 
     @classmethod
     def from_dataset(cls, ds: xr.Dataset) -> "GMM":
@@ -219,7 +220,8 @@ class GMM:
         out = cls.from_params(ds["weights"].values, ds["means"].values, ds["covariances"].values,
                               n_samples=float(ds.attrs.get("n_samples", 0.0)),
                               reg_covar=float(ds.attrs.get("reg_covar", 1e-6)),
-                              random_state=int(ds.attrs.get("random_state", 0)))
+                              random_state=int(ds.attrs.get("random_state", 0)),
+                              k_range=[int(k) for k in np.atleast_1d(ds.attrs.get("k_range", range(1, 11)))])
         out.bic_ = {int(k): float(b) for k, b in zip(ds["k"].values, ds["bic"].values)}
         return out
 

@@ -8,7 +8,12 @@ Two methods update a fitted :class:`~models.gmm.GMM` with one new demonstration:
 * **generative**: pseudo-demonstrations are sampled from the current model
   (from its GMR conditional ``p(x_out | t)`` at the new demonstration's time
   stamps, so they have the time structure of demonstrations), mixed with the
-  new demonstration, and EM is restarted from the old parameters.
+  new demonstration, and EM is restarted from the old parameters
+  (``reselect_k=False``), or K is chosen again by BIC on the mixed data
+  (``reselect_k=True``). Re-selecting lets the components reorganise when
+  the demonstrations' timing differs from the first one's; with K frozen by
+  the first demonstration both warm-started methods keep that demonstration's
+  segmentation (measured in the teaching study, notebooks/06).
 
 Neither keeps or needs the old data; the model's ``n_samples_`` counts what it summarises.
 """
@@ -33,7 +38,7 @@ def update_direct(gmm: GMM, X_new, max_iter: int = 200, tol: float = 1e-10) -> G
         raise CuebenchError("update_direct: the model records no previous data (n_samples_ = 0)")
     E0 = N0 * gmm.weights_
     mu0, S0 = gmm.means_, gmm.covariances_
-    cur = GMM.from_params(gmm.weights_, mu0, S0, n_samples=N0, reg_covar=gmm.reg_covar,
+    cur = GMM.from_params(gmm.weights_, mu0, S0, n_samples=N0, reg_covar=gmm.reg_covar, k_range=gmm.k_range,
                           random_state=gmm.random_state)
     reg = gmm.reg_covar * np.eye(D)
     prev = -np.inf
@@ -57,7 +62,7 @@ def update_direct(gmm: GMM, X_new, max_iter: int = 200, tol: float = 1e-10) -> G
 
 
 def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
-                      n_pseudo: int | None = None, max_iter: int = 200) -> GMM:
+                      n_pseudo: int | None = None, max_iter: int = 200, reselect_k: bool = False) -> GMM:
     """Generative incremental update.
 
     Parameters
@@ -69,6 +74,8 @@ def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
         demonstrations are drawn from ``p(x_out | x_in)`` at the new demonstration's
         inputs. ``None`` samples from the joint mixture instead.
     n_pseudo : number of pseudo points (default: ``n_samples_``, the old data's size).
+    reselect_k : choose K again by BIC over ``gmm.k_range`` (EM from k-means) instead of
+        continuing EM from the old parameters with the same K.
     """
     gmm._check_fitted()
     X = check_data(X_new)
@@ -81,7 +88,11 @@ def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
         pseudo = gmm.sample(n_pseudo, rng)
     else:
         pseudo = sample_conditional(gmm, X, in_dims, n_pseudo, rng)
-    out = gmm.refit(np.vstack([pseudo, X]), max_iter=max_iter)
+    mixed = np.vstack([pseudo, X])
+    if reselect_k:
+        return GMM(gmm.k_range, reg_covar=gmm.reg_covar, n_init=gmm.n_init, max_iter=gmm.max_iter,
+                   tol=gmm.tol, random_state=gmm.random_state).fit(mixed)
+    out = gmm.refit(mixed, max_iter=max_iter)
     out.bic_ = dict(gmm.bic_)
     return out
 

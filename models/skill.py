@@ -26,6 +26,8 @@ from .gmm import GMM
 from .incremental import update_direct, update_generative
 
 PRIORS = ("none", "alpha", "scale")
+#: Incremental methods: direct EM; generative with K kept; generative with K re-chosen by BIC.
+UPDATE_METHODS = ("direct", "generative", "generative-bic")
 
 
 @dataclass
@@ -94,9 +96,9 @@ class SkillModel:
         chan = np.hstack([tt] + [ds[c].values.reshape(n_d * n_t, 1) for c in self.channels]) if self.channels else None
         return frames, chan
 
-    def fit(self, ds: xr.Dataset) -> "SkillModel":
-        """Encode a demonstration set (at least 2 demonstrations)."""
-        ds = self._check_set(ds, min_demos=2)
+    def fit(self, ds: xr.Dataset, min_demos: int = 2) -> "SkillModel":
+        """Encode a demonstration set (at least ``min_demos``; 1 for the start of incremental teaching)."""
+        ds = self._check_set(ds, min_demos=max(1, int(min_demos)))
         self.objects_ = object_names(ds)
         self.times_ = ds["time"].values.copy()
         frames, chan = self._data(ds)
@@ -126,23 +128,25 @@ class SkillModel:
         pg, ps, n = self._cue_sums
         return (pg / n) * (ps / n)[:, None]
 
-    def update(self, ds_new: xr.Dataset, method: str = "direct", rng: np.random.Generator | None = None):
-        """Add demonstrations one at a time without the old ones (direct or generative EM)."""
+    def update(self, ds_new: xr.Dataset, method: str = "generative-bic", rng: np.random.Generator | None = None):
+        """Add demonstrations one at a time without the old ones (see :data:`UPDATE_METHODS`)."""
         self._check_fitted()
         ds_new = self._check_set(ds_new)
         if object_names(ds_new) != self.objects_:
             raise CuebenchError(f"update: objects {object_names(ds_new)} differ from the model's {self.objects_}")
         if not np.allclose(ds_new["time"].values, self.times_):
             raise CuebenchError("update: the new demonstration's time axis differs from the model's")
-        if method not in ("direct", "generative"):
-            raise CuebenchError(f"update: method must be 'direct' or 'generative', got {method!r}")
+        if method not in UPDATE_METHODS:
+            raise CuebenchError(f"update: method must be one of {UPDATE_METHODS}, got {method!r}")
         rng = rng or np.random.default_rng(self.random_state + self.n_demos_)
         for d in range(ds_new.sizes["demo"]):
             one = ds_new.isel(demo=[d])
             frames, chan = self._data(one)
 
             def upd(g, X):
-                return update_direct(g, X) if method == "direct" else update_generative(g, X, rng)
+                if method == "direct":
+                    return update_direct(g, X)
+                return update_generative(g, X, rng, reselect_k=method == "generative-bic")
             self.frame_gmms_ = {o: upd(self.frame_gmms_[o], X) for o, X in frames.items()}
             if chan is not None:
                 self.channel_gmm_ = upd(self.channel_gmm_, chan)

@@ -1,0 +1,96 @@
+"""Incremental teaching (Fig. 2) and kinesthetic scaffolding (Sec. II-C).
+
+* :func:`learning_curve`: after each demonstration the skill model is updated
+  incrementally (direct or generative EM, the demonstrations are not kept) and
+  reproduced in fresh situations: success against the number of demonstrations.
+* :func:`scaffolding`: the robot reproduces in training situations; where it
+  fails, the teacher moves a subset of joints kinesthetically while the robot
+  drives the others; the partial demonstration (read through the encoders) is
+  added incrementally; the scaffold fades: fewer joints are corrected at each
+  attempt, until the robot acts alone.
+"""
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from models.data import build_demo_set, select_demos
+from models.errors import CuebenchError
+from models.skill import SkillModel
+
+from .evaluate import new_situations, run_situations, seeds, session_demos, wilson
+from .reproduce import CHANNELS, execute, plan, with_elevation
+from .teacher import Teacher
+from .world import StackingWorld, sample_situations
+
+#: Joints the teacher moves at successive attempts (0 pitch, 1 roll, 2 torsion, 3 elbow): the scaffold fades.
+DEFAULT_SCHEDULE = ((0, 1, 2, 3), (0, 1, 3), (0, 3), (0,), ())
+
+
+def update(model: SkillModel, ds: xr.Dataset, method: str = "generative-bic") -> SkillModel:
+    """Incremental update with the robot channels (gripper, elbow elevation) derived as in :func:`learn`."""
+    return model.update(with_elevation(ds), method=method)
+
+
+def _success(model, sits, priors, alpha, jobs):
+    rows = run_situations(model, sits, dict(priors=priors, alpha=alpha), jobs=jobs)
+    k = sum(r["success"] for r in rows)
+    lo, hi = wilson(k, len(rows))
+    return {"success_rate": k / len(rows), "ci95": [lo, hi], "successes": int(k), "situations": len(rows)}
+
+
+def learning_curve(teacher: str = "expert", n_max: int = 10, priors: str = "none", n_situations: int = 20,
+                   seed: int = 0, *, method: str = "generative-bic", alpha: float = 0.5, jobs: int = 1,
+                   k_range=range(2, 11)) -> list[dict]:
+    """Success in the same fresh situations after 1, 2, ..., ``n_max`` demonstrations, learned incrementally."""
+    if int(n_max) < 1:
+        raise CuebenchError(f"n_max: need at least 1 demonstration, got {n_max}")
+    demos = with_elevation(session_demos(teacher, max(2, int(n_max)), seed, cues=priors != "none"))
+    sits = new_situations(n_situations, seed)
+    model = SkillModel(k_range=k_range, channels=CHANNELS, random_state=seeds(seed)["model"] % (2 ** 31))
+    out = []
+    for n in range(1, int(n_max) + 1):
+        if n == 1:
+            model.fit(select_demos(demos, [0]), min_demos=1)
+        else:
+            model.update(select_demos(demos, [n - 1]), method=method)
+        row = {"demos": n, **_success(model, sits, priors, alpha, jobs),
+               "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()}}
+        out.append(row)
+    return out
+
+
+def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, schedule=DEFAULT_SCHEDULE,
+                n_train: int = 4, n_test: int = 15, method: str = "generative-bic", jobs: int = 1) -> list[dict]:
+    """Kinesthetic scaffolding after ``n_demos`` observational demonstrations.
+
+    At attempt ``a`` the robot reproduces in ``n_train`` training situations; each failure is corrected
+    by the teacher moving the joints ``schedule[a]`` (the robot drives the rest), recorded through the
+    encoders and added incrementally. After each attempt, success is measured on ``n_test`` fixed
+    test situations. Returns one row per attempt (attempt 0 = before any scaffolding).
+    """
+    s = seeds(seed)
+    demos = with_elevation(session_demos(teacher, n_demos, seed, cues=False))
+    model = SkillModel(channels=CHANNELS, random_state=s["model"] % (2 ** 31)).fit(demos)
+    tutor = Teacher(teacher, seed=s["teacher"] + 1)
+    rng = np.random.default_rng(s["situations"] + 1)
+    tests = new_situations(n_test, seed)
+    rows = [{"attempt": 0, "joints_corrected": None, "corrections": 0, "train_successes": None,
+             **_success(model, tests, "none", 0.5, jobs)}]
+    for a, joints in enumerate(schedule, start=1):
+        train = sample_situations(int(n_train), rng)
+        corrections, train_ok = 0, 0
+        with StackingWorld() as world:
+            for sit in train:
+                p = plan(model, sit)
+                out, _ = execute(p, sit, world)
+                train_ok += bool(out.success)
+                if out.success or not joints:
+                    continue
+                rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None)
+                one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
+                update(model, one, method)
+                corrections += 1
+        rows.append({"attempt": a, "joints_corrected": list(joints), "corrections": corrections,
+                     "train_successes": train_ok, **_success(model, tests, "none", 0.5, jobs)})
+    return rows
