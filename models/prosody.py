@@ -497,10 +497,17 @@ def _lse(x, axis):
     return np.squeeze(m, axis) + np.log(np.sum(np.exp(x - m), axis=axis))
 
 
+def _max_last(x):
+    """Max over a short last axis by pairwise maxima (cheaper than a reduction call on tiny arrays)."""
+    m = x[..., 0]
+    for i in range(1, x.shape[-1]):
+        m = np.maximum(m, x[..., i])
+    return m
+
+
 def _pmm(X, sx, Y, sy):
     """Product of log-scaled matrices: (X e^sx)(Y e^sy) = P e^s with P renormalised to sum 1."""
-    # the scans pass overlapping views of one buffer; numpy's matmul is ~3x slower on those than on copies
-    P = X.copy() @ Y.copy()
+    P = X @ Y
     n = np.maximum(P.sum(axis=(-2, -1)), 1e-300)  # a zero sum only if every path underflowed
     return P / n[..., None, None], sx + sy + np.log(n)
 
@@ -567,6 +574,9 @@ class StreamingDetector:
         self.lookahead = int(lookahead)
         k1 = detector.n_states + 1
         self._ident = np.broadcast_to(np.eye(k1), (2, k1, k1)).copy()
+        self._A_aug = np.zeros((2, k1, k1))       # row 0: the start state (pi); rows 1..K: A
+        self._A_aug[:, 0, 1:] = detector.startprob
+        self._A_aug[:, 1:, 1:] = detector.transmat
         self._final = np.r_[0.0, np.ones(k1 - 1)]  # end in any real state (not the start state)
         # audio buffer
         self._audio = np.zeros(0)
@@ -692,19 +702,23 @@ class StreamingDetector:
         voiced = np.ones(c, dtype=bool) if voiced is None else np.asarray(voiced, dtype=bool)
         B, det = self.B, self.det
         k1 = det.n_states + 1
-        # per-frame augmented matrices M_t: start row -> pi * b_t, state rows -> A * b_t, kept as
-        # E_t e^{m_t} with E_t = exp(log M_t - m_t) and m_t the largest log entry
-        b = np.zeros((c, 2, k1 - 1))
+        # per-frame augmented matrices M_t = A_aug diag(0, b_t) (start row pi, state rows A), kept
+        # as E_t e^{m_t} with m_t = max_k log b_t(k): E_t = A_aug * exp(log b_t - m_t) <= 1
+        m = np.zeros((c, 2))
+        e = np.zeros((c, 2, k1))
+        e[:, :, 0] = 0.0                              # nothing ever returns to the start state
+        all_voiced = bool(voiced.all())
         if voiced.any():
-            b[voiced] = det.emission_loglik(obs[voiced])
-        L = np.empty((c, 2, k1, k1))
-        L[:, :, :, 0] = _NEG
-        L[:, :, 0, 1:] = det._logpi + b
-        L[:, :, 1:, 1:] = det._logA + b[:, :, None, :]
-        m = L.reshape(c, 2, -1).max(axis=-1)
-        E = np.exp(L - m[..., None, None])
-        E[~voiced] = self._ident
-        m[~voiced] = 0.0
+            lb = det.emission_loglik(obs if all_voiced else obs[voiced])    # (v, 2, K)
+            mv = _max_last(lb)
+            ev = np.exp(lb - mv[..., None])
+            if all_voiced:
+                m, e[:, :, 1:] = mv, ev
+            else:
+                m[voiced], e[voiced, :, 1:] = mv, ev
+        E = self._A_aug * e[:, :, None, :]
+        if not all_voiced:
+            E[~voiced] = self._ident
         n_old = self._block_M.shape[0]            # frames of the current block already seen
         p0 = self._n % B
         nb = (p0 + c - 1) // B + 1
