@@ -60,11 +60,14 @@ TRAIN_NEUTRAL = ("Place the cylinder next to the box.", "The robot moves its arm
                  "The cube stays on the table.", "Lift the object a few centimeters.",
                  "Turn the wrist a little bit.", "Put the arm back in its rest position.")
 HELDOUT_ATTENTIONAL = ("Look over there!", "Watch carefully!", "Here it is!", "Check this out!",
-                       "Look at that!", "Now watch!", "See here!", "Just there!")
+                       "Look at that!", "Now watch!", "See here!", "Just there!", "Take a look!",
+                       "Watch out!", "Pay attention here!", "Over there, look!")
 HELDOUT_NEUTRAL = ("The box is made of wood.", "Wait until the arm has stopped.",
                    "The second object is yellow.", "Keep the elbow close to the body.",
                    "This task has two steps.", "The camera looks at the table.",
-                   "Release it when you are done.", "Repeat the movement five times.")
+                   "Release it when you are done.", "Repeat the movement five times.",
+                   "The gripper has two fingers.", "Move slowly toward the edge.",
+                   "The light in the room is dim.", "Place it near the center.")
 
 # narration: "You take THIS and you put it THERE"; stress variants for robustness studies
 PHRASE_1 = ("you", "take", "this")
