@@ -56,7 +56,7 @@ RATE = sensors.RATE
 #: Teacher's head in the robot frame: above the chest (the teacher's body is mapped onto the robot's).
 NECK = np.array([0.0, 0.0, 0.12])
 CHEST = np.array([-0.035, 0.0, 0.125])
-REST_DIR = np.array([0.75, -0.35, -0.5]) / np.linalg.norm([0.75, -0.35, -0.5])
+REST_DIR = np.array([0.8, -0.35, -0.3]) / np.linalg.norm([0.8, -0.35, -0.3])  # hand ~9 cm over the table
 # Nominal segment durations (s): idle, reach, approach, grasp hold, transport, release hold, lift, back.
 DURATIONS = np.array([0.3, 1.6, 0.7, 0.6, 2.5, 0.5, 0.6, 1.2])
 
@@ -126,14 +126,12 @@ class Teacher:
         first = int(np.argmin(np.linalg.norm(F - F.mean(0), axis=1)))
         order, used = [first], np.zeros(len(cand), bool)
         used[first] = True
-        step = 0.06
         while len(order) < n:
             dmin = np.min(np.linalg.norm(F[:, None] - F[order][None], axis=2), axis=1)
             near = np.linalg.norm(F - F[order[-1]], axis=1)
-            ok = ~used & (near <= step)
-            if not ok.any():
+            step = 0.06  # moderate move of the objects (summed over both, m); widened only if nothing is that near
+            while not np.any(ok := ~used & (near <= step)):
                 step *= 1.5
-                continue
             i = int(np.flatnonzero(ok)[np.argmax(dmin[ok])])
             order.append(i)
             used[i] = True

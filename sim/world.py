@@ -115,11 +115,7 @@ class Situation:
 
 def key_points(s: Situation, peak: float = 0.06) -> np.ndarray:
     """Hand points (5, 3) a stacking needs: above the cylinder, at it, lifted, over the midpoint at peak height, release."""
-    g = np.r_[s.cylinder[:2], grasp_height()]
-    r = np.r_[s.cube[:2], release_height()]
-    top = release_height() + peak
-    mid = np.r_[(s.cylinder[:2] + s.cube[:2]) / 2, top]
-    return np.array([g + [0, 0, 0.04], g, np.r_[g[:2], top - 0.01], mid, r])
+    return _key_points_batch(s.cylinder[None, :2], s.cube[None, :2], peak)[0]
 
 
 def _polar(xy):
@@ -156,9 +152,34 @@ def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situati
     return s
 
 
+def _key_points_batch(cyl_xy, cube_xy, peak: float = 0.06) -> np.ndarray:
+    """:func:`key_points` for m layouts at once: (m, 2) xy of each object -> (m, 5, 3)."""
+    m = len(cyl_xy)
+    top = release_height() + peak
+    col = lambda v: np.full((m, 1), v)  # noqa: E731
+    g = np.hstack([cyl_xy, col(grasp_height())])
+    return np.stack([g + [0, 0, 0.04], g, np.hstack([cyl_xy, col(top - 0.01)]),
+                     np.hstack([(cyl_xy + cube_xy) / 2, col(top)]), np.hstack([cube_xy, col(release_height())])], 1)
+
+
+def _n_elevations(P, margin=JOINT_MARGIN, elevations=np.radians(np.arange(0.0, 61.0, 5.0))) -> np.ndarray:
+    """Number of elevations (m,) at which all points of each layout P (m, k, 3) are reachable inside the ranges."""
+    m, k, _ = P.shape
+    flat = P.reshape(-1, 3)
+    count = np.zeros(m, int)
+    for psi in elevations:
+        q, ok = ik.geometric(flat, np.full(len(flat), psi), strict=False)
+        inside = ok & np.all((q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin), axis=1)
+        count += inside.reshape(m, k).all(axis=1)
+    return count
+
+
 def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_distance: float = MAX_DISTANCE,
-                      center=None, spread=None, max_tries: int = 200) -> list[Situation]:
-    """Sample ``n`` stackable situations over the reachable table area.
+                      center=None, spread=None, max_batches: int = 50) -> list[Situation]:
+    """Sample ``n`` stackable situations over the reachable table area (batched rejection sampling).
+
+    Accepted: centre distance within the bounds, both objects in the reachable annulus, and the task's
+    key points (:func:`key_points`) reachable at two or more elbow elevations with a 3 deg joint margin.
 
     Parameters
     ----------
@@ -177,30 +198,32 @@ def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_di
     if not (0 < min_distance < max_distance):
         raise CuebenchError(f"min_distance/max_distance: need 0 < min < max, got {min_distance}, {max_distance}")
     rng = np.random.default_rng(rng)
+    n = int(n)
     out = []
-    while len(out) < n:
-        for _ in range(max_tries):
-            yaw = rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi / 4, np.pi / 4)
-            if center is None:
-                r = rng.uniform(*REGION_RADIUS, 2)
-                a = rng.uniform(*REGION_AZIMUTH, 2)
-                xy = shoulder_position()[:2] + np.stack([r * np.cos(a), r * np.sin(a)], -1)
-            else:
-                xy = np.stack([center.cylinder[:2], center.cube[:2]]) + rng.normal(0, spread or 0.005, (2, 2))
-            s = Situation.on_table(xy[0], xy[1], *yaw)
-            if not (min_distance <= s.distance() <= max_distance):
-                continue
-            try:
-                check_situation(s, min_distance)
-            except CuebenchError:
-                continue
-            if reachable_elevations(key_points(s)).size >= 2:
-                out.append(s)
-                break
+    for _ in range(max_batches):
+        b = max(32, 4 * (n - len(out)))
+        yaw = np.column_stack([rng.uniform(-np.pi, np.pi, b), rng.uniform(-np.pi / 4, np.pi / 4, b)])
+        if center is None:
+            r = rng.uniform(*REGION_RADIUS, (b, 2))
+            a = rng.uniform(*REGION_AZIMUTH, (b, 2))
+            xy = shoulder_position()[:2] + np.stack([r * np.cos(a), r * np.sin(a)], -1)
         else:
-            raise CuebenchError(f"sample_situations: no stackable situation found in {max_tries} tries "
-                                "(region or distance bounds too tight)")
-    return out
+            xy = np.stack([center.cylinder[:2], center.cube[:2]]) + rng.normal(0, spread or 0.005, (b, 2, 2))
+        d = np.linalg.norm(xy[:, 0] - xy[:, 1], axis=1)
+        rr, aa = _polar(xy)
+        good = (d >= min_distance) & (d <= max_distance) & np.all(
+            (rr >= REGION_RADIUS[0] - 0.01) & (rr <= REGION_RADIUS[1] + 0.01)
+            & (aa >= REGION_AZIMUTH[0] - 0.1) & (aa <= REGION_AZIMUTH[1] + 0.1), axis=1)
+        idx = np.flatnonzero(good)
+        if idx.size:
+            cnt = _n_elevations(_key_points_batch(xy[idx, 0], xy[idx, 1]))
+            idx = idx[cnt >= 2]
+        for i in idx[: n - len(out)]:
+            out.append(Situation.on_table(xy[i, 0], xy[i, 1], yaw[i, 0], yaw[i, 1]))
+        if len(out) == n:
+            return out
+    raise CuebenchError(f"sample_situations: found only {len(out)} of {n} stackable situations "
+                        "(region or distance bounds too tight)")
 
 
 @dataclass
@@ -500,10 +523,10 @@ class StackingWorld:
 
     # -- rendering -------------------------------------------------------------------------------
     def render(self, size=(320, 240)) -> np.ndarray:
-        """One RGB frame (h, w, 3) uint8 from a fixed camera in front-left of the robot (TinyRenderer, headless)."""
+        """One RGB frame (h, w, 3) uint8 from a fixed camera in front of the robot, on its right (TinyRenderer, headless)."""
         p = self.p
         w, h = int(size[0]), int(size[1])
-        view = p.computeViewMatrix(cameraEyePosition=[0.55, 0.25, 0.3], cameraTargetPosition=[0.08, -0.08, 0.02],
+        view = p.computeViewMatrix(cameraEyePosition=[0.45, -0.5, 0.35], cameraTargetPosition=[0.08, -0.1, 0.03],
                                    cameraUpVector=[0, 0, 1])
         proj = p.computeProjectionMatrixFOV(fov=45, aspect=w / h, nearVal=0.05, farVal=3.0)
         img = p.getCameraImage(w, h, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.cid)[2]
