@@ -16,6 +16,7 @@ import numpy as np
 import xarray as xr
 
 from models.errors import CuebenchError
+from models.fusion import check_alpha
 
 from .reproduce import learn, reproduce
 from .teacher import PROFILES, Teacher
@@ -114,6 +115,10 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``)."""
     if priors not in PRIORS:
         raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
+    if priors == "alpha":
+        check_alpha(alpha)
+    if int(n_situations) < 1:
+        raise CuebenchError(f"situations: need at least 1, got {n_situations}")
     t0 = time.perf_counter()
     if demos is None:
         demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,

@@ -1,0 +1,47 @@
+"""The cuebench command line: help, version, one-line errors, nothing partial written."""
+import subprocess
+import sys
+
+import pytest
+
+from sim.cli import main
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_help_and_version():
+    r = run_cli("--help")
+    assert r.returncode == 0
+    for cmd in ("demos", "cues", "evaluate", "speech", "train-speech"):
+        assert cmd in r.stdout
+    r = run_cli("--version")
+    assert r.returncode == 0 and r.stdout.startswith("cuebench ")
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["evaluate", "--demos", "1", "--situations", "2"], "at least 2 demonstrations"),
+    (["evaluate", "--situations", "0"], "--situations"),
+    (["evaluate", "--alpha", "1.5", "--priors", "alpha", "--situations", "1", "--demos", "2"], "alpha"),
+    (["cues", "MISSING.nc"], "no such file"),
+])
+def test_errors_are_one_line_and_write_nothing(tmp_path, args, msg):
+    out = tmp_path / "out.json" if args[0] == "evaluate" else tmp_path / "out.nc"
+    flag = "--json" if args[0] == "evaluate" else "--out"
+    r = run_cli(*args, flag, str(out))
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("cuebench: error:") and msg in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cues_command_annotates(tmp_path):
+    demos, out = tmp_path / "d.nc", tmp_path / "c.nc"
+    assert main(["demos", "--teacher", "naive", "--n", "2", "--seed", "3", "--out", str(demos)]) == 0
+    assert main(["cues", str(demos), "--out", str(out), "--no-speech"]) == 0
+    from models.data import load_demo_set
+    ds = load_demo_set(out)
+    assert "p_gaze" in ds and "p_speech" not in ds
+    assert abs(float(ds["p_gaze"].sum("object").mean()) - 1.0) < 1e-9
