@@ -31,6 +31,7 @@ D_MIN = float(np.sqrt(L2 ** 2 + L3 ** 2 + 2 * L2 * L3 * np.cos(MAX_FLEX)))
 D_MAX = L2 + L3
 #: A natural elbow elevation (rad): elbow slightly out from the vertical plane.
 DEFAULT_ELEVATION = np.radians(20.0)
+MAX_STEP = 0.3  # rad, largest joint change per Gauss-Newton iteration of track()
 
 
 def _axis_basis(r_hat):
@@ -238,6 +239,9 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
                 Wf = Wi[t] * np.outer(free, free)
                 JW = J @ Wf
                 dq = dq_j + JW.T @ np.linalg.solve(JW @ J.T + S[t], X[t] - x - J @ dq_j)
+                step = float(np.abs(dq).max())
+                if step > MAX_STEP:  # near singular: keep Gauss-Newton local
+                    dq *= MAX_STEP / step
                 q_new = q + dq
                 hit = free & ((q_new < lo) | (q_new > hi))
                 if not hit.any():
