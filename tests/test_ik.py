@@ -173,3 +173,14 @@ def test_track_joint_targets_dominate_with_loose_task():
 def test_track_bad_input(kw, msg):
     with pytest.raises(CuebenchError, match=msg):
         ik.track(**kw)
+
+
+def test_track_across_workspace_from_nearby_start():
+    Q = reachable_configs(150, seed=9)
+    Q = Q[k.within_limits(Q + 0.1) & k.within_limits(Q - 0.1)]
+    X = k.forward_batch(Q)
+    rng = np.random.default_rng(1)
+    for q, x in zip(Q, X):
+        sol = ik.track(x[None], q0=q + rng.uniform(-0.1, 0.1, 4))
+        assert k.within_limits(sol).all()
+        assert np.linalg.norm(k.forward_batch(sol)[0] - x) < 1e-6
