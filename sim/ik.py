@@ -150,6 +150,19 @@ def elevation_of(q) -> np.ndarray:
     return np.arctan2(np.sum(e_perp * v, axis=1), np.sum(e_perp * u, axis=1))
 
 
+def _solve3(A, b):
+    """Solve a 3x3 system by cofactors (the per-step kernel; np.linalg.solve's overhead dominates at this size)."""
+    (a, b_, c), (d, e, f), (g, h, i) = A.tolist()
+    x, y, z = b.tolist()
+    c0, c1, c2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c0 + b_ * c1 + c * c2
+    if abs(det) < 1e-300:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+    return np.array([c0 * x + (c * h - b_ * i) * y + (b_ * f - c * e) * z,
+                     c1 * x + (a * i - c * g) * y + (c * d - a * f) * z,
+                     c2 * x + (b_ * g - a * h) * y + (a * e - b_ * d) * z]) / det
+
+
 def weighted_step(J, dx, dq_j, Wq_inv, Sx):
     """The FACTS.md closed form, batched: ``dq_j + Wq^-1 J^T (J Wq^-1 J^T + Sigma_x)^-1 (dx - J dq_j)``.
 
@@ -229,16 +242,19 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
     S = np.ascontiguousarray(S)
     out = np.empty((n, 4))
     zero = np.zeros(4)
+    pure_task = QT is None and x_covs is None  # hard hand constraint only: stop once it is met
     for t in range(n):
         for _ in range(iters):
+            x, J = fk_jac_one(q)
+            if pure_task and float(np.sum((X[t] - x) ** 2)) < (0.1 * tol) ** 2:
+                break
             free = np.ones(4, bool)
+            Wf = Wi[t]
             for _lock in range(5):
-                # Linearise at q; clamped joints are locked: their rows/cols of Wq^-1 and target steps are zeroed.
-                x, J = fk_jac_one(q)
+                # Linearised at q; clamped joints are locked: their rows/cols of Wq^-1 and target steps are zeroed.
                 dq_j = zero if QT is None else (QT[t] - q) * free
-                Wf = Wi[t] * np.outer(free, free)
                 JW = J @ Wf
-                dq = dq_j + JW.T @ np.linalg.solve(JW @ J.T + S[t], X[t] - x - J @ dq_j)
+                dq = dq_j + JW.T @ _solve3(JW @ J.T + S[t], X[t] - x - J @ dq_j)
                 step = float(np.abs(dq).max())
                 if step > MAX_STEP:  # near singular: keep Gauss-Newton local
                     dq *= MAX_STEP / step
@@ -248,6 +264,8 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
                     break
                 free &= ~hit
                 q = np.where(hit, np.clip(q_new, lo, hi), q)
+                x, J = fk_jac_one(q)
+                Wf = Wi[t] * np.outer(free, free)
             q = np.clip(q_new, lo, hi)
             if float(dq @ dq) < tol ** 2:
                 break
