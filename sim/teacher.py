@@ -399,13 +399,29 @@ class Teacher:
             teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
             source="sim.teacher"))
-        for k in ("this", "there"):
-            ds[f"{k}_time"] = ("demo", np.array([rescale_time(r.events[k], r.t[0], r.duration, duration)
-                                                  for r in recs]))
-            ds[f"{k}_time"].attrs["long_name"] = f'time the teacher says "{k}" (rescaled axis, s)'
+        add_speech_times(ds, recs)
         ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
         ds["head_position"].attrs["long_name"] = "teacher's head position (m, robot frame)"
         return ds
 
 
-__all__ = ["Teacher", "PROFILES", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]
+def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:
+    """Add ``this_time`` and ``there_time`` (demo,) to a set built from ``recordings`` (in place; returned).
+
+    The times the teacher says "this" and "there" (events of each :class:`Recording`), on the set's rescaled
+    axis. :meth:`Teacher.demo_set` calls it; use it for sets built from :meth:`Teacher.kinesthetic` recordings
+    so that they concatenate with observational ones.
+    """
+    recs = list(recordings)
+    if len(recs) != ds.sizes["demo"]:
+        raise CuebenchError(f"recordings: {len(recs)} for a set of {ds.sizes['demo']} demonstrations")
+    duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    for k in ("this", "there"):
+        if any(k not in r.events for r in recs):
+            raise CuebenchError(f"recordings: an event '{k}' is missing")
+        ds[f"{k}_time"] = ("demo", np.array([rescale_time(r.events[k], r.t[0], r.duration, duration) for r in recs]))
+        ds[f"{k}_time"].attrs["long_name"] = f'time the teacher says "{k}" (rescaled axis, s)'
+    return ds
+
+
+__all__ = ["add_speech_times", "Teacher", "PROFILES", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]

@@ -227,3 +227,18 @@ def test_replayed_demonstrations_stack():
     # The Jacobian/Lagrange tracker gives the same hand path.
     q2, _, _ = joints_for(rec, "track")
     assert np.abs(k.forward_batch(q2) - k.forward_batch(q)).max() < 1e-5
+
+
+def test_kinesthetic_set_concatenates_with_observational(situation):
+    from models.data import build_demo_set, concat_demo_sets
+    from sim.teacher import add_speech_times
+
+    t = Teacher("expert", seed=6)
+    obs = t.demo_set(2, n_steps=40)
+    plan = t.plan(situation)
+    rec = t.kinesthetic(situation, plan["joints"], 0.01, joints=(1,))
+    kin = add_speech_times(build_demo_set([rec], n_steps=40), [rec])
+    both = concat_demo_sets([obs.drop_attrs(), kin])
+    assert both.sizes["demo"] == 3 and float(both["this_time"][2]) < float(both["release_time"][2])
+    with pytest.raises(CuebenchError, match="recordings"):
+        add_speech_times(kin, [rec, rec])
