@@ -33,7 +33,8 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     den = 1 + z * z / n
     c = (p + z * z / (2 * n)) / den
     h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return float(max(0.0, c - h)), float(min(1.0, c + h))
+    # clamp: at k = 0 or k = n rounding could put the bound a hair past p
+    return float(min(p, max(0.0, c - h))), float(max(p, min(1.0, c + h)))
 
 
 def seeds(seed: int) -> dict:

@@ -106,8 +106,13 @@ class Situation:
         return cls(np.r_[cx, cylinder_z()], cylinder_yaw, np.r_[bx, cube_z()], cube_yaw)
 
     def objects(self) -> dict:
-        """``{"cylinder": (position, yaw), "cube": (position, yaw)}`` as :class:`models.data.Recording` wants."""
-        return {"cylinder": (self.cylinder.copy(), self.cylinder_yaw), "cube": (self.cube.copy(), self.cube_yaw)}
+        """Object frames as the robot perceives them: ``{"cylinder": (position, yaw), "cube": (position, yaw)}``.
+
+        A cylinder is symmetric about its axis, so vision cannot see its yaw: its frame is
+        reported axis-aligned (yaw 0). Only the physics uses ``cylinder_yaw``. (A frame turning
+        with an invisible yaw would scramble the hand path in the cylinder frame.)
+        """
+        return {"cylinder": (self.cylinder.copy(), 0.0), "cube": (self.cube.copy(), self.cube_yaw)}
 
     def distance(self) -> float:
         return float(np.linalg.norm(self.cylinder[:2] - self.cube[:2]))

@@ -1,0 +1,163 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Social cues as priors for a naive teacher (Fig. 5, Eq. 3)
+#
+# **Question.** A naive teacher gives five demonstrations in nearly the same situation, so
+# cross-situational statistics cannot tell which object matters when: the GMR envelopes in the
+# two object frames are about equally thin everywhere. The paper multiplies each frame's GMR
+# covariances by $1 - \alpha\, \bar p^G_{i,j} \bar p^S_j$ (Eq. 3), using the teacher's gaze (Eq. 1)
+# and speech (Eq. 2) averaged over the demonstrations. How much thinner do the envelopes get at
+# the grasp and at the release, and does the robot then generalize to new situations?
+#
+# **Data.** Five observational demonstrations by the naive simulated teacher, annotated with the
+# gaze saliency of each object (head cone, Table II) and the speech attention of the narration
+# "You take THIS and you put it THERE" (prosody HMMs, Table III).
+#
+# **Model.** GMM (K by BIC) and GMR (paper's covariance) per object frame, without priors and with
+# the alpha rule at the paper's $\alpha = 0.5$.
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import display
+
+from models.skill import frame_data
+from sim import plots, skillplots, studies
+from sim.evaluate import evaluate, session_demos
+from sim.reproduce import learn
+
+studies.start("04_social_priors")
+SEED = studies.seed(0, name="session")
+ALPHA = 0.5
+naive = session_demos("naive", 5, SEED, cues=True)
+expert = session_demos("expert", 5, SEED, cues=True)
+t = naive["time"].values
+events = {"grasp": float(naive["grasp_time"].mean()), "release": float(naive["release_time"].mean())}
+spread = {name: float(np.sqrt(ds[["position_cylinder", "position_cube"]].to_array().var("demo").sum("space").mean()))
+          for name, ds in (("naive", naive), ("expert", expert))}
+print("object position spread across demonstrations (rms, m):", {k: round(v, 4) for k, v in spread.items()})
+
+# %% [markdown]
+# ## The cues, averaged over the five demonstrations (Eq. 3's weight)
+
+# %%
+from models.fusion import joint_cue
+
+pg, ps = naive["p_gaze"].values, naive["p_speech"].values
+w = joint_cue(pg, ps)
+fig, axes = plt.subplots(3, 1, figsize=(9, 6), sharex=True)
+plots.plot_saliency(axes[0], t, pg.mean(0), list(naive["object"].values))
+axes[0].set_title(r"mean gaze saliency $\bar p^G$ (Eq. 1)")
+axes[1].plot(t, ps.mean(0), color="k")
+axes[1].set_ylabel(r"$\bar p^S$")
+axes[1].set_title(r"mean speech attention $\bar p^S$ (Eq. 2)")
+for j, obj in enumerate(naive["object"].values):
+    axes[2].plot(t, w[:, j], label=obj, **plots.object_style(obj))
+axes[2].set_ylabel(r"$\bar p^G \bar p^S$")
+axes[2].set_xlabel("t (s)")
+axes[2].legend()
+axes[2].set_title("joint spotlight per object")
+for ax in axes:
+    plots.mark_events(ax, events, label=False)
+    ax.set_ylim(-0.05, 1.05)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Fig. 5: data and GMM, GMR without priors, GMR with priors
+# Rows: the hand's lateral coordinate relative to the cylinder and to the cube.
+
+# %%
+model = learn(naive, random_state=SEED)
+m0, c0 = model.local()
+c1 = c0 * (1 - ALPHA * model.joint_cue().T)[:, :, None, None]
+fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+for row, obj in enumerate(model.objects_):
+    X = frame_data(naive, obj)
+    ax = axes[row, 0]
+    skillplots.demo_lines(ax, t, X, "y")
+    skillplots.gmm_ellipses(ax, model.frame_gmms_[obj], "y")
+    ax.set_title(f"{obj} frame: data and GMM (K = {model.frame_gmms_[obj].n_components_})")
+    ax.set_ylabel(f"$y^{{({obj})}}$ (m)")
+    skillplots.frame_panel(axes[row, 1], t, X, m0[row], c0[row], "y", obj, events, title="GMR, statistics only")
+    skillplots.frame_panel(axes[row, 2], t, X, m0[row], c1[row], "y", obj, events,
+                           title=rf"GMR with priors (Eq. 3, $\alpha$ = {ALPHA})")
+for ax in axes[0]:
+    ax.set_xlabel("")
+axes[1, 0].set_xlabel("t (s)")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## The thinning, measured
+# Envelope sd $\sqrt{\mathrm{tr}\,\hat\Sigma/3}$ at the mean grasp and release times, without and
+# with priors, and the envelope's dynamic range (max/min sd over time) for the naive and the
+# expert teacher (statistics only): the naive envelopes vary much less.
+
+# %%
+ig, ir = int(np.argmin(abs(t - events["grasp"]))), int(np.argmin(abs(t - events["release"])))
+sd0, sd1 = skillplots.sd_profile(c0), skillplots.sd_profile(c1)
+model_e = learn(expert, random_state=SEED)
+sde = skillplots.sd_profile(model_e.local()[1])
+rows = []
+for j, obj in enumerate(model.objects_):
+    rows.append({"frame": obj, "sd at grasp, none (mm)": 1e3 * sd0[j, ig], "sd at grasp, alpha (mm)": 1e3 * sd1[j, ig],
+                 "sd at release, none (mm)": 1e3 * sd0[j, ir], "sd at release, alpha (mm)": 1e3 * sd1[j, ir],
+                 "range naive (max/min)": sd0[j].max() / sd0[j].min(), "range expert (max/min)": sde[j].max() / sde[j].min()})
+table = pd.DataFrame(rows).set_index("frame")
+display(table.round(2))
+thin_grasp = table.loc["cylinder", "sd at grasp, alpha (mm)"] / table.loc["cylinder", "sd at grasp, none (mm)"]
+thin_drop = table.loc["cube", "sd at release, alpha (mm)"] / table.loc["cube", "sd at release, none (mm)"]
+print(f"cylinder envelope at the grasp x {thin_grasp:.3f}, cube envelope at the release x {thin_drop:.3f} "
+      f"(the alpha rule's floor is sqrt(1 - alpha) = {np.sqrt(1 - ALPHA):.3f})")
+studies.headline("thinning_cylinder_at_grasp", thin_grasp, fmt=".3f",
+                 description="cylinder-frame envelope sd with/without Eq. 3 at the grasp (naive, 5 demos)")
+studies.headline("thinning_cube_at_release", thin_drop, fmt=".3f",
+                 description="cube-frame envelope sd with/without Eq. 3 at the release (naive, 5 demos)")
+
+fig, ax = plt.subplots(figsize=(9, 3.5))
+for j, obj in enumerate(model.objects_):
+    st = plots.object_style(obj)
+    ax.plot(t, 1e3 * sd0[j], color=st["color"], ls=":", label=f"{obj}, statistics only")
+    ax.plot(t, 1e3 * sd1[j], color=st["color"], ls="-", label=f"{obj}, with priors")
+plots.mark_events(ax, events, label=False)
+ax.set_yscale("log")
+ax.set_xlabel("t (s)")
+ax.set_ylabel("envelope sd (mm)")
+ax.legend(ncol=2, fontsize=8)
+ax.set_title("naive teacher: envelope size per frame, without and with social priors")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Does it generalize? 30 new situations, without and with priors
+
+# %%
+res = {p: evaluate("naive", 5, p, 30, SEED, alpha=ALPHA, demos=naive, jobs=2) for p in ("none", "alpha")}
+summary = pd.DataFrame([{"priors": p, "success": r["success_rate"], "ci95 low": r["ci95"][0],
+                         "ci95 high": r["ci95"][1]} for p, r in res.items()]).set_index("priors")
+display(summary.round(3))
+for p, r in res.items():
+    studies.headline(f"naive5_success_{p}", r["success_rate"], fmt=".2f", ci=r["ci95"],
+                     description=f"naive teacher, 5 demos, priors={p}: success in 30 new situations")
+
+# %% [markdown]
+# **Conclusion.** With near-identical situations the statistics alone leave both frames equally
+# constrained (small dynamic range of the envelope, compared with the expert's). The joint
+# spotlight of gaze and speech picks out the grasp for the cylinder and the release for the cube,
+# and Eq. 3 thins those envelopes — but at $\alpha = 0.5$ by at most $\sqrt{1-\alpha} \approx 0.71$
+# in sd (a factor 2 in variance), which bounds how strongly the fused controller can be pulled to
+# the right object. Study 05 asks whether a Bayesian treatment can do better, and study 07 varies
+# $\alpha$.

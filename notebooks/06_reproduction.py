@@ -1,0 +1,160 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Reproduction in new situations: success rates, learning curves, scaffolding (Figs. 2-4)
+#
+# **Question.** How often does the robot stack the cylinder on the cube in situations it never
+# saw, depending on the teacher (expert: objects moved progressively; naive: near-identical
+# situations), the number of demonstrations, and the priors on the covariances (none; the paper's
+# alpha rule, Eq. 3; a Bayesian cue model, study 05)? Does incremental teaching improve success
+# demonstration by demonstration (Fig. 2), and does kinesthetic scaffolding with fading support
+# rescue a poorly taught skill (Sec. II-C, Fig. 4)?
+#
+# **Protocol.** For each cell the teacher gives N demonstrations from one seed; the robot learns
+# (GMM with K by BIC, GMR with the paper's covariance, product of the two object frames, geometric
+# IK with the demonstrated elbow elevation) and is tested in new situations sampled over the
+# reachable table from an independent stream of the same seed. Success is the physical check in
+# PyBullet (cylinder resting upright on the cube after 1.5 s). 95% Wilson intervals.
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import display
+
+from sim import plots, studies
+from sim.evaluate import evaluate
+from sim.teaching import learning_curve, scaffolding
+
+studies.start("06_reproduction")
+SEED = studies.seed(0, name="sessions")
+M = 30          # test situations per cell (cuebench evaluate --situations 100 for tighter intervals)
+JOBS = 2
+
+# %% [markdown]
+# ## Success-rate table
+
+# %%
+cells = [("expert", 3, "none"), ("expert", 6, "none"), ("expert", 6, "alpha"),
+         ("naive", 5, "none"), ("naive", 5, "alpha")]
+rows = []
+for teacher, n, priors in cells:
+    r = evaluate(teacher, n, priors, M, SEED, jobs=JOBS)
+    rows.append({"teacher": teacher, "demos": n, "priors": priors, "success": r["success_rate"],
+                 "ci95 low": r["ci95"][0], "ci95 high": r["ci95"][1],
+                 "median grasp error (mm)": 1e3 * np.nanmedian([np.nan if o["grasp_error"] is None else o["grasp_error"]
+                                                              for o in r["outcomes"]]),
+                 "episode (s)": r["timings"]["per_episode_s"]})
+    studies.headline(f"success_{teacher}{n}_{priors}", r["success_rate"], fmt=".2f", ci=r["ci95"],
+                     description=f"{teacher} teacher, {n} demos, priors={priors}, {M} new situations")
+table = pd.DataFrame(rows)
+display(table.round(3))
+
+fig, ax = plt.subplots(figsize=(8, 3.8))
+labels = [f"{r['teacher']} {r['demos']}\n{r['priors']}" for r in rows]
+plots.plot_rates(ax, labels, table["success"].values, table[["ci95 low", "ci95 high"]].values)
+ax.set_title(f"stacking success in {M} new situations (95% Wilson intervals)")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Learning curves: incremental teaching (Fig. 2)
+# After each demonstration the model is updated incrementally (generative method with K re-chosen
+# by BIC; no demonstration is kept) and tested in the same fresh situations.
+
+# %%
+N_MAX, M_CURVE = 8, 12
+curves = {}
+for teacher in ("expert", "naive"):
+    for priors in ("none", "alpha"):
+        curves[(teacher, priors)] = learning_curve(teacher, N_MAX, priors, M_CURVE, SEED, jobs=JOBS)
+fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+for ax, teacher in zip(axes, ("expert", "naive")):
+    for priors, ls in (("none", "-o"), ("alpha", "--s")):
+        c = curves[(teacher, priors)]
+        n = [r["demos"] for r in c]
+        s = np.array([r["success_rate"] for r in c])
+        lo = np.array([r["ci95"][0] for r in c])
+        hi = np.array([r["ci95"][1] for r in c])
+        ax.plot(n, s, ls, label=f"priors: {priors}")
+        ax.fill_between(n, lo, hi, alpha=0.15)
+    ax.set_xlabel("demonstrations")
+    ax.set_title(f"{teacher} teacher ({M_CURVE} new situations)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+axes[0].set_ylabel("success rate")
+axes[0].legend()
+plt.tight_layout()
+plt.show()
+curve_table = pd.DataFrame([{"teacher": k[0], "priors": k[1], **{f"n={r['demos']}": r["success_rate"] for r in c}}
+                            for k, c in curves.items()])
+display(curve_table.round(2))
+for (teacher, priors), c in curves.items():
+    studies.headline(f"curve_{teacher}_{priors}_n{N_MAX}", c[-1]["success_rate"], fmt=".2f", ci=c[-1]["ci95"],
+                     description=f"learning curve end: {teacher}, priors={priors}, {N_MAX} demos, {M_CURVE} situations")
+
+# %% [markdown]
+# ## Kinesthetic scaffolding (Sec. II-C)
+# The naive teacher first gives 3 observational demonstrations. Then, attempt after attempt, the
+# robot reproduces in 4 training situations; where it fails the teacher moves a subset of its
+# joints (the robot drives the others), the encoders record the partial demonstration, and the
+# model is updated. The scaffold fades: all four joints, then three, two, one, none.
+
+# %%
+scaf = scaffolding("naive", 3, SEED, n_train=4, n_test=15, jobs=JOBS)
+scaf_table = pd.DataFrame([{"attempt": r["attempt"], "joints corrected": r["joints_corrected"],
+                            "corrections": r["corrections"], "train successes (of 4)": r["train_successes"],
+                            "test success": r["success_rate"], "ci95": tuple(round(x, 2) for x in r["ci95"])}
+                           for r in scaf])
+display(scaf_table)
+fig, ax = plt.subplots(figsize=(7, 3.5))
+a = [r["attempt"] for r in scaf]
+ax.errorbar(a, [r["success_rate"] for r in scaf],
+            yerr=np.abs(np.array([r["ci95"] for r in scaf]).T - np.array([r["success_rate"] for r in scaf])),
+            fmt="o-", capsize=3)
+ax.set_xticks(a, ["observed only"] + [f"{i}: joints {r['joints_corrected']}" for i, r in enumerate(scaf[1:], 1)],
+              rotation=20, fontsize=8)
+ax.set_ylabel("test success (15 situations)")
+ax.set_ylim(-0.02, 1.02)
+ax.set_title("scaffolding: success over attempts as the support fades")
+plt.tight_layout()
+plt.show()
+studies.headline("scaffold_before", scaf[0]["success_rate"], fmt=".2f", ci=scaf[0]["ci95"],
+                 description="naive, 3 observed demos, before scaffolding (15 situations)")
+studies.headline("scaffold_after", scaf[-1]["success_rate"], fmt=".2f", ci=scaf[-1]["ci95"],
+                 description="after the faded scaffold (robot alone at the last attempt)")
+
+# %% [markdown]
+# ## One reproduction, animated
+
+# %%
+from sim.evaluate import new_situations, session_demos
+from sim.reproduce import learn, reproduce
+from sim.world import StackingWorld
+
+gif = studies.report_dir() / "studies" / "06_reproduction" / "reproduction.gif"
+gif.parent.mkdir(parents=True, exist_ok=True)
+model = learn(session_demos("expert", 6, SEED, cues=False))
+sit = new_situations(1, SEED + 7)[0]
+with StackingWorld() as world:
+    res = reproduce(model, sit, world, gif=gif, frame_every=0.2, size=(320, 240))
+print("success:", res.success, "| grasp error (mm):", round(1e3 * res.grasp_error, 1),
+      "| drop error (mm):", round(1e3 * res.drop_error, 1))
+studies.embed_image(gif, alt="reproduction of the stacking skill in a new situation")
+
+# %% [markdown]
+# **Conclusion.** The table and curves are the paper's claims made measurable: an expert's few
+# demonstrations in varied situations generalize; a naive teacher's near-identical ones do not,
+# and the social priors help them; scaffolding adds partial demonstrations in the robot's own
+# body where it fails. Interval widths at M = 30 are about +-15 points: for decisions use
+# `cuebench evaluate --situations 100` (closing numbers of the evaluation are in the README).
