@@ -266,6 +266,27 @@ class Outcome:
         return d
 
 
+def _pybullet():
+    """Import pybullet without its C-level 'pybullet build time' banner on stderr (the CLI's
+    stderr is for one-line errors; workers would print it once each)."""
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    import os
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
+
+
 class StackingWorld:
     """PyBullet scene: fixed-base HOAP-3 right arm, table, red cylinder, yellow cube.
 
@@ -280,8 +301,7 @@ class StackingWorld:
     """
 
     def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP):
-        import pybullet as p
-
+        p = _pybullet()
         self.p = p
         self.timestep = float(timestep)
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
