@@ -412,22 +412,31 @@ class EnvelopeFit:
         da = self.idata.posterior[name]
         return da.values.reshape((-1,) + da.shape[2:])
 
-    def log_scale_draws(self, cue=None) -> np.ndarray:
+    def log_scale_draws(self, cue=None, part: str = "all") -> np.ndarray:
         """Posterior draws of ``log s`` (S, frame, time) at a cue (frame, time).
 
         Default cue: the demonstrations' average, as reproduction uses.
+        ``part="cue"`` keeps only the cue term (``b c`` or ``0.5 log1p(-alpha c)``),
+        i.e. the cue's effect on top of the GMR envelope; ``"all"`` adds the
+        intercept and smooth term (the learned recalibration of the GMR covariance).
         """
         J, T = self.data.cov.shape[:2]
         cue = self.data.cue_mean if cue is None else check_probability(
             as_float_array(cue, "cue", shape=(J, T)), "cue")
-        return _log_scale(self.idata.posterior, self.spec, self.data.tau, cue)
+        if part == "all":
+            return _log_scale(self.idata.posterior, self.spec, self.data.tau, cue)
+        if part == "cue":
+            spec = EnvelopeSpec(link=self.spec.link, intercept=False, smooth=None, alpha=self.spec.alpha)
+            return _log_scale(self.idata.posterior, spec, self.data.tau, cue)
+        raise CuebenchError(f"part: 'all' or 'cue', got {part!r}")
 
-    def covariance_scale(self, cue=None, statistic: str = "mean") -> np.ndarray:
+    def covariance_scale(self, cue=None, statistic: str = "mean", part: str = "all") -> np.ndarray:
         """Factor ``s^2`` (frame, time) multiplying the GMR covariances (replaces Eq. 3's).
 
-        ``statistic``: "mean" (posterior mean of s^2) or "median".
+        ``statistic``: "mean" (posterior mean of s^2) or "median"; ``part``: see
+        :meth:`log_scale_draws`.
         """
-        s2 = np.exp(2 * self.log_scale_draws(cue))
+        s2 = np.exp(2 * self.log_scale_draws(cue, part))
         if statistic == "mean":
             return s2.mean(0)
         if statistic == "median":

@@ -206,7 +206,7 @@ def comparison_table(rows):
 
 
 def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibrated: CuePrior | None = None,
-                     p_gaze=None, p_speech=None, **fit_kwargs):
+                     p_gaze=None, p_speech=None, part: str = "all", **fit_kwargs):
     """What reproduction needs from one cue model: scaled GMR covariances.
 
     Parameters
@@ -216,6 +216,8 @@ def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibr
     model : "alpha estimated", "(a) generic" or "(a) calibrated"
     calibrated : CuePrior for "(a) calibrated"
     p_gaze, p_speech : optional, for Eq. 3's product-of-means cue at reproduction
+    part : "all" (cue, intercept and smooth term: the recalibrated envelope) or
+        "cue" (only the cue's factor on top of the GMR covariance, like Eq. 3)
 
     Returns
     -------
@@ -233,5 +235,5 @@ def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibr
     cbar = None
     if p_gaze is not None:
         cbar = joint_cue(p_gaze, p_speech).T
-    s2 = fit.covariance_scale(cbar)
+    s2 = fit.covariance_scale(cbar, part=part)
     return s2, data.cov * s2[..., None, None], fit

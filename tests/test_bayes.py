@@ -127,6 +127,8 @@ def test_fit_outputs_for_reproduction(fitted, tmp_path):
     ls = fit.log_scale_draws(sim["cue"].mean(0))
     assert np.allclose(s2, np.exp(2 * ls).mean(0))
     assert np.all(fit.covariance_scale(statistic="median") > 0)
+    cue_only = fit.covariance_scale(part="cue")
+    assert np.allclose(cue_only, np.exp(2 * fit.draws("b")[:, None, None] * sim["cue"].mean(0)).mean(0))
     diag = fit.diagnostics()
     assert set(diag) >= {"rhat_max", "ess_bulk_min", "ess_tail_min", "divergences", "ok"}
     assert diag["n_draws"] == 600 and np.isfinite(diag["rhat_max"])
