@@ -1,0 +1,88 @@
+"""sim.robustness: detectors with another window or corrupted pitch, cue summaries, paired changes."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from models.errors import CuebenchError
+from models.prosody import default_detector
+from sim.robustness import Condition, NoisyProsodyDetector, cue_summary, paired_changes, run_condition, with_window
+from sim.voice import narrate
+
+
+@pytest.fixture(scope="module")
+def det():
+    return default_detector()
+
+
+@pytest.fixture(scope="module")
+def audio():
+    return narrate(1.2, 3.0, 4.0, rng=np.random.default_rng(0))
+
+
+def test_without_noise_equals_the_detector(det, audio):
+    t, p = det.attention(*audio)
+    t2, p2 = NoisyProsodyDetector(det, rng=0).attention(*audio)
+    np.testing.assert_array_equal(t, t2)
+    np.testing.assert_allclose(p2, p, rtol=0, atol=1e-12)
+
+
+def test_corrupt_keeps_unvoiced_frames_and_makes_octave_errors(det):
+    f0 = np.array([0.0, 100.0, 200.0, 0.0, 150.0] * 20)
+    out = NoisyProsodyDetector(det, octave_rate=1.0, rng=1).corrupt(f0)
+    assert np.all(out[f0 == 0] == 0)
+    ratio = out[f0 > 0] / f0[f0 > 0]
+    np.testing.assert_allclose(np.sort(np.unique(np.round(ratio, 12))), [0.5, 2.0])
+    jit = NoisyProsodyDetector(det, pitch_sd=2.0, rng=2).corrupt(np.full(20000, 200.0))
+    semis = 12 * np.log2(jit / 200.0)
+    assert abs(semis.std() - 2.0) < 0.05 and abs(semis.mean()) < 0.05
+
+
+def test_noise_changes_p_and_same_seed_same_p(det, audio):
+    _, p = det.attention(*audio)
+    _, a = NoisyProsodyDetector(det, pitch_sd=4.0, rng=3).attention(*audio)
+    _, b = NoisyProsodyDetector(det, pitch_sd=4.0, rng=3).attention(*audio)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - p).max() > 0.1
+
+
+def test_with_window_keeps_the_models(det, audio):
+    w = with_window(det, 1.0)
+    assert w.window == 1.0 and det.window == 0.5
+    np.testing.assert_array_equal(w.means, det.means)
+    _, p = with_window(det, det.window).attention(*audio)
+    np.testing.assert_allclose(p, det.attention(*audio)[1], rtol=0, atol=1e-12)
+
+
+def _toy_set():
+    t = np.linspace(0, 8, 81)
+    ps = np.where(np.abs(t - 2) <= 0.25, 1.0, 0.0)[None]
+    pg = np.zeros((1, t.size, 2))
+    pg[0, (t > 1.5) & (t <= 2.0), 0] = 0.8
+    pg[0, (t > 5.5) & (t <= 6.0), 1] = 0.6
+    return xr.Dataset({"p_speech": (("demo", "time"), ps), "p_gaze": (("demo", "time", "object"), pg),
+                       "grasp_time": ("demo", [2.0]), "release_time": ("demo", [6.0])},
+                      coords={"time": t, "object": ["cylinder", "cube"]})
+
+
+def test_cue_summary_on_a_known_set():
+    s = cue_summary(_toy_set())
+    # p^S is 1 within 0.25 s of the grasp (no this/there times: grasp and release are used), 0 elsewhere
+    near = np.abs(np.linspace(0, 8, 81)[:, None] - [2.0, 6.0]).min(1) <= 0.25
+    assert s["pS_events"] == pytest.approx(np.where(np.abs(np.linspace(0, 8, 81) - 2) <= 0.25, 1, 0)[near].mean())
+    assert s["pS_elsewhere"] == 0.0
+    assert s["pG_attended"] == pytest.approx(0.7)
+
+
+def test_paired_changes_and_bad_inputs(det):
+    assert paired_changes({"outcomes": [1, 0, 1, 0]}, {"outcomes": [0, 0, 1, 1]}) == {"gained": 1, "lost": 1}
+    with pytest.raises(CuebenchError, match="not paired"):
+        paired_changes({"outcomes": [1]}, {"outcomes": [1, 0]})
+    with pytest.raises(CuebenchError, match="pitch_sd"):
+        NoisyProsodyDetector(det, pitch_sd=-1)
+    with pytest.raises(CuebenchError, match="octave_rate"):
+        NoisyProsodyDetector(det, octave_rate=1.5)
+    with pytest.raises(CuebenchError, match="seeds"):
+        run_condition(Condition("g", "x"), [], 3, detector=det)
+    assert Condition("a", "0", alpha=0.0).demo_key(1) == Condition("a", "1", alpha=0.9).demo_key(1)
