@@ -136,8 +136,9 @@ p, flags = gaze.saliency(head, look, theta, plane_origin, plane_axes, objects, r
 means, covs, _ = gaze.gaze_ellipses(head, look, theta, plane_origin, plane_axes)
 xy_obj = (objects - plane_origin) @ plane_axes.T
 
-fig = plt.figure(figsize=(13, 10.5))
-gs = fig.add_gridspec(2, 2, height_ratios=[1.3, 1])
+fig = plt.figure(figsize=(13, 11.5))
+gs = fig.add_gridspec(2, 2, height_ratios=[1.3, 1], hspace=0.28, wspace=0.25,
+                      left=0.06, right=0.97, top=0.96, bottom=0.05)
 ax3 = fig.add_subplot(gs[0, :], projection="3d")
 # table patch around the head's foot and the objects
 lo = np.minimum(xy_obj.min(0), t1[:2]) - 0.04
@@ -210,7 +211,6 @@ ax.fill_between(rec.t, -0.05, 1.05, where=bad, color="0.8", step="mid", label="f
 ax.set_xlabel("t (s)")
 ax.set_title("Saliency $p^G_{i,j}$ of each object (Eq. 1)")
 ax.legend(loc="center right", fontsize=8)
-fig.tight_layout()
 studies.savefig(fig, "fig6_gaze")
 plt.show()
 
@@ -349,6 +349,8 @@ display(Markdown(
     f"at 20° these fall to {table.loc[20.0, 'p^G cylinder before grasp']:.2f} and "
     f"{table.loc[20.0, 'p^G cube before release']:.2f}: the half angle, which the paper does not give, sets how "
     f"sharp the cue is.\n"
-    f"- The teacher always looks at the table, so {row['flagged steps']:.1%} of the steps are flagged; the sweep "
-    f"shows the flag rule taking over smoothly (the ellipse grows without bound before the parabola, and the "
-    f"uniform saliency is its limit)."))
+    f"- {row['flagged steps']:.1%} of the steps of the {n_set} demonstrations are flagged "
+    + ("(the simulated teacher always looks down at the table), so the flag rule is exercised by the sweep: "
+       if row["flagged steps"] == 0 else "; in the sweep ")
+    + "as the gaze tilts up the ellipse grows without bound before the parabola, and the uniform saliency "
+    "is the limit the ellipse's saliencies approach."))
