@@ -250,8 +250,9 @@ studies.headline("narration_ac_shr_agreement", agree.loc["shr", "ac"], ".3f",
 # %% [markdown]
 # ## Attentional vs neutral on held-out utterances
 #
-# The detectors are trained on 10 attentional and 10 neutral utterances by two training voices
-# (Table III); the held-out utterances are other phrases by other voices. The score of a whole
+# The detectors are trained on the corpus's training utterances, attentional bids and neutral
+# instruction-like sentences (Table III); the held-out utterances are other phrases by other
+# voices. The score of a whole
 # utterance is $\log L^A - \log L^N$ (forward procedure); the AUC is that of this score as a
 # classifier. We train a detector for the paper's SHR pitch as well as the default Praat AC.
 
@@ -267,7 +268,10 @@ for method, d in detectors.items():
     scores = np.array([d.score(f) for f in feats_h])
     auc[method] = roc_auc_score(labels, scores)
     roc[method] = roc_curve(labels, scores)
-print(f"{len(held)} held-out utterances ({labels.sum()} attentional), voices "
+train = [u for u in manifest()["utterances"] if u["split"] == "train"]
+print(f"training: {sum(u['label'] == 'attentional' for u in train)} attentional and "
+      f"{sum(u['label'] == 'neutral' for u in train)} neutral utterances, voices {sorted({u['voice'] for u in train})}")
+print(f"held-out: {len(held)} utterances ({labels.sum()} attentional), voices "
       f"{sorted({u['voice'] for u in held})}")
 fig, ax = plt.subplots(figsize=(4.8, 4.5))
 for k, (method, (fpr, tpr, _)) in enumerate(roc.items()):
