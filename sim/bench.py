@@ -36,6 +36,20 @@ from sim.report import ROOT, git_commit, machine_info, package_versions, utc_now
 KEYS = ("name", "ours_s", "peer", "peer_s", "ratio", "goal", "note")
 
 
+def best_of(fn, repeat: int = 5, number: int = 1) -> float:
+    """Best (smallest) mean wall time of ``number`` calls of ``fn`` over ``repeat`` rounds (s).
+
+    The minimum is the least disturbed by other load on a shared 2-core machine.
+    """
+    best = math.inf
+    for _ in range(int(repeat)):
+        t0 = time.perf_counter()
+        for _ in range(int(number)):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / int(number))
+    return best
+
+
 def discover(bench_dir, only=None) -> list[Path]:
     """``bench_*.py`` files of ``bench_dir``, sorted; ``only`` filters by area (``gaze``)."""
     bench_dir = Path(bench_dir)

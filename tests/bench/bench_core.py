@@ -1,20 +1,13 @@
 """Benchmarks of the statistical core (issue 2): GMR against the `gmr` package, GMM+BIC sweep."""
 from __future__ import annotations
 
-import time
 
 import numpy as np
+
+from sim.bench import best_of
 from threadpoolctl import threadpool_limits
 
 
-def _best(fn, repeat=5, number=1):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 def _mixture(rng, K=8, D=7):
@@ -37,9 +30,9 @@ def run() -> list[dict]:
     peer = PeerGMM(n_components=8, priors=w, means=mu, covariances=cov, random_state=0)
     out = []
     with threadpool_limits(limits=1, user_api="blas"):
-        ours_full = _best(lambda: regress(w, mu, cov, x, [0], list(range(1, 7))), number=20)
-        peer_full = _best(lambda: [peer.condition(np.array([0]), xi).to_mvn() for xi in x], repeat=2)
-        peer_mean = _best(lambda: peer.predict(np.array([0]), x), number=10)
+        ours_full = best_of(lambda: regress(w, mu, cov, x, [0], list(range(1, 7))), number=20)
+        peer_full = best_of(lambda: [peer.condition(np.array([0]), xi).to_mvn() for xi in x], repeat=2)
+        peer_mean = best_of(lambda: peer.predict(np.array([0]), x), number=10)
         out.append(dict(name="GMR mean+cov, 1000 pts, K=8, 1->6", ours_s=ours_full, peer="gmr condition().to_mvn()",
                         peer_s=peer_full, ratio=peer_full / ours_full, goal=">= 200x",
                         note="paper covariance; flops < 1 M"))
@@ -48,7 +41,7 @@ def run() -> list[dict]:
                         note="ours computes covariances too"))
         t = np.tile(np.linspace(0, 8, 200), 5)
         X = np.column_stack([t] + [np.sin(t * (i + 1) / 3) + 0.05 * rng.standard_normal(t.size) for i in range(6)])
-        sweep = _best(lambda: GMM(range(1, 11)).fit(X), repeat=3)
+        sweep = best_of(lambda: GMM(range(1, 11)).fit(X), repeat=3)
         out.append(dict(name="GMM+BIC sweep K=1..10, 5x200x7, 1 BLAS thread", ours_s=sweep, peer=None,
                         peer_s=None, ratio=None, goal="< 1 s", note="scikit-learn EM, n_init=1"))
     return out

@@ -9,19 +9,13 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from sim.bench import best_of
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 from threadpoolctl import threadpool_limits
 
 
-def _best(fn, repeat=5, number=1):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 def _recording(n, rng):
@@ -59,15 +53,15 @@ def run() -> list[dict]:
     out = []
     with threadpool_limits(limits=1, user_api="blas"):
         apex, d, objs = _recording(2000, rng)
-        ours = _best(lambda: gaze.saliency(apex, d, theta, t2, axes, objs), number=5)
-        peer = _best(lambda: _per_step(apex, d, theta, t2, axes, objs), repeat=2)
+        ours = best_of(lambda: gaze.saliency(apex, d, theta, t2, axes, objs), number=5)
+        peer = best_of(lambda: _per_step(apex, d, theta, t2, axes, objs), repeat=2)
         same = np.allclose(gaze.saliency(apex, d, theta, t2, axes, objs), _per_step(apex, d, theta, t2, axes, objs))
         out.append(dict(name="gaze saliency, 2000 steps x 2 objects", ours_s=ours,
                         peer="per-step Table II + scipy multivariate_normal", peer_s=peer, ratio=peer / ours,
                         goal=">= 100x", note=f"same p to 1e-8: {same}; ours {2000 / ours:,.0f} steps/s"))
         big = 200_000
         apex, d, objs = _recording(big, rng)
-        ours_big = _best(lambda: gaze.saliency(apex, d, theta, t2, axes, objs), repeat=3)
+        ours_big = best_of(lambda: gaze.saliency(apex, d, theta, t2, axes, objs), repeat=3)
         out.append(dict(name=f"gaze saliency, {big:,} steps x 2 objects", ours_s=ours_big, peer=None, peer_s=None,
                         ratio=None, goal=">= 1e5 steps/s (1000x real time at 100 Hz)",
                         note=f"{big / ours_big:,.0f} steps/s (vectorized over time)"))
@@ -75,7 +69,7 @@ def run() -> list[dict]:
         ps = rng.uniform(0, 1, (10, 200))
         A = rng.normal(size=(2, 200, 3, 3))
         covs = A @ np.swapaxes(A, -1, -2) + 0.1 * np.eye(3)
-        eq3 = _best(lambda: fusion.apply_alpha(covs, fusion.joint_cue(pg, ps), 0.5), number=20)
+        eq3 = best_of(lambda: fusion.apply_alpha(covs, fusion.joint_cue(pg, ps), 0.5), number=20)
         out.append(dict(name="Eq. 3 joint cue + alpha, 10 demos x 200 steps x 2 objects, 3x3", ours_s=eq3,
                         peer=None, peer_s=None, ratio=None, goal="< 10 ms", note="includes SPD check (Cholesky)"))
     return out

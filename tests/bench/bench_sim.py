@@ -11,17 +11,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from sim.bench import best_of
 from threadpoolctl import threadpool_limits
 
 
-def _best(fn, repeat=5, number=1):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 def _pin_dls(X, q0, warm=True, iters=200, eps=1e-9, damp=1e-6):
@@ -87,8 +81,8 @@ def run() -> list[dict]:
     with threadpool_limits(limits=1, user_api="blas"):
         # -- FK ------------------------------------------------------------------------------------
         Q = rng.uniform(k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1], (1000, 4))
-        ours = _best(lambda: k.forward_batch(Q))
-        peer = _best(lambda: [k.forward(q) for q in Q], repeat=3)
+        ours = best_of(lambda: k.forward_batch(Q))
+        peer = best_of(lambda: [k.forward(q) for q in Q], repeat=3)
         cf_pin, pb_pin, pb_cf = _agreement()
         rows.append(dict(name="FK, 1000 configurations", ours_s=ours, peer="pinocchio per configuration",
                          peer_s=peer, ratio=peer / ours, goal="agree to 1e-6 m",
@@ -98,11 +92,11 @@ def run() -> list[dict]:
         Qr = rng.uniform(k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1], (1000, 4))
         Qr[:, 3] = np.minimum(Qr[:, 3], -0.05)
         X, psi = k.forward_batch(Qr), ik.elevation_of(Qr)
-        ours = _best(lambda: ik.geometric(X, psi))
+        ours = best_of(lambda: ik.geometric(X, psi))
         err_geo = float(np.linalg.norm(k.forward_batch(ik.geometric(X, psi)) - X, axis=1).max())
         Xs = X[:100]
         q0 = np.array([0.8, -0.3, 0.0, -1.2])
-        peer100 = _best(lambda: _pin_dls(Xs, q0, warm=False), repeat=2)
+        peer100 = best_of(lambda: _pin_dls(Xs, q0, warm=False), repeat=2)
         q_peer = _pin_dls(Xs, q0, warm=False)
         solved = float(np.mean(np.linalg.norm(k.forward_batch(q_peer) - Xs, axis=1) < 1e-5))
         rows.append(dict(name="IK, 1000 random reachable targets", ours_s=ours, peer="pinocchio DLS, cold start",
@@ -113,9 +107,9 @@ def run() -> list[dict]:
         s = W.Situation.on_table([0.15, -0.04], [0.16, -0.15], 0.3, 0.2)
         plan = Teacher("expert", seed=0, sensor_noise=0).plan(s)
         path = plan["hand"][::4]
-        ours = _best(lambda: ik.track(path, q0=plan["joints"][0]), repeat=3)
+        ours = best_of(lambda: ik.track(path, q0=plan["joints"][0]), repeat=3)
         err_tr = float(np.linalg.norm(k.forward_batch(ik.track(path, q0=plan["joints"][0])) - path, axis=1).max())
-        peer = _best(lambda: _pin_dls(path, plan["joints"][0]), repeat=3)
+        peer = best_of(lambda: _pin_dls(path, plan["joints"][0]), repeat=3)
         err_pd = float(np.linalg.norm(k.forward_batch(_pin_dls(path, plan["joints"][0])) - path, axis=1).max())
         rows.append(dict(name=f"Jacobian IK along a {len(path)}-step demonstration", ours_s=ours,
                          peer="pinocchio DLS, warm-started", peer_s=peer, ratio=peer / ours,
@@ -128,7 +122,7 @@ def run() -> list[dict]:
             def ep():
                 res["out"] = w.run_episode(plan["joints"], plan["gripper"], 0.01, s)
 
-            ours = _best(ep, repeat=5)
+            ours = best_of(ep, repeat=5)
             out = res["out"]
         rows.append(dict(name=f"one episode, {plan['t'][-1]:.1f} s trajectory + {W.SETTLE} s settling", ours_s=ours,
                          peer=None, peer_s=None, ratio=None, goal="< 0.5 s wall",
@@ -136,7 +130,7 @@ def run() -> list[dict]:
                               f"stacked: {out.success}"))
         # -- one observational demonstration ---------------------------------------------------------
         t = Teacher("expert", seed=1)
-        ours = _best(lambda: t.demonstrate(s), repeat=5)
+        ours = best_of(lambda: t.demonstrate(s), repeat=5)
         rows.append(dict(name="one observational demonstration (plan + 4 sensors + FK)", ours_s=ours, peer=None,
                          peer_s=None, ratio=None, goal="cheap next to an episode", note="100 Hz, ~8 s"))
         # -- replay success (small sample; the 100-situation figure: python -m sim.replay --n 100 --seed 0) --
