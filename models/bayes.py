@@ -31,19 +31,29 @@ Priors (log scale relative to the GMR covariance, cue in [0, 1]):
   within two prior sd.
 * ``b ~ N(0, 1)`` (generic) or the calibrated prior from sessions (model (c),
   :func:`calibrate`): a full cue changes the sd by ``e^b``.
-* HSGP (ExpQuad): amplitude ``eta ~ HalfNormal(0.5)``; length scale fixed at
-  0.2 of the movement by default (``EnvelopeSpec(ell=None)`` learns it with
-  ``ell ~ LogNormal(log 0.25, 0.35)``; with 5 demonstrations it is weakly
-  identified and cut the bulk ESS by 3x, see tests/bench/bench_bayes.py); 16 basis
+* HSGP (ExpQuad): amplitude ``eta ~ HalfNormal(1)`` (on simulated demonstration
+  sets the paper's GMR covariance is off by factors of several over time and the
+  posterior eta reaches 2-3; a HalfNormal(0.5) was in conflict with the data).
+  Length scale fixed at 0.2 of the movement by default (``EnvelopeSpec(ell=None)``
+  learns it, ``ell ~ LogNormal(log 0.25, 0.35)``: weakly identified with 5
+  demonstrations, it cut the bulk ESS 3x; tests/bench/bench_bayes.py). 16 basis
   functions, boundary factor 1.5, enough for ``ell >= 0.1``. Random walk:
   ``sigma_rw ~ HalfNormal(0.3)`` per knot.
-* Across sessions (model (c)): ``b_s = mu_b + tau_b eps_s``, ``mu_b ~ N(0, 1)``,
-  ``tau_b ~ HalfNormal(0.5)``; the predictive ``b`` of a new session, moment-matched
+* Across sessions (model (c)): ``b_s ~ N(mu_b, tau_b)`` (centred), ``mu_b ~ N(0, 1)``,
+  ``tau_b ~ Gamma(2, 10)`` (mode 0.1; keeps the sampler off the tau_b -> 0 neck
+  with only a few sessions); the predictive ``b`` of a new session, moment-matched
   to a Normal, is the calibrated prior (:class:`CuePrior`, saved as JSON).
 
 Sampling is NUTS with fixed seeds: nutpie (PyMC model, numba backend, low-rank
-mass-matrix adaptation) when installed, else PyMC's own NUTS; :func:`diagnostics` reports R-hat, bulk
-and tail ESS and divergences for every fit. The conjugate model (b) lives in
+mass-matrix adaptation) when installed, else PyMC's own NUTS; target acceptance
+0.95. :func:`diagnostics` reports R-hat, bulk and tail ESS and divergences for
+every fit.
+
+Known limit: given ``s``, time steps are treated as independent, but a
+demonstration's residuals are smooth in time. Posterior sd's of ``a``, ``b`` are
+therefore too small and whole-demonstration log densities too extreme; the
+posterior predictive check on ``mean log |z|^2`` flags it (p near 0 on simulated
+demonstration sets). The conjugate model (b) lives in
 :mod:`models.bayes_niw`, the comparison table in :mod:`models.bayes_compare`.
 """
 from __future__ import annotations
@@ -346,15 +356,16 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
                 b = pm.Normal("b", prior.b_mu, prior.b_sd)
             else:
                 mu_b = pm.Normal("mu_b", 0.0, 1.0)
-                tau_b = pm.HalfNormal("tau_b", 0.5)
-                eps_b = pm.Normal("eps_b", 0.0, 1.0, dims="session")
-                b = pm.Deterministic("b_session", mu_b + tau_b * eps_b, dims="session")
+                tau_b = pm.Gamma("tau_b", alpha=2.0, beta=10.0)   # boundary-avoiding: few sessions
+                # Centred: each session's data pin its b_s down (sd ~0.05 on demonstration
+                # sets) far more tightly than tau_b, where the non-centred form has the funnel.
+                b = pm.Normal("b_session", mu_b, tau_b, dims="session")
         else:
             alpha = (pm.Beta("alpha", 2.0, 2.0) if spec.alpha is None
                      else pt.as_tensor_variable(float(spec.alpha)))
         dims_w = ("session", "frame", "basis") if n_sess > 1 else ("frame", "basis")
         if spec.smooth == "hsgp":
-            eta = pm.HalfNormal("eta", 0.5) if spec.eta is None else pt.as_tensor_variable(float(spec.eta))
+            eta = pm.HalfNormal("eta", 1.0) if spec.eta is None else pt.as_tensor_variable(float(spec.eta))
             ell = (pm.LogNormal("ell", np.log(0.25), 0.35) if spec.ell is None
                    else pt.as_tensor_variable(float(spec.ell)))
             omega0 = hsgp_basis(sessions[0].tau, int(spec.n_basis))[1]
@@ -516,7 +527,7 @@ def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low
 
 def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None = None,
                  draws: int = 1000, tune: int = 1000, chains: int = 2, cores: int = 2, seed: int = 0,
-                 target_accept: float = 0.9, predictive: int = 100, sampler: str = "auto") -> EnvelopeFit:
+                 target_accept: float = 0.95, predictive: int = 100, sampler: str = "auto") -> EnvelopeFit:
     """Fit the envelope model to one session by NUTS.
 
     Parameters
@@ -614,7 +625,7 @@ def diagnostics(idata, var_names=None) -> dict:
 
     post = idata.posterior
     # Free parameters only: no deterministics, no nutpie's transformed copies.
-    names = var_names or [v for v in post.data_vars if v not in ("b_session",) and not v.endswith("__")]
+    names = var_names or [v for v in post.data_vars if not v.endswith("__")]
     if not names:
         return {"rhat_max": float("nan"), "ess_bulk_min": float("nan"), "ess_tail_min": float("nan"),
                 "divergences": 0, "n_draws": 0, "ok": True}
@@ -700,7 +711,7 @@ class Calibration:
 
 
 def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 2,
-              cores: int = 2, seed: int = 0, target_accept: float = 0.9, sampler: str = "auto",
+              cores: int = 2, seed: int = 0, target_accept: float = 0.95, sampler: str = "auto",
               source: str = "calibrated") -> Calibration:
     """Learn the cue-tightness relation across sessions (model (c)).
 

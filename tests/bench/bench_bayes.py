@@ -79,7 +79,7 @@ def _logp_grad_rows(data):
     with pm.Model() as peer:
         a = pm.Normal("a", 0, 1, shape=J)
         b = pm.Normal("b", 0, 1)
-        eta = pm.HalfNormal("eta", 0.5)
+        eta = pm.HalfNormal("eta", 1.0)
         beta = pm.Normal("beta_raw", 0, 1, shape=(J, spec.n_basis))
         phi, omega = B.hsgp_basis(data.tau, spec.n_basis)
         sq = eta * pt.sqrt(np.sqrt(2 * np.pi) * 0.2) * pt.exp(-0.25 * 0.2 ** 2 * omega ** 2)
