@@ -7,59 +7,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-from scipy.signal import lfilter
 from scipy.special import expit
 
 from models import prosody
 from models.errors import CuebenchError
 from models.prosody import SR, Features, SpeechDetector, fit_hmm, pitch
 from models.shr import shr_pitch
+from sim.pitch_signals import contour, glottal, gross_error, harmonic
 
 CORPUS = Path(__file__).resolve().parents[1] / "data" / "raw" / "speech"
 
 
 # ------------------------------------------------------------------ synthetic voiced signals
-
-def contour(t: np.ndarray, base: float) -> np.ndarray:
-    """A speech-like f0 contour (Hz): a glide, a rise-fall and a little vibrato around ``base``."""
-    return base * (1 + 0.25 * np.sin(2 * np.pi * 0.6 * t) + 0.15 * t / t[-1] + 0.02 * np.sin(2 * np.pi * 5 * t))
-
-
-def harmonic(f0: np.ndarray, snr_db: float, rng) -> np.ndarray:
-    """Sum of harmonics (1/k amplitudes, random phases) below 7 kHz plus white noise."""
-    phase = 2 * np.pi * np.cumsum(f0) / SR
-    k = np.arange(1, int(7000 / f0.min()) + 1)
-    alive = k[:, None] * f0[None, :] < 7000  # no aliasing when f0 rises
-    x = (np.sin(k[:, None] * phase[None, :] + rng.uniform(0, 2 * np.pi, (k.size, 1))) / k[:, None] * alive).sum(0)
-    return _noisy(x, snr_db, rng)
-
-
-def glottal(f0: np.ndarray, snr_db: float, rng) -> np.ndarray:
-    """Rosenberg glottal pulses (open 40 %, closing 16 %), lip radiation, three formants, white noise."""
-    u = np.mod(np.cumsum(f0) / SR, 1.0)
-    tp, tn = 0.40, 0.16
-    g = np.where(u < tp, 0.5 * (1 - np.cos(np.pi * u / tp)),
-                 np.where(u < tp + tn, np.cos(np.pi * (u - tp) / (2 * tn)), 0.0))
-    x = np.diff(g, prepend=0.0)
-    for fc, bw in ((600, 80), (1400, 100), (2600, 150)):
-        r = np.exp(-np.pi * bw / SR)
-        x = lfilter([1 - r], [1, -2 * r * np.cos(2 * np.pi * fc / SR), r * r], x)
-    return _noisy(x, snr_db, rng)
-
-
-def _noisy(x, snr_db, rng):
-    x = x / np.abs(x).max() * 0.5
-    return x + rng.normal(0, x.std() * 10 ** (-snr_db / 20), x.size)
-
-
-def gross_error(t_est, f0_est, t_true, f0_true) -> tuple[float, float]:
-    """(gross pitch error rate over frames voiced in the estimate, voicing recall); 20 % tolerance."""
-    ref = np.interp(t_est, t_true, f0_true)
-    inside = (t_est >= t_true[0]) & (t_est <= t_true[-1])
-    v = (f0_est > 0) & inside
-    gpe = float(np.mean(np.abs(f0_est[v] - ref[v]) > 0.2 * ref[v])) if v.any() else 1.0
-    return gpe, float(v.sum() / inside.sum())
-
+# known-f0 sources and the gross pitch error live in sim.pitch_signals (shared with study 03)
 
 SIGNALS = [(gen, base, snr) for gen in (harmonic, glottal) for base in (110.0, 220.0) for snr in (20.0, 10.0)]
 
