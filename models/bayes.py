@@ -37,8 +37,10 @@ Priors (log scale relative to the GMR covariance, cue in [0, 1]):
   Length scale fixed at 0.2 of the movement by default (``EnvelopeSpec(ell=None)``
   learns it, ``ell ~ LogNormal(log 0.25, 0.35)``: weakly identified with 5
   demonstrations, it cut the bulk ESS 3x; tests/bench/bench_bayes.py). 16 basis
-  functions, boundary factor 1.5, enough for ``ell >= 0.1``. Random walk:
-  ``sigma_rw ~ HalfNormal(0.3)`` per knot.
+  functions, boundary factor 1.5, enough for ``ell >= 0.1``.
+* Random walk (default): ``sigma_rw ~ HalfNormal(0.3)`` per knot step (20 knots:
+  the log sd may move by ~0.3 per twentieth of the movement), centred so the
+  level stays with ``a_j``.
 * Across sessions (model (c)): ``b_s ~ N(mu_b, tau_b)`` (centred), ``mu_b ~ N(0, 1)``,
   ``tau_b ~ Gamma(2, 10)`` (mode 0.1; keeps the sampler off the tau_b -> 0 neck
   with only a few sessions); the predictive ``b`` of a new session, moment-matched
@@ -261,7 +263,8 @@ class EnvelopeSpec:
     intercept : per-frame ``a_j``.
     smooth : "hsgp", "rw" or None.
     alpha : fixed alpha for ``link="alpha"`` (None: ``alpha ~ Beta(2, 2)``).
-    n_basis : HSGP basis functions or random-walk knots.
+    n_basis : random-walk knots (default 20) or HSGP basis functions (16 is enough
+        for the default length scale).
     centered : HSGP weights drawn directly with their prior sd (True) or as
         standard normals times it (False, non-centred).
     eta, ell : fixed HSGP amplitude and length scale (on time in [0, 1]); None
@@ -270,9 +273,9 @@ class EnvelopeSpec:
 
     link: str = "log-linear"
     intercept: bool = True
-    smooth: str | None = "hsgp"
+    smooth: str | None = "rw"
     alpha: float | None = None
-    n_basis: int = 16
+    n_basis: int = 20
     centered: bool = False
     eta: float | None = None
     ell: float | None = 0.2

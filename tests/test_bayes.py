@@ -61,7 +61,7 @@ def _obs_logp(model, point):
 def test_model_likelihood_equals_independent_computation():
     sim = _session(seed=2, n=3, T=20)
     data = _prep(sim)
-    spec = B.EnvelopeSpec(n_basis=6)
+    spec = B.EnvelopeSpec(smooth="hsgp", n_basis=6)
     model = B.build_model(data, spec)
     rng = np.random.default_rng(0)
     point = {"a": np.array([0.2, -0.3]), "b": np.array(-0.7), "eta_log__": np.array(np.log(0.4)),
@@ -71,6 +71,23 @@ def test_model_likelihood_equals_independent_computation():
     sqrt_psd = 0.4 * np.sqrt(np.sqrt(2 * np.pi) * 0.2) * np.exp(-0.25 * 0.2 ** 2 * omega ** 2)
     f = (point["beta_raw"] * sqrt_psd) @ phi.T
     log_s = point["a"][None, :, None] - 0.7 * data.cue + f[None]
+    ours = _obs_logp(model, point) + data.shape[0] * data.log_jac.sum()
+    assert np.isclose(ours, _scipy_logpdf(sim["x"], sim["mean"], sim["cov"], np.exp(2 * log_s)), rtol=1e-9)
+
+
+def test_random_walk_likelihood_equals_independent_computation():
+    sim = _session(seed=4, n=3, T=20)
+    data = _prep(sim)
+    model = B.build_model(data, B.EnvelopeSpec(smooth="rw", n_basis=5))
+    rng = np.random.default_rng(1)
+    steps = rng.standard_normal((2, 5))
+    point = {"a": np.array([0.1, 0.0]), "b": np.array(-0.5), "sigma_rw_log__": np.array(np.log(0.3)),
+             "steps": steps}
+    walk = np.cumsum(0.3 * steps, axis=1)
+    walk -= walk.mean(1, keepdims=True)
+    knots = np.linspace(0, 1, 5)
+    f = np.stack([np.interp(data.tau, knots, w) for w in walk])            # (frame, time)
+    log_s = point["a"][None, :, None] - 0.5 * data.cue + f[None]
     ours = _obs_logp(model, point) + data.shape[0] * data.log_jac.sum()
     assert np.isclose(ours, _scipy_logpdf(sim["x"], sim["mean"], sim["cov"], np.exp(2 * log_s)), rtol=1e-9)
 
@@ -328,3 +345,22 @@ def test_bad_inputs_raise_clear_errors():
         CueNIWGMM(2, shrink=1.0).fit(X, np.zeros(len(X)))
     with pytest.raises(CuebenchError, match="unreadable|no such file"):
         B.CuePrior.load("/nonexistent/prior.json")
+
+
+def test_session_envelope_gives_reproduction_covariances():
+    from models.bayes_compare import session_envelope
+
+    sim = _session(seed=21, n=3, T=25)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s2, cov2, fit = session_envelope(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"],
+                                         model="alpha estimated", part="cue", predictive=0,
+                                         draws=200, tune=200, chains=1, seed=3)
+    alpha = fit.draws("alpha")
+    assert s2.shape == (2, 25)
+    assert np.allclose(s2, (1 - alpha[:, None, None] * sim["cue"].mean(0)).mean(0))
+    assert np.allclose(cov2, sim["cov"] * s2[..., None, None])
+    with pytest.raises(CuebenchError, match="calibrated"):
+        session_envelope(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"], model="(a) calibrated")
+    with pytest.raises(CuebenchError, match="model"):
+        session_envelope(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"], model="(b) NIW")
