@@ -404,10 +404,6 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
     return model
 
 
-def _has_free(spec: EnvelopeSpec) -> bool:
-    return spec.intercept or spec.smooth is not None or spec.link == "log-linear" or spec.alpha is None
-
-
 # ---------------------------------------------------------------------------
 # fitting
 # ---------------------------------------------------------------------------
@@ -680,7 +676,6 @@ def predictive_checks(fit: EnvelopeFit) -> dict:
         out[f"p_mean_log_q_{key}"] = (m_rep >= m_obs).mean(0).tolist()
         out[f"p_cue_corr_{key}"] = (c_rep >= c_obs).mean(0).tolist()
     if "prior" in idata.groups():
-        import pymc as pm  # noqa: F401  (prior group exists only after a PyMC fit)
         pri = fit.idata.prior
         fake = xr.Dataset({k: pri[k] for k in pri.data_vars if k in idata.posterior})
         ls = _log_scale(fake, fit.spec, fit.data.tau, fit.data.cue_mean)

@@ -28,11 +28,49 @@ from .bayes import (ALPHA_ESTIMATED, MODEL_A, CuePrior, EnvelopeSpec, envelope_l
                     predictive_log_density, prepare)
 from .bayes_niw import niw_envelope
 from .checks import as_float_array, check_probability
+from .data import object_names
 from .errors import CuebenchError
+from .frames import Frame
 from .fusion import apply_alpha, joint_cue
 from .gmm import GMM
 
 MODELS = ("no cues", "alpha 0.5", "alpha estimated", "(a) generic", "(a) calibrated", "(b) NIW")
+
+
+def session_arrays(ds, objects=None):
+    """The arrays these models take, from an annotated demonstration set.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Demonstration set (``models.data`` format) with ``p_gaze`` and ``p_speech``.
+    objects : sequence of str, optional
+        Object frames in order (default: the set's objects).
+
+    Returns
+    -------
+    dict with ``x`` (demo, frame, time, 3) hand in each object's frame (the
+    object's initial pose in that demonstration), ``cue`` (demo, frame, time) =
+    ``p_gaze[..., obj] * p_speech``, ``time`` (time,), ``p_gaze`` (demo, time, frame)
+    and ``p_speech`` (demo, time), ``objects``.
+    """
+    for name in ("hand", "p_gaze", "p_speech"):
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: missing variable '{name}'")
+    names = list(objects) if objects is not None else object_names(ds)
+    pg = ds["p_gaze"].transpose("demo", "time", "object")
+    stored = [str(o) for o in pg["object"].values] if "object" in pg.coords else object_names(ds)
+    missing = [o for o in names if o not in stored or f"position_{o}" not in ds]
+    if missing:
+        raise CuebenchError(f"objects: {missing} not in the set (it has {stored})")
+    hand = ds["hand"].transpose("demo", "time", "space").values
+    x = np.stack([np.stack([Frame.from_pose(ds[f"position_{o}"].values[d], float(ds[f"yaw_{o}"].values[d]))
+                            .to_local(hand[d]) for o in names]) for d in range(hand.shape[0])])
+    pg = check_probability(pg.values[..., [stored.index(o) for o in names]], "p_gaze")
+    ps = check_probability(ds["p_speech"].transpose("demo", "time").values, "p_speech")
+    cue = np.moveaxis(pg * ps[..., None], -1, 1)
+    return {"x": x, "cue": cue, "time": np.asarray(ds["time"].values, float), "p_gaze": pg, "p_speech": ps,
+            "objects": names}
 
 
 def gmr_envelope(x, time, k_range=range(2, 8), covariance: str = "paper", random_state: int = 0):

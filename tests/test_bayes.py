@@ -364,3 +364,31 @@ def test_session_envelope_gives_reproduction_covariances():
         session_envelope(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"], model="(a) calibrated")
     with pytest.raises(CuebenchError, match="model"):
         session_envelope(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"], model="(b) NIW")
+
+
+def test_session_arrays_from_demo_set():
+    import xarray as xr
+
+    from models.bayes_compare import session_arrays
+    from models.frames import Frame
+
+    rng = np.random.default_rng(0)
+    n, T = 2, 6
+    hand = rng.normal(size=(n, T, 3))
+    pg = rng.uniform(size=(n, T, 2))
+    ps = rng.uniform(size=(n, T))
+    ds = xr.Dataset({"hand": (("demo", "time", "space"), hand), "p_gaze": (("demo", "time", "object"), pg),
+                     "p_speech": (("demo", "time"), ps),
+                     "position_cube": (("demo", "space"), rng.normal(size=(n, 3))), "yaw_cube": ("demo", [0.3, -1.0]),
+                     "position_cylinder": (("demo", "space"), rng.normal(size=(n, 3))),
+                     "yaw_cylinder": ("demo", [0.0, 2.0])},
+                    coords={"time": np.linspace(0, 1, T), "object": ["cube", "cylinder"]})
+    out = session_arrays(ds, objects=("cylinder", "cube"))
+    assert out["x"].shape == (n, 2, T, 3) and out["cue"].shape == (n, 2, T)
+    f = Frame.from_pose(ds["position_cylinder"].values[1], 2.0)
+    assert np.allclose(out["x"][1, 0], f.to_local(hand[1]))
+    assert np.allclose(out["cue"][:, 0], pg[..., 1] * ps) and np.allclose(out["cue"][:, 1], pg[..., 0] * ps)
+    with pytest.raises(CuebenchError, match="not in the set"):
+        session_arrays(ds, objects=("sphere",))
+    with pytest.raises(CuebenchError, match="p_speech"):
+        session_arrays(ds.drop_vars("p_speech"))

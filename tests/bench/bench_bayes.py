@@ -3,19 +3,22 @@
 Goal: the posterior of one session (5 demonstrations x 2 frames x T = 200 x 3 dims)
 in <= 60 s on 2 cores, compilation included, with R-hat <= 1.01, bulk ESS >= 400
 and no divergence. Rows: the chosen configuration (nutpie, low-rank mass matrix,
-HSGP with fixed length scale) against PyMC's own NUTS on the same model, and the
+random walk on 20 knots) against PyMC's own NUTS on the same model, and the
 alternatives tried (diagonal mass matrix, learned length scale, random walk);
 whitened likelihood against a batched MvNormal (gradient evaluations); NIW
 MAP-EM against scikit-learn's EM. Sampling rows run once (each is tens of
 seconds); the cheap rows are best of several repeats. The first row also pays
 nutpie's one-off numba warm-up in a fresh process, which the later rows do not.
 
-Measured 2026-12-12 on the shared 2-core machine (other agents running): chosen
-27.5 s (R-hat 1.005, bulk ESS 760, 0 divergences, b = -1.03 +- 0.06, truth -1)
-vs PyMC NUTS 43.5 s (ESS 854); diagonal mass matrix 14.2 s but ESS 356; learned
-length scale 16.2 s, ESS 224; random walk 14.3 s, ESS 649; whitened logp+grad
-0.10 ms vs 29 ms for the batched MvNormal (the GMR covariance is data, so the
-whitening is done once outside the graph).
+Measured 2026-12-12 on the shared 2-core machine (other agents running), synthetic
+session with true b = -1: chosen (random walk, nutpie low-rank) 14.6 s end to end
+(R-hat 1.006, bulk ESS 649, 0 divergences, b = -0.987 +- 0.066) vs PyMC NUTS
+19.4 s (ESS 750). Alternatives: nutpie diagonal mass matrix 10.0 s, ESS 829 (no
+warm-up in that row); HSGP ell = 0.2 fixed 8.9 s, ESS 412, R-hat 1.010; HSGP
+learned ell 11.7 s, ESS 235, 4 divergences; alpha estimated 3.3 s. Whitened
+logp+grad 0.10 ms vs 18.6 ms for the batched MvNormal (the GMR covariance is
+data, so the whitening is done once outside the graph). Earlier versions: HSGP
+with learned ell and per-observation gathers took 336 s (PyMC NUTS, 4 divergences).
 """
 from __future__ import annotations
 
@@ -67,7 +70,7 @@ def _logp_grad_rows(data):
 
     from models import bayes as B
 
-    spec = B.EnvelopeSpec()
+    spec = B.EnvelopeSpec(smooth="hsgp", n_basis=16)
     ours = B.build_model(data, spec)
     f_ours = ours.compile_logp_dlogp() if hasattr(ours, "compile_logp_dlogp") else None
     if f_ours is None:
@@ -123,7 +126,7 @@ def run() -> list[dict]:
     sim, data = _session()
     out = []
     with threadpool_limits(limits=1, user_api="blas"):
-        chosen = B.EnvelopeSpec()                        # HSGP, ell = 0.2 fixed, eta learned
+        chosen = B.EnvelopeSpec()                        # random walk on 20 knots
         ours_s, d_ours, note = _fit(data, chosen)
         peer_s, _, peer_note = _fit(data, chosen, sampler="pymc")
         out.append({"name": "envelope (a) posterior, one session 5x2x200x3, incl. compile", "ours_s": ours_s,
@@ -132,8 +135,8 @@ def run() -> list[dict]:
                     "note": f"nutpie low-rank: {note} | PyMC: {peer_note}"})
         for name, spec, kw in [
             ("nutpie diagonal mass matrix", chosen, {"low_rank": False}),
-            ("HSGP with learned length scale", B.EnvelopeSpec(ell=None), {}),
-            ("random walk on 20 knots", B.EnvelopeSpec(smooth="rw", n_basis=20), {}),
+            ("HSGP, length scale 0.2 fixed", B.EnvelopeSpec(smooth="hsgp", n_basis=16), {}),
+            ("HSGP with learned length scale", B.EnvelopeSpec(smooth="hsgp", n_basis=16, ell=None), {}),
             ("alpha estimated (Eq. 3 family)", B.ALPHA_ESTIMATED, {}),
         ]:
             s, _, nt = _fit(data, spec, **kw)
