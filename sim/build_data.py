@@ -45,6 +45,10 @@ BUILDERS: tuple[Builder, ...] = (
     Builder("speech_detector", "data/processed/speech_detector.npz",
             "models.prosody:ensure_default_detector",
             "Table III speech detector (HMMs of attentional / neutral pitch) trained on data/raw/speech"),
+    Builder("shape_prior", "data/processed/shape_prior.json", "sim.bayes_priors:ensure_shape_prior",
+            "model (d): cue-tightness relation learned across 6 expert sessions (PyMC NUTS)"),
+    Builder("cue_prior", "data/processed/cue_prior.json", "sim.bayes_priors:ensure_calibration",
+            "model (c): residual cue coefficient calibrated across 3 expert sessions (PyMC NUTS)"),
 )
 
 

@@ -16,7 +16,7 @@ def configure(p):
     p.add_argument("--demos", type=int, default=6, help="number of demonstrations (>= 2)")
     p.add_argument("--priors", choices=("none", "alpha", "bayes"), default="none",
                    help="cue priors on the covariances: none, Eq. 3 (alpha), or a Bayesian model")
-    p.add_argument("--bayes-model", choices=("a", "b", "c"), default=None,
+    p.add_argument("--bayes-model", choices=("a", "b", "c", "d"), default=None,
                    help="with --priors bayes: which Bayesian model (default: the best as measured)")
     p.add_argument("--alpha", type=float, default=0.5, help="Eq. 3 weight, in [0, 1)")
     p.add_argument("--situations", type=int, default=100, help="number of new test situations")

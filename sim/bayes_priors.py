@@ -1,0 +1,124 @@
+"""Bayesian cue priors for reproduction (issue 6): demonstrations + skill model -> covariance scale.
+
+Wires :mod:`models.bayes` (envelope models (a) and (c)) and :mod:`models.bayes_niw`
+(model (b)) into :func:`sim.reproduce.plan` (``priors="bayes"``): each returns a
+variance factor per object frame and time step that replaces Eq. 3's
+``1 - alpha pbar^G pbar^S``.
+
+* ``"a"``: hierarchical envelope model with the generic prior on the cue coefficient.
+* ``"c"``: the same with the prior calibrated across expert sessions (model (c));
+  the calibration is built once into ``data/processed/cue_prior.json`` (plain JSON;
+  its InferenceData beside it as NetCDF) by :func:`ensure_calibration`.
+* ``"b"``: Normal-inverse-Wishart cue-informed GMM components (MAP-EM), whose GMR
+  covariances divided by the plain GMR's give the factor.
+* ``"d"``: the cue-tightness relation learned across expert sessions from the shape
+  of their envelopes (:mod:`models.bayes_shape`); the factor ``E[exp(2 b cbar)]``
+  multiplies the new session's GMR covariances (``data/processed/shape_prior.json``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+
+from models.errors import CuebenchError
+from models.skill import SkillModel, frame_data
+
+from .studies import ROOT
+
+CALIBRATION = ROOT / "data" / "processed" / "cue_prior.json"
+CALIBRATION_IDATA = ROOT / "data" / "processed" / "cue_calibration.nc"
+SHAPE_PRIOR = ROOT / "data" / "processed" / "shape_prior.json"
+SHAPE_IDATA = ROOT / "data" / "processed" / "shape_calibration.nc"
+CALIBRATION_SEEDS = (101, 102, 103)
+SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
+MODELS = ("a", "b", "c", "d")
+#: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
+DEFAULT_MODEL = "d"
+
+
+def envelope_inputs(ds: xr.Dataset, model: SkillModel):
+    """Arrays for :func:`models.bayes.prepare`: x (demo, frame, time, 3), GMR mean/cov per frame, cue, time."""
+    if "p_gaze" not in ds or "p_speech" not in ds:
+        raise CuebenchError("Bayesian cue priors need cue traces (p_gaze, p_speech); annotate the demonstrations")
+    objs = model.objects_
+    x = np.stack([frame_data(ds, o) for o in objs], axis=1)
+    mean, cov = model.local()
+    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=objs).values
+    ps = ds["p_speech"].transpose("demo", "time").values
+    cue = np.clip(np.transpose(pg, (0, 2, 1)) * ps[:, None, :], 0.0, 1.0)
+    return x, mean, cov, cue, ds["time"].values
+
+
+def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int = 6, force: bool = False):
+    """Model (c): calibrate the cue coefficient over expert sessions; save the prior (JSON) and idata (NetCDF)."""
+    from pathlib import Path
+
+    from models.bayes import CuePrior, calibrate, prepare
+
+    from .evaluate import session_demos
+    from .reproduce import learn
+
+    path = Path(path)
+    if path.is_file() and not force:
+        return CuePrior.load(path)
+    sessions = []
+    for s in seeds:
+        ds = session_demos("expert", n_demos, int(s), cues=True)
+        sessions.append(prepare(*envelope_inputs(ds, learn(ds, random_state=int(s)))))
+    cal = calibrate(sessions, seed=0, source=f"expert sessions {list(seeds)}")
+    cal.save(idata_path=path.with_name(CALIBRATION_IDATA.name), prior_path=path)
+    return cal.prior
+
+
+def ensure_shape_prior(path=SHAPE_PRIOR, seeds=SHAPE_SEEDS, n_demos: int = 6, force: bool = False):
+    """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata."""
+    from pathlib import Path
+
+    from models.bayes_shape import ShapePrior, ShapeSession, calibrate_shape, save_calibration
+
+    from .evaluate import session_demos
+    from .reproduce import learn
+
+    path = Path(path)
+    if path.is_file() and not force:
+        return ShapePrior.load(path)
+    sessions = []
+    for s in seeds:
+        ds = session_demos("expert", n_demos, int(s), cues=True)
+        model = learn(ds, random_state=int(s))
+        sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
+    prior, idata, _ = calibrate_shape(sessions, seed=0)
+    save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA.name))
+    return prior
+
+
+def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
+                     part: str = "all"):
+    """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary."""
+    from models.bayes_compare import session_envelope
+    from models.bayes_niw import niw_envelope
+
+    which = DEFAULT_MODEL if which is None else which
+    if which not in MODELS:
+        raise CuebenchError(f"bayes model: expected one of {MODELS}, got {which!r}")
+    if which == "d":
+        model.joint_cue()  # clear error when the set has no cue traces
+        prior = ensure_shape_prior()
+        scale = prior.factor(model.joint_cue().T)
+        return scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
+                       "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
+    x, mean, cov, cue, t = envelope_inputs(ds, model)
+    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=model.objects_).values
+    ps = ds["p_speech"].transpose("demo", "time").values
+    if which == "b":
+        K = max(g.n_components_ for g in model.frame_gmms_.values())
+        _, cov_b, _ = niw_envelope(x, t, cue, n_components=K, covariance=model.covariance)
+        scale = np.trace(cov_b, axis1=2, axis2=3) / np.trace(cov, axis1=2, axis2=3)
+        return scale, {"model": "b", "n_components": int(K)}
+    prior = ensure_calibration() if which == "c" else None
+    name = "(a) calibrated" if which == "c" else "(a) generic"
+    scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
+                                     p_speech=ps, part=part, seed=int(seed))
+    d = fit.diagnostics()
+    return np.asarray(scale), {"model": which, "part": part, "diagnostics": d,
+                               "prior": None if prior is None else prior.to_dict()}
