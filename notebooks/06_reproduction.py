@@ -16,7 +16,8 @@
 # **Question.** How often does the robot stack the cylinder on the cube in situations it never
 # saw, depending on the teacher (expert: objects moved progressively; naive: near-identical
 # situations), the number of demonstrations, and the priors on the covariances (none; the paper's
-# alpha rule, Eq. 3; a Bayesian cue model, study 05)? Does incremental teaching improve success
+# alpha rule, Eq. 3; the Bayesian cue model (d) of study 05, which learns the cue-tightness
+# relation from expert sessions)? Does incremental teaching improve success
 # demonstration by demonstration (Fig. 2), and does kinesthetic scaffolding with fading support
 # rescue a poorly taught skill (Sec. II-C, Fig. 4)?
 #
@@ -46,7 +47,7 @@ JOBS = 2
 
 # %%
 cells = [("expert", 3, "none"), ("expert", 6, "none"), ("expert", 6, "alpha"),
-         ("naive", 5, "none"), ("naive", 5, "alpha")]
+         ("naive", 5, "none"), ("naive", 5, "alpha"), ("naive", 5, "bayes")]
 rows = []
 for teacher, n, priors in cells:
     r = evaluate(teacher, n, priors, M, SEED, jobs=JOBS)
@@ -73,7 +74,7 @@ plt.show()
 # by BIC; no demonstration is kept) and tested in the same fresh situations.
 
 # %%
-N_MAX, M_CURVE = 8, 12
+N_MAX, M_CURVE = 6, 10
 curves = {}
 for teacher in ("expert", "naive"):
     for priors in ("none", "alpha"):
