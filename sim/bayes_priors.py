@@ -93,8 +93,12 @@ def ensure_shape_prior(path=SHAPE_PRIOR, seeds=SHAPE_SEEDS, n_demos: int = 6, fo
 
 
 def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
-                     part: str = "all"):
-    """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary."""
+                     part: str = "all", shape_prior=None, cue_prior=None):
+    """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
+
+    ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
+    into ``data/processed/`` (built on first use).
+    """
     from models.bayes_compare import session_envelope
     from models.bayes_niw import niw_envelope
 
@@ -103,7 +107,7 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
         raise CuebenchError(f"bayes model: expected one of {MODELS}, got {which!r}")
     if which == "d":
         model.joint_cue()  # clear error when the set has no cue traces
-        prior = ensure_shape_prior()
+        prior = shape_prior if shape_prior is not None else ensure_shape_prior()
         scale = prior.factor(model.joint_cue().T)
         return scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
                        "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
@@ -115,7 +119,7 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
         _, cov_b, _ = niw_envelope(x, t, cue, n_components=K, covariance=model.covariance)
         scale = np.trace(cov_b, axis1=2, axis2=3) / np.trace(cov, axis1=2, axis2=3)
         return scale, {"model": "b", "n_components": int(K)}
-    prior = ensure_calibration() if which == "c" else None
+    prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
     name = "(a) calibrated" if which == "c" else "(a) generic"
     scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
                                      p_speech=ps, part=part, seed=int(seed))

@@ -112,7 +112,7 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
-             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None) -> dict:
+             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None) -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``)."""
     if priors not in PRIORS:
         raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
@@ -130,7 +130,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     bayes_info = None
     if priors == "bayes":
         from .bayes_priors import covariance_scale
-        scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed)
+        scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed, **(bayes_kwargs or {}))
         kwargs["cov_scale"] = scale
     t_learn = time.perf_counter()
     sits = new_situations(n_situations, seed)

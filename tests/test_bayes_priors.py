@@ -1,0 +1,41 @@
+"""Bayesian priors in the reproduction loop (priors='bayes')."""
+import numpy as np
+import pytest
+
+from models.bayes_shape import ShapePrior
+from models.errors import CuebenchError
+from sim.bayes_priors import covariance_scale, envelope_inputs
+from sim.evaluate import evaluate, session_demos
+from sim.reproduce import learn
+
+
+@pytest.fixture(scope="module")
+def naive():
+    ds = session_demos("naive", 3, seed=2, cues=True)
+    return ds, learn(ds)
+
+
+def test_shape_prior_factor_feeds_reproduction(naive):
+    ds, model = naive
+    prior = ShapePrior(np.random.default_rng(0).normal(-1.6, 0.3, 4000))
+    scale, info = covariance_scale(ds, model, which="d", shape_prior=prior)
+    np.testing.assert_allclose(scale, prior.factor(model.joint_cue().T))
+    assert scale.shape == (2, ds.sizes["time"]) and np.all(scale > 0) and np.all(scale <= 1 + 1e-12)
+    # full spotlight -> strong shrinkage, no spotlight -> unchanged
+    w = model.joint_cue().T
+    assert scale[w > 0.9].max() < 0.1 if (w > 0.9).any() else True
+    np.testing.assert_allclose(scale[w < 1e-9], 1.0)
+    res = evaluate("naive", 3, "bayes", 1, seed=2, demos=ds, bayes_model="d", bayes_kwargs={"shape_prior": prior})
+    assert res["bayes_model"]["model"] == "d" and res["situations"] == 1
+
+
+def test_envelope_inputs_shapes_and_errors(naive):
+    ds, model = naive
+    x, mean, cov, cue, t = envelope_inputs(ds, model)
+    assert x.shape == (3, 2, ds.sizes["time"], 3) and mean.shape == (2, ds.sizes["time"], 3)
+    assert cov.shape == (2, ds.sizes["time"], 3, 3) and cue.shape == (3, 2, ds.sizes["time"])
+    assert cue.min() >= 0 and cue.max() <= 1
+    with pytest.raises(CuebenchError, match="cue traces"):
+        envelope_inputs(ds.drop_vars("p_speech"), model)
+    with pytest.raises(CuebenchError, match="bayes model"):
+        covariance_scale(ds, model, which="z")
