@@ -26,15 +26,17 @@ $(STAMP): pyproject.toml
 data: setup
 	$(PY) -m sim.build_data
 
-# Headless browser for tests/test_report_browser.py: Debian's chromium (no downloaded browser).
+# Debian packages: chromium for tests/test_report_browser.py (no downloaded browser), espeak-ng to
+# regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible).
 CHROMIUM := /usr/bin/chromium
+ESPEAK := /usr/bin/espeak-ng
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
-browser: $(CHROMIUM)
+browser: $(CHROMIUM) $(ESPEAK)
 
-$(CHROMIUM):
-	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install chromium" >&2; exit 1; }
+$(CHROMIUM) $(ESPEAK):
+	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install chromium and espeak-ng" >&2; exit 1; }
 	$(SUDO) apt-get update -qq
-	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium espeak-ng
 
 test: setup browser
 	$(PY) -m pytest -q -m "not bench" tests

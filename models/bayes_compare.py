@@ -1,4 +1,4 @@
-"""Held-out comparison of the cue models (issue 6): Eq. 3 against models (a), (b), (c).
+"""Held-out comparison of the cue models (issue 6): Eq. 3 against models (a)-(d).
 
 Scored by whole demonstrations (time steps are not exchangeable): exact
 leave-one-demonstration-out refits, where each fold refits the GMM (K by BIC),
@@ -22,7 +22,7 @@ when ``p_gaze``/``p_speech`` are given.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import ndtr
+from scipy.special import logsumexp, ndtr
 
 from .bayes import (ALPHA_ESTIMATED, MODEL_A, CuePrior, EnvelopeSpec, envelope_logpdf, fit_envelope,
                     predictive_log_density, prepare)
@@ -34,7 +34,7 @@ from .frames import Frame
 from .fusion import apply_alpha, joint_cue
 from .gmm import GMM
 
-MODELS = ("no cues", "alpha 0.5", "alpha estimated", "(a) generic", "(a) calibrated", "(b) NIW")
+MODELS = ("no cues", "alpha 0.5", "alpha estimated", "(a) generic", "(a) calibrated", "(b) NIW", "(d) shape")
 
 
 def session_arrays(ds, objects=None):
@@ -123,7 +123,7 @@ def _diag_of(fit):
 
 def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODELS, p_gaze=None,
                    p_speech=None, k_range=range(2, 8), covariance: str = "paper", fit_kwargs=None,
-                   niw_kwargs=None, test=None, seed: int = 0):
+                   niw_kwargs=None, test=None, seed: int = 0, shape_prior=None, shape_draws: int = 400):
     """Leave-one-demonstration-out comparison table of the cue models.
 
     Parameters
@@ -136,6 +136,11 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     calibrated : CuePrior, optional
         From :func:`models.bayes.calibrate`; needed for "(a) calibrated".
     models : subset of :data:`MODELS`
+    shape_prior : models.bayes_shape.ShapePrior, optional
+        Needed for "(d) shape": its ``b`` draws give the predictive mixture
+        ``log mean_s N(x; mu, exp(2 b_s cbar) Sigma)`` (``shape_draws`` of them,
+        evenly thinned); coverage and sharpness use the posterior-mean factor, as
+        reproduction does.
     p_gaze : array (demo, time, frame), p_speech : array (demo, time), optional
         When given, Eq. 3's rows use the paper's product of demonstration means.
     k_range, covariance : GMM / GMR settings (BIC per fold).
@@ -164,6 +169,8 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
         raise CuebenchError(f"models: unknown {bad}; choose from {MODELS}")
     if "(a) calibrated" in models and calibrated is None:
         raise CuebenchError("models: '(a) calibrated' needs a calibrated CuePrior (models.bayes.calibrate)")
+    if "(d) shape" in models and shape_prior is None:
+        raise CuebenchError("models: '(d) shape' needs a ShapePrior (models.bayes_shape.calibrate_shape)")
     if (p_gaze is None) != (p_speech is None):
         raise CuebenchError("p_gaze and p_speech: give both or neither")
     if p_gaze is not None:
@@ -202,6 +209,13 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
                 m_b, c_b, _ = niw_envelope(x[train], time, cue[train], n_components=k,
                                            covariance=covariance, random_state=seed, **niw_kwargs)
                 lp, sc = _plugin(x_te, c_te, m_b, c_b, time)
+            elif name == "(d) shape":
+                b = np.asarray(shape_prior.b_draws, float).ravel()
+                b = b[np.linspace(0, b.size - 1, min(int(shape_draws), b.size)).astype(int)]
+                s2 = np.exp(2.0 * b[:, None, None] * joint.T[None])             # (S, frame, time)
+                lps = envelope_logpdf(test_data, s2[:, None]).sum(axis=(2, 3))  # (S, demo)
+                lp = logsumexp(lps, axis=0) - np.log(lps.shape[0])
+                sc = envelope_scores(x_te, mean, cov * shape_prior.factor(joint.T)[..., None, None])
             else:
                 spec = ALPHA_ESTIMATED if name == "alpha estimated" else MODEL_A
                 prior = calibrated if name == "(a) calibrated" else CuePrior()

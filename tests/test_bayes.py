@@ -302,6 +302,29 @@ def test_comparison_plugin_rows_equal_independent_lodo():
     assert list(comparison_table(rows)["model"]) == ["no cues", "alpha 0.5", "(b) NIW"]
 
 
+def test_comparison_shape_row_is_the_predictive_mixture():
+    from models.bayes_shape import ShapePrior
+    from scipy.special import logsumexp
+
+    sim = _session(seed=8, n=3, T=30)
+    b = np.array([-1.5, -0.5, -0.5, 0.2])
+    rows = compare_models(sim["x"], sim["time"], sim["cue"], models=("no cues", "(d) shape"),
+                          k_range=range(2, 4), shape_prior=ShapePrior(b))
+    by = {r["model"]: r for r in rows}
+    ref = []
+    for d in range(3):
+        tr = [i for i in range(3) if i != d]
+        mean, cov, _ = gmr_envelope(sim["x"][tr], sim["time"], range(2, 4))
+        cbar = sim["cue"][tr].mean(0)
+        lps = [_scipy_logpdf(sim["x"][[d]], mean, cov, np.exp(2 * bb * cbar)[None]) for bb in b]
+        ref.append(logsumexp(lps) - np.log(len(b)))
+    assert np.allclose(by["(d) shape"]["lpd_per_demo"], ref, rtol=1e-9)
+    # b <= 0 on average: the factor E[exp(2 b c)] is < 1 where the cue is on, so sharper
+    assert by["(d) shape"]["sharpness"] < by["no cues"]["sharpness"]
+    with pytest.raises(CuebenchError, match="ShapePrior"):
+        compare_models(sim["x"], sim["time"], sim["cue"], models=("(d) shape",))
+
+
 # --- bad inputs ------------------------------------------------------------------
 def test_bad_inputs_raise_clear_errors():
     sim = _session(seed=9, n=3, T=10)

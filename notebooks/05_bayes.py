@@ -1,0 +1,266 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Bayesian cue models against the alpha rule (Eq. 3)
+#
+# **Question.** In the paper, $\alpha = 0.5$ in Eq. 3 is "selected empirically", and at that value
+# the social cues can at most halve a covariance. How strongly do gaze and speech indicate
+# constraints, with what uncertainty, and can a model that learns the strength make a naive
+# teacher's five demonstrations generalize?
+#
+# **Data.** The naive teacher's 5 demonstrations of study 04 (seed 0, near-identical situations),
+# annotated with gaze (Eq. 1) and speech (Eq. 2) cues; the expert teacher's 5 demonstrations of
+# the same seed as held-out demonstrations of the same skill; expert sessions of other seeds
+# (101-106) for the calibrations, built once into `data/processed/` by `make data`.
+#
+# **Models** (`models/bayes.py`, `models/bayes_niw.py`, `models/bayes_shape.py`):
+#
+# * *no cues* and *alpha 0.5* (Eq. 3), plug-in Gaussians around the GMR mean;
+# * *alpha estimated*: Eq. 3 with $\alpha \sim \mathrm{Beta}(2, 2)$, the deviations
+#   $x_{djt} - \hat\mu_{jt} \sim \mathcal N(0, (1 - \alpha c_{djt})\hat\Sigma_{jt})$;
+# * *(a)*: $\log s_{djt} = a_j + b\,c_{djt} + f_j(t)$ (random-walk smooth term), generic prior
+#   $b \sim \mathcal N(0, 1)$; *(a) calibrated*: the prior on $b$ from a hierarchical fit over 3 expert
+#   sessions (model (c));
+# * *(b) NIW*: Normal-inverse-Wishart priors on the GMM components, shrinking with the cue mass
+#   they cover (MAP-EM, no sampler);
+# * *(d) shape*: the relation between the joint cue and the *shape* of the GMR envelope
+#   ($\log$ sd relative to its median over time), learned across 6 expert sessions as a hierarchical
+#   regression; its predictive $b_{new}$ gives the factor $E[e^{2 b_{new} \bar c_{jt}}]$ that
+#   replaces Eq. 3's $1 - \alpha \bar c_{jt}$.
+#
+# Everything is sampled by NUTS with fixed seeds; every fit reports R-hat (goal $\le 1.01$), bulk ESS
+# ($\ge 400$) and divergences (0).
+
+# %%
+import time
+
+import arviz as az
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from IPython.display import display
+
+from models import bayes as B
+from models.bayes_compare import comparison_table, compare_models, session_arrays
+from sim import plots, skillplots, studies
+from sim.bayes_priors import (CALIBRATION_IDATA, SHAPE_IDATA, SHAPE_SEEDS, ensure_calibration,
+                              ensure_shape_prior, envelope_inputs)
+from sim.evaluate import evaluate, session_demos
+from sim.reproduce import learn
+
+studies.start("05_bayes")
+SEED = studies.seed(0, name="session")
+M = 30                   # new situations per success-rate cell
+naive = session_demos("naive", 5, SEED, cues=True)
+expert = session_demos("expert", 5, SEED, cues=True)
+t = naive["time"].values
+events = {"grasp": float(naive["grasp_time"].mean()), "release": float(naive["release_time"].mean())}
+cue_prior = ensure_calibration()       # model (c), data/processed/cue_prior.json
+shape_prior = ensure_shape_prior()     # model (d), data/processed/shape_prior.json
+print("model (c) calibrated prior on b:", cue_prior.to_dict())
+print("model (d) predictive b_new: mean %.2f, sd %.2f" % (shape_prior.summary["b_new_mean"],
+                                                          shape_prior.summary["b_new_sd"]))
+
+# %% [markdown]
+# ## Model (a) on the naive session: posterior, diagnostics, predictive checks
+# One fit on all five demonstrations with the GMR envelope reproduction uses (the skill model's
+# per-frame GMMs, K by BIC). The InferenceData (posterior, prior and posterior predictive,
+# log-likelihood by whole demonstration) is saved to NetCDF.
+
+# %%
+model = learn(naive, random_state=SEED)
+x, mean, cov, cue, _ = envelope_inputs(naive, model)
+data = B.prepare(x, mean, cov, cue, t)
+fit_a = B.fit_envelope(data, B.MODEL_A, seed=SEED, predictive=200)
+fit_alpha = B.fit_envelope(data, B.ALPHA_ESTIMATED, seed=SEED, predictive=200)
+fit_a.save(studies.data_path("processed", "bayes_05_naive_model_a.nc"))
+fit_alpha.save(studies.data_path("processed", "bayes_05_naive_alpha.nc"))
+diag_rows = []
+for name, fit in (("(a) generic", fit_a), ("alpha estimated", fit_alpha)):
+    diag_rows.append({"fit": name, **fit.diagnostics(), "seconds": fit.seconds})
+cal_idata = az.from_netcdf(CALIBRATION_IDATA)
+shape_idata = az.from_netcdf(SHAPE_IDATA)
+diag_rows.append({"fit": "(c) calibration, 3 expert sessions", **B.diagnostics(cal_idata),
+                  "seconds": float("nan")})
+diag_rows.append({"fit": "(d) shape calibration, 6 expert sessions",
+                  **B.diagnostics(shape_idata, var_names=["mu_a", "tau_a", "mu_b", "tau_b", "a_raw", "b_raw", "sigma"]),
+                  "seconds": shape_prior.summary.get("seconds", float("nan"))})
+diag = pd.DataFrame(diag_rows).set_index("fit")
+display(diag.round(3))
+studies.headline("posterior_seconds_model_a", fit_a.seconds, fmt=".1f", unit="s",
+                 description="NUTS posterior for one session (5 demos x 2 frames x T=200 x 3), incl. compilation; goal <= 60 s")
+studies.headline("all_fits_converged", int(diag["ok"].all()), fmt="d",
+                 description="1 if every fit above has R-hat <= 1.01, bulk ESS >= 400 and no divergence")
+
+# %% [markdown]
+# Posterior of the cue coefficient and of $\alpha$: how much the joint cue tightens the naive
+# teacher's envelopes *beyond* what the GMR covariance already says.
+
+# %%
+fig, axes = plt.subplots(1, 3, figsize=(13, 3.4))
+az.plot_posterior(fit_a.idata, var_names=["b"], ax=axes[0], hdi_prob=0.94, ref_val=0.0)
+axes[0].set_title("(a): cue coefficient b (log sd per unit cue)")
+az.plot_posterior(fit_alpha.idata, var_names=["alpha"], ax=axes[1], hdi_prob=0.94, ref_val=0.5)
+axes[1].set_title(r"alpha estimated ($\alpha$ = 0.5: Eq. 3)")
+bd = shape_prior.b_draws
+axes[2].hist(bd, bins=50, density=True, color="tab:purple", alpha=0.7, label=r"(d) $b_{new}$")
+bc = np.random.default_rng(SEED).normal(cue_prior.b_mu, cue_prior.b_sd, 4000)
+axes[2].hist(bc, bins=50, density=True, color="tab:gray", alpha=0.6, label="(c) calibrated prior on b")
+axes[2].axvline(0.5 * np.log(0.5), color="k", ls=":", label=r"Eq. 3 at c = 1: $\frac{1}{2}\log(1-\alpha)$")
+axes[2].set_xlabel("b")
+axes[2].legend(fontsize=8)
+axes[2].set_title("cue effect learned across expert sessions")
+plt.tight_layout()
+plt.show()
+b_a = fit_a.draws("b")
+alpha_d = fit_alpha.draws("alpha")
+print(f"(a) b = {b_a.mean():.3f} [{np.quantile(b_a, 0.03):.3f}, {np.quantile(b_a, 0.97):.3f}] (94% interval)")
+print(f"alpha = {alpha_d.mean():.3f} [{np.quantile(alpha_d, 0.03):.3f}, {np.quantile(alpha_d, 0.97):.3f}]")
+studies.headline("model_a_b_mean", float(b_a.mean()), fmt=".3f",
+                 description="naive session, model (a): posterior mean of the residual cue coefficient b")
+studies.headline("alpha_estimated_mean", float(alpha_d.mean()), fmt=".3f",
+                 ci=[float(np.quantile(alpha_d, 0.03)), float(np.quantile(alpha_d, 0.97))],
+                 description="naive session: posterior of Eq. 3's alpha (Beta(2,2) prior), 94% interval")
+studies.headline("model_d_b_new", shape_prior.summary["b_new_mean"], fmt=".2f",
+                 description=f"model (d): predictive cue coefficient for a new session (sd {shape_prior.summary['b_new_sd']:.2f})")
+
+# %% [markdown]
+# Prior and posterior predictive checks (model (a)) on the whitened squared residuals $|z|^2$:
+# their mean log (overall width) and its correlation with the cue, per object frame. Tail
+# probabilities near 0 or 1 flag misfit. The prior predictive 5-95% range of the variance factor
+# shows what the priors allow before seeing data.
+
+# %%
+pc = B.predictive_checks(fit_a)
+checks = pd.DataFrame({"frame": model.objects_, "mean log|z|^2 (obs)": pc["mean_log_q_obs"],
+                       "p prior": pc["p_mean_log_q_prior"], "p posterior": pc["p_mean_log_q_posterior"],
+                       "cue corr (obs)": pc["cue_corr_obs"], "p corr prior": pc["p_cue_corr_prior"],
+                       "p corr posterior": pc["p_cue_corr_posterior"]}).set_index("frame")
+display(checks.round(3))
+print("prior predictive variance factor, 5-95%:", np.round(pc["prior_scale2_5_95"], 3))
+
+# %% [markdown]
+# ## What model (d) learned: envelope shape against the joint cue in expert sessions
+# Per expert session, the log envelope sd (relative to its median over time) against Eq. 3's
+# joint spotlight, with the session's posterior mean line.
+
+# %%
+from models.bayes_shape import ShapeSession  # noqa: E402
+
+fig, ax = plt.subplots(figsize=(7, 4))
+post = shape_idata.posterior
+cc = np.linspace(0, 1, 20)
+for i, s in enumerate(SHAPE_SEEDS):
+    ds_e = session_demos("expert", 6, s, cues=True)
+    m_e = learn(ds_e, random_state=s)
+    sess = ShapeSession.from_envelope(m_e.local()[1], m_e.joint_cue().T)
+    line = ax.scatter(sess.c.ravel(), sess.y.ravel(), s=8, alpha=0.5, label=f"seed {s}")
+    a_s, b_s = float(post["a"].isel(session=i).mean()), float(post["b"].isel(session=i).mean())
+    ax.plot(cc, a_s + b_s * cc, color=line.get_facecolor()[0], lw=1)
+ax.plot(cc, 0.5 * np.log1p(-0.5 * cc), "k:", lw=2, label=r"Eq. 3, $\alpha$ = 0.5")
+ax.set_xlabel(r"joint spotlight $\bar p^G \bar p^S$")
+ax.set_ylabel("log envelope sd - median")
+ax.legend(fontsize=7, ncol=2)
+ax.set_title("expert sessions: the cue marks where the envelope is thin")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## The envelopes each model gives the naive session (cf. Fig. 5)
+
+# %%
+m0, c0 = model.local()
+w = model.joint_cue().T                                              # (frame, time)
+scales = {"no cues": np.ones_like(w), "alpha 0.5": 1 - 0.5 * w,
+          "(a) generic": fit_a.covariance_scale(w), "alpha estimated": fit_alpha.covariance_scale(w),
+          "(d) shape": shape_prior.factor(w)}
+fig, axes = plt.subplots(1, 2, figsize=(12, 3.8), sharex=True)
+for j, obj in enumerate(model.objects_):
+    ax = axes[j]
+    for name, s2 in scales.items():
+        ax.plot(t, 1e3 * skillplots.sd_profile(c0[j] * s2[j][:, None, None]), label=name)
+    plots.mark_events(ax, events, label=False)
+    ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("envelope sd (mm)")
+    ax.set_title(f"{obj} frame")
+axes[0].legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# ## Held-out comparison, scored by whole demonstrations
+# Exact leave-one-demonstration-out refits on the naive session (each fold refits the GMMs with K
+# by BIC, the GMR envelopes and every model on the other four demonstrations), plus the expert's
+# five demonstrations of the same seed scored by models fitted on all naive demonstrations
+# (`split = test`). `lpd` is the log predictive density of whole held-out paths in the object
+# frames (nats, summed), coverage the fraction of held-out coordinates inside the 1- and 2-sd
+# envelopes (nominal 0.683, 0.954), sharpness the mean envelope sd (m).
+
+# %%
+arr_n, arr_e = session_arrays(naive), session_arrays(expert)
+t0 = time.perf_counter()
+rows = compare_models(arr_n["x"], arr_n["time"], arr_n["cue"], calibrated=cue_prior,
+                      p_gaze=arr_n["p_gaze"], p_speech=arr_n["p_speech"], shape_prior=shape_prior,
+                      test=(arr_e["x"], arr_e["cue"]), seed=SEED, fit_kwargs={"draws": 1000, "tune": 1000})
+print(f"comparison: {time.perf_counter() - t0:.0f} s")
+table = comparison_table(rows)
+for split in ("lodo", "test"):
+    display(table[table["split"] == split].set_index("model").round(3))
+best = table[table["split"] == "lodo"].sort_values("lpd", ascending=False).iloc[0]
+studies.headline("lodo_best_model", str(best["model"]),
+                 description="naive session: best held-out (leave-one-demonstration-out) lpd")
+for r in rows:
+    if r["split"] == "lodo":
+        studies.headline(f"lodo_lpd_{r['model']}", r["lpd"], fmt=".0f", unit="nats",
+                         description=f"naive session, LODO lpd, {r['model']}")
+
+# %% [markdown]
+# ## In simulation: success in new situations
+# The naive teacher's 5 demonstrations, the reproduction of study 06 (product of the two frames,
+# geometric IK, PyBullet physical check), and the covariances scaled by each model's posterior
+# mean factor; the same 30 new situations for every row.
+
+# %%
+cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b"), ("bayes", "c"), ("bayes", "d")]
+succ = []
+for priors, which in cells:
+    r = evaluate("naive", 5, priors, M, SEED, demos=naive, bayes_model=which, jobs=2)
+    label = priors if which is None else f"bayes ({which})"
+    succ.append({"priors": label, "success": r["success_rate"], "ci95 low": r["ci95"][0],
+                 "ci95 high": r["ci95"][1], "learning incl. priors (s)": r["timings"]["learning_s"]})
+    studies.headline(f"naive5_success_{label.replace(' ', '_').replace('(', '').replace(')', '')}",
+                     r["success_rate"], fmt=".2f", ci=r["ci95"],
+                     description=f"naive teacher, 5 demos, priors={label}: success in {M} new situations")
+succ = pd.DataFrame(succ).set_index("priors")
+display(succ.round(3))
+fig, ax = plt.subplots(figsize=(8, 3.6))
+plots.plot_rates(ax, list(succ.index), succ["success"].values, succ[["ci95 low", "ci95 high"]].values,
+                 reference=0.8, reference_label="goal 0.8")
+ax.set_title(f"naive teacher, 5 demonstrations: success in {M} new situations")
+plt.tight_layout()
+plt.show()
+
+# %% [markdown]
+# **Conclusion.** Within the naive session the cues carry almost no information *beyond* the
+# statistics: models (a) and *alpha estimated* fit residuals against a GMR covariance that was
+# itself fitted to those residuals, so their cue effect is near zero, and they generalize no
+# better than the plain GMR. What the naive session lacks is the cross-situational statistics
+# themselves; model (d) learns from expert sessions how much thinner the envelope is where the
+# joint cue is on, a much stronger effect than Eq. 3's cap at $\alpha = 0.5$
+# ($\tfrac12\log(1-\alpha) \approx -0.35$ at a full cue), and transfers it with its uncertainty.
+# In the held-out comparison on the naive session itself, sharper cue-driven envelopes need not
+# score better on held-out *naive* demonstrations (they all look alike); the expert test split and
+# the success rates in new situations are the criteria that match the task. The tables above are
+# the measured numbers for this seed; `cuebench evaluate --priors bayes --situations 100` tightens
+# the intervals.
