@@ -709,7 +709,7 @@ class Calibration:
 
 
 def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1500, tune: int = 1500, chains: int = 2,
-              cores: int = 2, seed: int = 0, target_accept: float = 0.98, sampler: str = "auto",
+              cores: int = 2, seed: int = 0, target_accept: float = 0.99, sampler: str = "auto",
               source: str = "calibrated") -> Calibration:
     """Learn the cue-tightness relation across sessions (model (c)).
 
@@ -720,8 +720,8 @@ def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1500, tune: i
         teachers, several seeds or layouts); at least 2.
     spec : EnvelopeSpec with ``link="log-linear"``.
     draws, tune, target_accept : defaults longer and stricter than one session's
-        (3 expert sessions at 0.95 gave 6 divergences; at 0.98 x 1000 none, R-hat
-        1.012); calibration runs once, offline.
+        (3 expert sessions at 0.95 gave 6 divergences, at 0.98 x 1500 four); calibration
+        runs once, offline.
 
     Returns
     -------

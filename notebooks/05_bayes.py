@@ -254,13 +254,17 @@ plt.show()
 # %% [markdown]
 # **Conclusion.** Within the naive session the cues carry almost no information *beyond* the
 # statistics: models (a) and *alpha estimated* fit residuals against a GMR covariance that was
-# itself fitted to those residuals, so their cue effect is near zero, and they generalize no
-# better than the plain GMR. What the naive session lacks is the cross-situational statistics
-# themselves; model (d) learns from expert sessions how much thinner the envelope is where the
-# joint cue is on, a much stronger effect than Eq. 3's cap at $\alpha = 0.5$
-# ($\tfrac12\log(1-\alpha) \approx -0.35$ at a full cue), and transfers it with its uncertainty.
-# In the held-out comparison on the naive session itself, sharper cue-driven envelopes need not
-# score better on held-out *naive* demonstrations (they all look alike); the expert test split and
-# the success rates in new situations are the criteria that match the task. The tables above are
-# the measured numbers for this seed; `cuebench evaluate --priors bayes --situations 100` tightens
-# the intervals.
+# itself fitted to those residuals, so their cue effect is near zero (b and alpha above), and they
+# generalize no better than the plain GMR. What model (a) does learn is a recalibration of the
+# envelope (intercept and smooth term): the paper's GMR covariance is too narrow for held-out
+# paths (2-sd coverage well below the nominal 0.954), so (a) wins the held-out lpd in both splits.
+# Its posterior predictive check on the overall width fails (p near 0): given the scale, time
+# steps are treated as independent while residuals are smooth in time, so whole-path densities are
+# over-confident (documented in `models/bayes.py`). What the naive session lacks is the
+# cross-situational statistics themselves; model (d) learns from expert sessions how much thinner
+# the envelope is where the joint cue is on, a much stronger effect than Eq. 3's cap at
+# $\alpha = 0.5$ ($\tfrac12\log(1-\alpha) \approx -0.35$ at a full cue), and transfers it with its
+# uncertainty. Sharper cue-driven envelopes do not score better on held-out demonstrations that
+# all look alike (the lpd), but they make the fused controller follow the right object in new
+# situations (the success rates), which is the task. The tables are the measured numbers for this
+# seed; `cuebench evaluate --priors bayes --situations 100` tightens the intervals.
