@@ -356,7 +356,10 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
             a = pm.Normal("a", 0.0, 1.0, dims=("session", "frame") if n_sess > 1 else "frame")
         if spec.link == "log-linear":
             if n_sess == 1:
-                b = pm.Normal("b", prior.b_mu, prior.b_sd)
+                # Prior as data: generic and calibrated fits share one compiled model.
+                b_prior = pm.Data("b_prior", np.array([prior.b_mu, prior.b_sd], float))
+                # Fixed start: the initial point must not depend on the swapped-in prior.
+                b = pm.Normal("b", b_prior[0], b_prior[1], initval=0.0)
             else:
                 mu_b = pm.Normal("mu_b", 0.0, 1.0)
                 tau_b = pm.Gamma("tau_b", alpha=2.0, beta=10.0)   # boundary-avoiding: few sessions
@@ -383,13 +386,20 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
             steps = pm.Normal("steps", 0.0, 1.0, dims=dims_w)
         for s, d in enumerate(sessions):
             pick = (lambda v: v[s]) if n_sess > 1 else (lambda v: v)
-            log_s = pt.zeros(d.cue.shape)                                   # (demo, frame, time)
+            if n_sess == 1:
+                # Residuals and cues as data (no static shape): a compiled sampler is reused
+                # for every session with the same spec and time grid (see _sample).
+                cue_d = pm.Data("cue_obs", d.cue)
+                z_d = pm.Data("z_obs", d.z)
+            else:
+                cue_d, z_d = pt.as_tensor_variable(d.cue), d.z
+            log_s = pt.zeros_like(cue_d)                                    # (demo, frame, time)
             if spec.intercept:
                 log_s = log_s + pick(a)[None, :, None]
             if spec.link == "log-linear":
-                log_s = log_s + pick(b) * d.cue
+                log_s = log_s + pick(b) * cue_d
             else:
-                log_s = log_s + 0.5 * pt.log1p(-alpha * d.cue)
+                log_s = log_s + 0.5 * pt.log1p(-alpha * cue_d)
             if spec.smooth == "hsgp":
                 phi = hsgp_basis(d.tau, int(spec.n_basis))[0]
                 f = pt.dot(pick(w_all), phi.T)                                # (frame, time)
@@ -400,7 +410,7 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
                 walk = walk - walk.mean(axis=1, keepdims=True)
                 log_s = log_s + pt.dot(walk, phi.T)[None]
             name = "z" if n_sess == 1 else f"z_{s}"
-            pm.Normal(name, 0.0, pt.exp(log_s)[..., None], observed=d.z)
+            pm.Normal(name, 0.0, pt.exp(log_s)[..., None], observed=z_d)
     return model
 
 
@@ -506,13 +516,54 @@ def default_sampler() -> str:
     return "nutpie"
 
 
-def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True):
+#: nutpie models compiled in this process, by structure (spec, frames, time grid); numba
+#: compilation takes longer than sampling one session, and leave-one-out refits only
+#: change the data.
+_COMPILED: dict = {}
+
+
+def _structure_key(spec: EnvelopeSpec, data: EnvelopeData):
+    return (json.dumps(asdict(spec), sort_keys=True), data.z.shape[1:], data.tau.tobytes())
+
+
+def _nutpie_cached(model, key, draws, tune, chains, seed, target_accept, low_rank):
+    """nutpie on a compiled model reused across sessions of one structure (``key``).
+
+    Same draws as ``pm.sample(nuts_sampler="nutpie")`` with the same seed; the
+    data (``pm.Data`` containers) are swapped into the cached compiled model.
+    """
+    import nutpie
+    import pymc as pm
+    from pymc.backends.arviz import coords_and_dims_for_inferencedata, dict_to_dataset, find_observations
+    from pymc.sampling.mcmc import _get_seeds_per_chain
+
+    updates = {v.name: v.get_value() for v in model.data_vars}
+    compiled = _COMPILED.get(key)
+    if compiled is None:
+        compiled = nutpie.compile_pymc_model(model)
+        if len(_COMPILED) >= 8:
+            _COMPILED.pop(next(iter(_COMPILED)))
+        _COMPILED[key] = compiled
+    else:
+        compiled = compiled.with_data(**updates)
+    idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, target_accept=target_accept,
+                          seed=_get_seeds_per_chain(seed, 1)[0], progress_bar=False,
+                          low_rank_modified_mass_matrix=low_rank)
+    coords, dims = coords_and_dims_for_inferencedata(model)
+    idata.add_groups({"observed_data": dict_to_dataset(find_observations(model), library=pm, coords=coords,
+                                                       dims=dims, default_dims=[])}, coords=coords, dims=dims)
+    return idata
+
+
+def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True, key=None):
     import pymc as pm
 
     if sampler == "auto":
         sampler = default_sampler()
     if sampler not in ("pymc", "nutpie"):
         raise CuebenchError(f"sampler: 'auto', 'pymc' or 'nutpie', got {sampler!r}")
+    if sampler == "nutpie" and key is not None:
+        return _nutpie_cached(model, key, draws, tune, chains, seed, target_accept, low_rank)
     with model:
         if sampler == "nutpie":
             # Low-rank mass matrix: b and the smooth term are correlated through the cue's
@@ -555,7 +606,8 @@ def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePri
     prior = prior or CuePrior()
     t0 = _time.perf_counter()
     model = build_model(data, spec, prior)
-    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler)
+    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler,
+                    key=_structure_key(spec, data))
     _attach(idata, model, data, spec, predictive, seed)
     idata.posterior.attrs.update({"cuebench_spec": json.dumps(asdict(spec)),
                                   "cuebench_prior": json.dumps(prior.to_dict())})
@@ -708,7 +760,7 @@ class Calibration:
         return out
 
 
-def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1500, tune: int = 1500, chains: int = 2,
+def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 2,
               cores: int = 2, seed: int = 0, target_accept: float = 0.99, sampler: str = "auto",
               source: str = "calibrated") -> Calibration:
     """Learn the cue-tightness relation across sessions (model (c)).
@@ -720,8 +772,8 @@ def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1500, tune: i
         teachers, several seeds or layouts); at least 2.
     spec : EnvelopeSpec with ``link="log-linear"``.
     draws, tune, target_accept : defaults longer and stricter than one session's
-        (3 expert sessions at 0.95 gave 6 divergences, at 0.98 x 1500 four); calibration
-        runs once, offline.
+        (3 expert sessions: 6 divergences at 0.95, 4 at 0.98 x 1500); calibration runs
+        once, offline.
 
     Returns
     -------
