@@ -31,6 +31,7 @@ SHAPE_PRIOR = ROOT / "data" / "processed" / "shape_prior.json"
 SHAPE_IDATA = ROOT / "data" / "processed" / "shape_calibration.nc"
 CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
+CALIBRATION_STRIDE = 4
 MODELS = ("a", "b", "c", "d")
 #: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
 DEFAULT_MODEL = "d"
@@ -49,8 +50,15 @@ def envelope_inputs(ds: xr.Dataset, model: SkillModel):
     return x, mean, cov, cue, ds["time"].values
 
 
-def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int = 6, force: bool = False):
-    """Model (c): calibrate the cue coefficient over expert sessions; save the prior (JSON) and idata (NetCDF)."""
+def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int = 6, force: bool = False,
+                       stride: int = CALIBRATION_STRIDE):
+    """Model (c): calibrate the cue coefficient over expert sessions; save the prior (JSON) and idata (NetCDF).
+
+    Every ``stride``-th time step enters the fit: residuals are smooth in time, so the
+    full grid mostly adds correlated copies (which make the posterior of ``b`` too
+    narrow, see :mod:`models.bayes`) and sampling time (about 15 minutes on 2 cores
+    at stride 1, for 3 sessions x 6 demonstrations x 2 frames x 200 steps).
+    """
     from pathlib import Path
 
     from models.bayes import CuePrior, calibrate, prepare
@@ -64,7 +72,9 @@ def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int =
     sessions = []
     for s in seeds:
         ds = session_demos("expert", n_demos, int(s), cues=True)
-        sessions.append(prepare(*envelope_inputs(ds, learn(ds, random_state=int(s)))))
+        x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
+        k = int(stride)
+        sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
     cal = calibrate(sessions, seed=0, source=f"expert sessions {list(seeds)}")
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA.name), prior_path=path)
     return cal.prior
