@@ -125,7 +125,7 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
     """Fit model (d) by NUTS over calibration sessions; returns (ShapePrior, InferenceData, diagnostics)."""
     import pymc as pm
 
-    from .bayes import _sample, diagnostics
+    from .bayes import diagnostics
 
     sessions = list(sessions)
     if len(sessions) < 2:
@@ -140,10 +140,9 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
                                 "nothing to learn its effect from")
     t0 = _time.perf_counter()
     model = build_model(sessions)
-    # nutpie when installed (numba; PyMC's own NUTS took 136 s here on a fresh machine, mostly
-    # C compilation and small steps at target_accept 0.99), else PyMC's NUTS.
-    idata = _sample(model, draws, tune, chains, min(2, chains), seed, target_accept, "auto")
     with model:
+        idata = pm.sample(draws=draws, tune=tune, chains=chains, cores=min(2, chains), random_seed=seed,
+                          target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
         pm.sample_posterior_predictive(idata, extend_inferencedata=True, random_seed=seed, progressbar=False)
     diag = diagnostics(idata, var_names=["mu_a", "tau_a", "mu_b", "tau_b", "a_raw", "b_raw", "sigma"])
     post = idata.posterior
