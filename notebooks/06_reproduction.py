@@ -156,6 +156,10 @@ studies.embed_image(gif, alt="reproduction of the stacking skill in a new situat
 # %% [markdown]
 # **Conclusion.** The table and curves are the paper's claims made measurable: an expert's few
 # demonstrations in varied situations generalize; a naive teacher's near-identical ones do not,
-# and the social priors help them; scaffolding adds partial demonstrations in the robot's own
-# body where it fails. Interval widths at M = 30 are about +-15 points: for decisions use
+# and the social priors help them (the Bayesian model (d) far more than the alpha rule).
+# Scaffolding adds partial demonstrations in the robot's own body where it fails: in the last
+# measured run (seed 0) the first, fully corrected attempt lifted test success from 0.07 to 0.47,
+# but as the support faded the partial corrections undid the gain (0.00 at the end). That is an
+# open problem: the uncorrected joints of a partial demonstration come from the robot's own failing
+# reproduction and are learned as if demonstrated. Interval widths at M = 30 are about +-15 points: for decisions use
 # `cuebench evaluate --situations 100` (closing numbers of the evaluation are in the README).
