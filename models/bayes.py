@@ -526,7 +526,7 @@ def _structure_key(spec: EnvelopeSpec, data: EnvelopeData):
     return (json.dumps(asdict(spec), sort_keys=True), data.z.shape[1:], data.tau.tobytes())
 
 
-def _nutpie_cached(model, key, draws, tune, chains, seed, target_accept, low_rank):
+def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, low_rank):
     """nutpie on a compiled model reused across sessions of one structure (``key``).
 
     Same draws as ``pm.sample(nuts_sampler="nutpie")`` with the same seed; the
@@ -546,7 +546,7 @@ def _nutpie_cached(model, key, draws, tune, chains, seed, target_accept, low_ran
         _COMPILED[key] = compiled
     else:
         compiled = compiled.with_data(**updates)
-    idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, target_accept=target_accept,
+    idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, cores=cores, target_accept=target_accept,
                           seed=_get_seeds_per_chain(seed, 1)[0], progress_bar=False,
                           low_rank_modified_mass_matrix=low_rank)
     coords, dims = coords_and_dims_for_inferencedata(model)
@@ -563,7 +563,7 @@ def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low
     if sampler not in ("pymc", "nutpie"):
         raise CuebenchError(f"sampler: 'auto', 'pymc' or 'nutpie', got {sampler!r}")
     if sampler == "nutpie" and key is not None:
-        return _nutpie_cached(model, key, draws, tune, chains, seed, target_accept, low_rank)
+        return _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, low_rank)
     with model:
         if sampler == "nutpie":
             # Low-rank mass matrix: b and the smooth term are correlated through the cue's

@@ -171,6 +171,8 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
         raise CuebenchError("models: '(a) calibrated' needs a calibrated CuePrior (models.bayes.calibrate)")
     if "(d) shape" in models and shape_prior is None:
         raise CuebenchError("models: '(d) shape' needs a ShapePrior (models.bayes_shape.calibrate_shape)")
+    if "(d) shape" in models and int(shape_draws) < 1:
+        raise CuebenchError(f"shape_draws: need at least 1 draw, got {shape_draws}")
     if (p_gaze is None) != (p_speech is None):
         raise CuebenchError("p_gaze and p_speech: give both or neither")
     if p_gaze is not None:

@@ -66,6 +66,8 @@ def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int =
     from .evaluate import session_demos
     from .reproduce import learn
 
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise CuebenchError(f"stride: expected a positive integer, got {stride!r}")
     path = Path(path)
     if path.is_file() and not force:
         return CuePrior.load(path)

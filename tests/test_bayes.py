@@ -323,6 +323,9 @@ def test_comparison_shape_row_is_the_predictive_mixture():
     assert by["(d) shape"]["sharpness"] < by["no cues"]["sharpness"]
     with pytest.raises(CuebenchError, match="ShapePrior"):
         compare_models(sim["x"], sim["time"], sim["cue"], models=("(d) shape",))
+    with pytest.raises(CuebenchError, match="shape_draws"):
+        compare_models(sim["x"], sim["time"], sim["cue"], models=("(d) shape",), shape_prior=ShapePrior(b),
+                       shape_draws=0)
 
 
 # --- bad inputs ------------------------------------------------------------------

@@ -4,7 +4,7 @@ import pytest
 
 from models.bayes_shape import ShapePrior
 from models.errors import CuebenchError
-from sim.bayes_priors import covariance_scale, envelope_inputs
+from sim.bayes_priors import covariance_scale, ensure_calibration, envelope_inputs
 from sim.evaluate import evaluate, session_demos
 from sim.reproduce import learn
 
@@ -21,10 +21,10 @@ def test_shape_prior_factor_feeds_reproduction(naive):
     scale, info = covariance_scale(ds, model, which="d", shape_prior=prior)
     np.testing.assert_allclose(scale, prior.factor(model.joint_cue().T))
     assert scale.shape == (2, ds.sizes["time"]) and np.all(scale > 0) and np.all(scale <= 1 + 1e-12)
-    # full spotlight -> strong shrinkage, no spotlight -> unchanged
+    # independent closed form for b ~ N(m, s): E[exp(2 b c)] = exp(2 m c + 2 s^2 c^2)
     w = model.joint_cue().T
-    assert scale[w > 0.9].max() < 0.1 if (w > 0.9).any() else True
-    np.testing.assert_allclose(scale[w < 1e-9], 1.0)
+    np.testing.assert_allclose(scale, np.exp(2 * -1.6 * w + 2 * 0.3 ** 2 * w ** 2), rtol=0.03)
+    assert w.max() > 0.5 and scale[np.unravel_index(w.argmax(), w.shape)] < 0.5
     res = evaluate("naive", 3, "bayes", 1, seed=2, demos=ds, bayes_model="d", bayes_kwargs={"shape_prior": prior})
     assert res["bayes_model"]["model"] == "d" and res["situations"] == 1
 
@@ -39,3 +39,5 @@ def test_envelope_inputs_shapes_and_errors(naive):
         envelope_inputs(ds.drop_vars("p_speech"), model)
     with pytest.raises(CuebenchError, match="bayes model"):
         covariance_scale(ds, model, which="z")
+    with pytest.raises(CuebenchError, match="stride"):
+        ensure_calibration(stride=0)
