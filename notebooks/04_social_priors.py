@@ -145,7 +145,7 @@ plt.show()
 # ## Does it generalize? 30 new situations, without and with priors
 
 # %%
-res = {p: evaluate("naive", 5, p, 30, SEED, alpha=ALPHA, demos=naive, jobs=2) for p in ("none", "alpha")}
+res = {p: evaluate("naive", 5, p, 30, SEED, alpha=ALPHA, jobs=2) for p in ("none", "alpha")}
 summary = pd.DataFrame([{"priors": p, "success": r["success_rate"], "ci95 low": r["ci95"][0],
                          "ci95 high": r["ci95"][1]} for p, r in res.items()]).set_index("priors")
 display(summary.round(3))

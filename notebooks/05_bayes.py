@@ -212,7 +212,9 @@ arr_n, arr_e = session_arrays(naive), session_arrays(expert)
 t0 = time.perf_counter()
 rows = compare_models(arr_n["x"], arr_n["time"], arr_n["cue"], calibrated=cue_prior,
                       p_gaze=arr_n["p_gaze"], p_speech=arr_n["p_speech"], shape_prior=shape_prior,
-                      test=(arr_e["x"], arr_e["cue"]), seed=SEED, fit_kwargs={"draws": 1000, "tune": 1000})
+                      test=(arr_e["x"], arr_e["cue"]), seed=SEED,
+                      # held-out lpd needs fewer draws than the diagnostics above; no predictive groups
+                      fit_kwargs={"draws": 500, "tune": 500, "predictive": 0})
 print(f"comparison: {time.perf_counter() - t0:.0f} s")
 table = comparison_table(rows)
 for split in ("lodo", "test"):
@@ -235,7 +237,7 @@ for r in rows:
 cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b"), ("bayes", "c"), ("bayes", "d")]
 succ = []
 for priors, which in cells:
-    r = evaluate("naive", 5, priors, M, SEED, demos=naive, bayes_model=which, jobs=2)
+    r = evaluate("naive", 5, priors, M, SEED, bayes_model=which, jobs=2)
     label = priors if which is None else f"bayes ({which})"
     succ.append({"priors": label, "success": r["success_rate"], "ci95 low": r["ci95"][0],
                  "ci95 high": r["ci95"][1], "learning incl. priors (s)": r["timings"]["learning_s"]})

@@ -107,33 +107,55 @@ for (teacher, priors), c in curves.items():
 # %% [markdown]
 # ## Kinesthetic scaffolding (Sec. II-C)
 # The naive teacher first gives 3 observational demonstrations. Then, attempt after attempt, the
-# robot reproduces in 4 training situations; where it fails the teacher moves a subset of its
-# joints (the robot drives the others), the encoders record the partial demonstration, and the
-# model is updated. The scaffold fades: all four joints, then three, two, one, none.
+# robot reproduces in 4 training situations; where it fails the teacher holds a subset of its
+# joints and steers the hand along their own path with them (the robot drives the others), the
+# encoders record the motion, and the model is updated incrementally if the corrected attempt
+# stacked and the hand stayed within the grasp tolerance (20 mm, mean) of the teacher's own path.
+# The scaffold fades: all four joints, then three, two, one, none. Three sessions (seeds), each
+# tested after every attempt in the same 10 new situations; rates are pooled over the sessions.
 
 # %%
-scaf = scaffolding("naive", 3, SEED, n_train=4, n_test=15, jobs=JOBS)
-scaf_table = pd.DataFrame([{"attempt": r["attempt"], "joints corrected": r["joints_corrected"],
-                            "corrections": r["corrections"], "train successes (of 4)": r["train_successes"],
-                            "test success": r["success_rate"], "ci95": tuple(round(x, 2) for x in r["ci95"])}
-                           for r in scaf])
-display(scaf_table)
-fig, ax = plt.subplots(figsize=(7, 3.5))
-a = [r["attempt"] for r in scaf]
-ax.errorbar(a, [r["success_rate"] for r in scaf],
-            yerr=np.abs(np.array([r["ci95"] for r in scaf]).T - np.array([r["success_rate"] for r in scaf])),
-            fmt="o-", capsize=3)
-ax.set_xticks(a, ["observed only"] + [f"{i}: joints {r['joints_corrected']}" for i, r in enumerate(scaf[1:], 1)],
+from sim.evaluate import wilson  # noqa: E402
+
+SCAF_SEEDS = (SEED, SEED + 1, SEED + 2)
+scaf = {s: scaffolding("naive", 3, s, n_train=4, n_test=10, jobs=JOBS) for s in SCAF_SEEDS}
+scaf_rows = []
+for a in range(len(scaf[SEED])):
+    rs = [scaf[s][a] for s in SCAF_SEEDS]
+    k, n = sum(r["successes"] for r in rs), sum(r["situations"] for r in rs)
+    errs = [r["correction_hand_error_mm"] for r in rs if r["correction_hand_error_mm"] is not None]
+    scaf_rows.append({"attempt": a, "joints held": rs[0]["joints_corrected"],
+                      "failures corrected": sum(r["corrections"] for r in rs),
+                      "corrections learned": sum(r["learned"] for r in rs),
+                      "mean hand deviation (mm)": np.mean(errs) if errs else np.nan,
+                      **{f"seed {s}": r["success_rate"] for s, r in zip(SCAF_SEEDS, rs)},
+                      "test success (pooled)": k / n, "ci95": tuple(round(x, 2) for x in wilson(k, n)),
+                      "k": k, "n": n})
+scaf_table = pd.DataFrame(scaf_rows)
+display(scaf_table.drop(columns=["k", "n"]).round(2))
+fig, ax = plt.subplots(figsize=(8, 3.8))
+a = scaf_table["attempt"].values
+pooled = scaf_table["test success (pooled)"].values
+ci = np.array([wilson(r["k"], r["n"]) for r in scaf_rows])
+for s in SCAF_SEEDS:
+    ax.plot(a, scaf_table[f"seed {s}"], ".-", lw=0.8, alpha=0.5, label=f"session seed {s}")
+ax.errorbar(a, pooled, yerr=np.abs(ci.T - pooled), fmt="o-", color="k", capsize=3, lw=2,
+            label=f"pooled ({scaf_rows[0]['n']} test episodes per attempt)")
+ax.set_xticks(a, ["observed only"] + [f"{i}: joints {r['joints held']}" for i, r in enumerate(scaf_rows[1:], 1)],
               rotation=20, fontsize=8)
-ax.set_ylabel("test success (15 situations)")
+ax.set_ylabel("test success")
 ax.set_ylim(-0.02, 1.02)
-ax.set_title("scaffolding: success over attempts as the support fades")
+ax.legend(fontsize=8)
+ax.set_title("kinesthetic scaffolding: success over attempts as the support fades")
 plt.tight_layout()
 plt.show()
-studies.headline("scaffold_before", scaf[0]["success_rate"], fmt=".2f", ci=scaf[0]["ci95"],
-                 description="naive, 3 observed demos, before scaffolding (15 situations)")
-studies.headline("scaffold_after", scaf[-1]["success_rate"], fmt=".2f", ci=scaf[-1]["ci95"],
+last = scaf_rows[-1]
+studies.headline("scaffold_before", pooled[0], fmt=".2f", ci=list(ci[0]),
+                 description=f"naive, 3 observed demos, before scaffolding ({scaf_rows[0]['n']} episodes, 3 sessions)")
+studies.headline("scaffold_after", pooled[-1], fmt=".2f", ci=list(ci[-1]),
                  description="after the faded scaffold (robot alone at the last attempt)")
+studies.headline("scaffold_learned", int(scaf_table["corrections learned"].sum()), fmt="d",
+                 description=f"corrections learned of {int(scaf_table['failures corrected'].sum())} made (3 sessions)")
 
 # %% [markdown]
 # ## One reproduction, animated

@@ -84,7 +84,7 @@ cache = {}                                  # demonstrations shared by condition
 results = []
 for cond in conditions:
     results.append(run_condition(cond, SEEDS, N_SITUATIONS, teacher="naive", n_demos=N_DEMOS,
-                                 detector=detector, jobs=1, cache=cache))
+                                 detector=detector, jobs=2, cache=cache))
 print(f"{len(results) * len(SEEDS)} evaluations in {time.perf_counter() - t0:.0f} s")
 
 # %% [markdown]

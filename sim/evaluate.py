@@ -109,11 +109,65 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
         return list(tqdm(it, total=len(situations), disable=not progress, desc="situations", leave=False))
 
 
+#: Directory where :func:`evaluate` memoizes sessions within one report run (set by ``sim.report``).
+CACHE_ENV = "CUEBENCH_EVAL_CACHE"
+
+
+def _cache_file(key: dict):
+    import hashlib
+    import json
+    import os
+    from pathlib import Path
+
+    root = os.environ.get(CACHE_ENV)
+    if not root:
+        return None
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:24]
+    return Path(root) / f"evaluate-{digest}.json"
+
+
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
              gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None) -> dict:
-    """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``)."""
+    """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
+
+    When ``$CUEBENCH_EVAL_CACHE`` names a directory (``python -m sim.report`` sets a fresh one per
+    run) and the demonstrations are the seed's own (``demos`` not given), the result is memoized
+    there: studies asking for the same session (same arguments; ``jobs`` and ``scheduler`` do not
+    change results) share one computation within a report run. A reused result has
+    ``"cached": true``; its timings are those of the computation.
+    """
+    import json
+
+    if priors == "bayes" and bayes_model is None:
+        from .bayes_priors import DEFAULT_MODEL
+        bayes_model = DEFAULT_MODEL
+    # arguments that do not matter for these priors are left out, so equal sessions share a key
+    key = dict(teacher=teacher, n_demos=int(n_demos), priors=priors, n_situations=int(n_situations),
+               seed=int(seed), alpha=float(alpha) if priors == "alpha" else None, covariance=covariance,
+               ik_method=ik_method, bayes_model=bayes_model if priors == "bayes" else None,
+               gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
+    cached = _cache_file(key) if demos is None else None
+    if cached is not None and cached.is_file():
+        out = json.loads(cached.read_text())
+        out["cached"] = True
+        return out
+    out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
+                    ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
+                    progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
+                    bayes_kwargs=bayes_kwargs)
+    if cached is not None:
+        from models.io import write_json
+
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        write_json(out, cached)
+        out = json.loads(cached.read_text())  # the same JSON types whether computed or reused
+    return out
+
+
+def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
+              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs) -> dict:
     if priors not in PRIORS:
         raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
     if priors == "alpha":

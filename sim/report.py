@@ -45,6 +45,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -207,6 +208,7 @@ class StudyResult:
     error: str = ""
     error_cell: int | None = None
     n_cells: int = 0
+    cell_s: list = field(default_factory=list)   # wall time of each code cell, in order
     headlines: dict = field(default_factory=dict)
     seeds: dict = field(default_factory=dict)
     page: str = ""
@@ -373,10 +375,13 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
         nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
         code_idx = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"]
         res.n_cells = len(code_idx)
-        done = {"n": 0}
+        done = {"n": 0, "t": time.perf_counter()}
 
         def on_cell_executed(cell, cell_index, execute_reply):
             done["n"] += 1
+            now = time.perf_counter()
+            res.cell_s.append(round(now - done["t"], 2))
+            done["t"] = now
             if progress:
                 progress(done["n"], len(code_idx))
 
@@ -384,7 +389,7 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
             nb, timeout=timeout, kernel_name="python3", allow_errors=False, store_widget_state=False,
             resources={"metadata": {"path": str(path.parent.resolve())}},
             on_cell_executed=on_cell_executed)
-        t0 = time.perf_counter()
+        t0 = done["t"] = time.perf_counter()
         full = ""
         with open(log, "w") as kernel_log, _environ(
                 CUEBENCH_REPORT_DIR=out.resolve(), CUEBENCH_STUDY=stem,
@@ -557,26 +562,9 @@ def render_summary_md(results: list[dict], meta: dict) -> str:
 BUDGET_S = 900.0
 
 
-def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -> list[StudyResult]:
-    """Run the selected studies and (re)write the index; return this run's results.
-
-    Studies not selected by ``only`` keep the page and numbers of their last run
-    (listed from ``out/run.json``) so the index always covers every notebook.
-    """
+def _run_selected(selected, out, timeout, say, quiet) -> list[StudyResult]:
     from tqdm.auto import tqdm
 
-    out = Path(out)
-    notebooks_dir = Path(notebooks_dir) if notebooks_dir is not None else ROOT / "notebooks"
-    everything = discover(notebooks_dir)
-    selected = discover(notebooks_dir, only) if only else everything
-    previous = {}
-    run_json = out / "run.json"
-    if run_json.exists():
-        with contextlib.suppress(ValueError, OSError):
-            previous = {r["study"]: r for r in json.loads(run_json.read_text()).get("studies", [])}
-
-    say = (lambda *_: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-    t_all = time.perf_counter()
     this_run = []
     n = len(selected)
     for k, path in enumerate(selected, 1):
@@ -598,6 +586,31 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -
         else:
             say(f"[{k}/{n}] {path.stem}: FAILED ({res.error}); details in {out / res.log}")
 
+    return this_run
+
+
+def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -> list[StudyResult]:
+    """Run the selected studies and (re)write the index; return this run's results.
+
+    Studies not selected by ``only`` keep the page and numbers of their last run
+    (listed from ``out/run.json``) so the index always covers every notebook.
+    """
+    out = Path(out)
+    notebooks_dir = Path(notebooks_dir) if notebooks_dir is not None else ROOT / "notebooks"
+    everything = discover(notebooks_dir)
+    selected = discover(notebooks_dir, only) if only else everything
+    previous = {}
+    run_json = out / "run.json"
+    if run_json.exists():
+        with contextlib.suppress(ValueError, OSError):
+            previous = {r["study"]: r for r in json.loads(run_json.read_text()).get("studies", [])}
+
+    say = (lambda *_: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    t_all = time.perf_counter()
+    # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
+    # a fresh directory each run, so a second run recomputes everything.
+    with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache, _environ(CUEBENCH_EVAL_CACHE=cache):
+        this_run = _run_selected(selected, out, timeout, say, quiet)
     ran = {r.study: asdict(r) for r in this_run}
     rows = []
     for path in everything:

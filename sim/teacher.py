@@ -329,12 +329,20 @@ class Teacher:
         objs = s.objects()
         return {k: (p + np.r_[self.rng.normal(0, self.vision_noise, 2), 0.0], yaw) for k, (p, yaw) in objs.items()}
 
-    def kinesthetic(self, situation: Situation, q_robot, dt: float, joints=(0, 1), gripper=None) -> Recording:
+    def kinesthetic(self, situation: Situation, q_robot, dt: float, joints=(0, 1), gripper=None,
+                    guide: str = "hand") -> Recording:
         """A partial demonstration: the robot replays ``q_robot`` while the teacher moves ``joints``.
 
-        The moved joints follow the teacher's own motion for ``situation`` (time-scaled to the robot's
-        trajectory), the others the robot's command; everything is read back through the encoders
-        (209 counts per degree), the hand through FK.
+        The teacher's own motion for ``situation`` is time-scaled to the robot's trajectory. With
+        ``guide="hand"`` (default) the teacher moves the passive joints so that the hand follows the
+        teacher's hand path as closely as those joints allow, given where the robot puts the others
+        (a person guiding an arm watches the hand, not the joint angles): per time step,
+        ``min |x_teacher - FK(q)|^2 / (1 mm)^2 + |q_moved - q_teacher_moved|^2`` over the moved joints
+        (:func:`sim.ik.track`, joint limits respected). With all four joints moved this is the
+        teacher's own motion. ``guide="joints"`` copies the teacher's angles of the moved joints
+        regardless of the others; the hand then goes wherever the mix takes it. The joints not moved
+        are the robot's command. Everything is read back through the encoders (209 counts per
+        degree), the hand through FK.
 
         Parameters
         ----------
@@ -346,6 +354,8 @@ class Teacher:
             Joints set passive and moved by the teacher (0 pitch, 1 roll, 2 torsion, 3 elbow).
         gripper : array (n,), optional
             The robot's gripper command; default the teacher's own (time-scaled).
+        guide : {"hand", "joints"}
+            What the teacher makes the moved joints follow (see above).
         """
         from .kinematics import check_joint_trajectory
 
@@ -358,12 +368,17 @@ class Teacher:
         joints = sorted({int(j) for j in joints})
         if any(j < 0 or j > 3 for j in joints):
             raise CuebenchError(f"joints: indices must be in 0..3, got {joints}")
+        if guide not in ("hand", "joints"):
+            raise CuebenchError(f"guide: expected 'hand' or 'joints', got {guide!r}")
         plan = self.plan(situation)
         t = np.arange(n) * float(dt)
         tp = rescale_time(plan["t"], plan["t"][0], plan["t"][-1] - plan["t"][0], t[-1])
         q = q_robot.copy()
         if joints:
-            q[:, joints] = resample(tp, plan["joints"], t)[:, joints]
+            q_teacher = resample(tp, plan["joints"], t)
+            q[:, joints] = q_teacher[:, joints]
+            if guide == "hand" and len(joints) < 4:
+                q = _guide_hand(q, forward_batch(q_teacher), joints, float(dt))
         q = sensors.decode(sensors.encode(q))
         if gripper is None:
             g = resample(tp, plan["gripper"], t)
@@ -403,6 +418,26 @@ class Teacher:
         ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
         ds["head_position"].attrs["long_name"] = "teacher's head position (m, robot frame)"
         return ds
+
+
+def _guide_hand(q_start, x_teacher, joints, dt):
+    """Moved ``joints`` of ``q_start`` re-solved so that FK tracks ``x_teacher``; the other joints stay put.
+
+    :func:`sim.ik.track` with the hand weighted at (1 mm)^-2, the moved joints pulled to their
+    starting (teacher's) angles with unit weight, the fixed joints weighted 1e8 (then reset exactly).
+    Where the solution would jump (another IK branch), the moved joints are rate-limited to the
+    servo speed, so the recorded motion stays one the robot can replay.
+    """
+    from .reproduce import rate_limit
+
+    fixed = np.setdiff1d(np.arange(4), joints)
+    w = np.ones(4)
+    w[fixed] = 1e8
+    q = ik.track(x_teacher, x_covs=np.broadcast_to(1e-6 * np.eye(3), (len(q_start), 3, 3)),
+              q_targets=q_start, q_weights=w, q0=q_start[0], iters=20, tol=1e-8)
+    q[:, fixed] = q_start[:, fixed]
+    q, _ = rate_limit(q, dt)
+    return q
 
 
 def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:

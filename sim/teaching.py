@@ -21,7 +21,7 @@ from models.skill import SkillModel
 from .evaluate import new_situations, run_situations, seeds, session_demos, wilson
 from .reproduce import CHANNELS, execute, plan, with_elevation
 from .teacher import Teacher
-from .world import StackingWorld, sample_situations
+from .world import GRASP_TOL, StackingWorld, sample_situations
 
 #: Joints the teacher moves at successive attempts (0 pitch, 1 roll, 2 torsion, 3 elbow): the scaffold fades.
 DEFAULT_SCHEDULE = ((0, 1, 2, 3), (0, 1, 3), (0, 3), (0,), ())
@@ -61,36 +61,69 @@ def learning_curve(teacher: str = "expert", n_max: int = 10, priors: str = "none
 
 
 def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, schedule=DEFAULT_SCHEDULE,
-                n_train: int = 4, n_test: int = 15, method: str = "generative-bic", jobs: int = 1) -> list[dict]:
+                n_train: int = 4, n_test: int = 15, method: str = "generative-bic", guide: str = "hand",
+                learn_from: str = "stacked", max_deviation: float = GRASP_TOL, jobs: int = 1) -> list[dict]:
     """Kinesthetic scaffolding after ``n_demos`` observational demonstrations.
 
-    At attempt ``a`` the robot reproduces in ``n_train`` training situations; each failure is corrected
-    by the teacher moving the joints ``schedule[a]`` (the robot drives the rest), recorded through the
-    encoders and added incrementally. After each attempt, success is measured on ``n_test`` fixed
-    test situations. Returns one row per attempt (attempt 0 = before any scaffolding).
+    At attempt ``a`` the robot reproduces in ``n_train`` training situations. Each failure is corrected
+    by the teacher moving the joints ``schedule[a]`` while the robot drives the rest
+    (:meth:`sim.teacher.Teacher.kinesthetic`; ``guide="hand"``: the teacher steers the hand along
+    their own path with the joints they hold). The corrected motion is what the arm did, read through
+    the encoders; it is executed in PyBullet to see whether the corrected attempt stacked. With
+    ``learn_from="stacked"`` (default) a correction is added to the model incrementally only if it
+    stacked and the hand stayed on average within ``max_deviation`` (default the grasp tolerance,
+    20 mm) of the teacher's own hand path: with few joints held the teacher cannot always make the
+    arm do what they would, and such a correction demonstrates something else (measured in study 06:
+    learning from every correction, ``learn_from="all"``, can undo the gain). After each
+    attempt, success is measured on ``n_test`` fixed test situations. Returns one row per attempt
+    (attempt 0 = before any scaffolding) with ``corrections`` (failures the teacher corrected),
+    ``learned`` (corrections added to the model) and the mean hand error of the corrected motion
+    against the teacher's own hand path (``correction_hand_error_mm``).
     """
+    if learn_from not in ("stacked", "all"):
+        raise CuebenchError(f"learn_from: expected 'stacked' or 'all', got {learn_from!r}")
+    if not (np.isfinite(max_deviation) and max_deviation > 0):
+        raise CuebenchError(f"max_deviation: must be a positive distance (m), got {max_deviation}")
+    if guide not in ("hand", "joints"):
+        raise CuebenchError(f"guide: expected 'hand' or 'joints', got {guide!r}")
+    if int(n_train) < 1 or int(n_test) < 1:
+        raise CuebenchError(f"n_train, n_test: need at least 1 situation each, got {n_train}, {n_test}")
     s = seeds(seed)
     demos = with_elevation(session_demos(teacher, n_demos, seed, cues=False))
     model = SkillModel(channels=CHANNELS, random_state=s["model"] % (2 ** 31)).fit(demos)
     tutor = Teacher(teacher, seed=s["teacher"] + 1)
     rng = np.random.default_rng(s["situations"] + 1)
     tests = new_situations(n_test, seed)
-    rows = [{"attempt": 0, "joints_corrected": None, "corrections": 0, "train_successes": None,
-             **_success(model, tests, "none", 0.5, jobs)}]
+    rows = [{"attempt": 0, "joints_corrected": None, "corrections": 0, "learned": 0, "train_successes": None,
+             "correction_hand_error_mm": None, **_success(model, tests, "none", 0.5, jobs)}]
     for a, joints in enumerate(schedule, start=1):
         train = sample_situations(int(n_train), rng)
-        corrections, train_ok = 0, 0
-        with StackingWorld() as world:
-            for sit in train:
-                p = plan(model, sit)
+        corrections, learned, train_ok, errs = 0, 0, 0, []
+        for sit in train:
+            p = plan(model, sit)
+            with StackingWorld() as world:
                 out, _ = execute(p, sit, world)
-                train_ok += bool(out.success)
-                if out.success or not joints:
+            train_ok += bool(out.success)
+            if out.success or not joints:
+                continue
+            # the teacher's own motion, for the hand error of the correction (same rng state, then restored)
+            state = tutor.rng.bit_generator.state
+            own = tutor.kinesthetic(sit, p.q, p.dt, joints=(0, 1, 2, 3), gripper=None)
+            tutor.rng.bit_generator.state = state
+            rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None, guide=guide)
+            errs.append(float(np.linalg.norm(rec.hand - own.hand, axis=1).mean()))
+            corrections += 1
+            if learn_from == "stacked":
+                if errs[-1] > max_deviation:
                     continue
-                rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None)
-                one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
-                update(model, one, method)
-                corrections += 1
+                with StackingWorld() as world:
+                    if not world.run_episode(rec.joints, rec.gripper, p.dt, sit).success:
+                        continue
+            one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
+            update(model, one, method)
+            learned += 1
         rows.append({"attempt": a, "joints_corrected": list(joints), "corrections": corrections,
-                     "train_successes": train_ok, **_success(model, tests, "none", 0.5, jobs)})
+                     "learned": learned, "train_successes": train_ok,
+                     "correction_hand_error_mm": 1e3 * float(np.mean(errs)) if errs else None,
+                     **_success(model, tests, "none", 0.5, jobs)})
     return rows

@@ -102,3 +102,20 @@ def test_bad_inputs(expert):
         seeds(-1)
     with pytest.raises(CuebenchError, match="priors"):
         evaluate(priors="strong", demos=ds)
+
+
+def test_evaluate_memoizes_within_a_run(tmp_path, monkeypatch):
+    """With $CUEBENCH_EVAL_CACHE set, equal sessions are computed once; results equal a fresh computation."""
+    from sim.evaluate import CACHE_ENV
+
+    fresh = evaluate("expert", 2, "none", 2, seed=6)
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))
+    first = evaluate("expert", 2, "none", 2, seed=6, jobs=2)
+    again = evaluate("expert", 2, "none", 2, seed=6, alpha=0.3)   # alpha does not matter without priors
+    assert "cached" not in first and again["cached"] is True
+    assert len(list((tmp_path / "cache").iterdir())) == 1
+    for r in (first, again):
+        assert [o["success"] for o in r["outcomes"]] == [o["success"] for o in fresh["outcomes"]]
+        assert r["success_rate"] == fresh["success_rate"] and r["components"] == fresh["components"]
+    other = evaluate("expert", 2, "none", 2, seed=7)                 # another seed: its own entry
+    assert "cached" not in other and len(list((tmp_path / "cache").iterdir())) == 2

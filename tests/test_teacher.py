@@ -9,6 +9,7 @@ from sim import kinematics as k
 from sim import sensors
 from sim import world as W
 from sim.replay import joints_for
+from sim.robot.urdf import VELOCITY
 from sim.teacher import Teacher
 
 
@@ -159,7 +160,7 @@ def test_kinesthetic_partial_demonstration(situation):
     t = Teacher("expert", seed=5)
     plan = Teacher("expert", seed=5).plan(situation)  # same rng stream: the teacher's own motion
     q_robot = np.tile(plan["joints"][0], (len(plan["t"]), 1))  # a robot that does not move
-    rec = t.kinesthetic(situation, q_robot, 0.01, joints=(0, 3), gripper=plan["gripper"])
+    rec = t.kinesthetic(situation, q_robot, 0.01, joints=(0, 3), gripper=plan["gripper"], guide="joints")
     res = np.radians(0.5 / 209) + 1e-12
     assert np.abs(rec.joints[:, 0] - plan["joints"][:, 0]).max() <= res + 1e-3
     assert np.abs(rec.joints[:, [1, 2]] - q_robot[:, [1, 2]]).max() <= res
@@ -168,6 +169,34 @@ def test_kinesthetic_partial_demonstration(situation):
     np.testing.assert_allclose(counts, np.rint(counts), atol=1e-6)
     np.testing.assert_allclose(rec.hand, k.forward_batch(rec.joints), atol=1e-12)
     assert rec.events["grasp"] < rec.events["release"]
+
+
+def test_kinesthetic_hand_guidance(situation):
+    """guide="hand": the held joints steer the hand toward the teacher's own hand path."""
+    plan = Teacher("naive", seed=5).plan(situation)
+    x_own = k.forward_batch(plan["joints"])
+    n = len(plan["t"])
+    # a robot whose shoulder roll and torsion are off by 0.15 rad: 3 held joints (0, 1, 3) can undo it
+    q_robot = plan["joints"] + np.r_[0.0, 0.15, 0.15, 0.0]
+    q_robot = np.clip(q_robot, k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1])
+    err = {}
+    for guide in ("joints", "hand"):
+        rec = Teacher("naive", seed=5).kinesthetic(situation, q_robot, 0.01, joints=(0, 1, 3), gripper=plan["gripper"],
+                                                   guide=guide)
+        res = np.radians(0.5 / 209) + 1e-12
+        assert np.abs(rec.joints[:, 2] - q_robot[:, 2]).max() <= res  # the robot's joint stays the robot's
+        err[guide] = np.linalg.norm(rec.hand - x_own, axis=1)
+        # replayable by the servos
+        assert np.abs(np.diff(rec.joints, axis=0)).max() / 0.01 <= VELOCITY
+    assert err["joints"].mean() > 0.01             # copying angles leaves the hand centimetres off
+    assert err["hand"].mean() < 0.2 * err["joints"].mean()
+    assert np.median(err["hand"]) < 2e-3
+    # all four joints held: the teacher's own motion, whatever the guide
+    a = Teacher("naive", seed=5).kinesthetic(situation, q_robot, 0.01, joints=(0, 1, 2, 3), gripper=plan["gripper"])
+    np.testing.assert_allclose(a.hand, x_own, atol=2e-4)
+    assert n == len(a.t)
+    with pytest.raises(CuebenchError, match="guide"):
+        Teacher("naive", seed=5).kinesthetic(situation, q_robot, 0.01, guide="elbow")
 
 
 def test_teacher_bad_input(situation):

@@ -39,5 +39,14 @@ def test_scaffolding_schedule_and_errors():
     assert [r["attempt"] for r in rows] == [0, 1, 2]
     assert rows[1]["joints_corrected"] == [0, 1, 2, 3] and rows[2]["joints_corrected"] == []
     assert rows[2]["corrections"] == 0  # no scaffold: the robot acts alone
+    for r in rows[1:]:
+        assert 0 <= r["learned"] <= r["corrections"] <= 1 and r["train_successes"] + r["corrections"] <= 1
+    # a correction with all four joints held is the teacher's own motion: no hand error
+    if rows[1]["corrections"]:
+        assert rows[1]["correction_hand_error_mm"] < 0.5
+    with pytest.raises(CuebenchError, match="learn_from"):
+        scaffolding("naive", 2, seed=1, learn_from="some")
+    with pytest.raises(CuebenchError, match="guide"):
+        scaffolding("naive", 2, seed=1, guide="elbow")
     with pytest.raises(CuebenchError, match="n_max"):
         learning_curve(n_max=0)
