@@ -44,7 +44,7 @@ test: setup browser
 bench: setup
 	$(PY) -m sim.bench --out reports/benchmarks.md
 
-report: setup data
+report: setup
 	$(PY) -m sim.report --out reports
 
 lab: setup

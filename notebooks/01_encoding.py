@@ -30,6 +30,7 @@
 # the product of Gaussians.
 
 # %%
+# needs: none  (derived data in data/processed this study reads; sim.report builds it first)
 import copy
 
 import matplotlib.pyplot as plt

@@ -29,6 +29,7 @@
 # `sim.cues` (the same applied to a demonstration set).
 
 # %%
+# needs: none  (derived data in data/processed this study reads; sim.report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

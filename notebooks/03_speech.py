@@ -30,6 +30,7 @@
 # intensity, hmmlearn Baum-Welch, the streaming forward procedure), `models.gaze` (Eq. 1).
 
 # %%
+# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
 import time
 
 import matplotlib.pyplot as plt

@@ -28,6 +28,7 @@
 # the alpha rule at the paper's $\alpha = 0.5$.
 
 # %%
+# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

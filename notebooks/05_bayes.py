@@ -42,6 +42,7 @@
 # ($\ge 400$) and divergences (0).
 
 # %%
+# needs: speech_detector shape_prior cue_prior  (derived data in data/processed this study reads; sim.report builds it first)
 import time
 
 import arviz as az

@@ -28,6 +28,7 @@
 # PyBullet (cylinder resting upright on the cube after 1.5 s). 95% Wilson intervals.
 
 # %%
+# needs: speech_detector shape_prior  (derived data in data/processed this study reads; sim.report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

@@ -28,6 +28,7 @@
 # or a corrupted pitch track, pooled Wilson intervals, paired changes).
 
 # %%
+# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
 import time
 
 import matplotlib.pyplot as plt

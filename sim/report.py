@@ -215,20 +215,6 @@ class StudyResult:
     log: str = ""
 
 
-@contextlib.contextmanager
-def _environ(**values):
-    old = {k: os.environ.get(k) for k in values}
-    os.environ.update({k: str(v) for k, v in values.items()})
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def _error_summary(exc) -> tuple[str, str]:
     """(one-line summary, full text) of an execution error, without ANSI colours."""
     from nbclient.exceptions import CellExecutionError
@@ -333,7 +319,7 @@ def export_html(nb, path, info: dict, nb_dir=None) -> Path:
     return Path(path)
 
 
-def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
+def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> StudyResult:
     """Execute one study notebook and write its page; never raises for notebook errors.
 
     Parameters
@@ -346,6 +332,8 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
         Per-cell timeout in seconds.
     progress : callable(done, total), optional
         Called after each executed cell.
+    extra_env : dict, optional
+        More environment variables for the kernel.
     """
     import jupytext
     from nbclient import NotebookClient
@@ -391,15 +379,17 @@ def run_study(path, out, *, timeout=900, progress=None) -> StudyResult:
             on_cell_executed=on_cell_executed)
         t0 = done["t"] = time.perf_counter()
         full = ""
-        with open(log, "w") as kernel_log, _environ(
-                CUEBENCH_REPORT_DIR=out.resolve(), CUEBENCH_STUDY=stem,
-                MPLBACKEND="module://matplotlib_inline.backend_inline",
-                PYTHONHASHSEED="0", PYDEVD_DISABLE_FILE_VALIDATION="1",
-                **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
-                                                         "MKL_NUM_THREADS")}):
+        env = {**os.environ, "CUEBENCH_REPORT_DIR": str(out.resolve()), "CUEBENCH_STUDY": stem,
+               "MPLBACKEND": "module://matplotlib_inline.backend_inline",
+               "PYTHONHASHSEED": "0", "PYDEVD_DISABLE_FILE_VALIDATION": "1",
+               **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                        "MKL_NUM_THREADS")},
+               **(extra_env or {})}
+        with open(log, "w") as kernel_log:
             try:
                 # The kernel's own stdout/stderr (warnings, crashes) go to the log.
-                client.execute(stdout=kernel_log, stderr=kernel_log)
+                # The environment goes to the kernel process only (studies may run concurrently).
+                client.execute(stdout=kernel_log, stderr=kernel_log, env=env)
                 res.status = "ok"
             except Exception as exc:
                 res.status = "failed"
@@ -562,39 +552,122 @@ def render_summary_md(results: list[dict], meta: dict) -> str:
 BUDGET_S = 900.0
 
 
-def _run_selected(selected, out, timeout, say, quiet) -> list[StudyResult]:
+NEEDS_RE = re.compile(r"^# needs:([^(\n]*)", re.M)  # names up to an optional "(comment)"
+
+
+def study_needs(path) -> set:
+    """Derived data (:data:`sim.build_data.BUILDERS` names) a study reads, from its ``# needs: ...`` line.
+
+    ``# needs: none`` or no such line: none (what a study uses without declaring it is built on
+    first use by the ``ensure_*`` functions, only without the scheduling).
+    """
+    from sim.build_data import BUILDERS
+
+    known = {b.name for b in BUILDERS}
+    m = NEEDS_RE.search(Path(path).read_text(encoding="utf-8"))
+    if m is None:
+        return set()
+    names = set(m.group(1).split()) - {"none"}
+    if names - known:
+        raise CuebenchError(f"{Path(path).name}: '# needs:' names unknown data {sorted(names - known)}; "
+                            f"known: {', '.join(sorted(known))}")
+    return names
+
+
+@dataclass
+class _Task:
+    name: str
+    kind: str            # "data" | "study"
+    needs: set
+    path: Path | None = None
+
+
+def _build_data(name: str) -> dict:
+    """One derivative in a child process (``python -m sim.build_data NAME``); its last line and wall time."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "sim.build_data", name], capture_output=True, text=True,
+                          cwd=ROOT)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("data:")]
+    return {"name": name, "status": "built" if proc.returncode == 0 else "failed",
+            "message": lines[-1] if lines else proc.stderr.strip()[-300:], "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env):
+    """Build the missing data and run the studies, ``workers`` at a time, each study once its data exist.
+
+    Returns (study results in ``selected`` order, data build records).
+    """
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+    from sim.build_data import BUILDERS
     from tqdm.auto import tqdm
 
-    this_run = []
-    n = len(selected)
-    for k, path in enumerate(selected, 1):
-        say(f"[{k}/{n}] {path.stem}: running")
-        bar = tqdm(total=None, desc=f"  {path.stem}", unit="cell", leave=False, file=sys.stderr,
-                   disable=True if quiet else None)
+    tasks = [_Task(p.stem, "study", study_needs(p), p) for p in selected]
+    wanted = set().union(*(t.needs for t in tasks)) if tasks else set()
+    ready_data = {b.name for b in BUILDERS if (ROOT / b.target).exists()}
+    data_tasks = [_Task(b.name, "data", set()) for b in BUILDERS if b.name in wanted - ready_data]
+    pending = data_tasks + tasks
+    done = set(ready_data)
+    n = len(tasks)
+    index = {t.name: k for k, t in enumerate(tasks, 1)}
+    results, data_log = {}, []
 
-        def progress(done, total, bar=bar):
+    def run(t: _Task):
+        if t.kind == "data":
+            say(f"data: {t.name}: building")
+            return _build_data(t.name)
+        k = index[t.name]
+        say(f"[{k}/{n}] {t.name}: running")
+        bar = tqdm(total=None, desc=f"  {t.name}", unit="cell", leave=False, file=sys.stderr,
+                   disable=True if (quiet or workers > 1) else None)
+
+        def progress(d, total, bar=bar):
             bar.total = total
-            bar.update(done - bar.n)
+            bar.update(d - bar.n)
 
         try:
-            res = run_study(path, out, timeout=timeout, progress=progress)
+            return run_study(t.path, out, timeout=timeout, progress=progress, extra_env=extra_env)
         finally:
             bar.close()
-        this_run.append(res)
-        if res.status == "ok":
-            say(f"[{k}/{n}] {path.stem}: ok in {res.wall_s:.1f} s, {len(res.headlines)} headline numbers")
-        else:
-            say(f"[{k}/{n}] {path.stem}: FAILED ({res.error}); details in {out / res.log}")
 
-    return this_run
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        running = {}
+        while pending or running:
+            while len(running) < workers:
+                # one data build at a time (a NUTS build uses both cores); studies fill the other worker
+                building = any(t.kind == "data" for t in running.values())
+                nxt = next((t for t in pending if t.needs <= done and not (building and t.kind == "data")), None)
+                if nxt is None:
+                    break
+                pending.remove(nxt)
+                running[pool.submit(run, nxt)] = nxt
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                t = running.pop(fut)
+                done.add(t.name)   # a failed build still unblocks: its studies fail with their own message
+                r = fut.result()
+                if t.kind == "data":
+                    data_log.append(r)
+                    say(r["message"] if r["status"] == "built" else f"data: {t.name}: FAILED ({r['message']})")
+                    continue
+                results[t.name] = r
+                k = index[t.name]
+                if r.status == "ok":
+                    say(f"[{k}/{n}] {t.name}: ok in {r.wall_s:.1f} s, {len(r.headlines)} headline numbers")
+                else:
+                    say(f"[{k}/{n}] {t.name}: FAILED ({r.error}); details in {out / r.log}")
+    return [results[t.name] for t in tasks], data_log
 
 
-def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -> list[StudyResult]:
-    """Run the selected studies and (re)write the index; return this run's results.
+def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, workers: int = 2) -> list[StudyResult]:
+    """Build the missing derived data, run the selected studies and (re)write the index; return this run's results.
 
-    Studies not selected by ``only`` keep the page and numbers of their last run
-    (listed from ``out/run.json``) so the index always covers every notebook.
+    ``workers`` tasks (data builds, studies) run at once; a study starts when the data it declares
+    (``# needs:``) exist. Studies not selected by ``only`` keep the page and numbers of their last
+    run (listed from ``out/run.json``) so the index always covers every notebook.
     """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise CuebenchError(f"workers: expected a positive integer, got {workers!r}")
     out = Path(out)
     notebooks_dir = Path(notebooks_dir) if notebooks_dir is not None else ROOT / "notebooks"
     everything = discover(notebooks_dir)
@@ -609,8 +682,9 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -
     t_all = time.perf_counter()
     # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything.
-    with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache, _environ(CUEBENCH_EVAL_CACHE=cache):
-        this_run = _run_selected(selected, out, timeout, say, quiet)
+    with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache:
+        this_run, data_log = _run_tasks(selected, out, timeout, say, quiet, workers,
+                                        extra_env={"CUEBENCH_EVAL_CACHE": cache})
     ran = {r.study: asdict(r) for r in this_run}
     rows = []
     for path in everything:
@@ -627,6 +701,8 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False) -
         "machine": machine_info(),
         "packages": package_versions(),
         "total_wall_s": round(time.perf_counter() - t_all, 2),
+        "workers": workers,
+        "data_builds": data_log,
         "command": "python -m sim.report " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("report.py")
                    else "sim.report.build_report",
         "benchmarks": "benchmarks.md" if (out / "benchmarks.md").is_file() else "",
@@ -650,9 +726,11 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="+", metavar="NN", help="run only these studies (numbers or names)")
     parser.add_argument("--timeout", type=float, default=900, help="per-cell timeout in seconds (default 900)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="data builds and studies run at once (default 2: the two cores)")
     args = parser.parse_args(argv)
     try:
-        results = build_report(args.out, args.notebooks, args.only, args.timeout, args.quiet)
+        results = build_report(args.out, args.notebooks, args.only, args.timeout, args.quiet, args.workers)
     except CuebenchError as exc:
         print(f"report: error: {exc}", file=sys.stderr)
         return 2

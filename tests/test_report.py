@@ -32,6 +32,8 @@ g = studies.rng(3, name="main")
 x = g.normal(size=100)
 studies.headline("mean", x.mean(), fmt=".6f", description="sample mean", ci=(x.min(), x.max()))
 studies.headline("kernel_python", sys.executable, description="kernel interpreter")
+import os
+studies.headline("eval_cache_dir", int(os.path.isdir(os.environ.get("CUEBENCH_EVAL_CACHE", "/nonexistent"))), fmt="d")
 
 # %%
 fig, ax = plt.subplots(figsize=(4, 3))
@@ -163,10 +165,34 @@ def test_index_links_summary_and_metadata(tiny):
     rows = {r["study"]: r for r in json.loads((out / "run.json").read_text())["studies"]}
     assert rows["01_alpha"]["status"] == "ok" and rows["02_broken"]["status"] == "failed"
     assert rows["01_alpha"]["wall_s"] > 0 and rows["01_alpha"]["seeds"] == {"main": 3}
+    cells = rows["01_alpha"]["cell_s"]          # per-cell wall times of the two code cells
+    assert len(cells) == 2 and all(c >= 0 for c in cells) and sum(cells) <= rows["01_alpha"]["wall_s"] + 0.05
+    assert meta["workers"] == 2 and meta["data_builds"] == []   # nothing declared: nothing built
+    rec_env = json.loads((out / "studies" / "01_alpha.json").read_text())["headlines"]
+    assert rec_env["eval_cache_dir"]["value"] == 1   # the run's evaluate() cache reached the kernel
     assert "<td><code>main</code></td><td class=\"num\">3</td>" in index  # seeds table
     md = (out / "summary.md").read_text()
     assert f"| 01_alpha | ok | {rows['01_alpha']['wall_s']:.1f} s | `mean` | {expected} | sample mean |" in md
     assert "| 02_broken | failed |" in md and "`before_error` | 1 |" in md
+
+
+def test_study_needs(tmp_path):
+    p = tmp_path / "05_x.py"
+    p.write_text("# %%\n# needs: speech_detector shape_prior  (comment)\nx = 1\n")
+    assert report.study_needs(p) == {"speech_detector", "shape_prior"}
+    p.write_text("# %%\n# needs: none\n")
+    assert report.study_needs(p) == set()
+    p.write_text("# %%\nx = 1\n")
+    assert report.study_needs(p) == set()
+    p.write_text("# %%\n# needs: speech_detector pizza\n")
+    with pytest.raises(CuebenchError, match="pizza"):
+        report.study_needs(p)
+    # the shipped studies declare what they read
+    nb = studies.ROOT / "notebooks"
+    assert report.study_needs(nb / "05_bayes.py") == {"speech_detector", "shape_prior", "cue_prior"}
+    assert report.study_needs(nb / "01_encoding.py") == set()
+    with pytest.raises(CuebenchError, match="workers"):
+        report.build_report(tmp_path / "r", nb, workers=0)
 
 
 def test_bad_only_is_one_line_exit_2(tmp_path):
