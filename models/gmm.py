@@ -8,7 +8,9 @@ GMR (:mod:`models.gmr`) and incremental learning (:mod:`models.incremental`).
 """
 from __future__ import annotations
 
+import hashlib
 import warnings
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,10 @@ from .checks import as_float_array
 from .errors import CuebenchError
 from .gmr import Conditioner
 from .io import write_netcdf
+
+#: In-process memo of :meth:`GMM.fit` results (a BIC sweep costs seconds; a hit, microseconds).
+FIT_CACHE_SIZE = 512
+_FIT_CACHE: OrderedDict = OrderedDict()
 
 
 def check_data(X, min_points: int = 2) -> np.ndarray:
@@ -90,9 +96,35 @@ class GMM:
                                **init)
 
     def fit(self, X) -> "GMM":
-        """Fit every K in ``k_range`` by EM and keep the lowest-BIC model."""
+        """Fit every K in ``k_range`` by EM and keep the lowest-BIC model.
+
+        EM from k-means with a fixed ``random_state`` is a deterministic function of ``X`` and the
+        settings, so fits are memoized in-process (:data:`FIT_CACHE_SIZE` entries, keyed by a hash
+        of the data and settings): studies refit identical data often (conditions that change only
+        the cues, the same session under several priors), and a hit returns the same parameters.
+        """
         X = check_data(X)
         ks = self._k_values(X.shape[0])
+        key = (hashlib.sha256(np.ascontiguousarray(X).tobytes()).hexdigest(), X.shape, tuple(ks),
+               float(self.reg_covar), int(self.n_init), int(self.max_iter), float(self.tol),
+               repr(self.random_state))
+        cacheable = isinstance(self.random_state, (int, np.integer))   # a seed: EM is repeatable
+        hit = _FIT_CACHE.get(key) if cacheable else None
+        if hit is not None:
+            _FIT_CACHE.move_to_end(key)
+            w, m, c, bic = hit
+            self.weights_, self.means_, self.covariances_ = w.copy(), m.copy(), c.copy()
+            self.n_components_, self.n_samples_, self.bic_ = m.shape[0], float(X.shape[0]), dict(bic)
+            return self
+        self._fit(X, ks)
+        if not cacheable:
+            return self
+        _FIT_CACHE[key] = (self.weights_.copy(), self.means_.copy(), self.covariances_.copy(), dict(self.bic_))
+        while len(_FIT_CACHE) > FIT_CACHE_SIZE:
+            _FIT_CACHE.popitem(last=False)
+        return self
+
+    def _fit(self, X, ks):
         best, self.bic_ = None, {}
         for k in ks:
             gm = self._engine(k)
@@ -104,7 +136,6 @@ class GMM:
             if best is None or self.bic_[k] < self.bic_[best[0]]:
                 best = (k, gm)
         self._set(best[1].weights_, best[1].means_, best[1].covariances_, X.shape[0])
-        return self
 
     def refit(self, X, max_iter: int | None = None) -> "GMM":
         """EM on ``X`` started from the current parameters (same K)."""

@@ -31,6 +31,7 @@
 
 # %%
 # needs: none  (derived data in data/processed this study reads; sim.report builds it first)
+# runtime: ~30 s on 2 cores beside another study (sim.report starts long studies first)
 import copy
 
 import matplotlib.pyplot as plt

@@ -574,12 +574,23 @@ def study_needs(path) -> set:
     return names
 
 
+RUNTIME_RE = re.compile(r"^# runtime: ~?([0-9.]+) s", re.M)
+
+
+def study_runtime(path) -> float:
+    """A study's expected wall time (s) from its ``# runtime: ~N s`` line (0 when absent): the
+    scheduler starts long studies first."""
+    m = RUNTIME_RE.search(Path(path).read_text(encoding="utf-8"))
+    return float(m.group(1)) if m else 0.0
+
+
 @dataclass
 class _Task:
     name: str
     kind: str            # "data" | "study"
     needs: set
     path: Path | None = None
+    cost: float = 0.0
 
 
 def _build_data(name: str) -> dict:
@@ -592,8 +603,11 @@ def _build_data(name: str) -> dict:
             "message": lines[-1] if lines else proc.stderr.strip()[-300:], "wall_s": round(time.perf_counter() - t0, 2)}
 
 
-def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env):
+def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_s=None):
     """Build the missing data and run the studies, ``workers`` at a time, each study once its data exist.
+
+    Data builds go first (they unblock studies), one at a time; among ready studies the longest
+    expected (``previous_s``: last run's wall times, else the notebook's ``# runtime:``) starts first.
 
     Returns (study results in ``selected`` order, data build records).
     """
@@ -602,11 +616,13 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env):
     from sim.build_data import BUILDERS
     from tqdm.auto import tqdm
 
-    tasks = [_Task(p.stem, "study", study_needs(p), p) for p in selected]
+    previous_s = previous_s or {}
+    tasks = [_Task(p.stem, "study", study_needs(p), p, previous_s.get(p.stem) or study_runtime(p))
+             for p in selected]
     wanted = set().union(*(t.needs for t in tasks)) if tasks else set()
     ready_data = {b.name for b in BUILDERS if (ROOT / b.target).exists()}
     data_tasks = [_Task(b.name, "data", set()) for b in BUILDERS if b.name in wanted - ready_data]
-    pending = data_tasks + tasks
+    pending = data_tasks + sorted(tasks, key=lambda t: -t.cost)   # stable: ties keep the numeric order
     done = set(ready_data)
     n = len(tasks)
     index = {t.name: k for k, t in enumerate(tasks, 1)}
@@ -683,8 +699,9 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
     # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything.
     with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache:
-        this_run, data_log = _run_tasks(selected, out, timeout, say, quiet, workers,
-                                        extra_env={"CUEBENCH_EVAL_CACHE": cache})
+        this_run, data_log = _run_tasks(
+            selected, out, timeout, say, quiet, workers, extra_env={"CUEBENCH_EVAL_CACHE": cache},
+            previous_s={k: r.get("wall_s") for k, r in previous.items() if r.get("status") == "ok"})
     ran = {r.study: asdict(r) for r in this_run}
     rows = []
     for path in everything:

@@ -4,10 +4,20 @@
   incrementally (direct or generative EM, the demonstrations are not kept) and
   reproduced in fresh situations: success against the number of demonstrations.
 * :func:`scaffolding`: the robot reproduces in training situations; where it
-  fails, the teacher moves a subset of joints kinesthetically while the robot
-  drives the others; the partial demonstration (read through the encoders) is
-  added incrementally; the scaffold fades: fewer joints are corrected at each
+  fails, the teacher holds a subset of joints and steers the hand with them
+  while the robot drives the others; the corrected motion (read through the
+  encoders) is added incrementally when it stacked and stayed near the
+  teacher's own hand path; the scaffold fades: fewer joints are held at each
   attempt, until the robot acts alone.
+
+Why the hand and the acceptance test: the model encodes the hand path, not the
+joints. Copying the teacher's angles into the held joints while the robot's
+other joints are off puts the hand wherever that mix takes it (40-160 mm from
+the teacher's path with 1-3 joints held, naive seed 0), and learning those
+motions undid the first attempt's gain (test success 0.07 -> 0.47 -> 0.00).
+Steering the hand brings 3 held joints to 2-26 mm; with 1-2 held joints the
+teacher often cannot show the motion, and learning every correction anyway
+still lost the gain in one of three sessions (0.87 -> 0.00, seed 2).
 """
 from __future__ import annotations
 
@@ -122,8 +132,10 @@ def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, sche
             one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
             update(model, one, method)
             learned += 1
+        # nothing learned: the model is the last attempt's, and so is its (deterministic) test result
+        score = _success(model, tests, "none", 0.5, jobs) if learned else {
+            k: rows[-1][k] for k in ("success_rate", "ci95", "successes", "situations")}
         rows.append({"attempt": a, "joints_corrected": list(joints), "corrections": corrections,
                      "learned": learned, "train_successes": train_ok,
-                     "correction_hand_error_mm": 1e3 * float(np.mean(errs)) if errs else None,
-                     **_success(model, tests, "none", 0.5, jobs)})
+                     "correction_hand_error_mm": 1e3 * float(np.mean(errs)) if errs else None, **score})
     return rows

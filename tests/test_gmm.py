@@ -52,6 +52,38 @@ def test_same_seed_same_model(tmp_path):
     assert c.bic_ == a.bic_ and c.n_samples_ == a.n_samples_
 
 
+def test_fit_memo_returns_what_em_returns(monkeypatch):
+    """The in-process fit memo: a hit equals a fresh EM fit, is a copy, and any setting changes the key."""
+    import models.gmm as G
+
+    X = np.vstack(trajectories(2, seed=4))
+    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
+    first = GMM(range(2, 5), random_state=1).fit(X)
+    assert len(G._FIT_CACHE) == 1
+    hit = GMM(range(2, 5), random_state=1).fit(X.copy())            # equal data, another array
+    assert len(G._FIT_CACHE) == 1
+    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
+    fresh = GMM(range(2, 5), random_state=1).fit(X)                # recomputed by EM
+    for g in (first, hit):
+        np.testing.assert_array_equal(g.means_, fresh.means_)
+        np.testing.assert_array_equal(g.covariances_, fresh.covariances_)
+        np.testing.assert_array_equal(g.weights_, fresh.weights_)
+        assert g.bic_ == fresh.bic_ and g.n_samples_ == fresh.n_samples_ == X.shape[0]
+    hit.means_ += 1.0                                               # callers cannot corrupt the memo
+    again = GMM(range(2, 5), random_state=1).fit(X)
+    np.testing.assert_array_equal(again.means_, fresh.means_)
+    for other in (GMM(range(2, 5), random_state=2), GMM(range(2, 6), random_state=1),
+                  GMM(range(2, 5), random_state=1, tol=1e-3)):
+        other.fit(X)
+    assert len(G._FIT_CACHE) == 4
+    X2 = X.copy()
+    X2[0, 1] += 1e-9                                                # one value changed: a new fit
+    GMM(range(2, 5), random_state=1).fit(X2)
+    assert len(G._FIT_CACHE) == 5
+    GMM(range(2, 5), random_state=np.random.RandomState(0)).fit(X)  # a generator: never memoized
+    assert len(G._FIT_CACHE) == 5
+
+
 @pytest.mark.parametrize("X,kr,msg", [
     (np.array([[0.0, np.nan], [1, 2], [2, 3]]), range(1, 2), "NaN"),
     (np.array([[0.0, np.inf], [1, 2], [2, 3]]), range(1, 2), "inf"),

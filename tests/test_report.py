@@ -184,6 +184,9 @@ def test_study_needs(tmp_path):
     assert report.study_needs(p) == set()
     p.write_text("# %%\nx = 1\n")
     assert report.study_needs(p) == set()
+    assert report.study_runtime(p) == 0.0
+    p.write_text("# %%\n# needs: none\n# runtime: ~42.5 s on 2 cores\n")
+    assert report.study_runtime(p) == 42.5
     p.write_text("# %%\n# needs: speech_detector pizza\n")
     with pytest.raises(CuebenchError, match="pizza"):
         report.study_needs(p)
