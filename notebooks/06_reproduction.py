@@ -181,9 +181,14 @@ studies.embed_image(gif, alt="reproduction of the stacking skill in a new situat
 # **Conclusion.** The table and curves are the paper's claims made measurable: an expert's few
 # demonstrations in varied situations generalize; a naive teacher's near-identical ones do not,
 # and the social priors help them (the Bayesian model (d) far more than the alpha rule).
-# Scaffolding adds partial demonstrations in the robot's own body where it fails: in the last
-# measured run (seed 0) the first, fully corrected attempt lifted test success from 0.07 to 0.47,
-# but as the support faded the partial corrections undid the gain (0.00 at the end). That is an
-# open problem: the uncorrected joints of a partial demonstration come from the robot's own failing
-# reproduction and are learned as if demonstrated. Interval widths at M = 30 are about +-15 points: for decisions use
-# `cuebench evaluate --situations 100` (closing numbers of the evaluation are in the README).
+# Scaffolding adds demonstrations in the robot's own body where it fails. In the last measured run
+# (3 sessions, 30 test episodes per attempt) pooled success went from 0.23 with the observed
+# demonstrations alone to 0.83 after the first, fully held attempt and stayed at 0.80 with the
+# robot acting alone at the end; corrections with 3 or 2 joints held were learned when they kept the
+# hand near the teacher's path (8-20 mm), and with one joint held none could (40 mm), so they were
+# not learned. Two choices make the gain hold (`sim/teaching.py`): the teacher steers the hand with
+# the joints held instead of copying their own joint angles, and a correction is learned only if it
+# stacked within the grasp tolerance of the teacher's path; without them the same protocol lost the
+# gain as the support faded (0.47 -> 0.00, one session). Interval widths at M = 30 are about
+# +-15 points: for decisions use `cuebench evaluate --situations 100` (closing numbers of the
+# evaluation are in the README).

@@ -46,6 +46,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -694,7 +695,14 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
         with contextlib.suppress(ValueError, OSError):
             previous = {r["study"]: r for r in json.loads(run_json.read_text()).get("studies", [])}
 
-    say = (lambda *_: None) if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    lock = threading.Lock()
+
+    def say(msg):  # one write per line: two workers report at once
+        if not quiet:
+            with lock:
+                sys.stderr.write(msg + "\n")
+                sys.stderr.flush()
+
     t_all = time.perf_counter()
     # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything.

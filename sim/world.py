@@ -241,6 +241,7 @@ class Outcome:
     final_cylinder, final_cube : positions (3,); cylinder_tilt (deg); cylinder_speed (m/s).
     checks : the individual success conditions. tracking_error : largest joint deviation from the
     command during the trajectory (rad). wall_time (s), sim_time (s), frames (paths written).
+    stopped : why the episode ended before the trajectory and settling were simulated ("" if it did not).
     """
 
     success: bool
@@ -257,6 +258,7 @@ class Outcome:
     wall_time: float
     sim_time: float
     frames: list = field(default_factory=list)
+    stopped: str = ""
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -431,7 +433,8 @@ class StackingWorld:
             self._grasp = None
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
-                    frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240)) -> Outcome:
+                    frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
+                    stop_on_miss: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -450,6 +453,11 @@ class StackingWorld:
             Seconds holding the last command before the success check.
         frames_dir, gif : path, optional
             Write PNG frames (every ``frame_every`` s) into ``frames_dir`` and/or an animated GIF.
+        stop_on_miss : bool
+            End the episode when the grasp attempt does not take (``stopped="missed the grasp"``):
+            the gripper tries once, so the cylinder stays on the table and cannot end on the cube;
+            simulating the rest changes only the final poses. Ignored when rendering (the
+            animation shows the whole motion). False simulates every episode to the end.
 
         Returns
         -------
@@ -489,6 +497,8 @@ class StackingWorld:
         frames, images = [], []
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
         grasp_error, drop_error, grasped, closed, track_err = np.nan, np.nan, False, False, 0.0
+        stop_on_miss = stop_on_miss and not every
+        stopped, n_done = "", n_all
         for i in range(n_all):
             p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
                                         targetVelocities=zero_v, forces=forces, positionGains=[0.3] * 4,
@@ -499,6 +509,9 @@ class StackingWorld:
                 if closed and self._grasp is None and np.isnan(grasp_error):
                     grasp_error = self._try_grasp()
                     grasped = grasped or self._grasp is not None
+                    if stop_on_miss and not grasped:
+                        stopped, n_done = "missed the grasp", i
+                        break
                 elif not closed and self._grasp is not None:
                     cp = np.array(p.getBasePositionAndOrientation(self.cylinder, **c)[0])
                     bp = np.array(p.getBasePositionAndOrientation(self.cube, **c)[0])
@@ -512,8 +525,10 @@ class StackingWorld:
             if every and i % every == 0:
                 images.append(self.render(size))
         out = self._check()
-        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_all * self.timestep,
-                   tracking_error=track_err)
+        if stopped:  # the cylinder was never lifted: the stacking check cannot pass
+            out["success"] = False
+        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_done * self.timestep,
+                   tracking_error=track_err, stopped=stopped)
         if frames_dir:
             frames = self._write_frames(images, frames_dir)
         if gif:

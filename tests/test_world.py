@@ -71,7 +71,7 @@ def test_stacking_episode_succeeds(world, scripted):
     assert out.final_cylinder[2] - W.CYL_HEIGHT / 2 == pytest.approx(out.final_cube[2] + W.CUBE_SIZE / 2, abs=0.003)
     assert np.linalg.norm(out.final_cylinder[:2] - s.cube[:2]) < 0.01
     assert out.cylinder_tilt < 2.0 and out.tracking_error < np.radians(3)
-    assert out.sim_time > plan["t"][-1] + W.SETTLE - 0.05
+    assert out.sim_time > plan["t"][-1] + W.SETTLE - 0.05 and out.stopped == ""
 
 
 def test_grasp_fails_when_hand_is_not_at_cylinder(world, scripted):
@@ -82,6 +82,13 @@ def test_grasp_fails_when_hand_is_not_at_cylinder(world, scripted):
     assert out.grasp_error > W.GRASP_TOL
     # The cylinder stays on the table where it was.
     np.testing.assert_allclose(out.final_cylinder[:2], moved.cylinder[:2], atol=0.01)
+    # The episode ended at the missed grasp; simulated to the end it fails the same way.
+    assert out.stopped == "missed the grasp" and out.sim_time < plan["t"][-1]
+    full = world.run_episode(plan["joints"], plan["gripper"], 0.01, moved, stop_on_miss=False)
+    assert full.stopped == "" and full.sim_time > plan["t"][-1] + W.SETTLE - 0.05
+    assert not full.grasped and not full.success and not full.checks["no_table_contact"]
+    assert full.grasp_error == out.grasp_error
+    np.testing.assert_allclose(full.final_cylinder[:2], moved.cylinder[:2], atol=0.01)
 
 
 def test_drop_beside_cube_fails_check(world, scripted):
