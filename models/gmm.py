@@ -23,11 +23,18 @@ from threadpoolctl import threadpool_limits
 from .checks import as_float_array
 from .errors import CuebenchError
 from .gmr import Conditioner
-from .io import write_netcdf
+from .io import run_cache_dir, write_netcdf, write_npz
 
 #: In-process memo of :meth:`GMM.fit` results (a BIC sweep costs seconds; a hit, microseconds).
 FIT_CACHE_SIZE = 512
 _FIT_CACHE: OrderedDict = OrderedDict()
+
+
+def _disk_entry(key):
+    root = run_cache_dir()
+    if root is None:
+        return None
+    return root / f"gmm-{hashlib.sha256(repr(key).encode()).hexdigest()[:32]}.npz"
 
 
 def check_data(X, min_points: int = 2) -> np.ndarray:
@@ -100,8 +107,10 @@ class GMM:
 
         EM from k-means with a fixed ``random_state`` is a deterministic function of ``X`` and the
         settings, so fits are memoized in-process (:data:`FIT_CACHE_SIZE` entries, keyed by a hash
-        of the data and settings): studies refit identical data often (conditions that change only
-        the cues, the same session under several priors), and a hit returns the same parameters.
+        of the data and settings) and, when ``$CUEBENCH_RUN_CACHE`` is set (a report run), on disk
+        for the run's other processes (NPZ): studies refit identical data often (conditions that
+        change only the cues, the same session under several priors), and a hit returns the same
+        parameters.
         """
         X = check_data(X)
         ks = self._k_values(X.shape[0])
@@ -110,6 +119,12 @@ class GMM:
                repr(self.random_state))
         cacheable = isinstance(self.random_state, (int, np.integer))   # a seed: EM is repeatable
         hit = _FIT_CACHE.get(key) if cacheable else None
+        disk = _disk_entry(key) if cacheable else None
+        if hit is None and disk is not None and disk.is_file():
+            with np.load(disk, allow_pickle=False) as z:
+                hit = (z["weights"], z["means"], z["covariances"],
+                       {int(k): float(v) for k, v in zip(z["bic_k"], z["bic_v"])})
+            _FIT_CACHE[key] = hit
         if hit is not None:
             _FIT_CACHE.move_to_end(key)
             w, m, c, bic = hit
@@ -120,6 +135,10 @@ class GMM:
         if not cacheable:
             return self
         _FIT_CACHE[key] = (self.weights_.copy(), self.means_.copy(), self.covariances_.copy(), dict(self.bic_))
+        if disk is not None:
+            ks_ = np.array(sorted(self.bic_), int)
+            write_npz(disk, weights=self.weights_, means=self.means_, covariances=self.covariances_,
+                      bic_k=ks_, bic_v=np.array([self.bic_[k] for k in ks_], float))
         while len(_FIT_CACHE) > FIT_CACHE_SIZE:
             _FIT_CACHE.popitem(last=False)
         return self

@@ -134,7 +134,7 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
     name = "(a) calibrated" if which == "c" else "(a) generic"
     scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
-                                     p_speech=ps, part=part, seed=int(seed))
+                                     p_speech=ps, part=part, seed=int(seed), predictive=0)  # only the scale
     d = fit.diagnostics()
     return np.asarray(scale), {"model": which, "part": part, "diagnostics": d,
                                "prior": None if prior is None else prior.to_dict()}

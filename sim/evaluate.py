@@ -17,6 +17,7 @@ import xarray as xr
 
 from models.errors import CuebenchError
 from models.fusion import check_alpha
+from models.io import RUN_CACHE_ENV, run_cache_dir
 
 from .reproduce import learn, reproduce
 from .teacher import PROFILES, Teacher
@@ -110,20 +111,18 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
 
 
 #: Directory where :func:`evaluate` memoizes sessions within one report run (set by ``sim.report``).
-CACHE_ENV = "CUEBENCH_EVAL_CACHE"
+CACHE_ENV = RUN_CACHE_ENV
 
 
 def _cache_file(key: dict):
     import hashlib
     import json
-    import os
-    from pathlib import Path
 
-    root = os.environ.get(CACHE_ENV)
-    if not root:
+    root = run_cache_dir()
+    if root is None:
         return None
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:24]
-    return Path(root) / f"evaluate-{digest}.json"
+    return root / f"evaluate-{digest}.json"
 
 
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
@@ -132,7 +131,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
              gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None) -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
 
-    When ``$CUEBENCH_EVAL_CACHE`` names a directory (``python -m sim.report`` sets a fresh one per
+    When ``$CUEBENCH_RUN_CACHE`` names a directory (``python -m sim.report`` sets a fresh one per
     run) and the demonstrations are the seed's own (``demos`` not given), the result is memoized
     there: studies asking for the same session (same arguments; ``jobs`` and ``scheduler`` do not
     change results) share one computation within a report run. A reused result has

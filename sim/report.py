@@ -53,7 +53,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from models.errors import CuebenchError
-from models.io import atomic_path, write_json
+from models.io import RUN_CACHE_ENV, atomic_path, write_json
 from sim import studies
 
 ROOT = studies.ROOT
@@ -594,11 +594,11 @@ class _Task:
     cost: float = 0.0
 
 
-def _build_data(name: str) -> dict:
+def _build_data(name: str, extra_env=None) -> dict:
     """One derivative in a child process (``python -m sim.build_data NAME``); its last line and wall time."""
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "sim.build_data", name], capture_output=True, text=True,
-                          cwd=ROOT)
+                          cwd=ROOT, env={**os.environ, **(extra_env or {})})
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("data:")]
     return {"name": name, "status": "built" if proc.returncode == 0 else "failed",
             "message": lines[-1] if lines else proc.stderr.strip()[-300:], "wall_s": round(time.perf_counter() - t0, 2)}
@@ -632,7 +632,7 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
     def run(t: _Task):
         if t.kind == "data":
             say(f"data: {t.name}: building")
-            return _build_data(t.name)
+            return _build_data(t.name, extra_env)
         k = index[t.name]
         say(f"[{k}/{n}] {t.name}: running")
         bar = tqdm(total=None, desc=f"  {t.name}", unit="cell", leave=False, file=sys.stderr,
@@ -705,10 +705,10 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
 
     t_all = time.perf_counter()
     # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
-    # a fresh directory each run, so a second run recomputes everything.
+    # a fresh directory each run, so a second run recomputes everything. GMM fits likewise.
     with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache:
         this_run, data_log = _run_tasks(
-            selected, out, timeout, say, quiet, workers, extra_env={"CUEBENCH_EVAL_CACHE": cache},
+            selected, out, timeout, say, quiet, workers, extra_env={RUN_CACHE_ENV: cache},
             previous_s={k: r.get("wall_s") for k, r in previous.items() if r.get("status") == "ok"})
     ran = {r.study: asdict(r) for r in this_run}
     rows = []

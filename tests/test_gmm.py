@@ -84,6 +84,28 @@ def test_fit_memo_returns_what_em_returns(monkeypatch):
     assert len(G._FIT_CACHE) == 5
 
 
+def test_fit_memo_on_disk_for_other_processes(tmp_path, monkeypatch):
+    """With $CUEBENCH_RUN_CACHE set, a fit is stored as NPZ and another process's lookup returns it."""
+    import models.gmm as G
+    from models.io import RUN_CACHE_ENV
+
+    X = np.vstack(trajectories(2, seed=5))
+    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
+    fresh = GMM(range(2, 5), random_state=1).fit(X)
+    monkeypatch.setenv(RUN_CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
+    GMM(range(2, 5), random_state=1).fit(X)
+    files = list(tmp_path.glob("gmm-*.npz"))
+    assert len(files) == 1
+    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())          # as a new process: memory empty
+    monkeypatch.setattr(G.GMM, "_fit", lambda self, X, ks: pytest.fail("refit instead of the disk entry"))
+    back = GMM(range(2, 5), random_state=1).fit(X)
+    np.testing.assert_array_equal(back.means_, fresh.means_)
+    np.testing.assert_array_equal(back.covariances_, fresh.covariances_)
+    np.testing.assert_array_equal(back.weights_, fresh.weights_)
+    assert back.bic_ == fresh.bic_ and back.n_components_ == fresh.n_components_
+
+
 @pytest.mark.parametrize("X,kr,msg", [
     (np.array([[0.0, np.nan], [1, 2], [2, 3]]), range(1, 2), "NaN"),
     (np.array([[0.0, np.inf], [1, 2], [2, 3]]), range(1, 2), "inf"),

@@ -33,7 +33,7 @@ x = g.normal(size=100)
 studies.headline("mean", x.mean(), fmt=".6f", description="sample mean", ci=(x.min(), x.max()))
 studies.headline("kernel_python", sys.executable, description="kernel interpreter")
 import os
-studies.headline("eval_cache_dir", int(os.path.isdir(os.environ.get("CUEBENCH_EVAL_CACHE", "/nonexistent"))), fmt="d")
+studies.headline("eval_cache_dir", int(os.path.isdir(os.environ.get("CUEBENCH_RUN_CACHE", "/nonexistent"))), fmt="d")
 
 # %%
 fig, ax = plt.subplots(figsize=(4, 3))

@@ -105,7 +105,7 @@ def test_bad_inputs(expert):
 
 
 def test_evaluate_memoizes_within_a_run(tmp_path, monkeypatch):
-    """With $CUEBENCH_EVAL_CACHE set, equal sessions are computed once; results equal a fresh computation."""
+    """With $CUEBENCH_RUN_CACHE set, equal sessions are computed once; results equal a fresh computation."""
     from sim.evaluate import CACHE_ENV
 
     fresh = evaluate("expert", 2, "none", 2, seed=6)
@@ -113,9 +113,9 @@ def test_evaluate_memoizes_within_a_run(tmp_path, monkeypatch):
     first = evaluate("expert", 2, "none", 2, seed=6, jobs=2)
     again = evaluate("expert", 2, "none", 2, seed=6, alpha=0.3)   # alpha does not matter without priors
     assert "cached" not in first and again["cached"] is True
-    assert len(list((tmp_path / "cache").iterdir())) == 1
+    assert len(list((tmp_path / "cache").glob("evaluate-*.json"))) == 1
     for r in (first, again):
         assert [o["success"] for o in r["outcomes"]] == [o["success"] for o in fresh["outcomes"]]
         assert r["success_rate"] == fresh["success_rate"] and r["components"] == fresh["components"]
     other = evaluate("expert", 2, "none", 2, seed=7)                 # another seed: its own entry
-    assert "cached" not in other and len(list((tmp_path / "cache").iterdir())) == 2
+    assert "cached" not in other and len(list((tmp_path / "cache").glob("evaluate-*.json"))) == 2
