@@ -131,13 +131,13 @@ def _polar(xy):
 def reachable_elevations(points, elevations=np.radians(np.arange(0.0, 61.0, 5.0)), margin=JOINT_MARGIN):
     """Elevations (rad) at which every point (m, 3) has a closed-form IK solution ``margin`` inside the ranges."""
     points = np.asarray(points, float)
-    good = []
-    for psi in elevations:
-        q, ok = ik.geometric(points, np.full(len(points), psi), strict=False)
-        inside = np.all((q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin), axis=1)
-        if ok.all() and inside.all():
-            good.append(float(psi))
-    return np.array(good)
+    el = np.asarray(elevations, float)
+    k = len(points)
+    # every (elevation, point) pair in one closed-form call: rows are elevation-major
+    q, ok = ik.geometric(np.tile(points, (el.size, 1)), np.repeat(el, k), strict=False)
+    inside = np.all((q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin), axis=1)
+    good = (ok & inside).reshape(el.size, k).all(axis=1)
+    return np.array([float(psi) for psi in el[good]])
 
 
 def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situation:

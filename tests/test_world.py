@@ -157,3 +157,23 @@ def test_world_rejects_overlapping_or_unreachable_situation(world):
         world.reset(W.Situation.on_table([0.15, -0.05], [0.15, -0.08]))
     with pytest.raises(CuebenchError, match="reachable"):
         world.reset(W.Situation.on_table([0.35, -0.05], [0.15, -0.15]))
+
+
+def test_reachable_elevations_equals_per_elevation_ik():
+    """The one-call version against the definition: for each elevation, closed-form IK of every point."""
+    from sim import ik
+    from sim.kinematics import JOINT_LIMITS
+
+    rng = np.random.default_rng(3)
+    sets = [W.key_points(s) for s in W.sample_situations(20, rng)]
+    sets += list(rng.uniform([-0.1, -0.3, -0.3], [0.35, 0.2, 0.1], (60, 5, 3)))  # many unreachable
+    els = np.radians(np.arange(0.0, 61.0, 5.0))
+    for pts in sets:
+        for margin in (0.0, W.JOINT_MARGIN):
+            want = []
+            for psi in els:
+                q, ok = ik.geometric(pts, np.full(len(pts), psi), strict=False)
+                inside = (q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin)
+                if ok.all() and inside.all():
+                    want.append(psi)
+            np.testing.assert_array_equal(W.reachable_elevations(pts, margin=margin), np.array(want))
