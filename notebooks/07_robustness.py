@@ -43,7 +43,7 @@ from sim.robustness import Condition, paired_changes, run_condition
 
 studies.start("07_robustness")
 SEEDS = [studies.seed(s, name=f"session_{k}") for k, s in enumerate((0, 1))]
-N_SITUATIONS = 12            # test situations per session; 2 sessions -> 24 episodes per condition
+N_SITUATIONS = 10            # test situations per session; 2 sessions -> 20 episodes per condition
 N_DEMOS = 5
 detector = default_detector()
 print(f"naive teacher, {N_DEMOS} demonstrations, priors='alpha'; sessions (seeds) {SEEDS}, "

@@ -31,7 +31,7 @@ SHAPE_PRIOR = ROOT / "data" / "processed" / "shape_prior.json"
 SHAPE_IDATA = ROOT / "data" / "processed" / "shape_calibration.nc"
 CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
-CALIBRATION_STRIDE = 4
+CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
 MODELS = ("a", "b", "c", "d")
 #: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
 DEFAULT_MODEL = "d"
@@ -57,7 +57,8 @@ def ensure_calibration(path=CALIBRATION, seeds=CALIBRATION_SEEDS, n_demos: int =
     Every ``stride``-th time step enters the fit: residuals are smooth in time, so the
     full grid mostly adds correlated copies (which make the posterior of ``b`` too
     narrow, see :mod:`models.bayes`) and sampling time (about 15 minutes on 2 cores
-    at stride 1, for 3 sessions x 6 demonstrations x 2 frames x 200 steps).
+    at stride 1, 5 at stride 4, for 3 sessions x 6 demonstrations x 2 frames x 200 steps;
+    stride 8 keeps 25 steps per demonstration and frame).
     """
     from pathlib import Path
 
