@@ -18,6 +18,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml
 	@command -v $(PY_SYS) >/dev/null 2>&1 || { echo "need $(PY_SYS) on PATH" >&2; exit 1; }
 	@test -x $(PY) || $(PY_SYS) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 

@@ -83,8 +83,8 @@ def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, sche
     ``learn_from="stacked"`` (default) a correction is added to the model incrementally only if it
     stacked and the hand stayed on average within ``max_deviation`` (default the grasp tolerance,
     20 mm) of the teacher's own hand path: with few joints held the teacher cannot always make the
-    arm do what they would, and such a correction demonstrates something else (measured in study 06:
-    learning from every correction, ``learn_from="all"``, can undo the gain). After each
+    arm do what they would, and such a correction demonstrates something else (learning from every
+    correction, ``learn_from="all"``, undid the gain in one of three sessions; module docstring). After each
     attempt, success is measured on ``n_test`` fixed test situations. Returns one row per attempt
     (attempt 0 = before any scaffolding) with ``corrections`` (failures the teacher corrected),
     ``learned`` (corrections added to the model) and the mean hand error of the corrected motion
