@@ -31,7 +31,7 @@
 
 # %%
 # needs: none  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~27 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~25 s on 2 cores beside another study (sim.report starts long studies first)
 import copy
 
 import matplotlib.pyplot as plt

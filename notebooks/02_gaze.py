@@ -30,7 +30,7 @@
 
 # %%
 # needs: none  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~13 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~14 s on 2 cores beside another study (sim.report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

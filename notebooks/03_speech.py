@@ -31,7 +31,7 @@
 
 # %%
 # needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~20 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~16 s on 2 cores beside another study (sim.report starts long studies first)
 import time
 
 import matplotlib.pyplot as plt

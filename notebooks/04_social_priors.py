@@ -29,7 +29,7 @@
 
 # %%
 # needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~25 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~17 s on 2 cores beside another study (sim.report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd

@@ -43,7 +43,7 @@
 
 # %%
 # needs: speech_detector shape_prior cue_prior  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~340 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~310 s on 2 cores beside another study (sim.report starts long studies first)
 import time
 
 import arviz as az

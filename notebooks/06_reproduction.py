@@ -29,7 +29,7 @@
 
 # %%
 # needs: speech_detector shape_prior  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~555 s on 2 cores beside another study (sim.report starts long studies first)
+# runtime: ~505 s on 2 cores beside another study (sim.report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
