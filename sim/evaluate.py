@@ -139,6 +139,16 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     """
     import json
 
+    # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
+    if priors not in PRIORS:
+        raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
+    if priors == "alpha":
+        check_alpha(alpha)
+    if isinstance(n_situations, bool) or not isinstance(n_situations, (int, np.integer)) or n_situations < 1:
+        raise CuebenchError(f"situations: need a whole number of at least 1, got {n_situations!r}")
+    if demos is None and (isinstance(n_demos, bool) or not isinstance(n_demos, (int, np.integer))):
+        raise CuebenchError(f"demos: expected a whole number of demonstrations, got {n_demos!r}")
+    seeds(seed)  # a clear error for a negative or non-integer seed
     if priors == "bayes" and bayes_model is None:
         from .bayes_priors import DEFAULT_MODEL
         bayes_model = DEFAULT_MODEL
@@ -167,12 +177,6 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
 
 def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
               scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs) -> dict:
-    if priors not in PRIORS:
-        raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
-    if priors == "alpha":
-        check_alpha(alpha)
-    if int(n_situations) < 1:
-        raise CuebenchError(f"situations: need at least 1, got {n_situations}")
     t0 = time.perf_counter()
     if demos is None:
         demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,

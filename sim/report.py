@@ -575,7 +575,7 @@ def study_needs(path) -> set:
     return names
 
 
-RUNTIME_RE = re.compile(r"^# runtime: ~?([0-9.]+) s", re.M)
+RUNTIME_RE = re.compile(r"^# runtime: ~?([0-9]+(?:\.[0-9]+)?) s", re.M)
 
 
 def study_runtime(path) -> float:
@@ -706,7 +706,7 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
     t_all = time.perf_counter()
     # Sessions evaluated by several studies are computed once per run (sim.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything. GMM fits likewise.
-    with tempfile.TemporaryDirectory(prefix="cuebench-eval-") as cache:
+    with tempfile.TemporaryDirectory(prefix="cuebench-run-") as cache:
         this_run, data_log = _run_tasks(
             selected, out, timeout, say, quiet, workers, extra_env={RUN_CACHE_ENV: cache},
             previous_s={k: r.get("wall_s") for k, r in previous.items() if r.get("status") == "ok"})

@@ -136,8 +136,7 @@ def reachable_elevations(points, elevations=np.radians(np.arange(0.0, 61.0, 5.0)
     # every (elevation, point) pair in one closed-form call: rows are elevation-major
     q, ok = ik.geometric(np.tile(points, (el.size, 1)), np.repeat(el, k), strict=False)
     inside = np.all((q > JOINT_LIMITS[:, 0] + margin) & (q < JOINT_LIMITS[:, 1] - margin), axis=1)
-    good = (ok & inside).reshape(el.size, k).all(axis=1)
-    return np.array([float(psi) for psi in el[good]])
+    return el[(ok & inside).reshape(el.size, k).all(axis=1)]
 
 
 def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situation:
@@ -455,9 +454,10 @@ class StackingWorld:
             Write PNG frames (every ``frame_every`` s) into ``frames_dir`` and/or an animated GIF.
         stop_on_miss : bool
             End the episode when the grasp attempt does not take (``stopped="missed the grasp"``):
-            the gripper tries once, so the cylinder stays on the table and cannot end on the cube;
-            simulating the rest changes only the final poses. Ignored when rendering (the
-            animation shows the whole motion). False simulates every episode to the end.
+            the gripper tries once, so the cylinder stays on the table and cannot end on the cube.
+            The final poses, ``tracking_error`` and ``sim_time`` are then those at the miss. Ignored
+            when rendering (the animation shows the whole motion). False simulates every episode
+            to the end.
 
         Returns
         -------

@@ -440,3 +440,49 @@ def test_export_strips_widgets_and_remote_scripts(tmp_path):
     page = report.export_html(nb, tmp_path / "p.html", info).read_text()
     assert "progress 100%" in page
     assert "<script" not in page and "widget-view+json" not in page and "widget-state" not in page
+
+
+def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
+    """A study starts only after the data it declares; one build at a time; longest ready study first."""
+    import threading
+    import time as _time
+
+    from sim import build_data
+
+    nb = tmp_path / "nb"
+    nb.mkdir()
+    (nb / "01_short.py").write_text("# %%\n# needs: none\n# runtime: ~1 s\n")
+    (nb / "02_long.py").write_text("# %%\n# needs: none\n# runtime: ~50 s\n")
+    (nb / "03_data.py").write_text("# %%\n# needs: shape_prior cue_prior\n# runtime: ~99 s\n")
+    fake = tuple(build_data.Builder(n, f"nonexistent/{n}.json", "x:y") for n in ("shape_prior", "cue_prior"))
+    monkeypatch.setattr(build_data, "BUILDERS", fake)
+    log, lock, active = [], threading.Lock(), {"data": 0, "max_data": 0}
+
+    def fake_build(name, extra_env=None):
+        with lock:
+            active["data"] += 1
+            active["max_data"] = max(active["max_data"], active["data"])
+            log.append(("start", name))
+        _time.sleep(0.05)
+        with lock:
+            active["data"] -= 1
+            log.append(("end", name))
+        return {"name": name, "status": "built", "message": f"data: {name}: built", "wall_s": 0.05}
+
+    def fake_study(path, out, timeout=900, progress=None, extra_env=None):
+        with lock:
+            log.append(("start", path.stem))
+        assert extra_env and "CUEBENCH_RUN_CACHE" in extra_env
+        _time.sleep(0.02)
+        return report.StudyResult(study=path.stem, status="ok", wall_s=0.02)
+
+    monkeypatch.setattr(report, "_build_data", fake_build)
+    monkeypatch.setattr(report, "run_study", fake_study)
+    results, data_log = report._run_tasks(report.discover(nb), tmp_path / "out", 10, lambda m: None, True, 2,
+                                          {"CUEBENCH_RUN_CACHE": str(tmp_path)})
+    assert [r.study for r in results] == ["01_short", "02_long", "03_data"]      # selected order
+    assert [d["name"] for d in data_log] == ["shape_prior", "cue_prior"] and active["max_data"] == 1
+    pos = {e: i for i, e in enumerate(log)}
+    assert pos[("start", "03_data")] > pos[("end", "shape_prior")]
+    assert pos[("start", "03_data")] > pos[("end", "cue_prior")]
+    assert pos[("start", "02_long")] < pos[("start", "01_short")]                 # longest ready first

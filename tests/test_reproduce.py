@@ -119,3 +119,10 @@ def test_evaluate_memoizes_within_a_run(tmp_path, monkeypatch):
         assert r["success_rate"] == fresh["success_rate"] and r["components"] == fresh["components"]
     other = evaluate("expert", 2, "none", 2, seed=7)                 # another seed: its own entry
     assert "cached" not in other and len(list((tmp_path / "cache").glob("evaluate-*.json"))) == 2
+    # bad input fails with its own message before it can form a cache key
+    for kwargs, msg in ((dict(seed="a"), "seed"), (dict(seed=-1), "seed"), (dict(n_situations=0), "situations"),
+                        (dict(n_situations=2.5), "situations"), (dict(n_demos="six"), "demos"),
+                        (dict(priors="alpha", alpha=1.5), "alpha"), (dict(priors="strong"), "priors")):
+        with pytest.raises(CuebenchError, match=msg):
+            evaluate(**{"teacher": "expert", "n_demos": 2, "n_situations": 2, "seed": 6, **kwargs})
+    assert len(list((tmp_path / "cache").glob("evaluate-*.json"))) == 2
