@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml
 
 # Derived data (data/processed) is rebuilt from data/raw when missing.
 data: setup
-	$(PY) -m sim.build_data
+	$(PY) -m cuebench.sim.workbench.build_data
 
 # Debian packages: chromium for tests/test_report_browser.py (no downloaded browser), espeak-ng to
 # regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible).
@@ -42,10 +42,10 @@ test: setup browser
 	$(PY) -m pytest -q -m "not bench" tests
 
 bench: setup
-	$(PY) -m sim.bench --out reports/benchmarks.md
+	$(PY) -m cuebench.sim.workbench.bench --out reports/benchmarks.md
 
 report: setup
-	$(PY) -m sim.report --out reports
+	$(PY) -m cuebench.sim.workbench.report --out reports
 
 lab: setup
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser notebooks

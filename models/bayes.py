@@ -56,7 +56,7 @@ demonstration's residuals are smooth in time. Posterior sd's of ``a``, ``b`` are
 therefore too small and whole-demonstration log densities too extreme; the
 posterior predictive check on ``mean log |z|^2`` flags it (p near 0 on simulated
 demonstration sets). The conjugate model (b) lives in
-:mod:`models.bayes_niw`, the comparison table in :mod:`models.bayes_compare`.
+:mod:`cuebench.models.bayes_niw`, the comparison table in :mod:`cuebench.models.bayes_compare`.
 """
 from __future__ import annotations
 
@@ -534,7 +534,11 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     """
     import nutpie
     import pymc as pm
-    from pymc.backends.arviz import coords_and_dims_for_inferencedata, dict_to_dataset, find_observations
+    from pymc.backends.arviz import (
+        coords_and_dims_for_inferencedata,
+        dict_to_dataset,
+        find_observations,
+    )
     from pymc.sampling.mcmc import _get_seeds_per_chain
 
     updates = {v.name: v.get_value() for v in model.data_vars}
@@ -602,7 +606,7 @@ def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePri
         demonstration (``z`` with dims chain, draw, demo).
     """
     if not isinstance(data, EnvelopeData):
-        raise CuebenchError("data: expected EnvelopeData from models.bayes.prepare(...)")
+        raise CuebenchError("data: expected EnvelopeData from cuebench.models.bayes.prepare(...)")
     prior = prior or CuePrior()
     t0 = _time.perf_counter()
     model = build_model(data, spec, prior)
@@ -785,7 +789,7 @@ def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: i
     if len(sessions) < 2:
         raise CuebenchError(f"sessions: calibration needs at least 2 sessions, got {len(sessions)}")
     if not all(isinstance(s, EnvelopeData) for s in sessions):
-        raise CuebenchError("sessions: expected EnvelopeData items from models.bayes.prepare(...)")
+        raise CuebenchError("sessions: expected EnvelopeData items from cuebench.models.bayes.prepare(...)")
     if spec.link != "log-linear":
         raise CuebenchError("calibrate: needs the log-linear cue link (a cue coefficient to calibrate)")
     t0 = _time.perf_counter()

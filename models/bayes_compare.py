@@ -24,8 +24,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import logsumexp, ndtr
 
-from .bayes import (ALPHA_ESTIMATED, MODEL_A, CuePrior, EnvelopeSpec, envelope_logpdf, fit_envelope,
-                    predictive_log_density, prepare)
+from .bayes import (
+    ALPHA_ESTIMATED,
+    MODEL_A,
+    CuePrior,
+    EnvelopeSpec,
+    envelope_logpdf,
+    fit_envelope,
+    predictive_log_density,
+    prepare,
+)
 from .bayes_niw import niw_envelope
 from .checks import as_float_array, check_probability
 from .data import object_names
@@ -43,7 +51,7 @@ def session_arrays(ds, objects=None):
     Parameters
     ----------
     ds : xarray.Dataset
-        Demonstration set (``models.data`` format) with ``p_gaze`` and ``p_speech``.
+        Demonstration set (``cuebench.models.data`` format) with ``p_gaze`` and ``p_speech``.
     objects : sequence of str, optional
         Object frames in order (default: the set's objects).
 
@@ -134,9 +142,9 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     cue : array (demo, frame, time)
         Joint cue per demonstration, in [0, 1].
     calibrated : CuePrior, optional
-        From :func:`models.bayes.calibrate`; needed for "(a) calibrated".
+        From :func:`cuebench.models.bayes.calibrate`; needed for "(a) calibrated".
     models : subset of :data:`MODELS`
-    shape_prior : models.bayes_shape.ShapePrior, optional
+    shape_prior : cuebench.models.bayes_shape.ShapePrior, optional
         Needed for "(d) shape": its ``b`` draws give the predictive mixture
         ``log mean_s N(x; mu, exp(2 b_s cbar) Sigma)`` (``shape_draws`` of them,
         evenly thinned); coverage and sharpness use the posterior-mean factor, as
@@ -144,8 +152,8 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     p_gaze : array (demo, time, frame), p_speech : array (demo, time), optional
         When given, Eq. 3's rows use the paper's product of demonstration means.
     k_range, covariance : GMM / GMR settings (BIC per fold).
-    fit_kwargs : dict passed to :func:`models.bayes.fit_envelope` (draws, tune, chains...).
-    niw_kwargs : dict passed to :class:`models.bayes_niw.CueNIWGMM`.
+    fit_kwargs : dict passed to :func:`cuebench.models.bayes.fit_envelope` (draws, tune, chains...).
+    niw_kwargs : dict passed to :class:`cuebench.models.bayes_niw.CueNIWGMM`.
     test : (x_test, cue_test), optional
         Held-out demonstrations of another teacher (e.g. an expert): scored by models
         fitted on all of ``x`` (rows with ``split="test"``).
@@ -168,9 +176,9 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     if bad:
         raise CuebenchError(f"models: unknown {bad}; choose from {MODELS}")
     if "(a) calibrated" in models and calibrated is None:
-        raise CuebenchError("models: '(a) calibrated' needs a calibrated CuePrior (models.bayes.calibrate)")
+        raise CuebenchError("models: '(a) calibrated' needs a calibrated CuePrior (cuebench.models.bayes.calibrate)")
     if "(d) shape" in models and shape_prior is None:
-        raise CuebenchError("models: '(d) shape' needs a ShapePrior (models.bayes_shape.calibrate_shape)")
+        raise CuebenchError("models: '(d) shape' needs a ShapePrior (cuebench.models.bayes_shape.calibrate_shape)")
     if "(d) shape" in models and int(shape_draws) < 1:
         raise CuebenchError(f"shape_draws: need at least 1 draw, got {shape_draws}")
     if (p_gaze is None) != (p_speech is None):

@@ -210,7 +210,7 @@ class CueNIWGMM:
         return w / w.sum(), mu, sigma
 
     def to_gmm(self) -> GMM:
-        """The fitted mixture as a :class:`models.gmm.GMM` (for GMR and fusion)."""
+        """The fitted mixture as a :class:`cuebench.models.gmm.GMM` (for GMR and fusion)."""
         if not hasattr(self, "means_"):
             raise CuebenchError("CueNIWGMM: not fitted yet; call fit() first")
         return GMM.from_params(self.weights_, self.means_, self.covariances_, n_samples=0.0,
@@ -231,7 +231,7 @@ def niw_envelope(x, time, cue, n_components: int = 5, covariance: str = "paper",
     time : array (time,)
     cue : array (demo, frame, time)     joint cue per demonstration
     n_components : int                  K per frame (e.g. the BIC choice of the plain GMM)
-    covariance : "paper" or "total"     GMR covariance (models.gmr)
+    covariance : "paper" or "total"     GMR covariance (cuebench.models.gmr)
     **kwargs : passed to :class:`CueNIWGMM`
 
     Returns

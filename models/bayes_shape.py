@@ -1,6 +1,6 @@
 """Cue-tightness calibration across sessions: model (d), the envelope *shape* against the cues.
 
-Models (a)-(c) of :mod:`models.bayes` score a session's residuals against that
+Models (a)-(c) of :mod:`cuebench.models.bayes` score a session's residuals against that
 same session's GMR covariance; since the GMR covariance is fitted to those
 residuals, their cue coefficient measures only tightness *beyond* the
 statistics, and in expert sessions it is close to 0 (measured in study 05). What
@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import json
 import time as _time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np

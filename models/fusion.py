@@ -13,7 +13,7 @@ and each object frame's GMR covariances are shrunk by it
 
 Cue traces recorded on a demonstration's own clock are put onto the set's
 rescaled time axis (Table I's fixed duration) by :func:`resample_cues_to`, with
-the same linear time warp as the trajectories (:func:`models.data.rescale_time`).
+the same linear time warp as the trajectories (:func:`cuebench.models.data.rescale_time`).
 """
 from __future__ import annotations
 
@@ -97,7 +97,7 @@ def resample_cues_to(ds: xr.Dataset, times_own, values, demo: int, t0: float = 0
     Parameters
     ----------
     ds : xarray.Dataset
-        Demonstration set (``models.data`` format) with per-demo ``duration``.
+        Demonstration set (``cuebench.models.data`` format) with per-demo ``duration``.
     times_own : ndarray of shape (m,)
         Strictly increasing sample times on the demo's clock (s), ``t0`` = its start.
     values : ndarray of shape (m,) or (m, k)
@@ -141,7 +141,7 @@ def joint_cue_of_set(ds: xr.Dataset) -> xr.DataArray:
     for name in ("p_gaze", "p_speech"):
         if name not in ds:
             raise CuebenchError(f"demonstration set: missing cue trace '{name}' (annotate the set first, "
-                                "e.g. sim.cues.annotate)")
+                                "e.g. cuebench.sim.teacher.cues.annotate)")
     pg = ds["p_gaze"].transpose("demo", "time", "object")
     ps = ds["p_speech"].transpose("demo", "time")
     joint = joint_cue(pg.values, ps.values)

@@ -4,13 +4,12 @@ EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (k-means
 initialisation, ``reg_covar``, ``n_init``, fixed ``random_state``); this module
 adds the BIC sweep over K, the paper's model object (weights, means,
 covariances, BIC curve), input checks, plain-data save/load and the links to
-GMR (:mod:`models.gmr`) and incremental learning (:mod:`models.incremental`).
+GMR (:mod:`cuebench.models.gmr`) and incremental learning (:mod:`cuebench.models.incremental`).
 """
 from __future__ import annotations
 
 import hashlib
 import warnings
-from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -23,18 +22,7 @@ from threadpoolctl import threadpool_limits
 from .checks import as_float_array
 from .errors import CuebenchError
 from .gmr import Conditioner
-from .io import run_cache_dir, write_netcdf, write_npz
-
-#: In-process memo of :meth:`GMM.fit` results (a BIC sweep costs seconds; a hit, microseconds).
-FIT_CACHE_SIZE = 512
-_FIT_CACHE: OrderedDict = OrderedDict()
-
-
-def _disk_entry(key):
-    root = run_cache_dir()
-    if root is None:
-        return None
-    return root / f"gmm-{hashlib.sha256(repr(key).encode()).hexdigest()[:32]}.npz"
+from .io import write_netcdf
 
 
 def check_data(X, min_points: int = 2) -> np.ndarray:
@@ -105,42 +93,31 @@ class GMM:
     def fit(self, X) -> "GMM":
         """Fit every K in ``k_range`` by EM and keep the lowest-BIC model.
 
-        EM from k-means with a fixed ``random_state`` is a deterministic function of ``X`` and the
-        settings, so fits are memoized in-process (:data:`FIT_CACHE_SIZE` entries, keyed by a hash
-        of the data and settings) and, when ``$CUEBENCH_RUN_CACHE`` is set (a report run), on disk
-        for the run's other processes (NPZ): studies refit identical data often (conditions that
-        change only the cues, the same session under several priors), and a hit returns the same
-        parameters.
+        EM starts from k-means with ``random_state``: with an integer seed the fit is a deterministic
+        function of ``X`` and the settings (:meth:`settings_key`), which is what lets a caller memoize
+        it (the teaching loop does, :mod:`cuebench.sim.loop.fit_memo`).
         """
         X = check_data(X)
-        ks = self._k_values(X.shape[0])
-        key = (hashlib.sha256(np.ascontiguousarray(X).tobytes()).hexdigest(), X.shape, tuple(ks),
-               float(self.reg_covar), int(self.n_init), int(self.max_iter), float(self.tol),
-               repr(self.random_state))
-        cacheable = isinstance(self.random_state, (int, np.integer))   # a seed: EM is repeatable
-        hit = _FIT_CACHE.get(key) if cacheable else None
-        disk = _disk_entry(key) if cacheable else None
-        if hit is None and disk is not None and disk.is_file():
-            with np.load(disk, allow_pickle=False) as z:
-                hit = (z["weights"], z["means"], z["covariances"],
-                       {int(k): float(v) for k, v in zip(z["bic_k"], z["bic_v"])})
-            _FIT_CACHE[key] = hit
-        if hit is not None:
-            _FIT_CACHE.move_to_end(key)
-            w, m, c, bic = hit
-            self.weights_, self.means_, self.covariances_ = w.copy(), m.copy(), c.copy()
-            self.n_components_, self.n_samples_, self.bic_ = m.shape[0], float(X.shape[0]), dict(bic)
-            return self
-        self._fit(X, ks)
-        if not cacheable:
-            return self
-        _FIT_CACHE[key] = (self.weights_.copy(), self.means_.copy(), self.covariances_.copy(), dict(self.bic_))
-        if disk is not None:
-            ks_ = np.array(sorted(self.bic_), int)
-            write_npz(disk, weights=self.weights_, means=self.means_, covariances=self.covariances_,
-                      bic_k=ks_, bic_v=np.array([self.bic_[k] for k in ks_], float))
-        while len(_FIT_CACHE) > FIT_CACHE_SIZE:
-            _FIT_CACHE.popitem(last=False)
+        self._fit(X, self._k_values(X.shape[0]))
+        return self
+
+    def settings_key(self, X) -> tuple | None:
+        """What a fit on ``X`` depends on (data hash and every setting), or None if not repeatable.
+
+        None when ``random_state`` is not an integer seed (a Generator or None gives another fit each
+        time). Two calls with equal keys give identical parameters.
+        """
+        if not isinstance(self.random_state, (int, np.integer)) or isinstance(self.random_state, bool):
+            return None
+        X = check_data(X)
+        return (hashlib.sha256(np.ascontiguousarray(X).tobytes()).hexdigest(), X.shape,
+                tuple(self._k_values(X.shape[0])), float(self.reg_covar), int(self.n_init), int(self.max_iter),
+                float(self.tol), int(self.random_state))
+
+    def set_fitted(self, weights, means, covariances, n_samples: float, bic: dict) -> "GMM":
+        """Take the result of an earlier identical :meth:`fit` (copies), as a memo hit does."""
+        self._set(np.array(weights, float), np.array(means, float), np.array(covariances, float), n_samples)
+        self.bic_ = {int(k): float(v) for k, v in dict(bic).items()}
         return self
 
     def _fit(self, X, ks):
@@ -244,7 +221,7 @@ class GMM:
         return np.concatenate(out)[rng.permutation(int(n))]
 
     def conditioner(self, in_dims, out_dims) -> Conditioner:
-        """GMR on this mixture (Table I); see :func:`models.gmr.regress`."""
+        """GMR on this mixture (Table I); see :func:`cuebench.models.gmr.regress`."""
         self._check_fitted()
         return Conditioner(self.weights_, self.means_, self.covariances_, in_dims, out_dims)
 

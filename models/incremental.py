@@ -1,6 +1,6 @@
 """Incremental GMM learning without keeping old demonstrations (Calinon & Billard 2007).
 
-Two methods update a fitted :class:`~models.gmm.GMM` with one new demonstration:
+Two methods update a fitted :class:`~cuebench.models.gmm.GMM` with one new demonstration:
 
 * **direct**: the old data enter only through their accumulated responsibilities
   ``E0_k = N0 pi0_k`` and the old component moments; EM iterates on the new
@@ -62,7 +62,8 @@ def update_direct(gmm: GMM, X_new, max_iter: int = 200, tol: float = 1e-10) -> G
 
 
 def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
-                      n_pseudo: int | None = None, max_iter: int = 200, reselect_k: bool = False) -> GMM:
+                      n_pseudo: int | None = None, max_iter: int = 200, reselect_k: bool = False,
+                      fit=None) -> GMM:
     """Generative incremental update.
 
     Parameters
@@ -76,6 +77,8 @@ def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
     n_pseudo : number of pseudo points (default: ``n_samples_``, the old data's size).
     reselect_k : choose K again by BIC over ``gmm.k_range`` (EM from k-means) instead of
         continuing EM from the old parameters with the same K.
+    fit : callable ``(gmm, X) -> gmm``, optional
+        How the reselected GMM is fitted (default ``gmm.fit(X)``); see :class:`cuebench.models.skill.SkillModel`.
     """
     gmm._check_fitted()
     X = check_data(X_new)
@@ -90,8 +93,9 @@ def update_generative(gmm: GMM, X_new, rng: np.random.Generator, in_dims=(0,),
         pseudo = sample_conditional(gmm, X, in_dims, n_pseudo, rng)
     mixed = np.vstack([pseudo, X])
     if reselect_k:
-        return GMM(gmm.k_range, reg_covar=gmm.reg_covar, n_init=gmm.n_init, max_iter=gmm.max_iter,
-                   tol=gmm.tol, random_state=gmm.random_state).fit(mixed)
+        fresh = GMM(gmm.k_range, reg_covar=gmm.reg_covar, n_init=gmm.n_init, max_iter=gmm.max_iter,
+                    tol=gmm.tol, random_state=gmm.random_state)
+        return fit(fresh, mixed) if fit is not None else fresh.fit(mixed)
     out = gmm.refit(mixed, max_iter=max_iter)
     out.bic_ = dict(gmm.bic_)
     return out

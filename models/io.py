@@ -13,17 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-#: Directory of results memoized across the processes of one report run (``sim.report`` sets a
-#: fresh one per run): evaluation sessions (:func:`sim.evaluate.evaluate`) and GMM fits
-#: (:meth:`models.gmm.GMM.fit`). Unset: nothing is memoized on disk.
-RUN_CACHE_ENV = "CUEBENCH_RUN_CACHE"
-
-
-def run_cache_dir() -> Path | None:
-    """The run cache directory (``$CUEBENCH_RUN_CACHE``), or None when unset."""
-    root = os.environ.get(RUN_CACHE_ENV)
-    return Path(root) if root else None
-
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):

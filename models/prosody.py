@@ -14,7 +14,7 @@ One frame every 10 ms on a fixed grid ``t_k = 0.02 + 0.01 k`` s (audio is
 16 kHz mono; other rates are resampled first). Pitch comes from Parselmouth
 (``method="ac"``: Praat autocorrelation, floor 75 Hz, ceiling 600 Hz, the
 default; ``"shs"``: Praat subharmonic summation) or Sun's SHR
-(``"shr"``, :mod:`models.shr`, the paper's choice). Energy is Praat intensity
+(``"shr"``, :mod:`cuebench.models.shr`, the paper's choice). Energy is Praat intensity
 (dB). Normalisation per utterance: pitch in semitones and energy in dB, both
 relative to the mean over the voiced frames of the utterance. The values are
 *not* divided by their spread, because the wider pitch range and energy swings
@@ -74,9 +74,6 @@ METHODS = ("ac", "shs", "shr")
 WINDOW = 0.5               # W of Table III (s)
 LABELS = ("attentional", "neutral")
 _NEG = -1e100              # log(0) stand-in: keeps log-semiring sums finite
-_REPO = Path(__file__).resolve().parents[1]
-DEFAULT_DETECTOR = "data/processed/speech_detector.npz"
-DEFAULT_CORPUS = "data/raw/speech"
 
 
 # --------------------------------------------------------------------------- audio
@@ -814,11 +811,6 @@ class StreamingDetector:
 
 # --------------------------------------------------------------------------- corpus & defaults
 
-def _resolve(path) -> Path:
-    path = Path(path)
-    return path if path.is_absolute() else _REPO / path
-
-
 def wav_features(paths, method: str = "ac") -> list[Features]:
     """Features of each WAV file (16 kHz mono after conversion)."""
     out = []
@@ -848,19 +840,3 @@ def train_detector(dir_attentional, dir_neutral, method: str = "ac", random_stat
     att = wav_features(wav_files(dir_attentional), method)
     neu = wav_features(wav_files(dir_neutral), method)
     return SpeechDetector.fit(att, neu, n_states=n_states, random_state=random_state, method=method)
-
-
-def ensure_default_detector(path=DEFAULT_DETECTOR, corpus=DEFAULT_CORPUS, method: str = "ac",
-                            force: bool = False) -> Path:
-    """Train the default detector from the committed corpus and save it, unless it exists."""
-    path = _resolve(path)
-    if force or not path.is_file():
-        corpus = _resolve(corpus)
-        det = train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral", method=method)
-        det.save(path)
-    return path
-
-
-def default_detector(path=DEFAULT_DETECTOR) -> SpeechDetector:
-    """The detector trained on ``data/raw/speech`` (trained and saved atomically if missing)."""
-    return SpeechDetector.load(ensure_default_detector(path))

@@ -8,7 +8,7 @@ frame's Gaussians are mapped to the world and fused by their product.
 Robot-side channels that are not positions (gripper command, elbow elevation)
 are encoded by one more GMM over ``(t, channels)``.
 
-The model can be updated one demonstration at a time (:mod:`models.incremental`)
+The model can be updated one demonstration at a time (:mod:`cuebench.models.incremental`)
 without keeping the demonstrations: cue traces are kept as running means.
 """
 from __future__ import annotations
@@ -68,15 +68,19 @@ class SkillModel:
     covariance : GMR covariance mode, ``"paper"`` (Table I) or ``"total"``.
     channels : names of per-(demo, time) variables encoded beside time (e.g. ``gripper``).
     reg_covar, random_state : passed to EM.
+    gmm_fit : callable ``(gmm, X) -> gmm``, optional
+        How each GMM is fitted; default ``gmm.fit(X)``. The teaching loop passes a memoized fit
+        (:func:`cuebench.sim.loop.run_cache.memo_fit`), which gives identical parameters.
     """
 
     def __init__(self, k_range=range(2, 11), covariance: str = "paper", channels=("gripper",),
-                 reg_covar: float = 1e-6, random_state: int = 0):
+                 reg_covar: float = 1e-6, random_state: int = 0, gmm_fit=None):
         self.k_range = k_range
         self.covariance = covariance
         self.channels = tuple(channels)
         self.reg_covar = reg_covar
         self.random_state = random_state
+        self.gmm_fit = gmm_fit
 
     def _gmm(self) -> GMM:
         return GMM(self.k_range, reg_covar=self.reg_covar, random_state=self.random_state)
@@ -102,8 +106,9 @@ class SkillModel:
         self.objects_ = object_names(ds)
         self.times_ = ds["time"].values.copy()
         frames, chan = self._data(ds)
-        self.frame_gmms_ = {o: self._gmm().fit(X) for o, X in frames.items()}
-        self.channel_gmm_ = self._gmm().fit(chan) if chan is not None else None
+        fit = self.gmm_fit or (lambda gmm, X: gmm.fit(X))
+        self.frame_gmms_ = {o: fit(self._gmm(), X) for o, X in frames.items()}
+        self.channel_gmm_ = fit(self._gmm(), chan) if chan is not None else None
         self._cue_sums, self.n_seen_ = None, 0
         self._accumulate_cues(ds)
         self.n_demos_ = self.n_seen_ = ds.sizes["demo"]
@@ -124,7 +129,7 @@ class SkillModel:
         """Eq. 3's joint spotlight, mean over demonstrations seen, shape (time, object)."""
         if self._cue_sums is None:
             raise CuebenchError("cue priors asked for, but the demonstrations carry no cue traces "
-                                "(p_gaze, p_speech); annotate them first (sim.cues.annotate)")
+                                "(p_gaze, p_speech); annotate them first (cuebench.sim.teacher.cues.annotate)")
         pg, ps, n = self._cue_sums
         return (pg / n) * (ps / n)[:, None]
 
@@ -146,7 +151,7 @@ class SkillModel:
             def upd(g, X):
                 if method == "direct":
                     return update_direct(g, X)
-                return update_generative(g, X, rng, reselect_k=method == "generative-bic")
+                return update_generative(g, X, rng, reselect_k=method == "generative-bic", fit=self.gmm_fit)
             self.frame_gmms_ = {o: upd(self.frame_gmms_[o], X) for o, X in frames.items()}
             if chan is not None:
                 self.channel_gmm_ = upd(self.channel_gmm_, chan)

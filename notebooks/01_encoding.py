@@ -19,7 +19,7 @@
 # dropping — and does the fused controller reproduce the skill in a situation it has never seen?
 # The paper's Fig. 2 shows the model after 1, 3 and 6 demonstrations.
 #
-# **Data.** Observational demonstrations by the simulated teacher (`sim.teacher`): orientation
+# **Data.** Observational demonstrations by the simulated teacher (`cuebench.sim.teacher.demonstrator`): orientation
 # sensors on torso and arm, converted to joint angles and through the HOAP-3 forward kinematics to
 # the hand path, rescaled to $T$ = 200 steps over 8 s (Table I).
 #
@@ -30,21 +30,20 @@
 # the product of Gaussians.
 
 # %%
-# needs: none  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~25 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: none  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~25 s on 2 cores beside another study (the report starts long studies first)
 import copy
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.data import select_demos
+from cuebench.models.skill import SkillModel, frame_data
+from cuebench.sim.loop.reproduce import CHANNELS, execute, plan, with_elevation
+from cuebench.sim.teacher.sessions import new_situations, session_demos
+from cuebench.sim.workbench import skillplots, studies
+from cuebench.sim.world.stacking import StackingWorld
 from IPython.display import display
-
-from models.data import select_demos
-from models.skill import SkillModel, frame_data
-from sim import skillplots, studies
-from sim.evaluate import new_situations, session_demos
-from sim.reproduce import CHANNELS, execute, plan, with_elevation
-from sim.world import StackingWorld
 
 studies.start("01_encoding")
 SEED = studies.seed(0, name="session")
@@ -60,7 +59,7 @@ print(f"{demos.sizes['demo']} demonstrations, {t.size} steps over {t[-1]:.0f} s;
 # anywhere near the body but always pass through the cylinder and over the cube.
 
 # %%
-from sim.world import Situation
+from cuebench.sim.world.situations import Situation
 
 fig, axes = plt.subplots(1, 3, figsize=(12, 4.2), sharey=True)
 for ax, d in zip(axes, (0, 2, 5)):

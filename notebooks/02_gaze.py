@@ -21,27 +21,26 @@
 # and what happens at the steps where the cut is not an ellipse?
 #
 # **Data.** One observational demonstration of the stacking task by the simulated teacher
-# (`sim.teacher`): the head pose comes through the simulated orientation sensors, the object
+# (`cuebench.sim.teacher.demonstrator`): the head pose comes through the simulated orientation sensors, the object
 # positions through the robot's (simulated) vision, as in the paper. Then a set of expert
 # demonstrations for statistics.
 #
-# **Model.** `models.gaze` (Table II step by step, vectorized over time steps) and
-# `sim.cues` (the same applied to a demonstration set).
+# **Model.** `cuebench.models.gaze` (Table II step by step, vectorized over time steps) and
+# `cuebench.sim.teacher.cues` (the same applied to a demonstration set).
 
 # %%
-# needs: none  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~14 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: none  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~14 s on 2 cores beside another study (the report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models import gaze
+from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE, annotate
+from cuebench.sim.teacher.demonstrator import Teacher
+from cuebench.sim.workbench import plots, studies
+from cuebench.sim.world.situations import CUBE_SIZE, CYL_RADIUS, TABLE_Z
 from IPython.display import Markdown, display
 from matplotlib.patches import Circle, Polygon
-
-from models import gaze
-from sim import plots, studies
-from sim.cues import DEFAULT_HALF_ANGLE, annotate
-from sim.teacher import Teacher
-from sim.world import CUBE_SIZE, CYL_RADIUS, TABLE_Z
 
 studies.start("02_gaze")
 SEED = studies.seed(3, name="teacher")
@@ -65,8 +64,8 @@ print(f"cone half angle {np.degrees(theta):.1f} deg; table plane z = {TABLE_Z} m
 # ## Table II, step by step, at one time step
 #
 # We take the step 0.3 s before the grasp, while the teacher looks at the cylinder, and follow
-# Table II literally (forming $M$ and the $3\times3$ conic matrix $C$, which `models.gaze` avoids
-# for speed), then compare with `models.gaze.gaze_ellipse`.
+# Table II literally (forming $M$ and the $3\times3$ conic matrix $C$, which `cuebench.models.gaze` avoids
+# for speed), then compare with `cuebench.models.gaze.gaze_ellipse`.
 #
 # The cone with vertex $t_1$, direction $d_1$ and half angle $\theta$ is
 # $(x-t_1)^T M (x-t_1)=0$ with $M = d_1 d_1^T - \cos^2\theta\, I$; the table is
@@ -106,7 +105,7 @@ print(f"canonical conic: Cc1 = {Cc[0, 0]:.5f}, Cc2 = {Cc[1, 1]:.5f}, Cc3 = {Cc[2
 print(f"semi-axes a = {1e3 * a:.1f} mm, b = {1e3 * b:.1f} mm; centre t = {np.round(t_c, 4)} m (plane coordinates)")
 err_mean = np.abs(mean_lib - t_c).max()
 err_cov = np.abs(cov_lib - Sigma).max()
-print(f"models.gaze.gaze_ellipse vs this derivation: |mean diff| {err_mean:.1e} m, |cov diff| {err_cov:.1e} m^2")
+print(f"cuebench.models.gaze.gaze_ellipse vs this derivation: |mean diff| {err_mean:.1e} m, |cov diff| {err_cov:.1e} m^2")
 assert err_mean < 1e-12 and err_cov < 1e-12
 
 # %% [markdown]
@@ -243,7 +242,7 @@ studies.headline("pG_cube_before_release", pg_release, ".3f",
 # ## Over a set of demonstrations, and the choice of the half angle
 #
 # The paper gives no half angle. We apply the same rule to a set of expert demonstrations
-# (`sim.cues.annotate`, gaze only) for several half angles: a wider cone gives a wider Gaussian,
+# (`cuebench.sim.teacher.cues.annotate`, gaze only) for several half angles: a wider cone gives a wider Gaussian,
 # and the saliency of the attended object falls towards the uniform 1/2.
 
 # %%
@@ -269,7 +268,7 @@ ax.plot(table.index, table["p^G cylinder before grasp"], "o-", color=plots.objec
 ax.plot(table.index, table["p^G cube before release"], "s--", color=plots.object_style("cube")["color"],
         label="cube, 0.5 s before release")
 ax.axhline(0.5, color="0.5", lw=0.8, ls=":", label="uniform (no information)")
-ax.axvline(np.degrees(theta), color="tab:blue", lw=0.8, ls="--", label="default (sim.cues)")
+ax.axvline(np.degrees(theta), color="tab:blue", lw=0.8, ls="--", label="default (cuebench.sim.teacher.cues)")
 ax.set_xlabel("half angle θ of the cone of vision (deg)")
 ax.set_ylabel("mean saliency of the attended object")
 ax.set_ylim(0.4, 1.02)
@@ -293,7 +292,7 @@ studies.headline("flagged_fraction", row["flagged steps"], ".1%",
 # Table II treats only the elliptical cut. Tilting the gaze up from the table (same head, same
 # azimuth), the cut grows, becomes a parabola when the axis makes the half angle with the table,
 # a hyperbola beyond, and finally the forward cone misses the table (the "ellipse" then belongs
-# to the backward nappe). `models.gaze` flags these steps and, by its stated rule, gives them the
+# to the backward nappe). `cuebench.models.gaze` flags these steps and, by its stated rule, gives them the
 # uniform saliency $1/M$ (or 0 with `on_degenerate="zero"`): no NaN, no exception.
 
 # %%
@@ -341,7 +340,7 @@ print(f"expected from the geometry: parabola at -{np.degrees(theta):.1f} deg (th
 
 # %%
 display(Markdown(
-    f"- Table II followed literally and `models.gaze.gaze_ellipse` agree to {max(err_mean, err_cov):.0e}; rays on "
+    f"- Table II followed literally and `cuebench.models.gaze.gaze_ellipse` agree to {max(err_mean, err_cov):.0e}; rays on "
     f"the cone's surface hit the table on the ellipse within {ray_err:.0e} in Mahalanobis distance.\n"
     f"- The Gaussian's mean is the ellipse centre, {1e3 * centre_shift:.1f} mm beyond the gaze-axis hit at the "
     f"step shown.\n"

@@ -22,31 +22,31 @@
 # forward procedure?
 #
 # **Data.** The demonstration of study 02 (same teacher seed), its narration composed by
-# `sim.voice.narrate` from the committed espeak-ng corpus (`data/raw/speech/`), the gaze saliency
-# of `models.gaze` on the same clock; synthetic voiced signals of known f0 (`sim.pitch_signals`);
+# `cuebench.sim.teacher.voice.narrate` from the committed espeak-ng corpus (`data/raw/speech/`), the gaze saliency
+# of `cuebench.models.gaze` on the same clock; synthetic voiced signals of known f0 (`cuebench.sim.teacher.pitch_signals`);
 # held-out utterances (other voices and phrases).
 #
-# **Model.** `models.prosody` (Praat pitch by Parselmouth, Sun's SHR in `models.shr`, Praat
-# intensity, hmmlearn Baum-Welch, the streaming forward procedure), `models.gaze` (Eq. 1).
+# **Model.** `cuebench.models.prosody` (Praat pitch by Parselmouth, Sun's SHR in `cuebench.models.shr`, Praat
+# intensity, hmmlearn Baum-Welch, the streaming forward procedure), `cuebench.models.gaze` (Eq. 1).
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~16 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~16 s on 2 cores beside another study (the report starts long studies first)
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models import gaze, prosody
+from cuebench.sim.teacher import detector, pitch_signals
+from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE
+from cuebench.sim.teacher.demonstrator import Teacher
+from cuebench.sim.teacher.voice import manifest, narrate
+from cuebench.sim.workbench import plots, studies
+from cuebench.sim.world.situations import TABLE_Z
 from IPython.display import Markdown, display
 from scipy.special import expit
 from sklearn.metrics import roc_auc_score, roc_curve
-
-from models import gaze, prosody
-from sim import pitch_signals, plots, studies
-from sim.cues import DEFAULT_HALF_ANGLE
-from sim.teacher import Teacher
-from sim.voice import manifest, narrate
-from sim.world import TABLE_Z
 
 studies.start("03_speech")
 SEED = studies.seed(3, name="teacher")           # the demonstration of study 02
@@ -57,7 +57,7 @@ NAMES = ("cylinder", "cube")
 teacher = Teacher("expert", seed=SEED)
 rec = teacher.demonstrate(teacher.situations(1)[0])
 ev = rec.events
-det = prosody.default_detector()
+det = detector.default_detector()
 audio, sr, segments = narrate(ev["this"], ev["there"], rec.t[-1], rng=np.random.default_rng(NARRATION_SEED),
                               return_segments=True)
 t, pS, feats, obs = det.attention(audio, sr, return_features=True)
@@ -155,7 +155,7 @@ studies.headline("pS_mean_elsewhere", pS[far].mean(), ".3f",
 # ## Pitch trackers compared on signals of known f0
 #
 # Praat autocorrelation (`ac`, the project's default), Praat subharmonic summation (`shs`) and
-# Sun's subharmonic-to-harmonic ratio (`shr`, the paper's choice, implemented in `models.shr`),
+# Sun's subharmonic-to-harmonic ratio (`shr`, the paper's choice, implemented in `cuebench.models.shr`),
 # on 1.5 s signals whose f0 follows a speech-like contour: a harmonic series and glottal pulses
 # through formants, around 110 and 220 Hz, at 20, 10 and 0 dB SNR. Gross error: more than 20 %
 # off, over frames called voiced; recall: frames called voiced (the signals are voiced throughout).

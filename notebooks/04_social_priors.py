@@ -28,17 +28,17 @@
 # the alpha rule at the paper's $\alpha = 0.5$.
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~17 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~17 s on 2 cores beside another study (the report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.skill import frame_data
+from cuebench.sim.loop.evaluate import evaluate
+from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.sessions import session_demos
+from cuebench.sim.workbench import plots, skillplots, studies
 from IPython.display import display
-
-from models.skill import frame_data
-from sim import plots, skillplots, studies
-from sim.evaluate import evaluate, session_demos
-from sim.reproduce import learn
 
 studies.start("04_social_priors")
 SEED = studies.seed(0, name="session")
@@ -55,7 +55,7 @@ print("object position spread across demonstrations (rms, m):", {k: round(v, 4) 
 # ## The cues, averaged over the five demonstrations (Eq. 3's weight)
 
 # %%
-from models.fusion import joint_cue
+from cuebench.models.fusion import joint_cue
 
 pg, ps = naive["p_gaze"].values, naive["p_speech"].values
 w = joint_cue(pg, ps)

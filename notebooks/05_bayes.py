@@ -42,23 +42,32 @@
 # ($\ge 400$) and divergences (0).
 
 # %%
-# needs: speech_detector shape_prior cue_prior  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~310 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: speech_detector shape_prior cue_prior  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~310 s on 2 cores beside another study (the report starts long studies first)
 import time
 
 import arviz as az
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models import bayes as B
+from cuebench.models.bayes_compare import (
+    compare_models,
+    comparison_table,
+    session_arrays,
+)
+from cuebench.sim.loop.bayes_priors import (
+    SHAPE_SEEDS,
+    calibration_idata_path,
+    ensure_calibration,
+    ensure_shape_prior,
+    envelope_inputs,
+)
+from cuebench.sim.loop.evaluate import evaluate
+from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.sessions import session_demos
+from cuebench.sim.workbench import plots, skillplots, studies
 from IPython.display import display
-
-from models import bayes as B
-from models.bayes_compare import comparison_table, compare_models, session_arrays
-from sim import plots, skillplots, studies
-from sim.bayes_priors import (CALIBRATION_IDATA, SHAPE_IDATA, SHAPE_SEEDS, ensure_calibration,
-                              ensure_shape_prior, envelope_inputs)
-from sim.evaluate import evaluate, session_demos
-from sim.reproduce import learn
 
 studies.start("05_bayes")
 SEED = studies.seed(0, name="session")
@@ -90,8 +99,8 @@ fit_alpha.save(studies.data_path("processed", "bayes_05_naive_alpha.nc"))
 diag_rows = []
 for name, fit in (("(a) generic", fit_a), ("alpha estimated", fit_alpha)):
     diag_rows.append({"fit": name, **fit.diagnostics(), "seconds": fit.seconds})
-cal_idata = az.from_netcdf(CALIBRATION_IDATA)
-shape_idata = az.from_netcdf(SHAPE_IDATA)
+cal_idata = az.from_netcdf(calibration_idata_path("c"))
+shape_idata = az.from_netcdf(calibration_idata_path("d"))
 diag_rows.append({"fit": "(c) calibration, 3 expert sessions", **B.diagnostics(cal_idata),
                   "seconds": float("nan")})
 diag_rows.append({"fit": "(d) shape calibration, 6 expert sessions",
@@ -157,7 +166,7 @@ print("prior predictive variance factor, 5-95%:", np.round(pc["prior_scale2_5_95
 # joint spotlight, with the session's posterior mean line.
 
 # %%
-from models.bayes_shape import ShapeSession  # noqa: E402
+from cuebench.models.bayes_shape import ShapeSession  # noqa: E402
 
 fig, ax = plt.subplots(figsize=(7, 4))
 post = shape_idata.posterior

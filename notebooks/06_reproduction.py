@@ -28,16 +28,15 @@
 # PyBullet (cylinder resting upright on the cube after 1.5 s). 95% Wilson intervals.
 
 # %%
-# needs: speech_detector shape_prior  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~505 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~505 s on 2 cores beside another study (the report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.sim.loop.evaluate import evaluate
+from cuebench.sim.loop.teaching import learning_curve, scaffolding
+from cuebench.sim.workbench import plots, studies
 from IPython.display import display
-
-from sim import plots, studies
-from sim.evaluate import evaluate
-from sim.teaching import learning_curve, scaffolding
 
 studies.start("06_reproduction")
 SEED = studies.seed(0, name="sessions")
@@ -117,7 +116,7 @@ for (teacher, priors), c in curves.items():
 # tested after every attempt in the same 10 new situations; rates are pooled over the sessions.
 
 # %%
-from sim.evaluate import wilson  # noqa: E402
+from cuebench.sim.loop.evaluate import wilson  # noqa: E402
 
 SCAF_SEEDS = (SEED, SEED + 1, SEED + 2)
 scaf = {s: scaffolding("naive", 3, s, n_train=4, n_test=10, jobs=JOBS) for s in SCAF_SEEDS}
@@ -163,9 +162,9 @@ studies.headline("scaffold_learned", int(scaf_table["corrections learned"].sum()
 # ## One reproduction, animated
 
 # %%
-from sim.evaluate import new_situations, session_demos
-from sim.reproduce import learn, reproduce
-from sim.world import StackingWorld
+from cuebench.sim.loop.reproduce import learn, reproduce
+from cuebench.sim.teacher.sessions import new_situations, session_demos
+from cuebench.sim.world.stacking import StackingWorld
 
 gif = studies.report_dir() / "studies" / "06_reproduction" / "reproduction.gif"
 gif.parent.mkdir(parents=True, exist_ok=True)

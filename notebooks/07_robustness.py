@@ -22,24 +22,23 @@
 #
 # **Setting.** The naive teacher (Fig. 5: five demonstrations in nearly the same situation), cue
 # priors by the alpha rule (Eq. 3), reproduction in new situations in PyBullet
-# (`sim.evaluate.evaluate`). Every condition uses the same teaching sessions (seeds) and the same
+# (`cuebench.sim.loop.evaluate.evaluate`). Every condition uses the same teaching sessions (seeds) and the same
 # test situations, so conditions are compared episode by episode. One factor changes at a time
-# from the paper's setting; `sim.robustness` holds the machinery (detectors with another window
+# from the paper's setting; `cuebench.sim.loop.robustness` holds the machinery (detectors with another window
 # or a corrupted pitch track, pooled Wilson intervals, paired changes).
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; sim.report builds it first)
-# runtime: ~310 s on 2 cores beside another study (sim.report starts long studies first)
+# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~310 s on 2 cores beside another study (the report starts long studies first)
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.sim.loop.robustness import Condition, paired_changes, run_condition
+from cuebench.sim.teacher.detector import default_detector
+from cuebench.sim.workbench import plots, studies
 from IPython.display import Markdown, display
-
-from models.prosody import default_detector
-from sim import plots, studies
-from sim.robustness import Condition, paired_changes, run_condition
 
 studies.start("07_robustness")
 SEEDS = [studies.seed(s, name=f"session_{k}") for k, s in enumerate((0, 1))]

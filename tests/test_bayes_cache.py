@@ -1,8 +1,7 @@
 """The compiled-sampler cache: a reused nutpie model gives the draws of a fresh compile."""
 import numpy as np
 import pytest
-
-from models import bayes as B
+from cuebench.models import bayes as B
 
 pytest.importorskip("nutpie")
 

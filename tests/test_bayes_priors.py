@@ -1,12 +1,16 @@
 """Bayesian priors in the reproduction loop (priors='bayes')."""
 import numpy as np
 import pytest
-
-from models.bayes_shape import ShapePrior
-from models.errors import CuebenchError
-from sim.bayes_priors import covariance_scale, ensure_calibration, envelope_inputs
-from sim.evaluate import evaluate, session_demos
-from sim.reproduce import learn
+from cuebench.models.bayes_shape import ShapePrior
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.loop.bayes_priors import (
+    covariance_scale,
+    ensure_calibration,
+    envelope_inputs,
+)
+from cuebench.sim.loop.evaluate import evaluate
+from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.sessions import session_demos
 
 
 @pytest.fixture(scope="module")

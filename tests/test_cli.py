@@ -3,12 +3,11 @@ import subprocess
 import sys
 
 import pytest
-
-from sim.cli import main
+from cuebench.sim.workbench.cli import main
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "sim.cli", *args], capture_output=True, text=True, timeout=300)
+    return subprocess.run([sys.executable, "-m", "cuebench.sim.workbench.cli", *args], capture_output=True, text=True, timeout=300)
 
 
 def test_help_and_version():
@@ -41,7 +40,7 @@ def test_cues_command_annotates(tmp_path):
     demos, out = tmp_path / "d.nc", tmp_path / "c.nc"
     assert main(["demos", "--teacher", "naive", "--n", "2", "--seed", "3", "--out", str(demos)]) == 0
     assert main(["cues", str(demos), "--out", str(out), "--no-speech"]) == 0
-    from models.data import load_demo_set
+    from cuebench.models.data import load_demo_set
     ds = load_demo_set(out)
     assert "p_gaze" in ds and "p_speech" not in ds
     assert abs(float(ds["p_gaze"].sum("object").mean()) - 1.0) < 1e-9

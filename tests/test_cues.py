@@ -1,21 +1,20 @@
-"""Annotating demonstration sets with gaze and speech cue traces (sim.cues).
+"""Annotating demonstration sets with gaze and speech cue traces (cuebench.sim.teacher.cues).
 
 The narrator and detector here are test stand-ins (``_standin_narrate``,
 ``_StandinDetector``): an amplitude-modulated tone whose loud parts sit at the
 stressed words, and an energy detector over the last 0.5 s. They check the
-plumbing and the clocks; the real ``sim.voice`` / ``models.prosody`` pair is
+plumbing and the clocks; the real ``cuebench.sim.teacher.voice`` / ``cuebench.models.prosody`` pair is
 exercised by ``test_real_speech_pipeline`` when both are present.
 """
 import importlib.util
 
 import numpy as np
 import pytest
-
-from models import gaze
-from models.data import Recording, build_demo_set, load_demo_set, save_demo_set
-from models.errors import CuebenchError
-from models.fusion import joint_cue_of_set
-from sim import cues
+from cuebench.models import gaze
+from cuebench.models.data import Recording, build_demo_set, load_demo_set, save_demo_set
+from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import joint_cue_of_set
+from cuebench.sim.teacher import cues
 
 CYL = np.array([0.25, -0.12, 0.03])
 CUBE = np.array([0.28, 0.12, 0.02])
@@ -23,7 +22,7 @@ HEAD = np.array([0.85, 0.0, 0.45])
 
 
 def _standin_teacher_recording(duration, shift, rng, t0=0.0, n=120):
-    """Stand-in for sim.teacher: looks at the cylinder until shortly after the grasp,
+    """Stand-in for cuebench.sim.teacher.demonstrator: looks at the cylinder until shortly after the grasp,
     at the cube until the release, then looks up (away from the table)."""
     t = t0 + np.linspace(0, duration, n)
     grasp, release = t0 + 0.35 * duration, t0 + 0.7 * duration
@@ -192,13 +191,13 @@ def test_bad_inputs(demo_set):
         cues.annotate({"hand": 1})
 
 
-_HAVE_SPEECH = importlib.util.find_spec("models.prosody") is not None and importlib.util.find_spec("sim.voice") is not None
-needs_speech = pytest.mark.skipif(not _HAVE_SPEECH, reason="models.prosody / sim.voice not present")
+_HAVE_SPEECH = importlib.util.find_spec("cuebench.models.prosody") is not None and importlib.util.find_spec("cuebench.sim.teacher.voice") is not None
+needs_speech = pytest.mark.skipif(not _HAVE_SPEECH, reason="cuebench.models.prosody / cuebench.sim.teacher.voice not present")
 
 
 @needs_speech
 def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
-    """sim.voice.narrate + models.prosody.default_detector: p^S is high just after THIS and THERE."""
+    """cuebench.sim.teacher.voice.narrate + cuebench.models.prosody.default_detector: p^S is high just after THIS and THERE."""
     ds = demo_set.isel(demo=[0, 1])
     out = cues.annotate(ds, seed=0)
     swap = cues.annotate(ds, seed=0, speech_error="swap")
@@ -226,9 +225,9 @@ def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
 
 @needs_speech
 def test_real_teacher_gives_fig7_like_cues():
-    """sim.teacher's head traces and narration events: the joint cue (Eq. 3) peaks at the grasp for the
+    """cuebench.sim.teacher.demonstrator's head traces and narration events: the joint cue (Eq. 3) peaks at the grasp for the
     cylinder and at the release for the cube, as in Fig. 7."""
-    teacher = pytest.importorskip("sim.teacher")
+    teacher = pytest.importorskip("cuebench.sim.teacher.demonstrator")
     ds = teacher.Teacher("expert", seed=1).demo_set(3, n_steps=200)
     out = cues.annotate(ds, seed=0)
     assert out.attrs["table_height"] == pytest.approx(float(ds.attrs["table_z"]))

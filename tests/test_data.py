@@ -2,10 +2,18 @@
 import numpy as np
 import pytest
 import xarray as xr
-
-from models.data import (Recording, build_demo_set, concat_demo_sets, load_demo_set, object_names,
-                         resample, save_demo_set, select_demos, validate_demo_set)
-from models.errors import CuebenchError
+from cuebench.models.data import (
+    Recording,
+    build_demo_set,
+    concat_demo_sets,
+    load_demo_set,
+    object_names,
+    resample,
+    save_demo_set,
+    select_demos,
+    validate_demo_set,
+)
+from cuebench.models.errors import CuebenchError
 
 
 def recording(duration=6.0, n=None, seed=0, t0=1.0):

@@ -1,10 +1,10 @@
 """Object frames and the product of Gaussians."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
-from models.errors import CuebenchError
-from models.frames import Frame, fuse_frames, product_of_gaussians, rotation_z
+from cuebench.models.errors import CuebenchError
+from cuebench.models.frames import Frame, fuse_frames, product_of_gaussians, rotation_z
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def spd(rng, n, d=3):

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 import xarray as xr
-from hypothesis import given, settings, strategies as st
-
-from models import fusion
-from models.data import Recording, build_demo_set
-from models.errors import CuebenchError
+from cuebench.models import fusion
+from cuebench.models.data import Recording, build_demo_set
+from cuebench.models.errors import CuebenchError
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 def _recording(duration, n=50, t0=0.0):

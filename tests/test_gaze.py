@@ -3,12 +3,12 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from cuebench.models import gaze
+from cuebench.models.errors import CuebenchError
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from scipy.stats import multivariate_normal
-
-from models import gaze
-from models.errors import CuebenchError
 
 XY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 O = np.zeros(3)

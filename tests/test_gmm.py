@@ -1,11 +1,14 @@
 """GMM encoding with BIC, and incremental learning."""
 import numpy as np
 import pytest
+from cuebench.models.errors import CuebenchError
+from cuebench.models.gmm import GMM
+from cuebench.models.incremental import (
+    sample_conditional,
+    update_direct,
+    update_generative,
+)
 from sklearn.mixture import GaussianMixture
-
-from models.errors import CuebenchError
-from models.gmm import GMM
-from models.incremental import sample_conditional, update_direct, update_generative
 
 
 def trajectories(n_demos=6, T=200, seed=0):
@@ -53,57 +56,79 @@ def test_same_seed_same_model(tmp_path):
 
 
 def test_fit_memo_returns_what_em_returns(monkeypatch):
-    """The in-process fit memo: a hit equals a fresh EM fit, is a copy, and any setting changes the key."""
-    import models.gmm as G
+    """The loop's fit memo: a hit equals a fresh EM fit, is a copy, and any setting changes the key."""
+    from collections import OrderedDict
+
+    import cuebench.sim.loop.run_cache as M
 
     X = np.vstack(trajectories(2, seed=4))
-    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
-    first = GMM(range(2, 5), random_state=1).fit(X)
-    assert len(G._FIT_CACHE) == 1
-    hit = GMM(range(2, 5), random_state=1).fit(X.copy())            # equal data, another array
-    assert len(G._FIT_CACHE) == 1
-    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
-    fresh = GMM(range(2, 5), random_state=1).fit(X)                # recomputed by EM
+    monkeypatch.delenv(M.RUN_CACHE_ENV, raising=False)
+    monkeypatch.setattr(M, "_FITS", OrderedDict())
+    first = M.memo_fit(GMM(range(2, 5), random_state=1), X)
+    assert len(M._FITS) == 1
+    hit = M.memo_fit(GMM(range(2, 5), random_state=1), X.copy())      # equal data, another array
+    assert len(M._FITS) == 1
+    fresh = GMM(range(2, 5), random_state=1).fit(X)                   # EM itself, no memo
     for g in (first, hit):
         np.testing.assert_array_equal(g.means_, fresh.means_)
         np.testing.assert_array_equal(g.covariances_, fresh.covariances_)
         np.testing.assert_array_equal(g.weights_, fresh.weights_)
         assert g.bic_ == fresh.bic_ and g.n_samples_ == fresh.n_samples_ == X.shape[0]
-    hit.means_ += 1.0                                               # callers cannot corrupt the memo
-    again = GMM(range(2, 5), random_state=1).fit(X)
+    hit.means_ += 1.0                                                  # callers cannot corrupt the memo
+    again = M.memo_fit(GMM(range(2, 5), random_state=1), X)
     np.testing.assert_array_equal(again.means_, fresh.means_)
     for other in (GMM(range(2, 5), random_state=2), GMM(range(2, 6), random_state=1),
                   GMM(range(2, 5), random_state=1, tol=1e-3)):
-        other.fit(X)
-    assert len(G._FIT_CACHE) == 4
+        M.memo_fit(other, X)
+    assert len(M._FITS) == 4
     X2 = X.copy()
-    X2[0, 1] += 1e-9                                                # one value changed: a new fit
-    GMM(range(2, 5), random_state=1).fit(X2)
-    assert len(G._FIT_CACHE) == 5
-    GMM(range(2, 5), random_state=np.random.RandomState(0)).fit(X)  # a generator: never memoized
-    assert len(G._FIT_CACHE) == 5
+    X2[0, 1] += 1e-9                                                   # one value changed: a new fit
+    M.memo_fit(GMM(range(2, 5), random_state=1), X2)
+    assert len(M._FITS) == 5
+    M.memo_fit(GMM(range(2, 5), random_state=np.random.RandomState(0)), X)  # a generator: never memoized
+    assert len(M._FITS) == 5
 
 
 def test_fit_memo_on_disk_for_other_processes(tmp_path, monkeypatch):
     """With $CUEBENCH_RUN_CACHE set, a fit is stored as NPZ and another process's lookup returns it."""
-    import models.gmm as G
-    from models.io import RUN_CACHE_ENV
+    from collections import OrderedDict
+
+    import cuebench.sim.loop.run_cache as M
 
     X = np.vstack(trajectories(2, seed=5))
-    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
     fresh = GMM(range(2, 5), random_state=1).fit(X)
-    monkeypatch.setenv(RUN_CACHE_ENV, str(tmp_path))
-    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())
-    GMM(range(2, 5), random_state=1).fit(X)
+    monkeypatch.setenv(M.RUN_CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(M, "_FITS", OrderedDict())
+    M.memo_fit(GMM(range(2, 5), random_state=1), X)
     files = list(tmp_path.glob("gmm-*.npz"))
     assert len(files) == 1
-    monkeypatch.setattr(G, "_FIT_CACHE", G.OrderedDict())          # as a new process: memory empty
-    monkeypatch.setattr(G.GMM, "_fit", lambda self, X, ks: pytest.fail("refit instead of the disk entry"))
-    back = GMM(range(2, 5), random_state=1).fit(X)
+    monkeypatch.setattr(M, "_FITS", OrderedDict())                    # as a new process: memory empty
+    monkeypatch.setattr(GMM, "_fit", lambda self, X, ks: pytest.fail("refit instead of the disk entry"))
+    back = M.memo_fit(GMM(range(2, 5), random_state=1), X)
     np.testing.assert_array_equal(back.means_, fresh.means_)
     np.testing.assert_array_equal(back.covariances_, fresh.covariances_)
     np.testing.assert_array_equal(back.weights_, fresh.weights_)
     assert back.bic_ == fresh.bic_ and back.n_components_ == fresh.n_components_
+    files[0].write_bytes(files[0].read_bytes()[:40])                  # a truncated entry is refitted
+    monkeypatch.undo()
+    monkeypatch.setenv(M.RUN_CACHE_ENV, str(tmp_path))
+    monkeypatch.setattr(M, "_FITS", OrderedDict())
+    again = M.memo_fit(GMM(range(2, 5), random_state=1), X)
+    np.testing.assert_array_equal(again.means_, fresh.means_)
+
+
+def test_skill_model_fits_the_same_with_the_memo(monkeypatch):
+    """SkillModel(gmm_fit=memo_fit) encodes exactly what plain EM encodes."""
+    from collections import OrderedDict
+
+    import cuebench.sim.loop.run_cache as M
+    from cuebench.models.skill import SkillModel
+
+    monkeypatch.setattr(M, "_FITS", OrderedDict())
+    assert SkillModel(gmm_fit=M.memo_fit).gmm_fit is M.memo_fit
+    g = GMM(range(2, 4), random_state=0)
+    X = np.vstack(trajectories(2, seed=6))
+    np.testing.assert_array_equal(M.memo_fit(g, X).means_, GMM(range(2, 4), random_state=0).fit(X).means_)
 
 
 @pytest.mark.parametrize("X,kr,msg", [

@@ -1,11 +1,11 @@
 """GMR (Table I) against independent computations."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from cuebench.models.errors import CuebenchError
+from cuebench.models.gmr import regress
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import multivariate_normal
-
-from models.errors import CuebenchError
-from models.gmr import regress
 
 
 def random_mixture(rng, K, D):

@@ -1,11 +1,11 @@
 """Inverse kinematics: closed form with elbow elevation, and Jacobian/Lagrange tracking (Sec. II-B)."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
-from models.errors import CuebenchError
-from sim import ik
-from sim import kinematics as k
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.robot import ik
+from cuebench.sim.robot import kinematics as k
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 LO, HI = k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1]
 

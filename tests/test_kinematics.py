@@ -2,12 +2,12 @@
 import numpy as np
 import pybullet as p
 import pytest
-from hypothesis import given, settings, strategies as st
-
-from models.errors import CuebenchError
-from sim import kinematics as k
-from sim.robot import urdf_path
-from sim.robot.urdf import build_urdf
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.robot import kinematics as k
+from cuebench.sim.robot import urdf_path
+from cuebench.sim.robot.urdf import build_urdf
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 LO, HI = k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1]
 joint_vectors = st.tuples(*[st.floats(float(lo), float(hi)) for lo, hi in k.JOINT_LIMITS]).map(np.array)

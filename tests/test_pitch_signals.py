@@ -1,11 +1,10 @@
-"""sim.pitch_signals: synthetic voiced signals of known f0 and the gross pitch error."""
+"""cuebench.sim.teacher.pitch_signals: synthetic voiced signals of known f0 and the gross pitch error."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from models.errors import CuebenchError
-from sim import pitch_signals as ps
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.teacher import pitch_signals as ps
 
 
 def _spectral_f0(x):

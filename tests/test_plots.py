@@ -1,4 +1,4 @@
-"""sim.plots: the geometry it draws (ellipses, cone rays, ray-plane hits) and the plot helpers' data."""
+"""cuebench.sim.workbench.plots: the geometry it draws (ellipses, cone rays, ray-plane hits) and the plot helpers' data."""
 from __future__ import annotations
 
 import matplotlib
@@ -7,11 +7,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from hypothesis import given, settings, strategies as st  # noqa: E402
-
-from models import gaze  # noqa: E402
-from models.errors import CuebenchError  # noqa: E402
-from sim import plots  # noqa: E402
+from cuebench.models import gaze  # noqa: E402
+from cuebench.models.errors import CuebenchError  # noqa: E402
+from cuebench.sim.workbench import plots  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st
 
 
 def _maha(x, mean, cov):

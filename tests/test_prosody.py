@@ -2,24 +2,25 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from cuebench.models import prosody
+from cuebench.models.errors import CuebenchError
+from cuebench.models.prosody import SR, SpeechDetector, fit_hmm, pitch
+from cuebench.models.shr import shr_pitch
+from cuebench.sim.paths import raw_dir
+from cuebench.sim.teacher import detector
+from cuebench.sim.teacher.pitch_signals import contour, glottal, gross_error, harmonic
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.special import expit
 
-from models import prosody
-from models.errors import CuebenchError
-from models.prosody import SR, Features, SpeechDetector, fit_hmm, pitch
-from models.shr import shr_pitch
-from sim.pitch_signals import contour, glottal, gross_error, harmonic
-
-CORPUS = Path(__file__).resolve().parents[1] / "data" / "raw" / "speech"
+CORPUS = raw_dir("speech")
 
 
 # ------------------------------------------------------------------ synthetic voiced signals
-# known-f0 sources and the gross pitch error live in sim.pitch_signals (shared with study 03)
+# known-f0 sources and the gross pitch error live in cuebench.sim.teacher.pitch_signals (shared with study 03)
 
 SIGNALS = [(gen, base, snr) for gen in (harmonic, glottal) for base in (110.0, 220.0) for snr in (20.0, 10.0)]
 
@@ -180,8 +181,8 @@ def test_utterance_score_equals_one_long_window(toy_detector):
 
 
 def test_streaming_audio_chunks_agree_with_one_shot():
-    det = prosody.default_detector()
-    from sim.voice import narrate
+    det = detector.default_detector()
+    from cuebench.sim.teacher.voice import narrate
     audio, sr = narrate(1.5, 3.5, 4.5, rng=np.random.default_rng(2))
     t1, p1 = det.attention(audio, sr)
     s = det.stream()
@@ -234,19 +235,18 @@ def test_detector_parameter_checks(toy_detector):
 
 def test_default_detector_trains_saves_and_reloads(tmp_path):
     path = tmp_path / "sub" / "det.npz"
-    det = prosody.default_detector(path)
+    det = detector.default_detector(path)
     assert path.is_file() and not [p for p in path.parent.iterdir() if p.name.startswith(".")]
-    again = prosody.default_detector(path)  # loaded, not retrained
+    again = detector.default_detector(path)  # loaded, not retrained
     np.testing.assert_array_equal(again.means, det.means)
-    retrained = SpeechDetector.load(prosody.ensure_default_detector(tmp_path / "b.npz"))
+    retrained = SpeechDetector.load(detector.ensure_default_detector(tmp_path / "b.npz"))
     np.testing.assert_allclose(retrained.means, det.means)  # fixed random_state: same models
 
 
 def test_heldout_auc_at_least_0_9():
+    from cuebench.sim.teacher.voice import manifest
     from sklearn.metrics import roc_auc_score
-
-    from sim.voice import manifest
-    det = prosody.default_detector()
+    det = detector.default_detector()
     held = [u for u in manifest()["utterances"] if u["split"] == "heldout"]
     feats = prosody.wav_features([CORPUS / u["file"] for u in held], det.method)
     scores = [det.score(f) for f in feats]

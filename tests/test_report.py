@@ -1,4 +1,4 @@
-"""The report machinery (sim.report, sim.studies) on tiny notebooks made in tmp_path."""
+"""The report machinery (cuebench.sim.workbench.report, cuebench.sim.workbench.studies) on tiny notebooks made in tmp_path."""
 from __future__ import annotations
 
 import base64
@@ -13,10 +13,10 @@ import textwrap
 
 import numpy as np
 import pytest
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.workbench import report, studies
+from cuebench.sim.workbench.report import scheduling
 from PIL import Image
-
-from models.errors import CuebenchError
-from sim import report, studies
 
 GOOD = r'''# %% [markdown]
 # # Alpha study
@@ -25,7 +25,7 @@ GOOD = r'''# %% [markdown]
 # %%
 import sys
 import matplotlib.pyplot as plt
-from sim import studies
+from cuebench.sim.workbench import studies
 
 studies.start("01_alpha")
 g = studies.rng(3, name="main")
@@ -47,7 +47,7 @@ BROKEN = '''\
 # # Broken study
 
 # %%
-from sim import studies
+from cuebench.sim.workbench import studies
 studies.headline("before_error", 1, fmt="d")
 
 # %%
@@ -60,7 +60,7 @@ studies.headline("after_error", 2, fmt="d")
 
 def run_cli(*args, cwd):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    return subprocess.run([sys.executable, "-m", "sim.report", *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "cuebench.sim.workbench.report", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=300)
 
 
@@ -219,7 +219,7 @@ def test_discover_order_and_filter(tmp_path):
         report.discover(tmp_path, ["../x"])
 
 
-# ----------------------------------------------------------------- sim.studies without a kernel
+# ----------------------------------------------------------------- cuebench.sim.workbench.studies without a kernel
 
 @pytest.fixture
 def report_dir(tmp_path, monkeypatch):
@@ -323,7 +323,7 @@ def test_notebook_title():
     assert report.notebook_title(nb) == "Alpha study"
 
 
-# ----------------------------------------------------------------- sim.bench
+# ----------------------------------------------------------------- cuebench.sim.workbench.bench
 
 BENCH_OK = '''
 def run():
@@ -334,7 +334,7 @@ def run():
 
 
 def test_bench_page_rows_failures_and_exit(tmp_path, capsys):
-    from sim import bench
+    from cuebench.sim.workbench import bench
 
     d = tmp_path / "bench"
     d.mkdir()
@@ -358,15 +358,15 @@ def test_bench_page_rows_failures_and_exit(tmp_path, capsys):
 
 
 def test_fmt_time():
-    from sim.bench import fmt_ratio, fmt_time
+    from cuebench.sim.workbench.bench import fmt_ratio, fmt_time
     assert [fmt_ratio(x) for x in (None, 1690.4, 2.714, 0.4512)] == ["–", "1,690x", "2.71x", "0.451x"]
     assert [fmt_time(x) for x in (None, 1.5, 0.00123, 4.5e-6, 3e-10)] == ["–", "1.5 s", "1.23 ms", "4.5 µs", "0.3 ns"]
 
 
-# ----------------------------------------------------------------- sim.build_data
+# ----------------------------------------------------------------- cuebench.sim.workbench.build_data
 
 def test_build_data_registry(tmp_path, monkeypatch):
-    from sim import build_data as bd
+    from cuebench.sim.workbench import build_data as bd
 
     pkg = tmp_path / "mods"
     pkg.mkdir()
@@ -410,7 +410,7 @@ def test_build_data_registry(tmp_path, monkeypatch):
 
 
 def test_build_data_cli_unknown_name(capsys):
-    from sim import build_data as bd
+    from cuebench.sim.workbench import build_data as bd
     assert bd.main(["nope"]) == 2
     assert capsys.readouterr().err.strip().startswith("data: error: unknown derivative 'nope'")
 
@@ -447,14 +447,20 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     import threading
     import time as _time
 
-    from sim import build_data
+    from cuebench.sim.workbench import build_data
 
     nb = tmp_path / "nb"
     nb.mkdir()
     (nb / "01_short.py").write_text("# %%\n# needs: none\n# runtime: ~1 s\n")
     (nb / "02_long.py").write_text("# %%\n# needs: none\n# runtime: ~50 s\n")
     (nb / "03_data.py").write_text("# %%\n# needs: shape_prior cue_prior\n# runtime: ~99 s\n")
-    fake = tuple(build_data.Builder(n, f"nonexistent/{n}.json", "x:y") for n in ("shape_prior", "cue_prior"))
+    from cuebench.sim.derived import Derived
+
+    def never(path):
+        raise AssertionError("built in this process")
+
+    fake = tuple(Derived(n, f"nonexistent/{n}.json", build=never, inputs=dict, check=never)
+                 for n in ("shape_prior", "cue_prior"))
     monkeypatch.setattr(build_data, "BUILDERS", fake)
     log, lock, active = [], threading.Lock(), {"data": 0, "max_data": 0}
 
@@ -476,9 +482,9 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
         _time.sleep(0.02)
         return report.StudyResult(study=path.stem, status="ok", wall_s=0.02)
 
-    monkeypatch.setattr(report, "_build_data", fake_build)
-    monkeypatch.setattr(report, "run_study", fake_study)
-    results, data_log = report._run_tasks(report.discover(nb), tmp_path / "out", 10, lambda m: None, True, 2,
+    monkeypatch.setattr(scheduling, "_build_data", fake_build)
+    monkeypatch.setattr(scheduling, "run_study", fake_study)
+    results, data_log = scheduling._run_tasks(report.discover(nb), tmp_path / "out", 10, lambda m: None, True, 2,
                                           {"CUEBENCH_RUN_CACHE": str(tmp_path)})
     assert [r.study for r in results] == ["01_short", "02_long", "03_data"]      # selected order
     assert [d["name"] for d in data_log] == ["shape_prior", "cue_prior"] and active["max_data"] == 1

@@ -37,7 +37,7 @@ STUDY = '''\
 
 # %%
 import matplotlib.pyplot as plt
-from sim import studies
+from cuebench.sim.workbench import studies
 studies.headline("answer", 42, fmt="d", description="the answer")
 fig, ax = plt.subplots(figsize=(4, 3))
 ax.plot([0, 1, 2], [1, 0, 1])
@@ -190,7 +190,7 @@ def tiny_report(tmp_path_factory):
     (root / "notebooks").mkdir()
     (root / "notebooks" / "01_browser.py").write_text(STUDY)
     (root / "notebooks" / "02_broken.py").write_text(BROKEN)
-    res = subprocess.run([sys.executable, "-m", "sim.report", "--out", str(root / "reports"),
+    res = subprocess.run([sys.executable, "-m", "cuebench.sim.workbench.report", "--out", str(root / "reports"),
                           "--notebooks", str(root / "notebooks")], capture_output=True, text=True,
                          timeout=300, cwd=root)
     assert res.returncode == 1 and "02_broken" in res.stderr.splitlines()[-1], res.stderr

@@ -3,14 +3,17 @@ import json
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from cuebench.models.data import select_demos
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.loop.evaluate import evaluate, run_situations, wilson
+from cuebench.sim.loop.reproduce import learn, plan, reproduce, with_elevation
+from cuebench.sim.robot.servo import rate_limit
+from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
+from cuebench.sim.world.situations import Situation, grasp_height
+from cuebench.sim.world.stacking import StackingWorld
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.stats import binomtest
-
-from models.data import select_demos
-from models.errors import CuebenchError
-from sim.evaluate import evaluate, new_situations, run_situations, seeds, session_demos, wilson
-from sim.reproduce import learn, plan, rate_limit, reproduce, with_elevation
-from sim.world import Situation, StackingWorld, grasp_height
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +109,7 @@ def test_bad_inputs(expert):
 
 def test_evaluate_memoizes_within_a_run(tmp_path, monkeypatch):
     """With $CUEBENCH_RUN_CACHE set, equal sessions are computed once; results equal a fresh computation."""
-    from sim.evaluate import CACHE_ENV
+    from cuebench.sim.loop.evaluate import CACHE_ENV
 
     fresh = evaluate("expert", 2, "none", 2, seed=6)
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "cache"))

@@ -1,14 +1,20 @@
-"""sim.robustness: detectors with another window or corrupted pitch, cue summaries, paired changes."""
+"""cuebench.sim.loop.robustness: detectors with another window or corrupted pitch, cue summaries, paired changes."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import xarray as xr
-
-from models.errors import CuebenchError
-from models.prosody import default_detector
-from sim.robustness import Condition, NoisyProsodyDetector, cue_summary, paired_changes, run_condition, with_window
-from sim.voice import narrate
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.loop.robustness import (
+    Condition,
+    NoisyProsodyDetector,
+    cue_summary,
+    paired_changes,
+    run_condition,
+    with_window,
+)
+from cuebench.sim.teacher.detector import default_detector
+from cuebench.sim.teacher.voice import narrate
 
 
 @pytest.fixture(scope="module")

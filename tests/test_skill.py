@@ -1,11 +1,10 @@
 """The object-frame skill model: encoding, cue priors, fusion for new situations, incremental updates."""
 import numpy as np
 import pytest
-
-from models.data import Recording, build_demo_set, select_demos
-from models.errors import CuebenchError
-from models.fusion import joint_cue
-from models.skill import SkillModel
+from cuebench.models.data import Recording, build_demo_set, select_demos
+from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import joint_cue
+from cuebench.models.skill import SkillModel
 
 
 def synthetic_set(n=6, seed=0, spread=0.08, cues=True):

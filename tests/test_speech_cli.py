@@ -5,11 +5,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cuebench.models.prosody import SpeechDetector
+from cuebench.sim.teacher import voice
+from cuebench.sim.workbench.cli import main
 from scipy.io import wavfile
-
-from models.prosody import SpeechDetector
-from sim import voice
-from sim.cli import main
 
 CORPUS = voice.CORPUS
 

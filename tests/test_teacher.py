@@ -1,16 +1,15 @@
 """The simulated teacher: sensors, demonstrations, gaze, profiles, kinesthetic teaching, CLI, physical replay."""
 import numpy as np
 import pytest
+from cuebench.models.data import load_demo_set, validate_demo_set
+from cuebench.models.errors import CuebenchError
+from cuebench.sim import world as W
+from cuebench.sim.loop.replay import joints_for
+from cuebench.sim.robot import kinematics as k
+from cuebench.sim.robot.urdf import VELOCITY
+from cuebench.sim.teacher import sensors
+from cuebench.sim.teacher.demonstrator import Teacher
 from scipy.spatial.transform import Rotation
-
-from models.data import load_demo_set, validate_demo_set
-from models.errors import CuebenchError
-from sim import kinematics as k
-from sim import sensors
-from sim import world as W
-from sim.replay import joints_for
-from sim.robot.urdf import VELOCITY
-from sim.teacher import Teacher
 
 
 @pytest.fixture(scope="module")
@@ -149,7 +148,7 @@ def test_demo_set_format(tmp_path):
     assert ds["head_direction"].dims == ("demo", "time", "space")
     assert np.all(ds["grasp_time"] < ds["release_time"]) and float(ds["release_time"].max()) < 8.0
     assert ds.attrs["teacher"] == "naive"
-    from models.data import save_demo_set
+    from cuebench.models.data import save_demo_set
 
     path = save_demo_set(ds, tmp_path / "d.nc")
     back = load_demo_set(path)
@@ -220,7 +219,7 @@ def test_teacher_bad_input(situation):
 
 # -- CLI -----------------------------------------------------------------------------------------------
 def test_cli_demos(tmp_path, capsys):
-    from sim.cli import main
+    from cuebench.sim.workbench.cli import main
 
     out = tmp_path / "set.nc"
     assert main(["demos", "--teacher", "naive", "--n", "2", "--seed", "3", "--steps", "40", "--out", str(out)]) == 0
@@ -234,7 +233,7 @@ def test_cli_demos(tmp_path, capsys):
     (["--gaze-error", "up"], "--gaze-error"), (["--steps", "1"], "--steps"),
 ])
 def test_cli_demos_bad_args(tmp_path, capsys, args, msg):
-    from sim.cli import main
+    from cuebench.sim.workbench.cli import main
 
     argv = ["demos", "--out", str(tmp_path / "o.nc")] + args
     assert main(argv) == 2
@@ -259,8 +258,8 @@ def test_replayed_demonstrations_stack():
 
 
 def test_kinesthetic_set_concatenates_with_observational(situation):
-    from models.data import build_demo_set, concat_demo_sets
-    from sim.teacher import add_speech_times
+    from cuebench.models.data import build_demo_set, concat_demo_sets
+    from cuebench.sim.teacher.demonstrator import add_speech_times
 
     t = Teacher("expert", seed=6)
     obs = t.demo_set(2, n_steps=40)

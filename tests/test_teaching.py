@@ -1,13 +1,12 @@
 """Incremental teaching curve and kinesthetic scaffolding, on small cases."""
 import numpy as np
 import pytest
-
-from models.data import build_demo_set
-from models.errors import CuebenchError
-from sim.evaluate import new_situations, session_demos
-from sim.reproduce import learn, plan
-from sim.teacher import Teacher
-from sim.teaching import learning_curve, scaffolding, update
+from cuebench.models.data import build_demo_set
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.loop.reproduce import learn, plan
+from cuebench.sim.loop.teaching import learning_curve, scaffolding, update
+from cuebench.sim.teacher.demonstrator import Teacher
+from cuebench.sim.teacher.sessions import new_situations, session_demos
 
 
 def test_learning_curve_rows():

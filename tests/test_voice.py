@@ -1,16 +1,14 @@
-"""The speech corpus (data/raw/speech) and the narration of Fig. 7 (sim.voice)."""
+"""The speech corpus (data/raw/speech) and the narration of Fig. 7 (cuebench.sim.teacher.voice)."""
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
+from cuebench.models import prosody
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.teacher import detector, voice
 from scipy.io import wavfile
-
-from models import prosody
-from models.errors import CuebenchError
-from sim import voice
 
 CORPUS = voice.CORPUS
 
@@ -80,7 +78,7 @@ def test_stressed_words_sit_on_the_events(stress, expected):
 
 
 def test_detector_hears_the_stress_where_it_is():
-    det = prosody.default_detector()
+    det = detector.default_detector()
     grasp, release, dur = 2.5, 6.0, 8.0
 
     def p_near(stress, t_event):

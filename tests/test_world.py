@@ -1,11 +1,10 @@
 """The PyBullet stacking world: situations, the constraint grasp, FACTS.md's success check, rendering."""
 import numpy as np
 import pytest
-
-from models.errors import CuebenchError
-from sim import kinematics as k
-from sim import world as W
-from sim.teacher import Teacher
+from cuebench.models.errors import CuebenchError
+from cuebench.sim import world as W
+from cuebench.sim.robot import kinematics as k
+from cuebench.sim.teacher.demonstrator import Teacher
 
 
 @pytest.fixture(scope="module")
@@ -161,8 +160,8 @@ def test_world_rejects_overlapping_or_unreachable_situation(world):
 
 def test_reachable_elevations_equals_per_elevation_ik():
     """The one-call version against the definition: for each elevation, closed-form IK of every point."""
-    from sim import ik
-    from sim.kinematics import JOINT_LIMITS
+    from cuebench.sim.robot import ik
+    from cuebench.sim.robot.kinematics import JOINT_LIMITS
 
     rng = np.random.default_rng(3)
     sets = [W.key_points(s) for s in W.sample_situations(20, rng)]

@@ -1,4 +1,4 @@
-"""The simulated HOAP-3 right arm: a URDF generated from the manual's DH table (see :mod:`sim.robot.urdf`)."""
+"""The simulated HOAP-3 right arm: a URDF generated from the manual's DH table (see :mod:`cuebench.sim.robot.urdf`)."""
 from __future__ import annotations
 
 from pathlib import Path

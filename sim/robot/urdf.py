@@ -6,7 +6,7 @@ arm straight forward. Each Craig row ``(a, alpha, d, theta0)`` becomes a URDF
 joint with origin ``Rx(alpha) Tx(a) Rz(theta0) Tz(d)`` and axis ``z`` (``Rz(q)``
 commutes with ``Tz(d)``), so URDF joint angles equal the manual's angles.
 
-Run ``python -m sim.robot.urdf`` to rewrite ``sim/robot/hoap3_right_arm.urdf``.
+Run ``python -m cuebench.sim.robot.urdf`` to rewrite ``sim/robot/hoap3_right_arm.urdf``.
 """
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from cuebench.models.io import atomic_path
 
 # Link lengths (m), manual Table 6.1-2.
 BODY_LINK1 = 0.125   # waist to chest, up
@@ -197,7 +198,6 @@ def build_urdf() -> str:
 
 
 def write(path=None) -> Path:
-    from models.io import atomic_path
 
     path = Path(path) if path else Path(__file__).with_name("hoap3_right_arm.urdf")
     with atomic_path(path) as tmp:

@@ -1,13 +1,9 @@
 """Benchmarks of the statistical core (issue 2): GMR against the `gmr` package, GMM+BIC sweep."""
 from __future__ import annotations
 
-
 import numpy as np
-
-from sim.bench import best_of
+from cuebench.sim.workbench.bench import best_of
 from threadpoolctl import threadpool_limits
-
-
 
 
 def _mixture(rng, K=8, D=7):
@@ -19,10 +15,9 @@ def _mixture(rng, K=8, D=7):
 
 
 def run() -> list[dict]:
+    from cuebench.models.gmm import GMM
+    from cuebench.models.gmr import regress
     from gmr import GMM as PeerGMM
-
-    from models.gmm import GMM
-    from models.gmr import regress
 
     rng = np.random.default_rng(0)
     w, mu, cov = _mixture(rng)

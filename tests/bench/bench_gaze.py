@@ -6,16 +6,11 @@ transcription of the table would run inside a recording loop.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
-
-from sim.bench import best_of
+from cuebench.sim.workbench.bench import best_of
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 from threadpoolctl import threadpool_limits
-
-
 
 
 def _recording(n, rng):
@@ -45,7 +40,7 @@ def _per_step(apex, d, theta, t2, axes, objs):
 
 
 def run() -> list[dict]:
-    from models import fusion, gaze
+    from cuebench.models import fusion, gaze
 
     rng = np.random.default_rng(0)
     theta = np.deg2rad(5.0)

@@ -7,8 +7,9 @@ import numpy as np
 
 
 def run() -> list[dict]:
-    from sim.evaluate import evaluate, new_situations, session_demos
-    from sim.reproduce import learn, reproduce
+    from cuebench.sim.loop.evaluate import evaluate
+    from cuebench.sim.loop.reproduce import learn, reproduce
+    from cuebench.sim.teacher.sessions import new_situations, session_demos
 
     ds = session_demos("expert", 6, 0, cues=False)
     t0 = time.perf_counter()

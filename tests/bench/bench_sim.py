@@ -3,7 +3,7 @@
 Peers, timed in the same run:
 * FK: pinocchio (``framesForwardKinematics`` per configuration) against the closed form batched in numpy.
 * IK: position-only damped least squares on pinocchio's frame Jacobian (the pinocchio example's loop)
-  against the closed-form geometric IK, and warm-started along a path against :func:`sim.ik.track`.
+  against the closed-form geometric IK, and warm-started along a path against :func:`cuebench.sim.robot.ik.track`.
 The episode, demonstration and replay rows have no peer; their goals come from the issue.
 """
 from __future__ import annotations
@@ -11,18 +11,14 @@ from __future__ import annotations
 import time
 
 import numpy as np
-
-from sim.bench import best_of
+from cuebench.sim.workbench.bench import best_of
 from threadpoolctl import threadpool_limits
-
-
 
 
 def _pin_dls(X, q0, warm=True, iters=200, eps=1e-9, damp=1e-6):
     """Pinocchio's inverse-kinematics example, position only: q += J^T (J J^T + damp I)^-1 e."""
     import pinocchio as pin
-
-    from sim.kinematics import JOINT_LIMITS, _pin
+    from cuebench.sim.robot.kinematics import JOINT_LIMITS, _pin
 
     _, model, data, fid = _pin()
     q = np.zeros(model.nq)
@@ -46,9 +42,8 @@ def _pin_dls(X, q0, warm=True, iters=200, eps=1e-9, damp=1e-6):
 def _agreement(n=300, seed=0):
     """Largest hand-position differences: closed form vs pinocchio vs PyBullet (m)."""
     import pybullet as p
-
-    from sim import kinematics as k
-    from sim.robot import urdf_path
+    from cuebench.sim.robot import kinematics as k
+    from cuebench.sim.robot import urdf_path
 
     Q = np.random.default_rng(seed).uniform(k.JOINT_LIMITS[:, 0], k.JOINT_LIMITS[:, 1], (n, 4))
     pin_x = np.array([k.forward(q) for q in Q])
@@ -70,11 +65,11 @@ def _agreement(n=300, seed=0):
 
 
 def run() -> list[dict]:
-    from sim import ik
-    from sim import kinematics as k
-    from sim import world as W
-    from sim.replay import replay
-    from sim.teacher import Teacher
+    from cuebench.sim import world as W
+    from cuebench.sim.loop.replay import replay
+    from cuebench.sim.robot import ik
+    from cuebench.sim.robot import kinematics as k
+    from cuebench.sim.teacher.demonstrator import Teacher
 
     rows = []
     rng = np.random.default_rng(0)
@@ -133,14 +128,14 @@ def run() -> list[dict]:
         ours = best_of(lambda: t.demonstrate(s), repeat=5)
         rows.append(dict(name="one observational demonstration (plan + 4 sensors + FK)", ours_s=ours, peer=None,
                          peer_s=None, ratio=None, goal="cheap next to an episode", note="100 Hz, ~8 s"))
-        # -- replay success (small sample; the 100-situation figure: python -m sim.replay --n 100 --seed 0) --
+        # -- replay success (small sample; the 100-situation figure: python -m cuebench.sim.loop.replay --n 100 --seed 0) --
         t0 = time.perf_counter()
         rep = replay(20, seed=0)
         wall = time.perf_counter() - t0
         rows.append(dict(name="replay of 20 teacher demonstrations", ours_s=wall, peer=None, peer_s=None, ratio=None,
                          goal=">= 95% stacked",
                          note=f"{rep['successes']}/20 stacked; grasp error {1000 * rep['grasp_error_mean']:.1f} mm, "
-                              f"drop error {1000 * rep['drop_error_mean']:.1f} mm; 100 situations: sim.replay"))
+                              f"drop error {1000 * rep['drop_error_mean']:.1f} mm; 100 situations: cuebench.sim.loop.replay"))
     return rows
 
 

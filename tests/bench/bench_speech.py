@@ -28,12 +28,13 @@ def _best(fn, repeat=3):
 
 
 def run() -> list[dict]:
-    from models import prosody
-    from sim.voice import narrate
+    from cuebench.models import prosody
+    from cuebench.sim.teacher import detector
+    from cuebench.sim.teacher.voice import narrate
 
     rows = []
     with threadpool_limits(limits=1, user_api="blas"):
-        det = prosody.default_detector()
+        det = detector.default_detector()
         audio, sr = narrate(5.0, 15.0, 20.0, rng=np.random.default_rng(0))
         secs = audio.size / sr
         _, _, feats, obs = det.attention(audio, sr, return_features=True)

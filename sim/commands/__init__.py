@@ -1,6 +1,0 @@
-"""One module per ``cuebench`` subcommand.
-
-Each module defines ``NAME`` (the subcommand), ``HELP`` (one line),
-``configure(parser)`` to add its arguments and ``run(args) -> int``.
-:mod:`sim.cli` discovers them, so adding a command touches no other file.
-"""

@@ -1,0 +1,142 @@
+"""Derived data keyed by their inputs: build on first use, rebuild when stale or unreadable.
+
+Each file under ``processed/`` (:func:`cuebench.sim.paths.processed_dir`) is
+described by a :class:`Derived`: its file name, the inputs that determine it
+(the raw files it reads, the builder's parameters, the package version and
+the source of the code that computes it) and the callable that builds it.
+Beside the file a ``<name>.key.json`` records the hash of those inputs.
+:func:`ensure` rebuilds the file, with one line on stderr saying why, when
+
+* it is missing,
+* its key file is missing or records another hash (the corpus, a parameter or
+  the code changed), or
+* it cannot be read (a truncated NPZ, invalid JSON: ``Derived.check`` raises).
+
+A build that fails raises :class:`~cuebench.models.errors.CuebenchError`
+naming the derivative, which the command line turns into one line
+``cuebench: error: ...`` and exit status 2.
+
+The builders live in the room that owns the computation (the speech detector
+in the teacher room, the Bayesian calibrations in the loop); the workbench's
+``python -m cuebench.sim.workbench.build_data`` lists them.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from cuebench.models import __version__
+from cuebench.models.errors import CuebenchError
+from cuebench.models.io import write_json
+from cuebench.sim.paths import processed_dir
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+
+
+def file_digest(path) -> str:
+    """sha256 of one file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def source_digest(modules) -> str:
+    """sha256 over the source files of the named project modules (``"models/bayes.py"``, ``"sim/world"``)."""
+    h = hashlib.sha256()
+    for rel in sorted(modules):
+        p = _PACKAGE / rel
+        files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
+        for f in files:
+            if f.is_file():
+                h.update(f.relative_to(_PACKAGE).as_posix().encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Derived:
+    """One derived file.
+
+    Parameters
+    ----------
+    name : str
+        Short name (``speech_detector``), used on the command line and in messages.
+    filename : str
+        File name under ``processed/``.
+    build : callable ``(path) -> None``
+        Writes the file atomically at ``path`` (and any companions beside it).
+    inputs : callable ``() -> dict``
+        JSON-ready description of everything the file depends on; hashed into its key.
+    check : callable ``(path) -> None``
+        Reads the file and raises if it is unusable.
+    description : str
+    companions : tuple of str
+        Other files the build writes beside it (removed with it on a forced rebuild).
+    """
+    name: str
+    filename: str
+    build: Callable[[Path], None]
+    inputs: Callable[[], dict]
+    check: Callable[[Path], None]
+    description: str = ""
+    companions: tuple = field(default_factory=tuple)
+
+    @property
+    def path(self) -> Path:
+        return processed_dir(self.filename)
+
+    def key_path(self, path: Path | None = None) -> Path:
+        path = Path(path) if path is not None else self.path
+        return path.with_name(path.name + ".key.json")
+
+    def key(self) -> dict:
+        inputs = {"package_version": __version__, **self.inputs()}
+        digest = hashlib.sha256(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()
+        return {"name": self.name, "sha256": digest, "inputs": inputs}
+
+
+def stale_reason(d: Derived, path: Path | None = None, key: dict | None = None) -> str | None:
+    """Why ``d``'s file must be (re)built, or None when it is current and readable."""
+    path = Path(path) if path is not None else d.path
+    if not path.exists():
+        return "missing"
+    kp = d.key_path(path)
+    try:
+        recorded = json.loads(kp.read_text())["sha256"]
+    except FileNotFoundError:
+        return "no record of its inputs"
+    except (ValueError, KeyError, TypeError, OSError):
+        return f"{kp.name} is unreadable"
+    if recorded != (key or d.key())["sha256"]:
+        return "its inputs changed"
+    try:
+        d.check(path)
+    except Exception as exc:  # any failure to read it: rebuild
+        return f"unreadable ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+    return None
+
+
+def ensure(d: Derived, path=None, force: bool = False, say=None) -> Path:
+    """``d``'s file, built first if missing, stale or unreadable (or ``force``); its path."""
+    say = say or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    path = Path(path) if path is not None else d.path
+    key = d.key()
+    why = "forced" if force else stale_reason(d, path, key)
+    if why is None:
+        return path
+    say(f"data: {d.name}: building ({why})")
+    try:
+        d.build(path)
+        d.check(path)
+    except CuebenchError as exc:
+        raise CuebenchError(f"cannot build {d.name} ({path}): {exc}") from None
+    except Exception as exc:
+        raise CuebenchError(f"cannot build {d.name} ({path}): {type(exc).__name__}: {exc}") from None
+    write_json(key, d.key_path(path))
+    return path

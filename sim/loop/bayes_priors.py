@@ -1,0 +1,167 @@
+"""Bayesian cue priors for reproduction (issue 6): demonstrations + skill model -> covariance scale.
+
+Wires :mod:`cuebench.models.bayes` (envelope models (a) and (c)) and :mod:`cuebench.models.bayes_niw`
+(model (b)) into :func:`cuebench.sim.loop.reproduce.plan` (``priors="bayes"``): each returns a
+variance factor per object frame and time step that replaces Eq. 3's
+``1 - alpha pbar^G pbar^S``.
+
+* ``"a"``: hierarchical envelope model with the generic prior on the cue coefficient.
+* ``"c"``: the same with the prior calibrated across expert sessions (model (c));
+  the calibration is built once into ``data/processed/cue_prior.json`` (plain JSON;
+  its InferenceData beside it as NetCDF) by :func:`ensure_calibration`.
+* ``"b"``: Normal-inverse-Wishart cue-informed GMM components (MAP-EM), whose GMR
+  covariances divided by the plain GMR's give the factor.
+* ``"d"``: the cue-tightness relation learned across expert sessions from the shape
+  of their envelopes (:mod:`cuebench.models.bayes_shape`); the factor ``E[exp(2 b cbar)]``
+  multiplies the new session's GMR covariances (``data/processed/shape_prior.json``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+from cuebench.models.bayes import CuePrior, calibrate, prepare
+from cuebench.models.bayes_compare import session_envelope
+from cuebench.models.bayes_niw import niw_envelope
+from cuebench.models.bayes_shape import (
+    ShapePrior,
+    ShapeSession,
+    calibrate_shape,
+    save_calibration,
+)
+from cuebench.models.errors import CuebenchError
+from cuebench.models.skill import SkillModel, frame_data
+from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.sessions import session_demos
+
+CALIBRATION_IDATA = "cue_calibration.nc"
+SHAPE_IDATA = "shape_calibration.nc"
+CALIBRATION_SEEDS = (101, 102, 103)
+SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
+CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
+MODELS = ("a", "b", "c", "d")
+#: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
+DEFAULT_MODEL = "d"
+
+
+def envelope_inputs(ds: xr.Dataset, model: SkillModel):
+    """Arrays for :func:`cuebench.models.bayes.prepare`: x (demo, frame, time, 3), GMR mean/cov per frame, cue, time."""
+    if "p_gaze" not in ds or "p_speech" not in ds:
+        raise CuebenchError("Bayesian cue priors need cue traces (p_gaze, p_speech); annotate the demonstrations")
+    objs = model.objects_
+    x = np.stack([frame_data(ds, o) for o in objs], axis=1)
+    mean, cov = model.local()
+    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=objs).values
+    ps = ds["p_speech"].transpose("demo", "time").values
+    cue = np.clip(np.transpose(pg, (0, 2, 1)) * ps[:, None, :], 0.0, 1.0)
+    return x, mean, cov, cue, ds["time"].values
+
+
+#: Code whose changes change the calibrations: everything that makes and encodes an expert session.
+CALIBRATION_CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop/reproduce.py",
+                    "sim/loop/bayes_priors.py", "sim/loop/run_cache.py")
+
+
+def _check_stride(stride):
+    if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise CuebenchError(f"stride: expected a positive integer, got {stride!r}")
+    return int(stride)
+
+
+def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: int = CALIBRATION_STRIDE):
+    """Model (c): calibrate the cue coefficient over expert sessions; save the prior (JSON) and idata (NetCDF).
+
+    Every ``stride``-th time step enters the fit: residuals are smooth in time, so the
+    full grid mostly adds correlated copies (which make the posterior of ``b`` too
+    narrow, see :mod:`cuebench.models.bayes`) and sampling time (about 15 minutes on 2 cores
+    at stride 1, 5 at stride 4, for 3 sessions x 6 demonstrations x 2 frames x 200 steps;
+    stride 8 keeps 25 steps per demonstration and frame).
+    """
+    k = _check_stride(stride)
+    path = Path(path)
+    sessions = []
+    for s in seeds:
+        ds = session_demos("expert", n_demos, int(s), cues=True)
+        x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
+        sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
+    cal = calibrate(sessions, seed=0, source=f"expert sessions {list(seeds)}")
+    cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
+
+
+def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
+    """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata."""
+    path = Path(path)
+    sessions = []
+    for s in seeds:
+        ds = session_demos("expert", n_demos, int(s), cues=True)
+        model = learn(ds, random_state=int(s))
+        sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
+    prior, idata, _ = calibrate_shape(sessions, seed=0)
+    save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
+
+
+CUE_PRIOR = Derived(
+    "cue_prior", "cue_prior.json", build=build_calibration, check=lambda p: CuePrior.load(p),
+    inputs=lambda: {"seeds": list(CALIBRATION_SEEDS), "n_demos": 6, "stride": CALIBRATION_STRIDE,
+                    "code_sha256": source_digest(CALIBRATION_CODE)},
+    description="model (c): residual cue coefficient calibrated across 3 expert sessions (PyMC NUTS)",
+    companions=(CALIBRATION_IDATA,))
+SHAPE_PRIOR = Derived(
+    "shape_prior", "shape_prior.json", build=build_shape_prior, check=lambda p: ShapePrior.load(p),
+    inputs=lambda: {"seeds": list(SHAPE_SEEDS), "n_demos": 6, "code_sha256": source_digest(CALIBRATION_CODE)},
+    description="model (d): cue-tightness relation learned across 6 expert sessions (PyMC NUTS)",
+    companions=(SHAPE_IDATA,))
+
+
+def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION_STRIDE) -> CuePrior:
+    """Model (c)'s calibrated prior, built first when missing, stale or unreadable."""
+    if _check_stride(stride) != CALIBRATION_STRIDE:   # another stride is another derivative: build it here
+        path = Path(path) if path is not None else CUE_PRIOR.path.with_name(f"cue_prior_stride{stride}.json")
+        build_calibration(path, stride=stride)
+        return CuePrior.load(path)
+    return CuePrior.load(ensure(CUE_PRIOR, path, force=force))
+
+
+def ensure_shape_prior(path=None, force: bool = False) -> ShapePrior:
+    """Model (d)'s prior learned across expert sessions, built first when missing, stale or unreadable."""
+    return ShapePrior.load(ensure(SHAPE_PRIOR, path, force=force))
+
+
+def calibration_idata_path(which: str) -> Path:
+    """The InferenceData (NetCDF) of a calibration: ``"c"`` or ``"d"``."""
+    return {"c": CUE_PRIOR.path.with_name(CALIBRATION_IDATA), "d": SHAPE_PRIOR.path.with_name(SHAPE_IDATA)}[which]
+
+
+def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
+                     part: str = "all", shape_prior=None, cue_prior=None):
+    """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
+
+    ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
+    into ``data/processed/`` (built on first use).
+    """
+    which = DEFAULT_MODEL if which is None else which
+    if which not in MODELS:
+        raise CuebenchError(f"bayes model: expected one of {MODELS}, got {which!r}")
+    if which == "d":
+        model.joint_cue()  # clear error when the set has no cue traces
+        prior = shape_prior if shape_prior is not None else ensure_shape_prior()
+        scale = prior.factor(model.joint_cue().T)
+        return scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
+                       "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
+    x, mean, cov, cue, t = envelope_inputs(ds, model)
+    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=model.objects_).values
+    ps = ds["p_speech"].transpose("demo", "time").values
+    if which == "b":
+        K = max(g.n_components_ for g in model.frame_gmms_.values())
+        _, cov_b, _ = niw_envelope(x, t, cue, n_components=K, covariance=model.covariance)
+        scale = np.trace(cov_b, axis1=2, axis2=3) / np.trace(cov, axis1=2, axis2=3)
+        return scale, {"model": "b", "n_components": int(K)}
+    prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
+    name = "(a) calibrated" if which == "c" else "(a) generic"
+    scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
+                                     p_speech=ps, part=part, seed=int(seed), predictive=0)  # only the scale
+    d = fit.diagnostics()
+    return np.asarray(scale), {"model": which, "part": part, "diagnostics": d,
+                               "prior": None if prior is None else prior.to_dict()}

@@ -1,0 +1,175 @@
+"""Evaluation of the teaching loop: success in situations the robot never saw.
+
+A session is: a simulated teacher gives N demonstrations (optionally annotated
+with gaze and speech cues), the robot learns the skill and reproduces it in M
+new situations drawn from the same seed. Everything derives from one seed
+through :class:`numpy.random.SeedSequence`, so a seed gives the same numbers.
+Situations run in parallel with joblib (locally) or on a Dask cluster
+(``scheduler=ADDRESS``, joblib's dask backend); results are identical.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import time
+
+import numpy as np
+import xarray as xr
+from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import check_alpha
+from cuebench.models.io import write_json
+from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
+from cuebench.sim.loop.reproduce import learn, reproduce
+from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
+from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
+from cuebench.sim.world.stacking import StackingWorld
+
+PRIORS = ("none", "alpha", "bayes")
+
+
+def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion k/n."""
+    if n <= 0:
+        raise CuebenchError("wilson: need at least one trial")
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    # clamp: at k = 0 or k = n rounding could put the bound a hair past p
+    return float(min(p, max(0.0, c - h))), float(max(p, min(1.0, c + h)))
+
+
+def _run_one(model, situation, kwargs):
+    # A fresh PyBullet client per episode (~20 ms): the contact solver warm-starts from past
+    # episodes, so a reused world would make outcomes depend on what ran before.
+    with StackingWorld() as world:
+        r = reproduce(model, situation, world, **kwargs)
+    d = r.as_dict()
+    d.update(cylinder=situation.cylinder.tolist(), cube=situation.cube.tolist(),
+             cylinder_yaw=situation.cylinder_yaw, cube_yaw=situation.cube_yaw)
+    return d
+
+
+@contextlib.contextmanager
+def _backend(scheduler):
+    if scheduler is None:
+        yield None
+        return
+    import joblib
+    from distributed import Client
+
+    client = Client(scheduler, timeout=20)
+    try:
+        with joblib.parallel_config(backend="dask"):
+            yield client
+    finally:
+        client.close()
+
+
+def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=None, progress: bool = False):
+    """Reproduce in each situation; joblib over situations, optionally on a Dask cluster."""
+    from joblib import Parallel, delayed
+    from tqdm.auto import tqdm
+
+    if int(jobs) < 1:
+        raise CuebenchError(f"jobs: must be >= 1, got {jobs}")
+    tasks = (delayed(_run_one)(model, s, kwargs) for s in situations)
+    with _backend(scheduler):
+        if scheduler is None and int(jobs) == 1:
+            it = (_run_one(model, s, kwargs) for s in situations)
+        else:
+            it = Parallel(n_jobs=-1 if scheduler else int(jobs), return_as="generator")(tasks)
+        return list(tqdm(it, total=len(situations), disable=not progress, desc="situations", leave=False))
+
+
+#: Directory where :func:`evaluate` memoizes sessions within one report run (set by ``cuebench.sim.workbench.report.scheduling``).
+CACHE_ENV = RUN_CACHE_ENV
+
+
+def _cache_file(key: dict):
+
+    root = run_cache_dir()
+    if root is None:
+        return None
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:24]
+    return root / f"evaluate-{digest}.json"
+
+
+def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
+             seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
+             bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
+             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None) -> dict:
+    """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
+
+    When ``$CUEBENCH_RUN_CACHE`` names a directory (``python -m cuebench.sim.workbench.report`` sets a fresh one per
+    run) and the demonstrations are the seed's own (``demos`` not given), the result is memoized
+    there: studies asking for the same session (same arguments; ``jobs`` and ``scheduler`` do not
+    change results) share one computation within a report run. A reused result has
+    ``"cached": true``; its timings are those of the computation.
+    """
+
+    # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
+    if priors not in PRIORS:
+        raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
+    if priors == "alpha":
+        check_alpha(alpha)
+    if isinstance(n_situations, bool) or not isinstance(n_situations, (int, np.integer)) or n_situations < 1:
+        raise CuebenchError(f"situations: need a whole number of at least 1, got {n_situations!r}")
+    if demos is None and (isinstance(n_demos, bool) or not isinstance(n_demos, (int, np.integer))):
+        raise CuebenchError(f"demos: expected a whole number of demonstrations, got {n_demos!r}")
+    seeds(seed)  # a clear error for a negative or non-integer seed
+    if priors == "bayes" and bayes_model is None:
+        bayes_model = DEFAULT_MODEL
+    # arguments that do not matter for these priors are left out, so equal sessions share a key
+    key = dict(teacher=teacher, n_demos=int(n_demos), priors=priors, n_situations=int(n_situations),
+               seed=int(seed), alpha=float(alpha) if priors == "alpha" else None, covariance=covariance,
+               ik_method=ik_method, bayes_model=bayes_model if priors == "bayes" else None,
+               gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
+    cached = _cache_file(key) if demos is None else None
+    if cached is not None and cached.is_file():
+        out = json.loads(cached.read_text())
+        out["cached"] = True
+        return out
+    out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
+                    ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
+                    progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
+                    bayes_kwargs=bayes_kwargs)
+    if cached is not None:
+
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        write_json(out, cached)
+        out = json.loads(cached.read_text())  # the same JSON types whether computed or reused
+    return out
+
+
+def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
+              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs) -> dict:
+    t0 = time.perf_counter()
+    if demos is None:
+        demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
+                              speech_error=speech_error)
+    t_demo = time.perf_counter()
+    model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31))
+    kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
+    bayes_info = None
+    if priors == "bayes":
+        scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed, **(bayes_kwargs or {}))
+        kwargs["cov_scale"] = scale
+    t_learn = time.perf_counter()
+    sits = new_situations(n_situations, seed)
+    rows = run_situations(model, sits, kwargs, jobs=jobs, scheduler=scheduler, progress=progress)
+    t_run = time.perf_counter()
+    k = int(sum(r["success"] for r in rows))
+    lo, hi = wilson(k, len(rows))
+    return {
+        "teacher": demos.attrs.get("teacher", teacher), "demos": int(demos.sizes["demo"]), "priors": priors,
+        "alpha": alpha if priors == "alpha" else None, "bayes_model": bayes_info, "covariance": covariance,
+        "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
+        "success_rate": k / len(rows), "ci95": [lo, hi],
+        "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
+        "outcomes": rows,
+        "timings": {"demonstrations_s": t_demo - t0, "learning_s": t_learn - t_demo,
+                    "reproduction_s": t_run - t_learn, "total_s": t_run - t0,
+                    "per_episode_s": float(np.mean([r["wall_time"] for r in rows]))},
+    }

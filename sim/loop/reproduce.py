@@ -1,0 +1,142 @@
+"""Reproduction of a learned skill in a new situation (Sec. II-B, Figs. 2-3).
+
+From a demonstration set: encode, in each object's frame, (time, hand position
+relative to the object) with a GMM (K by BIC), and the robot channels (time,
+gripper command, elbow elevation) with another; generalize with GMR; for a new
+situation map each frame to the world, fuse by the product of Gaussians, take
+the gripper command and the elbow elevation from their GMR, solve IK (the
+paper's geometric method with the elevation, or the Jacobian/Lagrange method
+weighting hand targets by the inverse of the fused covariance) and execute in
+PyBullet. Priors on the covariances: ``"none"``, ``"alpha"`` (Eq. 3) or
+``"scale"``/``"bayes"`` (a Bayesian model's posterior covariance scale).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from cuebench.models.data import validate_demo_set
+from cuebench.models.errors import CuebenchError
+from cuebench.models.skill import Generalization, SkillModel
+from cuebench.sim.loop.run_cache import memo_fit
+from cuebench.sim.robot import ik
+from cuebench.sim.robot.kinematics import JOINT_LIMITS, forward_batch
+from cuebench.sim.robot.servo import rate_limit
+from cuebench.sim.world.situations import Situation, check_situation
+from cuebench.sim.world.stacking import StackingWorld
+
+IK_METHODS = ("geometric", "jacobian")
+CHANNELS = ("gripper", "elevation")
+
+
+def with_elevation(ds: xr.Dataset) -> xr.Dataset:
+    """Add the elbow elevation of each demonstrated configuration, ``elevation (demo, time)`` (rad)."""
+    if "elevation" in ds:
+        return ds
+    if "joints" not in ds:
+        raise CuebenchError("demonstration set: missing variable 'joints' (needed for the elbow elevation)")
+    q = ds["joints"].transpose("demo", "time", "joint").values
+    e = ik.elevation_of(q.reshape(-1, 4)).reshape(q.shape[:2])
+    return ds.assign(elevation=(("demo", "time"), np.unwrap(e, axis=1)))
+
+
+def learn(ds: xr.Dataset, *, k_range=range(2, 11), covariance: str = "paper", random_state: int = 0) -> SkillModel:
+    """Fit the object-frame skill model on a demonstration set (at least 2 demonstrations)."""
+    ds = validate_demo_set(ds, min_demos=2)
+    return SkillModel(gmm_fit=memo_fit,
+                      k_range=k_range, covariance=covariance, channels=CHANNELS,
+                      random_state=random_state).fit(with_elevation(ds))
+
+
+@dataclass
+class Plan:
+    """What the robot will execute: the fused skill, joint trajectory and gripper command."""
+
+    generalization: Generalization
+    q: np.ndarray            # (T, 4) rad
+    gripper: np.ndarray      # (T,) 0 open / 1 closed
+    reachable: np.ndarray    # (T,) bool: IK reached the fused target
+    ik_error: np.ndarray     # (T,) |FK(q) - target| (m)
+    dt: float
+    saturated: float         # fraction of steps where the servo velocity limit bound
+
+
+def plan(model: SkillModel, situation: Situation, *, priors: str = "none", alpha: float = 0.5,
+         cov_scale=None, ik_method: str = "geometric") -> Plan:
+    """Generalize the skill to ``situation`` and solve IK along the fused path."""
+    if ik_method not in IK_METHODS:
+        raise CuebenchError(f"ik: must be one of {IK_METHODS}, got {ik_method!r}")
+    check_situation(situation)
+    kind = {"bayes": "scale"}.get(priors, priors)
+    g = model.generalize(situation.objects(), priors=kind, alpha=alpha, cov_scale=cov_scale)
+    target = g.mean
+    elev = g.channels["elevation"]
+    q, ok = ik.geometric(target, elev, strict=False)
+    if ik_method == "jacobian":
+        # Task constraint weighted by the inverse fused covariance; the geometric solution with the
+        # demonstrated elevation is the (weak) joint-space constraint that resolves the redundancy.
+        q = ik.track(target, g.cov, q_targets=q, q_weights=np.full(4, 1e-4), q0=q[0])
+    q = np.clip(q, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+    dt = float(g.times[1] - g.times[0])
+    q, sat = rate_limit(q, dt)
+    err = np.linalg.norm(forward_batch(q) - target, axis=1)
+    grip = (g.channels["gripper"] >= 0.5).astype(float)
+    return Plan(g, q, grip, ok & (err < 1e-3), err, dt, sat)
+
+
+@dataclass
+class Result:
+    """Outcome of one reproduction (JSON-ready via :meth:`as_dict`)."""
+
+    success: bool
+    grasped: bool
+    grasp_error: float
+    drop_error: float
+    reachable_fraction: float
+    max_ik_error: float
+    saturated_fraction: float
+    wall_time: float
+    failure: str
+    plan: Plan | None = None
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "plan"}
+        for k in ("grasp_error", "drop_error", "max_ik_error"):
+            d[k] = None if not np.isfinite(d[k]) else float(d[k])
+        return d
+
+
+def execute(p: Plan, situation: Situation, world: StackingWorld | None = None, **render) -> tuple:
+    """Run a plan in PyBullet; returns (world outcome, failure reason)."""
+    own = world is None
+    world = world or StackingWorld()
+    try:
+        out = world.run_episode(p.q, p.gripper, p.dt, situation, **render)
+    finally:
+        if own:
+            world.close()
+    if out.success:
+        reason = ""
+    elif not out.grasped:
+        reason = "missed the grasp"
+    elif not np.isfinite(out.drop_error):
+        reason = "never released"
+    else:
+        reason = "did not stack"
+    return out, reason
+
+
+def reproduce(model: SkillModel, situation: Situation, world: StackingWorld | None = None, *,
+              priors: str = "none", alpha: float = 0.5, cov_scale=None, ik_method: str = "geometric",
+              keep_plan: bool = False, **render) -> Result:
+    """Plan and execute one reproduction; record success, grasp and drop errors, IK quality."""
+    t0 = time.perf_counter()
+    p = plan(model, situation, priors=priors, alpha=alpha, cov_scale=cov_scale, ik_method=ik_method)
+    out, reason = execute(p, situation, world, **render)
+    return Result(success=bool(out.success), grasped=bool(out.grasped),
+                  grasp_error=float(out.grasp_error), drop_error=float(out.drop_error),
+                  reachable_fraction=float(p.reachable.mean()), max_ik_error=float(p.ik_error.max()),
+                  saturated_fraction=float(p.saturated),
+                  wall_time=time.perf_counter() - t0, failure=reason, plan=p if keep_plan else None)

@@ -1,0 +1,10 @@
+"""The simulated teacher and what the robot perceives of it.
+
+:mod:`.demonstrator` (``Teacher``: observational and kinesthetic
+demonstrations, head pose, narration times), :mod:`.sensors` (orientation
+sensors and encoders), :mod:`.voice` (the espeak-ng corpus and narration),
+:mod:`.pitch_signals` (voiced signals of known f0), :mod:`.cues` (gaze and
+speech cue traces on a demonstration set), :mod:`.detector` (the default
+speech detector, derived data), :mod:`.sessions` (seed streams and seeded
+teacher sessions, new test situations).
+"""

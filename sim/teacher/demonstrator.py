@@ -1,0 +1,479 @@
+"""The simulated teacher: stacking demonstrations as a person gives them (Sec. II-C, III, Figs. 3-5, 7).
+
+A demonstration of Fig. 3's skill: reach the red cylinder, close the hand,
+carry it on a bell-shaped path over the yellow cube (clear of it), open just
+above the cube, withdraw. Minimum-jerk segments with random durations (speed
+changes per demonstration and per segment); variability large where the task
+leaves the hand free (start, approach height, transport bulge and height,
+withdrawal) and millimetric at the grasp and release points.
+
+Modalities (Fig. 4):
+
+* :meth:`Teacher.demonstrate` -- observational: the teacher's motion goes
+  through the simulated orientation sensors of :mod:`cuebench.sim.teacher.sensors` (torso,
+  upper arm, lower arm, head) into joint angles, then through FK into the hand
+  path, so sensor noise and drift reach the data as for a real teacher. Object
+  positions come from the robot's vision with ~1 mm noise.
+* :meth:`Teacher.kinesthetic` -- partial demonstrations on the robot: the robot
+  replays a joint trajectory while the teacher moves a chosen subset of joints;
+  recorded through the encoders (209 counts per degree).
+
+Social cues for Sec. III: traces ``head_position`` and ``head_direction`` (robot
+frame, unit) following Fig. 7's gaze: the teacher looks at the cylinder before
+grasping, at the cube before releasing, then wanders over the table, sometimes
+back to the cylinder's initial place. Gaze targets are the objects' footprints
+on the table plane (Table II intersects the gaze cone with that plane). The
+times at which the teacher says "this" (grasp) and "there" (release) are the
+events ``this`` and ``there`` (and ``this_time`` / ``there_time`` in a demo set).
+
+Profiles (Sec. III): ``expert`` moves the objects progressively between
+demonstrations, covering the table broadly in graded steps; ``naive`` gives
+situations that stay nearly the same (Fig. 5's too-similar demonstrations).
+
+Robustness options: ``gaze_error="swap"`` makes the teacher look at the cube
+before grasping and at the cylinder before releasing (the wrong object each
+time); ``gaze_error="wander"`` makes the gaze uninformative (random table
+points throughout). ``sensor_noise`` scales the orientation-sensor errors
+(0 = perfect sensors).
+"""
+from __future__ import annotations
+
+import numpy as np
+import xarray as xr
+from cuebench.models.checks import as_float_array, check_probability
+from cuebench.models.data import Recording, build_demo_set, resample, rescale_time
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.robot import ik
+from cuebench.sim.robot.kinematics import (
+    JOINT_LIMITS,
+    arm_frames,
+    check_joint_trajectory,
+    forward_batch,
+    shoulder_position,
+)
+from cuebench.sim.robot.servo import rate_limit
+from cuebench.sim.teacher import sensors
+from cuebench.sim.world.situations import (
+    CUBE_SIZE,
+    CYL_HEIGHT,
+    CYL_RADIUS,
+    JOINT_MARGIN,
+    MAX_DISTANCE,
+    MIN_DISTANCE,
+    REGION_AZIMUTH,
+    REGION_RADIUS,
+    TABLE_Z,
+    Situation,
+    check_situation,
+    grasp_height,
+    release_height,
+    sample_situations,
+)
+
+PROFILES = ("expert", "naive")
+GAZE_ERRORS = (None, "swap", "wander")
+RATE = sensors.RATE
+#: Teacher's head in the robot frame: above the chest (the teacher's body is mapped onto the robot's).
+NECK = np.array([0.0, 0.0, 0.12])
+CHEST = np.array([-0.035, 0.0, 0.125])
+REST_DIR = np.array([0.8, -0.35, -0.3]) / np.linalg.norm([0.8, -0.35, -0.3])  # hand ~9 cm over the table
+# Nominal segment durations (s): idle, reach, approach, grasp hold, transport, release hold, lift, back.
+DURATIONS = np.array([0.3, 1.6, 0.7, 0.6, 2.5, 0.5, 0.6, 1.2])
+
+
+def minjerk(s):
+    """Minimum-jerk profile 10 s^3 - 15 s^4 + 6 s^5 of s in [0, 1] (clipped)."""
+    s = np.clip(s, 0.0, 1.0)
+    return s ** 3 * (10 - 15 * s + 6 * s ** 2)
+
+
+def _seg(p0, p1, s, bulge=None):
+    """Points (m, 3) from p0 to p1 along minimum-jerk progress s (m,), plus an optional sin-shaped bulge (3,)."""
+    out = p0 + (p1 - p0) * minjerk(s)[:, None]
+    if bulge is not None:
+        out = out + np.sin(np.pi * np.clip(s, 0, 1))[:, None] * bulge
+    return out
+
+
+class Teacher:
+    """A simulated human teacher of the stacking skill.
+
+    Parameters
+    ----------
+    profile : {"expert", "naive"}
+    seed : int, numpy.random.Generator or None
+    gaze_error : {None, "swap", "wander"}
+        Wrong or uninformative gaze for robustness studies (module docstring).
+    sensor_noise : float
+        Scale of the orientation-sensor errors (1 = default X-Sens-like model, 0 = none).
+    vision_noise : float
+        Std (m) of the robot vision's object position estimates (x, y).
+    """
+
+    def __init__(self, profile: str = "expert", seed=None, *, gaze_error: str | None = None,
+                 sensor_noise: float = 1.0, vision_noise: float = 0.001):
+        if profile not in PROFILES:
+            raise CuebenchError(f"profile: expected one of {', '.join(PROFILES)}, got {profile!r}")
+        if gaze_error not in GAZE_ERRORS:
+            raise CuebenchError(f"gaze_error: expected None, 'swap' or 'wander', got {gaze_error!r}")
+        if not (np.isfinite(sensor_noise) and sensor_noise >= 0):
+            raise CuebenchError(f"sensor_noise: must be a non-negative number, got {sensor_noise}")
+        if not (np.isfinite(vision_noise) and vision_noise >= 0):
+            raise CuebenchError(f"vision_noise: must be a non-negative number, got {vision_noise}")
+        self.profile = profile
+        self.gaze_error = gaze_error
+        self.sensor_noise = float(sensor_noise)
+        self.vision_noise = float(vision_noise)
+        self.seed = seed if isinstance(seed, (int, np.integer)) else None
+        self.rng = np.random.default_rng(seed)
+
+    # -- situations ------------------------------------------------------------------------------
+    def situations(self, n: int, pool: int = 300) -> list[Situation]:
+        """Situations for ``n`` demonstrations in teaching order.
+
+        expert: from a central situation, each next one is the pool candidate farthest from all
+        situations shown so far among those within a moderate step of the previous one (graded,
+        broad coverage). naive: a random situation and near-copies of it (objects jittered ~4 mm).
+        """
+        n = int(n)
+        if n < 1:
+            raise CuebenchError(f"n: need at least 1 demonstration, got {n}")
+        if self.profile == "naive":
+            base = sample_situations(1, self.rng)[0]
+            return [base] + sample_situations(n - 1, self.rng, center=base, spread=0.004) if n > 1 else [base]
+        cand = sample_situations(max(pool, n), self.rng)
+        F = np.array([np.r_[s.cylinder[:2], s.cube[:2]] for s in cand])
+        first = int(np.argmin(np.linalg.norm(F - F.mean(0), axis=1)))
+        order, used = [first], np.zeros(len(cand), bool)
+        used[first] = True
+        while len(order) < n:
+            dmin = np.min(np.linalg.norm(F[:, None] - F[order][None], axis=2), axis=1)
+            near = np.linalg.norm(F - F[order[-1]], axis=1)
+            step = 0.06  # moderate move of the objects (summed over both, m); widened only if nothing is that near
+            while not np.any(ok := ~used & (near <= step)):
+                step *= 1.5
+            i = int(np.flatnonzero(ok)[np.argmax(dmin[ok])])
+            order.append(i)
+            used[i] = True
+        return [cand[i] for i in order]
+
+    # -- the teacher's own motion ------------------------------------------------------------------
+    def plan(self, situation: Situation, rate: float = RATE, max_tries: int = 20) -> dict:
+        """The teacher's true motion in ``situation`` (no sensors).
+
+        Returns
+        -------
+        dict with ``t`` (n,), ``hand`` (n, 3), ``joints`` (n, 4), ``elevation`` (n,), ``gripper`` (n,),
+        ``gaze_point`` (n, 3) on the table plane, ``events`` {grasp, release, this, there} (s).
+        """
+        check_situation(situation)
+        rng = self.rng
+        for _ in range(max_tries):
+            out = self._try_plan(situation, rate, rng)
+            if out is not None:
+                return out
+        raise CuebenchError("teacher: could not plan a demonstration within the arm's joint ranges for this situation")
+
+    def _try_plan(self, s: Situation, rate, rng):
+        speed = np.exp(rng.normal(0, 0.12))
+        dur = DURATIONS * speed * np.exp(rng.normal(0, 0.08, DURATIONS.size))
+        edges = np.r_[0.0, np.cumsum(dur)]
+        t = np.arange(0.0, edges[-1], 1.0 / rate)
+        phase = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(dur) - 1)
+        u = (t - edges[phase]) / dur[phase]
+        sh = shoulder_position()
+        rest = sh + 0.19 * REST_DIR + rng.normal(0, 0.008, 3)
+        back = sh + 0.19 * REST_DIR + rng.normal(0, 0.012, 3)
+        g = np.r_[s.cylinder[:2], grasp_height()] + rng.normal(0, 0.0015, 3)
+        r = np.r_[s.cube[:2] + rng.normal(0, 0.0015, 2), release_height() + rng.uniform(0, 0.003)]
+        pre = g + np.r_[rng.normal(0, 0.006, 2), rng.uniform(0.035, 0.06)]
+        up = r + np.r_[rng.normal(0, 0.004, 2), rng.uniform(0.03, 0.05)]
+        X = np.empty((t.size, 3))
+        X[phase == 0] = rest
+        m = phase == 1
+        X[m] = _seg(rest, pre, u[m], np.r_[rng.normal(0, 0.01, 2), rng.uniform(0.0, 0.02)])
+        m = phase == 2
+        X[m] = _seg(pre, g, u[m])
+        X[phase == 3] = g
+        m = phase == 4
+        X[m] = self._transport(g, r, u[m], rng)
+        if X[m].size and not self._clears_cube(X[m], g, s):
+            return None
+        X[phase == 5] = r
+        m = phase == 6
+        X[m] = _seg(r, up, u[m])
+        m = phase == 7
+        X[m] = _seg(up, back, u[m])
+        # Gripper: close during the grasp hold, open during the release hold (minimum-jerk ramps).
+        tg = edges[3] + rng.uniform(0.05, 0.15) * dur[3] / 0.6
+        tr = edges[5] + rng.uniform(0.1, 0.2) * dur[5] / 0.5
+        grip = minjerk((t - tg) / 0.25) - minjerk((t - tr) / 0.2)
+        ev = dict(grasp=tg + 0.125, release=tr + 0.1)
+        q, psi = self._joints(X, t, rng)
+        if q is None:
+            return None
+        ev["this"] = float(np.clip(ev["grasp"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
+        ev["there"] = float(np.clip(ev["release"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
+        gaze = self._gaze(t, ev, s, rng)
+        return dict(t=t, hand=X, joints=q, elevation=psi, gripper=np.clip(grip, 0, 1), gaze_point=gaze, events=ev)
+
+    @staticmethod
+    def _transport(g, r, u, rng):
+        """Bell-shaped carry: lift first, move over, descend last; random peak height and sideways bulge."""
+        a, b = rng.uniform(0.08, 0.15), rng.uniform(0.15, 0.22)
+        sh = minjerk((u - a) / (1 - a - b))
+        xy = g[:2] + (r[:2] - g[:2]) * sh[:, None]
+        d = r[:2] - g[:2]
+        side = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
+        xy = xy + side * rng.normal(0, 0.01) * np.sin(np.pi * sh)[:, None]
+        peak = rng.uniform(0.05, 0.08)
+        z = g[2] + (r[2] - g[2]) * minjerk(u) + peak * np.sin(np.pi * u) ** 0.8
+        return np.column_stack([xy, z])
+
+    @staticmethod
+    def _clears_cube(X, g, s):
+        """The carried cylinder's bottom stays 4 mm above the cube top wherever it overlaps the cube horizontally."""
+        off = s.cylinder - g  # cylinder centre relative to the hand at the grasp
+        cyl = X + off
+        near = np.linalg.norm(cyl[:, :2] - s.cube[:2], axis=1) < CUBE_SIZE / np.sqrt(2) + CYL_RADIUS + 0.005
+        bottom = cyl[:, 2] - CYL_HEIGHT / 2
+        return bool(np.all(bottom[near] >= TABLE_Z + CUBE_SIZE + 0.004))
+
+    @staticmethod
+    def _joints(X, t, rng):
+        """Closed-form IK with a smooth elbow-elevation profile inside the joint ranges (with margin)."""
+        cand = np.radians(np.arange(0.0, 61.0, 2.5))
+        q_all = np.stack([ik.geometric(X[::5], np.full(len(X[::5]), c), strict=False)[0] for c in cand])
+        okc = [c for c, qq in zip(cand, q_all) if np.all((qq > JOINT_LIMITS[:, 0] + JOINT_MARGIN)
+                                                          & (qq < JOINT_LIMITS[:, 1] - JOINT_MARGIN))]
+        if not okc:
+            return None, None
+        pref = np.radians(rng.normal(32.0, 8.0))
+        okc = sorted(okc, key=lambda c: abs(c - pref))
+        amp, period, ph = np.radians(rng.uniform(2.0, 6.0)), rng.uniform(4.0, 9.0), rng.uniform(0, 2 * np.pi)
+        for c in okc[:4]:
+            for a in (amp, 0.0):
+                psi = c + a * np.sin(2 * np.pi * t / period + ph)
+                q, ok = ik.geometric(X, psi, strict=False)
+                inside = np.all((q >= JOINT_LIMITS[:, 0] + 0.5 * JOINT_MARGIN)
+                                & (q <= JOINT_LIMITS[:, 1] - 0.5 * JOINT_MARGIN), axis=1)
+                if ok.all() and inside.all():
+                    return q, psi
+        return None, None
+
+    def _gaze(self, t, ev, s, rng):
+        """Gaze points (n, 3) on the table plane: fixations joined by 0.2 s minimum-jerk shifts (Fig. 7)."""
+        foot = lambda p: np.r_[p[:2], TABLE_Z]  # noqa: E731
+        cyl, cube = foot(s.cylinder), foot(s.cube)
+        first, second = (cube, cyl) if self.gaze_error == "swap" else (cyl, cube)
+
+        def wander():
+            rr = rng.uniform(*REGION_RADIUS)
+            a = rng.uniform(*REGION_AZIMUTH)
+            return np.r_[shoulder_position()[:2] + rr * np.array([np.cos(a), np.sin(a)]), TABLE_Z]
+
+        fix = [(0.0, wander())]
+        t_look = rng.uniform(0.1, 0.5)
+        if self.gaze_error == "wander":
+            tk = t_look
+            while tk < t[-1]:
+                fix.append((tk, wander()))
+                tk += rng.uniform(0.5, 1.2)
+        else:
+            fix.append((t_look, first))
+            if rng.random() < 0.3 and ev["grasp"] - t_look > 1.5:  # a glance at the other object while reaching
+                tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
+                fix += [(tgl, second), (tgl + 0.3, first)]
+            fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
+            tk = ev["release"] + rng.uniform(0.1, 0.3)
+            # Half the time one of the first two fixations after the release is the cylinder's initial place.
+            k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
+            k = 0
+            while tk < t[-1]:
+                fix.append((tk, cyl if k == k_back else wander()))
+                tk += rng.uniform(0.4, 1.0)
+                k += 1
+        times = np.array([f[0] for f in fix])
+        pts = np.array([f[1] for f in fix]) + np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
+        i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(fix) - 1)
+        prev = pts[np.maximum(i - 1, 0)]
+        w = minjerk((t - times[i]) / 0.2)[:, None]
+        w[i == 0] = 1.0
+        return prev + (pts[i] - prev) * w
+
+    # -- modalities ----------------------------------------------------------------------------------
+    def demonstrate(self, situation: Situation, raw_sensors: bool = False) -> Recording:
+        """An observational demonstration recorded through the orientation sensors.
+
+        Parameters
+        ----------
+        situation : Situation
+        raw_sensors : bool
+            Also keep the four sensors' quaternions as traces ``quat_<segment>`` (n, 4).
+
+        Returns
+        -------
+        cuebench.models.data.Recording at 100 Hz: hand = FK(joints from sensors), joints, gripper, objects (vision
+        estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3).
+        """
+        plan = self.plan(situation)
+        t, q = plan["t"], plan["joints"]
+        n = t.size
+        rng = self.rng
+        noise = sensors.OrientationNoise().scaled(self.sensor_noise) if self.sensor_noise > 0 else None
+        # Torso sway: slow small rotations (deg) about each axis.
+        sway = np.radians(rng.uniform(0.3, 1.5, 3)) * np.sin(2 * np.pi * t[:, None] / rng.uniform(3, 8, 3)
+                                                                 + rng.uniform(0, 2 * np.pi, 3))
+        from scipy.spatial.transform import Rotation
+
+        R_torso = Rotation.from_rotvec(sway).as_matrix()
+        f = arm_frames(q)
+        head_pos_true = CHEST + np.einsum("nij,j->ni", R_torso, NECK)
+        d_true = plan["gaze_point"] - head_pos_true
+        R_head = sensors.look_rotation(d_true)
+        quats = {seg: sensors.measure(R, RATE, noise, rng) for seg, R in
+                 (("torso", R_torso), ("upper_arm", R_torso @ f["R3"]), ("lower_arm", R_torso @ f["R4"]),
+                  ("head", R_head))}
+        q_meas = sensors.joints_from_orientations(quats["torso"], quats["upper_arm"], quats["lower_arm"])
+        R_t_meas = sensors.matrices(quats["torso"])
+        # Head: position from the measured torso orientation and the neck offset, direction = the head
+        # sensor's x axis, both in the robot (world) frame.
+        traces = dict(head_position=CHEST + np.einsum("nij,j->ni", R_t_meas, NECK),
+                      head_direction=sensors.gaze_direction(quats["head"]))
+        if raw_sensors:
+            traces.update({f"quat_{k}": v for k, v in quats.items()})
+        return Recording(t=t, hand=forward_batch(q_meas), joints=q_meas, gripper=plan["gripper"],
+                         objects=self._seen(situation), events=dict(plan["events"]), traces=traces)
+
+    def _seen(self, s: Situation) -> dict:
+        objs = s.objects()
+        return {k: (p + np.r_[self.rng.normal(0, self.vision_noise, 2), 0.0], yaw) for k, (p, yaw) in objs.items()}
+
+    def kinesthetic(self, situation: Situation, q_robot, dt: float, joints=(0, 1), gripper=None,
+                    guide: str = "hand") -> Recording:
+        """A partial demonstration: the robot replays ``q_robot`` while the teacher moves ``joints``.
+
+        The teacher's own motion for ``situation`` is time-scaled to the robot's trajectory. With
+        ``guide="hand"`` (default) the teacher moves the passive joints so that the hand follows the
+        teacher's hand path as closely as those joints allow, given where the robot puts the others
+        (a person guiding an arm watches the hand, not the joint angles): per time step,
+        ``min |x_teacher - FK(q)|^2 / (1 mm)^2 + |q_moved - q_teacher_moved|^2`` over the moved joints
+        (:func:`cuebench.sim.robot.ik.track`, joint limits respected). With all four joints moved this is the
+        teacher's own motion. ``guide="joints"`` copies the teacher's angles of the moved joints
+        regardless of the others; the hand then goes wherever the mix takes it. The joints not moved
+        are the robot's command. Everything is read back through the encoders (209 counts per
+        degree), the hand through FK.
+
+        Parameters
+        ----------
+        situation : Situation
+        q_robot : array (n, 4)
+            The robot's commanded joint trajectory (rad), sampled every ``dt`` s.
+        dt : float
+        joints : sequence of int in 0..3
+            Joints set passive and moved by the teacher (0 pitch, 1 roll, 2 torsion, 3 elbow).
+        gripper : array (n,), optional
+            The robot's gripper command; default the teacher's own (time-scaled).
+        guide : {"hand", "joints"}
+            What the teacher makes the moved joints follow (see above).
+        """
+
+        q_robot = check_joint_trajectory(q_robot, "q_robot")
+        n = q_robot.shape[0]
+        if n < 2:
+            raise CuebenchError("q_robot: need at least 2 samples")
+        if not (np.isfinite(dt) and dt > 0):
+            raise CuebenchError(f"dt: must be positive, got {dt}")
+        joints = sorted({int(j) for j in joints})
+        if any(j < 0 or j > 3 for j in joints):
+            raise CuebenchError(f"joints: indices must be in 0..3, got {joints}")
+        if guide not in ("hand", "joints"):
+            raise CuebenchError(f"guide: expected 'hand' or 'joints', got {guide!r}")
+        plan = self.plan(situation)
+        t = np.arange(n) * float(dt)
+        tp = rescale_time(plan["t"], plan["t"][0], plan["t"][-1] - plan["t"][0], t[-1])
+        q = q_robot.copy()
+        if joints:
+            q_teacher = resample(tp, plan["joints"], t)
+            q[:, joints] = q_teacher[:, joints]
+            if guide == "hand" and len(joints) < 4:
+                q = _guide_hand(q, forward_batch(q_teacher), joints, float(dt))
+        q = sensors.decode(sensors.encode(q))
+        if gripper is None:
+            g = resample(tp, plan["gripper"], t)
+        else:
+
+            g = check_probability(as_float_array(gripper, "gripper", shape=(n,)), "gripper")
+        up = np.flatnonzero((g[:-1] < 0.5) & (g[1:] >= 0.5))
+        down = np.flatnonzero((g[:-1] >= 0.5) & (g[1:] < 0.5))
+        if not up.size or not down.size:
+            raise CuebenchError("gripper: the command never closes and reopens, so there is no grasp and release")
+        ev = dict(grasp=float(t[up[0] + 1]), release=float(t[down[-1] + 1]))
+        for k in ("this", "there"):
+            ev[k] = float(np.clip(plan["events"][k] * t[-1] / plan["t"][-1], t[0], t[-1]))
+        gaze = resample(tp, plan["gaze_point"], t)
+        head = np.broadcast_to(CHEST + NECK, (n, 3)).copy()
+        d = gaze - head
+        traces = dict(head_position=head, head_direction=d / np.linalg.norm(d, axis=1, keepdims=True))
+        return Recording(t=t, hand=forward_batch(q), joints=q, gripper=g, objects=self._seen(situation),
+                         events=ev, traces=traces)
+
+    # -- sets ----------------------------------------------------------------------------------------
+    def demo_set(self, n: int, situations=None, n_steps: int = 200, duration: float = 8.0) -> xr.Dataset:
+        """``n`` observational demonstrations as a :func:`cuebench.models.data.build_demo_set` Dataset.
+
+        Adds ``this_time`` and ``there_time`` (demo,) on the rescaled axis, and attrs naming the teacher.
+        """
+        sits = self.situations(n) if situations is None else list(situations)
+        if len(sits) != int(n):
+            raise CuebenchError(f"situations: got {len(sits)} for n = {n}")
+        recs = [self.demonstrate(s) for s in sits]
+        ds = build_demo_set(recs, n_steps=n_steps, duration=duration, attrs=dict(
+            teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
+            seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
+            source="cuebench.sim.teacher.demonstrator"))
+        add_speech_times(ds, recs)
+        ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
+        ds["head_position"].attrs["long_name"] = "teacher's head position (m, robot frame)"
+        return ds
+
+
+def _guide_hand(q_start, x_teacher, joints, dt):
+    """Moved ``joints`` of ``q_start`` re-solved so that FK tracks ``x_teacher``; the other joints stay put.
+
+    :func:`cuebench.sim.robot.ik.track` with the hand weighted at (1 mm)^-2, the moved joints pulled to their
+    starting (teacher's) angles with unit weight, the fixed joints weighted 1e8 (then reset exactly).
+    Where the solution would jump (another IK branch), the moved joints are rate-limited to the
+    servo speed, so the recorded motion stays one the robot can replay.
+    """
+
+    fixed = np.setdiff1d(np.arange(4), joints)
+    w = np.ones(4)
+    w[fixed] = 1e8
+    q = ik.track(x_teacher, x_covs=np.broadcast_to(1e-6 * np.eye(3), (len(q_start), 3, 3)),
+              q_targets=q_start, q_weights=w, q0=q_start[0], iters=20, tol=1e-8)
+    q[:, fixed] = q_start[:, fixed]
+    q, _ = rate_limit(q, dt)
+    return q
+
+
+def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:
+    """Add ``this_time`` and ``there_time`` (demo,) to a set built from ``recordings`` (in place; returned).
+
+    The times the teacher says "this" and "there" (events of each :class:`Recording`), on the set's rescaled
+    axis. :meth:`Teacher.demo_set` calls it; use it for sets built from :meth:`Teacher.kinesthetic` recordings
+    so that they concatenate with observational ones.
+    """
+    recs = list(recordings)
+    if len(recs) != ds.sizes["demo"]:
+        raise CuebenchError(f"recordings: {len(recs)} for a set of {ds.sizes['demo']} demonstrations")
+    duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    for k in ("this", "there"):
+        if any(k not in r.events for r in recs):
+            raise CuebenchError(f"recordings: an event '{k}' is missing")
+        ds[f"{k}_time"] = ("demo", np.array([rescale_time(r.events[k], r.t[0], r.duration, duration) for r in recs]))
+        ds[f"{k}_time"].attrs["long_name"] = f'time the teacher says "{k}" (rescaled axis, s)'
+    return ds
+
+
+__all__ = ["add_speech_times", "Teacher", "PROFILES", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]

@@ -1,0 +1,60 @@
+"""The ``cuebench`` command line.
+
+Errors in user input are one line on stderr (``cuebench: error: ...``) and
+exit status 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from cuebench.models import __version__
+from cuebench.models.errors import CuebenchError
+
+
+def _command_modules():
+    import cuebench.sim.workbench.commands as pkg
+    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
+        if not info.name.startswith("_"):
+            yield importlib.import_module(f"cuebench.sim.workbench.commands.{info.name}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cuebench",
+        description="Teach a simulated HOAP-3 arm from demonstrations and social cues (Calinon & Billard).")
+    parser.add_argument("--version", action="version", version=f"cuebench {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for mod in _command_modules():
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
+        mod.configure(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def main(argv=None) -> int:
+    from threadpoolctl import threadpool_limits
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 0
+    try:
+        with threadpool_limits(limits=1):
+            return int(args._run(args) or 0)
+    except CuebenchError as exc:
+        print(f"cuebench: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, EOFError) as exc:
+        print(f"cuebench: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("cuebench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

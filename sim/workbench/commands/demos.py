@@ -1,0 +1,52 @@
+"""``cuebench demos``: record a demonstration set from the simulated teacher (cuebench.sim.teacher.demonstrator)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from cuebench.models.errors import CuebenchError
+
+NAME = "demos"
+HELP = "record N stacking demonstrations by the simulated teacher into a NetCDF demonstration set"
+
+
+def configure(parser) -> None:
+    from cuebench.sim.teacher.demonstrator import GAZE_ERRORS, PROFILES
+
+    parser.add_argument("--teacher", default="expert", help=f"teacher profile: {' or '.join(PROFILES)} (default expert)")
+    parser.add_argument("--n", type=int, default=6, help="number of demonstrations (default 6)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, help="output file (.nc)")
+    parser.add_argument("--steps", type=int, default=200, help="time steps per demonstration after rescaling (default 200)")
+    parser.add_argument("--duration", type=float, default=8.0, help="rescaled duration T in seconds (default 8)")
+    parser.add_argument("--gaze-error", default=None,
+                        help=f"robustness option: {', '.join(g for g in GAZE_ERRORS if g)} (default: none)")
+    parser.add_argument("--sensor-noise", type=float, default=1.0, help="scale of the orientation-sensor errors (default 1)")
+
+
+def run(args) -> int:
+    from cuebench.models.data import save_demo_set
+    from cuebench.sim.teacher.demonstrator import GAZE_ERRORS, PROFILES, Teacher
+
+    if args.teacher not in PROFILES:
+        raise CuebenchError(f"--teacher: expected {' or '.join(PROFILES)}, got {args.teacher!r}")
+    if args.n < 1:
+        raise CuebenchError(f"--n: need at least 1 demonstration, got {args.n}")
+    if args.n > 1000:
+        raise CuebenchError(f"--n: at most 1000 demonstrations, got {args.n}")
+    if args.steps < 2:
+        raise CuebenchError(f"--steps: need at least 2, got {args.steps}")
+    if not args.duration > 0:
+        raise CuebenchError(f"--duration: must be positive, got {args.duration}")
+    if args.gaze_error not in GAZE_ERRORS:
+        raise CuebenchError(f"--gaze-error: expected one of {', '.join(g for g in GAZE_ERRORS if g)}, got {args.gaze_error!r}")
+    out = Path(args.out)
+    if out.suffix != ".nc":
+        raise CuebenchError(f"--out: expected a .nc file name, got {out.name!r}")
+    if out.exists() and out.is_dir():
+        raise CuebenchError(f"--out: {out} is a directory")
+    teacher = Teacher(args.teacher, seed=args.seed, gaze_error=args.gaze_error, sensor_noise=args.sensor_noise)
+    ds = teacher.demo_set(args.n, n_steps=args.steps, duration=args.duration)
+    save_demo_set(ds, out)
+    print(f"wrote {out}: {args.n} demonstrations by the {args.teacher} teacher (seed {args.seed}), "
+          f"{args.steps} steps over {args.duration:g} s")
+    return 0

@@ -1,0 +1,48 @@
+"""``cuebench evaluate``: teach, then reproduce in new situations and report the success rate."""
+from __future__ import annotations
+
+import json
+import sys
+
+from cuebench.models.errors import CuebenchError
+from cuebench.models.io import write_json
+
+NAME = "evaluate"
+HELP = "teach the robot with a simulated teacher and measure stacking success in new situations"
+
+
+def configure(p):
+    p.add_argument("--teacher", choices=("expert", "naive"), default="expert")
+    p.add_argument("--demos", type=int, default=6, help="number of demonstrations (>= 2)")
+    p.add_argument("--priors", choices=("none", "alpha", "bayes"), default="none",
+                   help="cue priors on the covariances: none, Eq. 3 (alpha), or a Bayesian model")
+    p.add_argument("--bayes-model", choices=("a", "b", "c", "d"), default=None,
+                   help="with --priors bayes: which Bayesian model (default: the best as measured)")
+    p.add_argument("--alpha", type=float, default=0.5, help="Eq. 3 weight, in [0, 1)")
+    p.add_argument("--situations", type=int, default=100, help="number of new test situations")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--covariance", choices=("paper", "total"), default="paper", help="GMR covariance mode")
+    p.add_argument("--ik", choices=("geometric", "jacobian"), default="geometric")
+    p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address (runs the sweep on that cluster)")
+    p.add_argument("--json", required=True, help="output JSON file (written atomically)")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def run(args) -> int:
+    from cuebench.sim.loop.evaluate import evaluate
+
+    if args.seed < 0:
+        raise CuebenchError(f"--seed: must be non-negative, got {args.seed}")
+    if args.situations < 1:
+        raise CuebenchError(f"--situations: need at least 1, got {args.situations}")
+    if args.bayes_model and args.priors != "bayes":
+        raise CuebenchError("--bayes-model goes with --priors bayes")
+    res = evaluate(args.teacher, args.demos, args.priors, args.situations, args.seed, alpha=args.alpha,
+                   covariance=args.covariance, ik_method=args.ik, bayes_model=args.bayes_model, jobs=args.jobs,
+                   scheduler=args.scheduler, progress=not args.no_progress and sys.stderr.isatty())
+    write_json(res, args.json)
+    lo, hi = res["ci95"]
+    print(json.dumps({"success_rate": res["success_rate"], "ci95": [round(lo, 3), round(hi, 3)],
+                      "situations": res["situations"], "total_s": round(res["timings"]["total_s"], 1)}))
+    return 0

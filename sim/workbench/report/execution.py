@@ -1,0 +1,225 @@
+"""Generate the studies report: execute every notebook, one HTML page per study.
+
+``python -m cuebench.sim.workbench.report --out reports [--only 01 03]``
+
+Each study is a jupytext percent-format script ``notebooks/NN_name.py``. For
+each one this module
+
+1. converts it with jupytext and executes it with nbclient in a fresh kernel
+   of this virtualenv (the ``python3`` kernel spec, whose ``python`` is this
+   interpreter). The kernel's **working directory is the notebooks directory**,
+   as in Jupyter Lab (``make lab``); notebooks build input paths from
+   :data:`cuebench.sim.workbench.studies.ROOT` so they do not depend on it. The kernel sees
+   ``CUEBENCH_REPORT_DIR`` (the ``--out`` directory), ``CUEBENCH_STUDY``
+   (``NN_name``), the inline matplotlib backend and ``PYTHONHASHSEED=0``;
+2. exports ``<out>/studies/NN_name.html`` with nbconvert's ``lab`` template,
+   figures embedded as data URIs and no script, font or style loaded from
+   elsewhere (require.js, MathJax and mermaid references are removed; TeX in
+   markdown, ``$...$`` and ``$$...$$``, is drawn by matplotlib's mathtext as
+   embedded SVG, see :func:`render_math`);
+3. reads the headline numbers and seeds the notebook recorded through
+   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``).
+
+Then it writes ``<out>/index.html`` (links to every study page, the summary
+table of headline numbers, run metadata: package versions, seeds, wall time
+per study, machine, git commit), ``<out>/run.json`` (the same metadata as
+data) and ``<out>/summary.md`` (the headline table in Markdown). All files are written atomically.
+
+A failing study does not stop the others. Its page shows the notebook up to
+the failing cell with the error; the full traceback and the kernel's own
+output go to ``<out>/logs/NN_name.log``. The command then prints one line
+naming the failed studies and exits with status 1. Bad arguments print one
+line and exit 2.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.workbench import studies
+from cuebench.sim.workbench.report.metadata import utc_now
+from cuebench.sim.workbench.report.rendering import export_html
+
+NOTEBOOK_RE = re.compile(r"^(\d{2})_[A-Za-z0-9_]+\.py$")
+ANSI_RE = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
+def discover(notebooks_dir, only=None) -> list[Path]:
+    """Numbered study scripts ``NN_name.py`` in ``notebooks_dir``, sorted.
+
+    ``only`` is a list of two-digit numbers or full ``NN_name`` stems.
+    """
+    notebooks_dir = Path(notebooks_dir)
+    if not notebooks_dir.is_dir():
+        raise CuebenchError(f"notebooks directory {notebooks_dir} does not exist")
+    found = sorted(p for p in notebooks_dir.iterdir() if p.is_file() and NOTEBOOK_RE.match(p.name))
+    if only:
+        wanted = {str(o).removesuffix(".py") for o in only}
+        bad = [w for w in wanted if not re.fullmatch(r"\d{1,2}(_[A-Za-z0-9_]+)?", w)]
+        if bad:
+            raise CuebenchError(f"--only expects study numbers like 01 or names like 01_encoding, got {bad}")
+        wanted = {w.zfill(2) if w.isdigit() else w for w in wanted}
+        picked = [p for p in found if p.stem in wanted or p.stem[:2] in wanted]
+        missing = sorted(w for w in wanted if not any(p.stem == w or p.stem[:2] == w for p in found))
+        if missing:
+            raise CuebenchError(f"no study notebook matches {', '.join(missing)} in {notebooks_dir}")
+        found = picked
+    return found
+
+
+def notebook_title(nb) -> str:
+    """The first markdown heading of a notebook, or ``""``."""
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            for line in cell.source.splitlines():
+                if line.startswith("#"):
+                    return line.lstrip("#").strip()
+    return ""
+
+
+# --------------------------------------------------------------------------- running one study
+
+@dataclass
+class StudyResult:
+    """Outcome of running one study notebook."""
+    study: str
+    title: str = ""
+    status: str = "not run"          # "ok" | "failed" | "not run"
+    wall_s: float | None = None
+    started: str = ""
+    error: str = ""
+    error_cell: int | None = None
+    n_cells: int = 0
+    cell_s: list = field(default_factory=list)   # wall time of each code cell, in order
+    headlines: dict = field(default_factory=dict)
+    seeds: dict = field(default_factory=dict)
+    page: str = ""
+    log: str = ""
+
+
+def _error_summary(exc) -> tuple[str, str]:
+    """(one-line summary, full text) of an execution error, without ANSI colours."""
+    from nbclient.exceptions import CellExecutionError
+
+    if isinstance(exc, CellExecutionError):
+        one = f"{exc.ename}: {exc.evalue}" if getattr(exc, "ename", None) else str(exc).splitlines()[-1]
+    else:
+        one = f"{type(exc).__name__}: {exc}"
+    full = ANSI_RE.sub("", str(exc))
+    return ANSI_RE.sub("", one).strip().splitlines()[0] if one.strip() else type(exc).__name__, full
+
+
+# --------------------------------------------------------------------------- TeX without MathJax
+
+def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> StudyResult:
+    """Execute one study notebook and write its page; never raises for notebook errors.
+
+    Parameters
+    ----------
+    path : path-like
+        ``notebooks/NN_name.py`` (jupytext percent format).
+    out : path-like
+        Report directory; page in ``out/studies``, log in ``out/logs``.
+    timeout : float
+        Per-cell timeout in seconds.
+    progress : callable(done, total), optional
+        Called after each executed cell.
+    extra_env : dict, optional
+        More environment variables for the kernel.
+    """
+    import jupytext
+    from nbclient import NotebookClient
+
+    path, out = Path(path), Path(out)
+    stem = path.stem
+    res = StudyResult(study=stem, started=utc_now())
+    page = out / "studies" / f"{stem}.html"
+    log = out / "logs" / f"{stem}.log"
+    res.page, res.log = str(page.relative_to(out)), str(log.relative_to(out))
+    # Stale results of an earlier run must not survive into this one.
+    results = out / "studies" / f"{stem}.json"
+    results.unlink(missing_ok=True)
+    shutil.rmtree(out / "studies" / stem, ignore_errors=True)
+    log.parent.mkdir(parents=True, exist_ok=True)
+
+    try:
+        nb = jupytext.read(path)
+    except Exception as exc:  # unreadable notebook: report it as the study's failure
+        nb = None
+        res.status, res.error = "failed", f"cannot read notebook: {type(exc).__name__}: {exc}"
+        full = res.error
+    if nb is not None:
+        res.title = notebook_title(nb)
+        for i, cell in enumerate(nb.cells):  # jupytext draws random ids; pages should repeat
+            cell.id = f"cell-{i}"
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        code_idx = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"]
+        res.n_cells = len(code_idx)
+        done = {"n": 0, "t": time.perf_counter()}
+
+        def on_cell_executed(cell, cell_index, execute_reply):
+            done["n"] += 1
+            now = time.perf_counter()
+            res.cell_s.append(round(now - done["t"], 2))
+            done["t"] = now
+            if progress:
+                progress(done["n"], len(code_idx))
+
+        client = NotebookClient(
+            nb, timeout=timeout, kernel_name="python3", allow_errors=False, store_widget_state=False,
+            resources={"metadata": {"path": str(path.parent.resolve())}},
+            on_cell_executed=on_cell_executed)
+        t0 = done["t"] = time.perf_counter()
+        full = ""
+        env = {**os.environ, "CUEBENCH_REPORT_DIR": str(out.resolve()), "CUEBENCH_STUDY": stem,
+               "MPLBACKEND": "module://matplotlib_inline.backend_inline",
+               "PYTHONHASHSEED": "0", "PYDEVD_DISABLE_FILE_VALIDATION": "1",
+               **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                        "MKL_NUM_THREADS")},
+               **(extra_env or {})}
+        with open(log, "w") as kernel_log:
+            try:
+                # The kernel's own stdout/stderr (warnings, crashes) go to the log.
+                # The environment goes to the kernel process only (studies may run concurrently).
+                client.execute(stdout=kernel_log, stderr=kernel_log, env=env)
+                res.status = "ok"
+            except Exception as exc:
+                res.status = "failed"
+                res.error, full = _error_summary(exc)
+                failed = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"
+                          and any(o.get("output_type") == "error" for o in c.get("outputs", []))]
+                if failed:
+                    res.error_cell = code_idx.index(failed[0]) + 1
+                elif done["n"] < len(code_idx):
+                    res.error_cell = done["n"] + 1
+        res.wall_s = round(time.perf_counter() - t0, 2)
+    if res.status == "failed":
+        with open(log, "a") as fh:
+            fh.write(f"\n=== {stem} failed ===\n{full}\n")
+
+    rec = studies.load_results(path=results)
+    res.headlines, res.seeds = rec["headlines"], rec["seeds"]
+    import nbformat
+
+    if nb is None:
+        nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(f"# {stem}")])
+    info = {"study": stem, "title": res.title, "status": res.status, "wall_s": res.wall_s,
+            "error": res.error, "error_cell": res.error_cell, "log": res.log}
+    try:
+        export_html(nb, page, info, nb_dir=path.parent.resolve())
+    except Exception as exc:  # an output nbconvert cannot render: still give the study a page
+        res.status, res.error = "failed", f"page export failed: {type(exc).__name__}: {exc}".splitlines()[0]
+        with open(log, "a") as fh:
+            fh.write(f"\n=== {stem}: page export failed ===\n{traceback.format_exc()}\n")
+        info.update(status=res.status, error=res.error, error_cell=None)
+        export_html(nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(f"# {stem}")]),
+                    page, info)
+    return res
+
+
+# --------------------------------------------------------------------------- index page
+

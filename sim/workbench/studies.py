@@ -1,0 +1,260 @@
+"""What a study notebook calls to record its results for the generated report.
+
+A study (``notebooks/NN_name.py``) records
+
+- its *headline numbers* with :func:`headline` (one row each in the summary
+  table of ``reports/index.html``),
+- the *seeds* it used with :func:`seed` or :func:`rng`,
+- figures it wants as files with :func:`savefig` (figures shown in the
+  notebook are embedded in its HTML page anyway; use :func:`embed_image` to
+  show a saved GIF or PNG inline).
+
+Everything goes to ``<report dir>/studies/NN_name.json`` (written atomically and
+merged, so each call adds to or replaces one entry). The report dir is the
+environment variable ``CUEBENCH_REPORT_DIR`` when set (``python -m cuebench.sim.workbench.report``
+sets it, as well as ``CUEBENCH_STUDY``), else ``<repo>/reports``. Paths to
+inputs should be built from :data:`ROOT` so a notebook runs the same from the
+report (working directory: ``notebooks/``) and from Jupyter Lab.
+
+A study notebook, ``notebooks/01_encoding.py`` (jupytext percent format; the
+first markdown heading is its title in the index; ``$...$`` TeX is drawn)::
+
+    # %% [markdown]
+    # # Encoding and generalization (Fig. 2)
+    # Question, data, model ... with $\\hat{\\xi}_t$ from GMR.
+
+    # %%
+    import matplotlib.pyplot as plt
+    from cuebench.sim.workbench import studies
+
+    studies.start("01_encoding")          # must match the file name
+    g = studies.rng(0, name="teacher")   # seeded Generator, seed listed in the report
+
+    # %%
+    fig, ax = plt.subplots()             # shown figures are embedded in the page
+    ...
+    plt.show()
+    studies.headline("rmse_3_demos", rmse, fmt=".4f", unit="m",
+                     description="GMR RMSE after 3 demonstrations")
+
+Run it alone with ``python -m cuebench.sim.workbench.report --only 01``.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import re
+from numbers import Integral, Real
+from pathlib import Path
+
+import numpy as np
+from cuebench.models.errors import CuebenchError
+from cuebench.models.io import atomic_path, write_json
+
+#: Repository root (the directory holding ``models/``, ``sim/``, ``data/``).
+from cuebench.sim.paths import REPO as ROOT  # noqa: E402
+
+STUDY_RE = re.compile(r"^\d{2}_[A-Za-z0-9_]+$")
+
+
+def report_dir() -> Path:
+    """The report output directory (``$CUEBENCH_REPORT_DIR`` or ``<repo>/reports``)."""
+    return Path(os.environ.get("CUEBENCH_REPORT_DIR") or ROOT / "reports")
+
+
+def data_path(*parts) -> Path:
+    """``<repo>/data/<parts...>``, independent of the working directory."""
+    return ROOT.joinpath("data", *parts)
+
+
+_current: str | None = None
+
+
+def _check_name(study) -> str:
+    if not isinstance(study, str) or not STUDY_RE.match(study):
+        raise CuebenchError(f"study name {study!r} is not of the form NN_name (two digits, underscore, name)")
+    return study
+
+
+def start(study: str) -> None:
+    """Name the study this notebook is (call once, at the top); later calls default to it.
+
+    Under ``python -m cuebench.sim.workbench.report`` the name must match the notebook's file name
+    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming.
+    """
+    global _current
+    _check_name(study)
+    env = os.environ.get("CUEBENCH_STUDY")
+    if env and env != study:
+        raise CuebenchError(f"this notebook calls itself {study!r} but is the file {env}.py")
+    _current = study
+
+
+def _study(study: str | None) -> str:
+    study = study or _current or os.environ.get("CUEBENCH_STUDY")
+    if not study:
+        raise CuebenchError("study name missing: call studies.start('NN_name') first (or pass study=)")
+    return _check_name(study)
+
+
+def results_path(study: str | None = None) -> Path:
+    """Path of the JSON file holding a study's headline numbers and seeds."""
+    return report_dir() / "studies" / f"{_study(study)}.json"
+
+
+def load_results(study: str | None = None, path=None) -> dict:
+    """Read a study's results file; an empty record when it does not exist yet."""
+    path = Path(path) if path is not None else results_path(study)
+    if not path.exists():
+        return {"study": path.stem, "headlines": {}, "seeds": {}}
+    with open(path) as fh:
+        rec = json.load(fh)
+    rec.setdefault("headlines", {})
+    rec.setdefault("seeds", {})
+    return rec
+
+
+def _update(study: str | None, section: str, key: str, entry) -> Path:
+    study = _study(study)
+    path = results_path(study)
+    rec = load_results(path=path)
+    rec["study"] = study
+    rec[section][key] = entry
+    return write_json(rec, path)
+
+
+def _plain_number(value, what: str):
+    """A finite Python int/float (or bool/str) from a numpy or Python scalar."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, str):
+        return value
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if isinstance(value, Integral):
+        return int(value)
+    if isinstance(value, Real):
+        value = float(value)
+        if not math.isfinite(value):
+            raise CuebenchError(f"{what} is {value}, not a finite number")
+        return value
+    raise CuebenchError(f"{what} must be a number, bool or string, got {type(value).__name__}")
+
+
+def headline(key: str, value, fmt: str = ".3g", *, description: str = "", unit: str = "",
+             ci=None, study: str | None = None) -> dict:
+    """Record one headline number of a study (a row of the report's summary table).
+
+    Parameters
+    ----------
+    key : str
+        Short identifier, unique within the study (``"success_rate_priors"``).
+    value : float, int, bool or str
+        The number (numpy scalars accepted; NaN and inf are refused).
+    fmt : str
+        Python format spec used in the table (``".3f"``, ``".1%"``, ``"d"``).
+    description : str
+        One line saying what the number is, for the reader of the table.
+    unit : str
+        Shown after the value (``"m"``, ``"s"``).
+    ci : (float, float), optional
+        A confidence or credible interval, shown as ``[lo, hi]`` with ``fmt``.
+    study : str, optional
+        ``NN_name``; defaults to ``$CUEBENCH_STUDY``.
+
+    Returns
+    -------
+    dict
+        The stored entry.
+    """
+    if not isinstance(key, str) or not key:
+        raise CuebenchError("headline key must be a non-empty string")
+    value = _plain_number(value, f"headline {key!r}")
+    entry = {"value": value, "fmt": fmt, "description": description, "unit": unit}
+    if ci is not None:
+        lo, hi = (_plain_number(c, f"headline {key!r} interval bound") for c in ci)
+        entry["ci"] = [lo, hi]
+    format_value(entry)  # refuse a fmt that cannot format the value now, not at report time
+    _update(study, "headlines", key, entry)
+    return entry
+
+
+def seed(value: int, name: str = "seed", *, study: str | None = None) -> int:
+    """Record a seed a study used (listed in the report's run metadata); returns it."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, Integral) or value < 0:
+        raise CuebenchError(f"seed {name!r} must be a non-negative integer, got {value!r}")
+    _update(study, "seeds", name, int(value))
+    return int(value)
+
+
+def rng(value: int, name: str = "seed", *, study: str | None = None) -> np.random.Generator:
+    """Record a seed and return ``numpy.random.default_rng(seed)``."""
+    return np.random.default_rng(seed(value, name, study=study))
+
+
+def format_value(entry: dict) -> str:
+    """Render a headline entry as text: ``value unit [lo, hi]``."""
+    fmt = entry.get("fmt") or ""
+
+    def one(v):
+        if isinstance(v, str):
+            return v
+        try:
+            return format(v, fmt)
+        except (ValueError, TypeError) as exc:
+            raise CuebenchError(f"format spec {fmt!r} cannot format {v!r}: {exc}") from None
+
+    text = one(entry["value"])
+    if entry.get("unit"):
+        text += f" {entry['unit']}"
+    if entry.get("ci") is not None:
+        lo, hi = entry["ci"]
+        text += f" [{one(lo)}, {one(hi)}]"
+    return text
+
+
+def figure_dir(study: str | None = None) -> Path:
+    """Where a study's saved figures go: ``<report dir>/studies/NN_name/``."""
+    return report_dir() / "studies" / _study(study)
+
+
+def savefig(fig, name: str, *, study: str | None = None, dpi: int = 100, **kwargs) -> Path:
+    """Save a matplotlib figure atomically as ``<report dir>/studies/NN_name/<name>``.
+
+    ``name`` without a suffix is saved as PNG. PNG metadata carries no date, so
+    the same figure gives the same bytes on a second run.
+    """
+    if not name or "/" in name or name.startswith("."):
+        raise CuebenchError(f"figure name {name!r} must be a plain file name")
+    path = figure_dir(study) / (name if Path(name).suffix else f"{name}.png")
+    meta = {"Software": None} if path.suffix == ".png" else None
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix[1:], metadata=meta, **kwargs)
+    return path
+
+
+_MIME = {".png": "image/png", ".gif": "image/gif", ".jpg": "image/jpeg", ".jpeg": "image/jpeg",
+         ".svg": "image/svg+xml", ".webp": "image/webp"}
+
+
+def embed_image(path, alt: str = "", width: int | None = None):
+    """Show an image file inline in the notebook, embedded as a data URI.
+
+    Works for animated GIFs (the HTML page then carries the animation, no
+    external file). Returns an ``IPython.display.HTML`` object.
+    """
+    from html import escape
+
+    from IPython.display import HTML
+
+    path = Path(path)
+    mime = _MIME.get(path.suffix.lower())
+    if mime is None:
+        raise CuebenchError(f"{path}: unsupported image type {path.suffix!r} (use one of {sorted(_MIME)})")
+    if not path.is_file():
+        raise CuebenchError(f"{path}: no such image file")
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    size = f' width="{int(width)}"' if width else ""
+    return HTML(f'<img src="data:{mime};base64,{data}" alt="{escape(alt or path.name)}"{size}>')

@@ -1,0 +1,445 @@
+"""The stacking world of Fig. 3 in PyBullet: HOAP-3 right arm, a table, a red cylinder, a yellow cube.
+
+The robot grasps the cylinder and drops it on the cube (Sec. II-B, Fig. 3).
+Physics follows FACTS.md (PyBullet 3.2.7): DIRECT mode, joint position control,
+a fixed-constraint grasp made only if the hand point is at the cylinder when the
+gripper closes (the constraint keeps the cylinder upright, since the 4-DOF arm
+cannot orient the wrist), removed when the gripper opens; friction 0.8,
+restitution 0, timestep 1/240 s. Success ("the cylinder rests on the cube") is
+FACTS.md's check: cylinder-cube contact, no cylinder-table contact, cylinder
+bottom within 5 mm of the cube top, horizontal offset under the cube half-width,
+tilt under 10 deg, speed under 1 cm/s, all after 1.5 s of settling.
+
+Modelling choices: the hand, finger and forearm never collide with the
+cylinder (they wrap it in a grasp, which the constraint stands for); the
+servos get position targets without velocity feed-forward; rolling friction
+1e-3; the scene is rebuilt before each episode after the first, so an
+episode's outcome depends only on its situation and commands.
+
+Frame: robot base (waist), x forward, y left, z up (m). Object positions are
+their centres resting on the table.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from cuebench.models.checks import as_float_array, check_probability
+from cuebench.models.errors import CuebenchError
+from cuebench.models.io import atomic_path
+from cuebench.sim.robot import urdf_path
+from cuebench.sim.robot.kinematics import JOINT_NAMES, check_joint_trajectory
+from cuebench.sim.robot.urdf import FINGER_JOINT, HAND_LINK, VELOCITY
+from cuebench.sim.world.situations import (
+    CUBE_SIZE,
+    CYL_HEIGHT,
+    CYL_RADIUS,
+    GRASP_TOL,
+    NO_OVERLAP,
+    TABLE_Z,
+    Situation,
+    check_situation,
+    cube_z,
+    cylinder_z,
+)
+
+__all__ = [
+    "Outcome", "CYL_MASS", "CUBE_MASS", "FRICTION", "ROLLING_FRICTION", "TIMESTEP", "GRASP_FORCE",
+    "SETTLE", "StackingWorld", "FINGER_OPEN", "FINGER_CLOSED",
+]
+
+FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
+
+@dataclass
+class Outcome:
+    """Result of one episode.
+
+    success : bool, FACTS.md's stacking check. grasped : whether the grasp took.
+    grasp_error : hand point to cylinder centre at the grasp command (m, NaN if none).
+    drop_error : horizontal cylinder-to-cube-centre distance at release (m, NaN if no release while holding).
+    final_cylinder, final_cube : positions (3,); cylinder_tilt (deg); cylinder_speed (m/s).
+    checks : the individual success conditions. tracking_error : largest joint deviation from the
+    command during the trajectory (rad). wall_time (s), sim_time (s), frames (paths written).
+    stopped : why the episode ended before the trajectory and settling were simulated ("" if it did not).
+    """
+
+    success: bool
+    grasped: bool
+    grasp_error: float
+    drop_error: float
+    final_cylinder: np.ndarray
+    final_cylinder_yaw: float
+    final_cube: np.ndarray
+    cylinder_tilt: float
+    cylinder_speed: float
+    checks: dict
+    tracking_error: float
+    wall_time: float
+    sim_time: float
+    frames: list = field(default_factory=list)
+    stopped: str = ""
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["final_cylinder"] = self.final_cylinder.tolist()
+        d["final_cube"] = self.final_cube.tolist()
+        d["frames"] = [str(f) for f in self.frames]
+        return d
+
+CYL_MASS = 0.03
+CUBE_MASS = 0.05
+FRICTION = 0.8
+# Rolling/spinning friction: with 1e-4 a released cylinder could keep rolling on its rim on the cube
+# for seconds (measured); 1e-3 damps that as wood on wood does.
+ROLLING_FRICTION = 1e-3
+TIMESTEP = 1.0 / 240.0
+GRASP_FORCE = 20.0        # N, the grasp constraint's maxForce
+SETTLE = 1.5              # s after the trajectory before the success check
+
+
+
+def _pybullet():
+    """Import pybullet without its C-level 'pybullet build time' banner on stderr (the CLI's
+    stderr is for one-line errors; workers would print it once each)."""
+    import sys
+
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    import os
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
+
+
+class StackingWorld:
+    """PyBullet scene: fixed-base HOAP-3 right arm, table, red cylinder, yellow cube.
+
+    Parameters
+    ----------
+    situation : Situation, optional
+        Initial object poses (can be changed with :meth:`reset`).
+    gui : bool
+        Open the PyBullet GUI instead of DIRECT mode (needs a display).
+    timestep : float
+        Physics step (s).
+    """
+
+    def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP):
+        p = _pybullet()
+        self.p = p
+        self.timestep = float(timestep)
+        self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        self._build()
+        self.situation = None
+        if situation is not None:
+            self.reset(situation)
+
+    def _build(self):
+        p = self.p
+        c = dict(physicsClientId=self.cid)
+        p.setGravity(0, 0, -9.81, **c)
+        p.setTimeStep(self.timestep, **c)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
+        self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
+        info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
+        jidx = {i[1].decode(): i[0] for i in info}
+        lidx = {i[12].decode(): i[0] for i in info}
+        self.arm = [jidx[n] for n in JOINT_NAMES]
+        self.finger = jidx[FINGER_JOINT]
+        self.hand = lidx[HAND_LINK]
+        self.links = list(lidx.values())
+        tbl_half = [0.2, 0.3, 0.01]
+        self.table = p.createMultiBody(
+            0, p.createCollisionShape(p.GEOM_BOX, halfExtents=tbl_half, **c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=tbl_half, rgbaColor=[0.55, 0.4, 0.28, 1], **c),
+            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **c)
+        floor_half = [2, 2, 0.05]
+        self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=floor_half, **c),
+                                       basePosition=[0, 0, -0.6], **c)
+        self.cylinder = p.createMultiBody(
+            CYL_MASS, p.createCollisionShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, height=CYL_HEIGHT, **c),
+            p.createVisualShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, length=CYL_HEIGHT, rgbaColor=[0.85, 0.1, 0.1, 1], **c),
+            basePosition=[0.15, -0.1, cylinder_z()], **c)
+        h = CUBE_SIZE / 2
+        self.cube = p.createMultiBody(
+            CUBE_MASS, p.createCollisionShape(p.GEOM_BOX, halfExtents=[h, h, h], **c),
+            p.createVisualShape(p.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.95, 0.8, 0.1, 1], **c),
+            basePosition=[0.15, -0.2, cube_z()], **c)
+        for body in (self.table, self.cylinder, self.cube):
+            p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
+                             spinningFriction=ROLLING_FRICTION, **c)
+        for link in self.links:
+            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
+        # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
+        for link in (self.hand, self.finger, self.arm[3]):
+            p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
+        self._grasp = None
+        self._dirty = False
+
+    # -- episode ---------------------------------------------------------------------------------
+    def reset(self, situation: Situation, q0=None) -> None:
+        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
+        p, c = self.p, dict(physicsClientId=self.cid)
+        # Overlapping objects, or objects off the reachable table area, are errors; any layout that
+        # leaves the task possible is allowed (a learner may be tested on unusual situations).
+        check_situation(situation, min_distance=NO_OVERLAP)
+        self._release()
+        if self._dirty:
+            # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState
+            # does not clear (measured: 5e-5 m differences in outcome), so an episode's result would depend
+            # on the episodes before it. Rebuilding costs about 30 ms.
+            p.resetSimulation(**c)
+            self._build()
+        self.situation = situation
+        q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
+        for j, v in zip(self.arm, q0):
+            p.resetJointState(self.robot, j, float(v), 0.0, **c)
+        p.resetJointState(self.robot, self.finger, float(FINGER_OPEN), 0.0, **c)
+        p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(FINGER_OPEN), force=0.5, **c)
+        for body, pos, yaw in ((self.cylinder, situation.cylinder, situation.cylinder_yaw),
+                               (self.cube, situation.cube, situation.cube_yaw)):
+            p.resetBasePositionAndOrientation(body, pos.tolist(), p.getQuaternionFromEuler([0, 0, yaw]), **c)
+            p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], **c)
+
+    def hand_pose(self):
+        """Hand link centre-of-mass frame: position (3,), quaternion (4,) (the constraint's parent frame)."""
+        s = self.p.getLinkState(self.robot, self.hand, computeForwardKinematics=True, physicsClientId=self.cid)
+        return s[0], s[1]
+
+    def hand_point(self) -> np.ndarray:
+        s = self.p.getLinkState(self.robot, self.hand, computeForwardKinematics=True, physicsClientId=self.cid)
+        return np.array(s[4])
+
+    def joint_positions(self) -> np.ndarray:
+        return np.array([s[0] for s in self.p.getJointStates(self.robot, self.arm, physicsClientId=self.cid)])
+
+    def _try_grasp(self) -> float:
+        p, c = self.p, dict(physicsClientId=self.cid)
+        cyl_pos, cyl_orn = p.getBasePositionAndOrientation(self.cylinder, **c)
+        err = float(np.linalg.norm(self.hand_point() - np.array(cyl_pos)))
+        if err > GRASP_TOL:
+            return err
+        hp, ho = self.hand_pose()
+        yaw = p.getEulerFromQuaternion(cyl_orn)[2]
+        q_up = p.getQuaternionFromEuler([0, 0, yaw])
+        r_local = p.multiplyTransforms(*p.invertTransform(hp, ho), cyl_pos, q_up)[0]  # cylinder centre, hand frame
+        for link in self.links:
+            p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
+        cpos, corn = self._child_frame(hp, ho, r_local, q_up)
+        cid = p.createConstraint(self.robot, self.hand, self.cylinder, -1, p.JOINT_FIXED, [0, 0, 0],
+                                 parentFramePosition=[0, 0, 0], childFramePosition=cpos,
+                                 parentFrameOrientation=[0, 0, 0, 1], childFrameOrientation=corn, **c)
+        p.changeConstraint(cid, maxForce=GRASP_FORCE, **c)
+        self._grasp = (cid, r_local, q_up)
+        return err
+
+    def _child_frame(self, hp, ho, r_local, q_up):
+        # Cylinder kept upright at its grasp yaw, centre at the hand-fixed point r_local: child frame = T_cyl^-1 T_hand.
+        p = self.p
+        cyl_pos = p.multiplyTransforms(hp, ho, r_local, [0, 0, 0, 1])[0]
+        return p.multiplyTransforms(*p.invertTransform(cyl_pos, q_up), hp, ho)
+
+    def _update_grasp(self):
+        cid, r_local, q_up = self._grasp
+        cpos, corn = self._child_frame(*self.hand_pose(), r_local, q_up)
+        self.p.changeConstraint(cid, jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                                physicsClientId=self.cid)
+
+    def _release(self):
+        if self._grasp is not None:
+            p, c = self.p, dict(physicsClientId=self.cid)
+            p.removeConstraint(self._grasp[0], **c)
+            for link in self.links:
+                if link not in (self.hand, self.finger, self.arm[3]):
+                    p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 1, **c)
+            self._grasp = None
+
+    def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
+                    frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
+                    stop_on_miss: bool = True) -> Outcome:
+        """Execute a joint trajectory with a gripper command, then check the stacking.
+
+        Parameters
+        ----------
+        q : array (n, 4)
+            Joint angles (rad) at times ``0, dt, ..., (n-1) dt``, inside the HOAP-3 ranges; the arm
+            starts at ``q[0]``. Position control follows the linear interpolation at the physics rate.
+        gripper : array (n,)
+            Gripper command, 0 open .. 1 closed. Rising through 0.5 tries the grasp (it takes only if the
+            hand point is within GRASP_TOL of the cylinder centre); falling through 0.5 releases.
+        dt : float
+            Sample period of ``q`` and ``gripper`` (s).
+        situation : Situation, optional
+            Reset the objects to it first (default: the current one).
+        settle : float
+            Seconds holding the last command before the success check.
+        frames_dir, gif : path, optional
+            Write PNG frames (every ``frame_every`` s) into ``frames_dir`` and/or an animated GIF.
+        stop_on_miss : bool
+            End the episode when the grasp attempt does not take (``stopped="missed the grasp"``):
+            the gripper tries once, so the cylinder stays on the table and cannot end on the cube.
+            The final poses, ``tracking_error`` and ``sim_time`` are then those at the miss. Ignored
+            when rendering (the animation shows the whole motion). False simulates every episode
+            to the end.
+
+        Returns
+        -------
+        Outcome
+        """
+        t_wall = time.perf_counter()
+        q = check_joint_trajectory(q, "q")
+        n = q.shape[0]
+        if n < 2:
+            raise CuebenchError("q: need at least 2 samples")
+        g = check_probability(as_float_array(gripper, "gripper", shape=(n,)), "gripper")
+        dt = float(as_float_array(dt, "dt", ndim=0))
+        if not dt > 0:
+            raise CuebenchError(f"dt: must be positive, got {dt}")
+        speed = np.abs(np.diff(q, axis=0)).max() / dt
+        if speed > VELOCITY:
+            raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
+        if situation is not None or self.situation is None:
+            if situation is None:
+                raise CuebenchError("situation: the world has no situation; pass one")
+            self.reset(situation, q[0])
+        else:
+            self.reset(self.situation, q[0])
+        p, c = self.p, dict(physicsClientId=self.cid)
+        self._dirty = True
+        T = (n - 1) * dt
+        n_run = int(np.ceil(T / self.timestep)) + 1
+        n_all = n_run + int(np.ceil(settle / self.timestep))
+        ts = np.minimum(np.arange(n_all) * self.timestep, T)
+        src = np.arange(n) * dt
+        Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
+        # No velocity feed-forward: a recorded trajectory's sample-to-sample jitter would reach the servos as
+        # velocity spikes and shake the held cylinder (measured: a cylinder left rolling on its rim on the cube).
+        Gc = np.interp(ts, src, g) >= 0.5
+        finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
+        forces, zero_v = [4.0] * 4, [0.0] * 4
+        frames, images = [], []
+        every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
+        grasp_error, drop_error, grasped, closed, track_err = np.nan, np.nan, False, False, 0.0
+        stop_on_miss = stop_on_miss and not every
+        stopped, n_done = "", n_all
+        for i in range(n_all):
+            p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
+                                        targetVelocities=zero_v, forces=forces, positionGains=[0.3] * 4,
+                                        velocityGains=[1.0] * 4, **c)
+            if Gc[i] != closed:
+                closed = bool(Gc[i])
+                p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(finger[i]), force=0.5, **c)
+                if closed and self._grasp is None and np.isnan(grasp_error):
+                    grasp_error = self._try_grasp()
+                    grasped = grasped or self._grasp is not None
+                    if stop_on_miss and not grasped:
+                        stopped, n_done = "missed the grasp", i
+                        break
+                elif not closed and self._grasp is not None:
+                    cp = np.array(p.getBasePositionAndOrientation(self.cylinder, **c)[0])
+                    bp = np.array(p.getBasePositionAndOrientation(self.cube, **c)[0])
+                    drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
+                    self._release()
+            if self._grasp is not None:
+                self._update_grasp()
+            p.stepSimulation(**c)
+            if i % 8 == 0 and i < n_run:
+                track_err = max(track_err, float(np.abs(self.joint_positions() - Qc[i]).max()))
+            if every and i % every == 0:
+                images.append(self.render(size))
+        out = self._check()
+        if stopped:  # the cylinder was never lifted: the stacking check cannot pass
+            out["success"] = False
+        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_done * self.timestep,
+                   tracking_error=track_err, stopped=stopped)
+        if frames_dir:
+            frames = self._write_frames(images, frames_dir)
+        if gif:
+            frames.append(self._write_gif(images, gif, frame_every))
+        self._release()
+        return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
+
+    def _check(self) -> dict:
+        p, c = self.p, dict(physicsClientId=self.cid)
+        cp, co = p.getBasePositionAndOrientation(self.cylinder, **c)
+        bp, bo = p.getBasePositionAndOrientation(self.cube, **c)
+        cp, bp = np.array(cp), np.array(bp)
+        axis = np.array(p.getMatrixFromQuaternion(co)).reshape(3, 3)[:, 2]
+        tilt = float(np.degrees(np.arccos(np.clip(abs(axis[2]), -1, 1))))
+        v = float(np.linalg.norm(p.getBaseVelocity(self.cylinder, **c)[0]))
+        # Offset in the cube's frame: inside the half-width along both of its horizontal axes.
+        Rb = np.array(p.getMatrixFromQuaternion(bo)).reshape(3, 3)
+        off = Rb.T @ (cp - bp)
+        bottom = cp[2] - CYL_HEIGHT / 2
+        top = bp[2] + CUBE_SIZE / 2
+        checks = dict(
+            cube_contact=len(p.getContactPoints(self.cylinder, self.cube, **c)) > 0,
+            no_table_contact=len(p.getContactPoints(self.cylinder, self.table, **c)) == 0,
+            on_top=abs(bottom - top) < 0.005,
+            centred=bool(np.all(np.abs(off[:2]) < CUBE_SIZE / 2)),
+            upright=tilt < 10.0,
+            at_rest=v < 0.01,
+        )
+        yaw = p.getEulerFromQuaternion(co)[2]
+        return dict(success=bool(all(checks.values())), final_cylinder=cp, final_cylinder_yaw=float(yaw),
+                    final_cube=bp, cylinder_tilt=tilt, cylinder_speed=v, checks=checks)
+
+    # -- rendering -------------------------------------------------------------------------------
+    def render(self, size=(320, 240)) -> np.ndarray:
+        """One RGB frame (h, w, 3) uint8 from a fixed camera in front of the robot, on its right (TinyRenderer, headless)."""
+        p = self.p
+        w, h = int(size[0]), int(size[1])
+        view = p.computeViewMatrix(cameraEyePosition=[0.45, -0.5, 0.35], cameraTargetPosition=[0.08, -0.1, 0.03],
+                                   cameraUpVector=[0, 0, 1])
+        proj = p.computeProjectionMatrixFOV(fov=45, aspect=w / h, nearVal=0.05, farVal=3.0)
+        img = p.getCameraImage(w, h, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=self.cid)[2]
+        return np.asarray(img, np.uint8).reshape(h, w, 4)[:, :, :3]
+
+    @staticmethod
+    def _write_frames(images, frames_dir) -> list:
+        import imageio.v2 as imageio
+
+        d = Path(frames_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for i, img in enumerate(images):
+            path = d / f"frame_{i:04d}.png"
+            with atomic_path(path, suffix=".png") as tmp:
+                imageio.imwrite(tmp, img, format="png")
+            paths.append(path)
+        return paths
+
+    @staticmethod
+    def _write_gif(images, gif, frame_every) -> Path:
+        import imageio.v2 as imageio
+
+        with atomic_path(gif, suffix=".gif") as tmp:
+            imageio.mimsave(tmp, images, format="gif", duration=frame_every, loop=0)
+        return Path(gif)
+
+    def close(self):
+        if self.cid is not None:
+            self.p.disconnect(self.cid)
+            self.cid = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown
+            pass
