@@ -533,13 +533,7 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     data (``pm.Data`` containers) are swapped into the cached compiled model.
     """
     import nutpie
-    import pymc as pm
-    from pymc.backends.arviz import (
-        coords_and_dims_for_inferencedata,
-        dict_to_dataset,
-        find_observations,
-    )
-    from pymc.sampling.mcmc import _get_seeds_per_chain
+    import arviz as az
 
     updates = {v.name: v.get_value() for v in model.data_vars}
     compiled = _COMPILED.get(key)
@@ -551,11 +545,13 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     else:
         compiled = compiled.with_data(**updates)
     idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, cores=cores, target_accept=target_accept,
-                          seed=_get_seeds_per_chain(seed, 1)[0], progress_bar=False,
+                          seed=int(seed), progress_bar=False,
                           low_rank_modified_mass_matrix=low_rank)
-    coords, dims = coords_and_dims_for_inferencedata(model)
-    idata.add_groups({"observed_data": dict_to_dataset(find_observations(model), library=pm, coords=coords,
-                                                       dims=dims, default_dims=[])}, coords=coords, dims=dims)
+    # the observed data, as pm.sample would attach them (public API only)
+    observed = {rv.name: np.asarray(model.rvs_to_values[rv].eval()) for rv in model.observed_RVs}
+    coords = {k: np.asarray(v) for k, v in model.coords.items() if v is not None}
+    dims = {k: list(v) for k, v in model.named_vars_to_dims.items() if k in observed}
+    idata.add_groups({"observed_data": az.dict_to_dataset(observed, coords=coords, dims=dims, default_dims=[])})
     return idata
 
 
@@ -847,10 +843,3 @@ def simulate_session(rng: np.random.Generator, n_demos: int = 5, n_frames: int =
     eps = rng.standard_normal((N, J, T, dim))
     x = mean[None] + np.exp(log_s)[..., None] * np.einsum("jtab,njtb->njta", chol, eps)
     return {"x": x, "mean": mean, "cov": cov, "cue": cue, "time": tau * 8.0, "log_s": log_s}
-
-
-def __getattr__(name):  # the comparison table lives in its own module
-    if name in ("compare_models", "comparison_rows"):
-        from . import bayes_compare
-        return getattr(bayes_compare, name)
-    raise AttributeError(name)

@@ -13,7 +13,6 @@ from cuebench.sim.world.situations import Situation, grasp_height
 from cuebench.sim.world.stacking import StackingWorld
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.stats import binomtest
 
 
 @pytest.fixture(scope="module")
@@ -59,9 +58,13 @@ def test_rate_limit_bounds_speed_and_keeps_slow_paths(seed, scale):
 
 
 @pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (10, 10), (57, 100)])
-def test_wilson_matches_scipy(k, n):
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    np.testing.assert_allclose(wilson(k, n), (ci.low, ci.high), atol=1e-9)
+def test_wilson_matches_the_closed_form(k, n):
+    """Wilson's score interval written out: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)."""
+    z, p = 1.959963984540054, k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    np.testing.assert_allclose(wilson(k, n), (max(0.0, c - h), min(1.0, c + h)), atol=1e-9)
 
 
 def test_evaluate_is_deterministic_and_parallel_equal(tmp_path):

@@ -15,6 +15,7 @@ import json
 import time
 
 import numpy as np
+from scipy.stats import binomtest
 import xarray as xr
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
@@ -28,16 +29,13 @@ from cuebench.sim.world.stacking import StackingWorld
 PRIORS = ("none", "alpha", "bayes")
 
 
-def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion k/n."""
+def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion k/n (scipy's ``binomtest(...).proportion_ci``)."""
     if n <= 0:
         raise CuebenchError("wilson: need at least one trial")
-    p = k / n
-    den = 1 + z * z / n
-    c = (p + z * z / (2 * n)) / den
-    h = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    # clamp: at k = 0 or k = n rounding could put the bound a hair past p
-    return float(min(p, max(0.0, c - h))), float(max(p, min(1.0, c + h)))
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=confidence, method="wilson")
+    p = k / n   # clamp: at k = 0 or k = n rounding could put a bound a hair past p
+    return float(min(p, max(0.0, ci.low))), float(max(p, min(1.0, ci.high)))
 
 
 def _run_one(model, situation, kwargs):
