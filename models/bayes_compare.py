@@ -22,24 +22,17 @@ when ``p_gaze``/``p_speech`` are given.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp, ndtr
+from scipy.special import ndtr
 
 from .bayes import (
-    ALPHA_ESTIMATED,
-    MODEL_A,
     CuePrior,
-    EnvelopeSpec,
-    envelope_logpdf,
-    fit_envelope,
-    predictive_log_density,
-    prepare,
 )
-from .bayes_niw import niw_envelope
+from . import cue_models
 from .checks import as_float_array, check_probability
 from .data import object_names
 from .errors import CuebenchError
 from .frames import Frame
-from .fusion import apply_alpha, joint_cue
+from .fusion import apply_alpha, cue_traces, joint_cue
 from .gmm import GMM
 
 MODELS = ("no cues", "alpha 0.5", "alpha estimated", "(a) generic", "(a) calibrated", "(b) NIW", "(d) shape")
@@ -62,21 +55,16 @@ def session_arrays(ds, objects=None):
     ``p_gaze[..., obj] * p_speech``, ``time`` (time,), ``p_gaze`` (demo, time, frame)
     and ``p_speech`` (demo, time), ``objects``.
     """
-    for name in ("hand", "p_gaze", "p_speech"):
-        if name not in ds:
-            raise CuebenchError(f"demonstration set: missing variable '{name}'")
+    if "hand" not in ds:
+        raise CuebenchError("demonstration set: missing variable 'hand'")
     names = list(objects) if objects is not None else object_names(ds)
-    pg = ds["p_gaze"].transpose("demo", "time", "object")
-    stored = [str(o) for o in pg["object"].values] if "object" in pg.coords else object_names(ds)
-    missing = [o for o in names if o not in stored or f"position_{o}" not in ds]
+    missing = [o for o in names if f"position_{o}" not in ds]
     if missing:
-        raise CuebenchError(f"objects: {missing} not in the set (it has {stored})")
+        raise CuebenchError(f"objects: {missing} not in the set (it has {object_names(ds)})")
+    pg, ps, cue = cue_traces(ds, names)
     hand = ds["hand"].transpose("demo", "time", "space").values
     x = np.stack([np.stack([Frame.from_pose(ds[f"position_{o}"].values[d], float(ds[f"yaw_{o}"].values[d]))
                             .to_local(hand[d]) for o in names]) for d in range(hand.shape[0])])
-    pg = check_probability(pg.values[..., [stored.index(o) for o in names]], "p_gaze")
-    ps = check_probability(ds["p_speech"].transpose("demo", "time").values, "p_speech")
-    cue = np.moveaxis(pg * ps[..., None], -1, 1)
     return {"x": x, "cue": cue, "time": np.asarray(ds["time"].values, float), "p_gaze": pg, "p_speech": ps,
             "objects": names}
 
@@ -117,18 +105,6 @@ def envelope_scores(x_test, mean, cov) -> dict:
             "sharpness": float(sd.mean()), "pit_mean": float(ndtr((x_test - mean[None]) / sd[None]).mean())}
 
 
-def _plugin(x_test, cue_test, mean, cov, time):
-    test = prepare(x_test, mean, cov, cue_test, time, min_demos=1)
-    lp = envelope_logpdf(test, 1.0).sum(axis=(1, 2))                         # (demo,)
-    return lp, envelope_scores(x_test, mean, cov)
-
-
-def _diag_of(fit):
-    d = fit.diagnostics()
-    return {"rhat_max": d["rhat_max"], "ess_bulk_min": d["ess_bulk_min"], "divergences": d["divergences"],
-            "fit_seconds": fit.seconds}
-
-
 def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODELS, p_gaze=None,
                    p_speech=None, k_range=range(2, 8), covariance: str = "paper", fit_kwargs=None,
                    niw_kwargs=None, test=None, seed: int = 0, shape_prior=None, shape_draws: int = 400):
@@ -165,6 +141,38 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     ``coverage_1sd``, ``coverage_2sd``, ``sharpness``, ``rhat_max``, ``ess_bulk_min``,
     ``divergences``, ``fit_seconds``. ``pandas.DataFrame(rows)`` shows it.
     """
+    x, time, cue, p_gaze, p_speech, models, test = _check_comparison(
+        x, time, cue, calibrated, models, p_gaze, p_speech, shape_prior, shape_draws, test)
+    n = x.shape[0]
+    fit_kwargs = {"seed": seed, "predictive": 0, **dict(fit_kwargs or {})}
+    fitters = {name: cue_models.make(_LETTER.get(name, name), cue_prior=calibrated, shape_prior=shape_prior,
+                                     fit_kwargs=fit_kwargs, niw_kwargs={"random_state": seed, **dict(niw_kwargs or {})},
+                                     shape_draws=shape_draws)
+               for name in models if name in _LETTER or name == "alpha estimated"}
+    splits = [("lodo", [d], [i for i in range(n) if i != d]) for d in range(n)]
+    acc = {}
+    for split, held, train in splits + ([("test", None, list(range(n)))] if test is not None else []):
+        mean, cov, ks = gmr_envelope(x[train], time, k_range, covariance, seed)
+        x_te, c_te = (x[held], cue[held]) if held is not None else test
+        joint = joint_cue(p_gaze[train], p_speech[train]) if p_gaze is not None else cue[train].mean(0).T
+        session = cue_models.Session(x[train], mean, cov, cue[train], time, joint=joint,
+                                     n_components=int(round(np.median(ks))), covariance=covariance)
+        for name in models:
+            lp, sc, diag = _score_model(name, session, fitters.get(name), x_te, c_te)
+            a = acc.setdefault((name, split), {"lp": [], "sc": [], "diag": []})
+            a["lp"].extend(np.atleast_1d(lp).tolist())
+            a["sc"].append((sc, len(np.atleast_1d(lp))))
+            if diag:
+                a["diag"].append(diag)
+    return [_comparison_row(name, split, a) for (name, split), a in acc.items()]
+
+
+#: Comparison-table names of the registry's models (:data:`cuebench.models.cue_models.CUE_MODELS`).
+_LETTER = {label: letter for letter, label in cue_models.CUE_MODELS.items()}
+
+
+def _check_comparison(x, time, cue, calibrated, models, p_gaze, p_speech, shape_prior, shape_draws, test):
+    """Validated inputs of :func:`compare_models` (errors name the argument)."""
     x = as_float_array(x, "x", ndim=4)
     n, J, T, D = x.shape
     if n < 3:
@@ -186,76 +194,42 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     if p_gaze is not None:
         p_gaze = as_float_array(p_gaze, "p_gaze", shape=(n, T, J))
         p_speech = as_float_array(p_speech, "p_speech", shape=(n, T))
-    fit_kwargs = dict(fit_kwargs or {})
-    fit_kwargs.setdefault("seed", seed)
-    fit_kwargs.setdefault("predictive", 0)
-    niw_kwargs = dict(niw_kwargs or {})
-
-    splits = [("lodo", [d], [i for i in range(n) if i != d]) for d in range(n)]
     if test is not None:
         xt = as_float_array(test[0], "test x", ndim=4)
         if xt.shape[1:] != (J, T, D):
             raise CuebenchError(f"test x: expected (demo, {J}, {T}, {D}), got {xt.shape}")
-        ct = check_probability(as_float_array(test[1], "test cue", shape=xt.shape[:3]), "test cue")
-    acc = {}
-    for split, held, train in splits + ([("test", None, list(range(n)))] if test is not None else []):
-        mean, cov, ks = gmr_envelope(x[train], time, k_range, covariance, seed)
-        x_te, c_te = (x[held], cue[held]) if held is not None else (xt, ct)
-        if p_gaze is not None:
-            joint = joint_cue(p_gaze[train], p_speech[train])                  # (time, frame)
-        else:
-            joint = cue[train].mean(0).T
-        train_data = prepare(x[train], mean, cov, cue[train], time)
-        test_data = prepare(x_te, mean, cov, c_te, time, min_demos=1)
-        for name in models:
-            extra = {}
-            if name == "no cues":
-                lp, sc = _plugin(x_te, c_te, mean, cov, time)
-            elif name == "alpha 0.5":
-                cov_a = apply_alpha(cov, joint, 0.5)
-                lp, sc = _plugin(x_te, c_te, mean, cov_a, time)
-            elif name == "(b) NIW":
-                k = int(round(np.median(ks)))
-                m_b, c_b, _ = niw_envelope(x[train], time, cue[train], n_components=k,
-                                           covariance=covariance, random_state=seed, **niw_kwargs)
-                lp, sc = _plugin(x_te, c_te, m_b, c_b, time)
-            elif name == "(d) shape":
-                b = np.asarray(shape_prior.b_draws, float).ravel()
-                b = b[np.linspace(0, b.size - 1, min(int(shape_draws), b.size)).astype(int)]
-                s2 = np.exp(2.0 * b[:, None, None] * joint.T[None])             # (S, frame, time)
-                lps = envelope_logpdf(test_data, s2[:, None]).sum(axis=(2, 3))  # (S, demo)
-                lp = logsumexp(lps, axis=0) - np.log(lps.shape[0])
-                sc = envelope_scores(x_te, mean, cov * shape_prior.factor(joint.T)[..., None, None])
-            else:
-                spec = ALPHA_ESTIMATED if name == "alpha estimated" else MODEL_A
-                prior = calibrated if name == "(a) calibrated" else CuePrior()
-                fit = fit_envelope(train_data, spec, prior, **fit_kwargs)
-                lp = predictive_log_density(fit, test_data, cue=joint.T)
-                s2 = fit.covariance_scale(joint.T)
-                sc = envelope_scores(x_te, mean, cov * s2[..., None, None])
-                extra = _diag_of(fit)
-            key = (name, split)
-            a = acc.setdefault(key, {"lp": [], "sc": [], "diag": []})
-            a["lp"].extend(np.atleast_1d(lp).tolist())
-            a["sc"].append((sc, len(np.atleast_1d(lp))))
-            if extra:
-                a["diag"].append(extra)
-    rows = []
-    for (name, split), a in acc.items():
-        w = np.array([k for _, k in a["sc"]], float)
-        row = {"model": name, "split": split, "lpd": float(np.sum(a["lp"])),
-               "lpd_per_demo": [float(v) for v in a["lp"]]}
-        for key in ("coverage_1sd", "coverage_2sd", "sharpness", "pit_mean"):
-            row[key] = float(np.average([s[key] for s, _ in a["sc"]], weights=w))
-        if a["diag"]:
-            row.update({"rhat_max": max(d["rhat_max"] for d in a["diag"]),
-                        "ess_bulk_min": min(d["ess_bulk_min"] for d in a["diag"]),
-                        "divergences": int(sum(d["divergences"] for d in a["diag"])),
-                        "fit_seconds": float(sum(d["fit_seconds"] for d in a["diag"]))})
-        else:
-            row.update({"rhat_max": None, "ess_bulk_min": None, "divergences": None, "fit_seconds": 0.0})
-        rows.append(row)
-    return rows
+        test = (xt, check_probability(as_float_array(test[1], "test cue", shape=xt.shape[:3]), "test cue"))
+    return x, time, cue, p_gaze, p_speech, models, test
+
+
+def _score_model(name, session, fitter, x_te, c_te):
+    """(log predictive per test demo, envelope scores, diagnostics or None) of one model in one fold."""
+    if name == "no cues":
+        return (cue_models.plugin_log_predictive(session, x_te, c_te),
+                envelope_scores(x_te, session.mean, session.cov), None)
+    if name == "alpha 0.5":
+        cov_a = apply_alpha(session.cov, session.joint, 0.5)
+        return (cue_models.plugin_log_predictive(session, x_te, c_te, cov=cov_a),
+                envelope_scores(x_te, session.mean, cov_a), None)
+    fitted = fitter(session)
+    mean, cov = fitted.envelope()
+    return fitted.log_predictive(x_te, c_te), envelope_scores(x_te, mean, cov), fitted.diagnostics
+
+
+def _comparison_row(name, split, a) -> dict:
+    """One table row from the folds' accumulated scores."""
+    w = np.array([k for _, k in a["sc"]], float)
+    row = {"model": name, "split": split, "lpd": float(np.sum(a["lp"])), "lpd_per_demo": [float(v) for v in a["lp"]]}
+    for key in ("coverage_1sd", "coverage_2sd", "sharpness", "pit_mean"):
+        row[key] = float(np.average([s[key] for s, _ in a["sc"]], weights=w))
+    if a["diag"]:
+        row.update({"rhat_max": max(d["rhat_max"] for d in a["diag"]),
+                    "ess_bulk_min": min(d["ess_bulk_min"] for d in a["diag"]),
+                    "divergences": int(sum(d["divergences"] for d in a["diag"])),
+                    "fit_seconds": float(sum(d["fit_seconds"] for d in a["diag"]))})
+    else:
+        row.update({"rhat_max": None, "ess_bulk_min": None, "divergences": None, "fit_seconds": 0.0})
+    return row
 
 
 def comparison_table(rows):
@@ -291,11 +265,7 @@ def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibr
         raise CuebenchError(f"model: 'alpha estimated', '(a) generic' or '(a) calibrated', got {model!r}")
     if model == "(a) calibrated" and calibrated is None:
         raise CuebenchError("model '(a) calibrated' needs a calibrated CuePrior")
-    data = prepare(x, mean, cov, cue, time)
-    spec: EnvelopeSpec = ALPHA_ESTIMATED if model == "alpha estimated" else MODEL_A
-    fit = fit_envelope(data, spec, calibrated if model == "(a) calibrated" else CuePrior(), **fit_kwargs)
-    cbar = None
-    if p_gaze is not None:
-        cbar = joint_cue(p_gaze, p_speech).T
-    s2 = fit.covariance_scale(cbar, part=part)
-    return s2, data.cov * s2[..., None, None], fit
+    joint = joint_cue(p_gaze, p_speech) if p_gaze is not None else None
+    fitter = cue_models.make(_LETTER.get(model, model), cue_prior=calibrated, fit_kwargs=fit_kwargs, part=part)
+    fitted = fitter(cue_models.Session(x, mean, cov, cue, time, joint=joint))
+    return fitted.scale, fitted.envelope()[1], fitted.fit

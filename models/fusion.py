@@ -59,6 +59,13 @@ def check_alpha(alpha) -> float:
     return a
 
 
+def alpha_factor(joint, alpha: float = DEFAULT_ALPHA) -> np.ndarray:
+    """Eq. 3's variance factor ``1 - alpha pbar^G pbar^S``, shape (object, time), from ``joint`` (time, object)."""
+    a = check_alpha(alpha)
+    joint = check_probability(as_float_array(joint, "joint", ndim=2), "joint")
+    return 1.0 - a * joint.T
+
+
 def apply_alpha(covs, joint, alpha: float = DEFAULT_ALPHA) -> np.ndarray:
     """Cue-weighted covariances ``Sigma' = Sigma (1 - alpha pbar^G pbar^S)`` (Eq. 3).
 
@@ -75,14 +82,12 @@ def apply_alpha(covs, joint, alpha: float = DEFAULT_ALPHA) -> np.ndarray:
     -------
     covs' : ndarray of shape (object, time, D, D)
     """
-    a = check_alpha(alpha)
+    factor = alpha_factor(joint, alpha)
     covs = check_spd(as_float_array(covs, "covs", ndim=4), "covs")
-    joint = check_probability(as_float_array(joint, "joint", ndim=2), "joint")
-    n_obj, n_t = covs.shape[:2]
-    if joint.shape != (n_t, n_obj):
-        raise CuebenchError(f"joint: expected shape (time, object) = ({n_t}, {n_obj}) to match covs {covs.shape}, "
-                            f"got {joint.shape}")
-    return covs * (1.0 - a * joint.T)[:, :, None, None]
+    if factor.shape != covs.shape[:2]:
+        raise CuebenchError(f"joint: expected shape (time, object) = ({covs.shape[1]}, {covs.shape[0]}) to match "
+                            f"covs {covs.shape}, got {factor.T.shape}")
+    return covs * factor[:, :, None, None]
 
 
 def _set_duration(ds: xr.Dataset) -> float:
@@ -130,6 +135,39 @@ def resample_cues_to(ds: xr.Dataset, times_own, values, demo: int, t0: float = 0
         raise CuebenchError(f"duration of demo {demo}: must be positive, got {own_duration}")
     t_resc = rescale_time(t, float(t0), own_duration, _set_duration(ds))
     return resample(t_resc, v, np.asarray(ds["time"].values, float))
+
+
+def cue_traces(ds: xr.Dataset, objects=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cue traces of an annotated demonstration set, in one layout.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        Demonstration set with ``p_gaze`` (demo, time, object) and ``p_speech`` (demo, time).
+    objects : sequence of str, optional
+        Object order (default: the set's).
+
+    Returns
+    -------
+    p_gaze : ndarray of shape (demo, time, object)
+    p_speech : ndarray of shape (demo, time)
+    cue : ndarray of shape (demo, object, time)
+        Each demonstration's joint cue ``p^G_i p^S`` per object frame, in [0, 1].
+    """
+    for name in ("p_gaze", "p_speech"):
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: missing cue trace '{name}' (no cue traces: annotate the "
+                                "set first, e.g. cuebench.sim.teacher.cues.annotate)")
+    pg = ds["p_gaze"].transpose("demo", "time", "object")
+    stored = [str(o) for o in pg["object"].values] if "object" in pg.coords else object_names(ds)
+    names = list(objects) if objects is not None else stored
+    missing = [o for o in names if o not in stored]
+    if missing:
+        raise CuebenchError(f"objects: {missing} have no gaze trace (the set has {stored})")
+    pg = check_probability(pg.values[..., [stored.index(o) for o in names]], "p_gaze")
+    ps = check_probability(ds["p_speech"].transpose("demo", "time").values, "p_speech")
+    cue = np.clip(np.transpose(pg, (0, 2, 1)) * ps[:, None, :], 0.0, 1.0)
+    return pg, ps, cue
 
 
 def joint_cue_of_set(ds: xr.Dataset) -> xr.DataArray:

@@ -21,7 +21,7 @@ import xarray as xr
 from .data import object_names, validate_demo_set
 from .errors import CuebenchError
 from .frames import Frame, fuse_frames
-from .fusion import apply_alpha, check_alpha
+from .fusion import apply_alpha, check_alpha, cue_traces
 from .gmm import GMM
 from .incremental import update_direct, update_generative
 
@@ -119,8 +119,7 @@ class SkillModel:
         if "p_gaze" not in ds or "p_speech" not in ds or (self._cue_sums is None and self.n_seen_ > 0):
             self._cue_sums = None      # one demonstration without cues makes the mean undefined
             return
-        pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=self.objects_).values
-        ps = ds["p_speech"].transpose("demo", "time").values
+        pg, ps, _ = cue_traces(ds, self.objects_)
         new = (pg.sum(0), ps.sum(0), ds.sizes["demo"])
         old = self._cue_sums or (0.0, 0.0, 0)
         self._cue_sums = (old[0] + new[0], old[1] + new[1], old[2] + new[2])

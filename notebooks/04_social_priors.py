@@ -33,6 +33,7 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.fusion import apply_alpha
 from cuebench.models.skill import frame_data
 from cuebench.sim.loop.evaluate import evaluate
 from cuebench.sim.loop.reproduce import learn
@@ -84,7 +85,7 @@ plt.show()
 # %%
 model = learn(naive, random_state=SEED)
 m0, c0 = model.local()
-c1 = c0 * (1 - ALPHA * model.joint_cue().T)[:, :, None, None]
+c1 = apply_alpha(c0, model.joint_cue(), ALPHA)                       # Eq. 3
 fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
 for row, obj in enumerate(model.objects_):
     X = frame_data(naive, obj)

@@ -51,6 +51,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import bayes as B
+from cuebench.models.fusion import alpha_factor
 from cuebench.models.bayes_compare import (
     compare_models,
     comparison_table,
@@ -192,7 +193,7 @@ plt.show()
 # %%
 m0, c0 = model.local()
 w = model.joint_cue().T                                              # (frame, time)
-scales = {"no cues": np.ones_like(w), "alpha 0.5": 1 - 0.5 * w,
+scales = {"no cues": np.ones_like(w), "alpha 0.5": alpha_factor(model.joint_cue(), 0.5),   # Eq. 3
           "(a) generic": fit_a.covariance_scale(w), "alpha estimated": fit_alpha.covariance_scale(w),
           "(d) shape": shape_prior.factor(w)}
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.8), sharex=True)

@@ -366,47 +366,47 @@ def test_fmt_time():
 # ----------------------------------------------------------------- cuebench.sim.workbench.build_data
 
 def test_build_data_registry(tmp_path, monkeypatch):
+    """build_all: builds what is missing, leaves current files alone, rebuilds on force, reports failures."""
+    from cuebench.sim import paths
+    from cuebench.sim.derived import Derived
     from cuebench.sim.workbench import build_data as bd
 
-    pkg = tmp_path / "mods"
-    pkg.mkdir()
-    (pkg / "cb_builders.py").write_text(textwrap.dedent('''
-        from pathlib import Path
-        CALLS = []
-        def make(path, force=False):
-            CALLS.append(force)
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
-            Path(path).write_text("x")
-        def forgetful():
-            pass
-        def broken(path):
-            raise ValueError("bad corpus\\nsecond line")
-    '''))
-    monkeypatch.syspath_prepend(str(pkg))
-    builders = (
-        bd.Builder("good", "data/processed/good.txt", "cb_builders:make"),
-        bd.Builder("later", "data/processed/later.npz", "cb_not_written_yet:build"),
-        bd.Builder("nofunc", "data/processed/nofunc.npz", "cb_builders:absent"),
-        bd.Builder("forgetful", "data/processed/f.npz", "cb_builders:forgetful"),
-        bd.Builder("broken", "data/processed/b.npz", "cb_builders:broken"),
-    )
+    monkeypatch.setenv(paths.DATA_ENV, str(tmp_path))
+    calls = []
+
+    def make(path):
+        calls.append(path.name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("x")
+
+    def forgetful(path):
+        pass
+
+    def broken(path):
+        raise ValueError("bad corpus\nsecond line")
+
+    def check(path):
+        if path.read_text() != "x":
+            raise ValueError("not x")
+
+    builders = (Derived("good", "good.txt", build=make, inputs=dict, check=check),
+                Derived("forgetful", "f.txt", build=forgetful, inputs=dict, check=check),
+                Derived("broken", "b.txt", build=broken, inputs=dict, check=check))
     lines = []
-    res = bd.build_all(root=tmp_path, builders=builders, say=lines.append)
-    assert [o.status for o in res] == ["built", "skipped", "skipped", "failed", "failed"]
-    assert (tmp_path / "data/processed/good.txt").read_text() == "x"
-    assert "module cb_not_written_yet does not exist yet" in lines[1]
-    assert "has no function absent()" in lines[2]
-    assert "returned without creating data/processed/f.npz" in lines[3]
-    assert lines[4].endswith("FAILED (ValueError: bad corpus)")
-    import cb_builders
-    assert cb_builders.CALLS == [False]
-    # second run: present, builder not called; --force rebuilds through force=True
-    again = bd.build_all(["good"], root=tmp_path, builders=builders, say=lines.append)
-    assert again[0].status == "present" and cb_builders.CALLS == [False]
-    bd.build_all(["good"], root=tmp_path, builders=builders, force=True, say=lines.append)
-    assert cb_builders.CALLS == [False, True]
+    res = bd.build_all(builders=builders, say=lines.append)
+    assert [o.status for o in res] == ["built", "failed", "failed"]
+    assert (tmp_path / "processed" / "good.txt").read_text() == "x"
+    summary = [ln for ln in lines if " -> " in ln]       # one line per derivative (besides "building (why)")
+    assert len(summary) == 3 and "data: good: building (missing)" in lines
+    assert "FAILED (cannot build forgetful" in summary[1] and "FileNotFoundError" in summary[1]
+    assert summary[2].endswith("ValueError: bad corpus)")
+    assert calls == ["good.txt"]
+    again = bd.build_all(["good"], builders=builders, say=lines.append)   # current: not rebuilt
+    assert again[0].status == "present" and calls == ["good.txt"]
+    bd.build_all(["good"], builders=builders, force=True, say=lines.append)
+    assert calls == ["good.txt", "good.txt"]
     with pytest.raises(CuebenchError, match="unknown derivative 'nope'"):
-        bd.build_all(["nope"], root=tmp_path, builders=builders)
+        bd.build_all(["nope"], builders=builders)
 
 
 def test_build_data_cli_unknown_name(capsys):

@@ -21,9 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from cuebench.models import cue_models
 from cuebench.models.bayes import CuePrior, calibrate, prepare
-from cuebench.models.bayes_compare import session_envelope
-from cuebench.models.bayes_niw import niw_envelope
 from cuebench.models.bayes_shape import (
     ShapePrior,
     ShapeSession,
@@ -31,6 +30,7 @@ from cuebench.models.bayes_shape import (
     save_calibration,
 )
 from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import cue_traces, joint_cue
 from cuebench.models.skill import SkillModel, frame_data
 from cuebench.sim.derived import Derived, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
@@ -41,21 +41,16 @@ SHAPE_IDATA = "shape_calibration.nc"
 CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
 CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
-MODELS = ("a", "b", "c", "d")
+MODELS = tuple(cue_models.CUE_MODELS)
 #: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
 DEFAULT_MODEL = "d"
 
 
 def envelope_inputs(ds: xr.Dataset, model: SkillModel):
     """Arrays for :func:`cuebench.models.bayes.prepare`: x (demo, frame, time, 3), GMR mean/cov per frame, cue, time."""
-    if "p_gaze" not in ds or "p_speech" not in ds:
-        raise CuebenchError("Bayesian cue priors need cue traces (p_gaze, p_speech); annotate the demonstrations")
-    objs = model.objects_
-    x = np.stack([frame_data(ds, o) for o in objs], axis=1)
+    _, _, cue = cue_traces(ds, model.objects_)
+    x = np.stack([frame_data(ds, o) for o in model.objects_], axis=1)
     mean, cov = model.local()
-    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=objs).values
-    ps = ds["p_speech"].transpose("demo", "time").values
-    cue = np.clip(np.transpose(pg, (0, 2, 1)) * ps[:, None, :], 0.0, 1.0)
     return x, mean, cov, cue, ds["time"].values
 
 
@@ -138,30 +133,28 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
                      part: str = "all", shape_prior=None, cue_prior=None):
     """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
 
+    ``which`` is a letter of :data:`cuebench.models.cue_models.CUE_MODELS` (default :data:`DEFAULT_MODEL`).
     ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
-    into ``data/processed/`` (built on first use).
+    into ``processed/`` (built on first use).
     """
     which = DEFAULT_MODEL if which is None else which
     if which not in MODELS:
         raise CuebenchError(f"bayes model: expected one of {MODELS}, got {which!r}")
+    x, mean, cov, cue, t = envelope_inputs(ds, model)   # a clear error when the set has no cue traces
     if which == "d":
-        model.joint_cue()  # clear error when the set has no cue traces
         prior = shape_prior if shape_prior is not None else ensure_shape_prior()
-        scale = prior.factor(model.joint_cue().T)
-        return scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
-                       "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
-    x, mean, cov, cue, t = envelope_inputs(ds, model)
-    pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=model.objects_).values
-    ps = ds["p_speech"].transpose("demo", "time").values
+        session = cue_models.Session(x, mean, cov, cue, t, joint=model.joint_cue())
+        fitted = cue_models.make("d", shape_prior=prior)(session)
+        return fitted.scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
+                              "b_new_sd": prior.summary.get("b_new_sd"),
+                              "diagnostics": prior.summary.get("diagnostics")}
     if which == "b":
         K = max(g.n_components_ for g in model.frame_gmms_.values())
-        _, cov_b, _ = niw_envelope(x, t, cue, n_components=K, covariance=model.covariance)
-        scale = np.trace(cov_b, axis1=2, axis2=3) / np.trace(cov, axis1=2, axis2=3)
-        return scale, {"model": "b", "n_components": int(K)}
+        session = cue_models.Session(x, mean, cov, cue, t, n_components=K, covariance=model.covariance)
+        return cue_models.make("b")(session).scale, {"model": "b", "n_components": int(K)}
     prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
-    name = "(a) calibrated" if which == "c" else "(a) generic"
-    scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
-                                     p_speech=ps, part=part, seed=int(seed), predictive=0)  # only the scale
-    d = fit.diagnostics()
-    return np.asarray(scale), {"model": which, "part": part, "diagnostics": d,
-                               "prior": None if prior is None else prior.to_dict()}
+    pg, ps, _ = cue_traces(ds, model.objects_)
+    fitter = cue_models.make(which, cue_prior=prior, fit_kwargs={"seed": int(seed), "predictive": 0}, part=part)
+    fitted = fitter(cue_models.Session(x, mean, cov, cue, t, joint=joint_cue(pg, ps)))
+    return fitted.scale, {"model": which, "part": part, "diagnostics": fitted.fit.diagnostics(),
+                          "prior": None if prior is None else prior.to_dict()}

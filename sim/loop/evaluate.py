@@ -15,7 +15,6 @@ import json
 import time
 
 import numpy as np
-from scipy.stats import binomtest
 import xarray as xr
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
@@ -25,6 +24,7 @@ from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.stacking import StackingWorld
+from scipy.stats import binomtest
 
 PRIORS = ("none", "alpha", "bayes")
 

@@ -15,41 +15,26 @@ from pathlib import Path
 
 import numpy as np
 from cuebench.models.io import atomic_path
-
-# Link lengths (m), manual Table 6.1-2.
-BODY_LINK1 = 0.125   # waist to chest, up
-BODY_LINK2 = 0.035   # waist to chest, back
-ARM_LINK1 = 0.111    # chest centre to shoulder, sideways
-ARM_LINK2 = 0.111    # shoulder to elbow
-ARM_LINK3 = 0.171    # elbow to hand point
-
-D = math.radians
-# Craig DH rows of the right arm from the chest frame: (name, a, alpha, d, theta offset).
-DH_ROWS = (
-    ("shoulder_base", 0.0, D(-90), -ARM_LINK1, 0.0),   # fixed J0
-    ("shoulder_pitch", 0.0, 0.0, 0.0, 0.0),
-    ("shoulder_roll", 0.0, D(90), 0.0, D(90)),
-    ("shoulder_torsion", 0.0, D(90), ARM_LINK2, D(90)),
-    ("elbow", 0.0, D(90), 0.0, 0.0),
+from cuebench.sim.robot.hoap3 import (  # noqa: F401  (re-exported: the URDF's own constants)
+    ARM_JOINTS,
+    ARM_LINK1,
+    ARM_LINK2,
+    ARM_LINK3,
+    ARM_RADIUS,
+    BODY_LINK1,
+    BODY_LINK2,
+    CHEST_OFFSET,
+    DH_ROWS,
+    EFFORT,
+    FINGER_JOINT,
+    FINGER_MASS,
+    HAND_LINK,
+    HAND_MASS,
+    HAND_POINT,
+    LIMITS_DEG,
+    MASSES,
+    VELOCITY,
 )
-HAND_POINT = (0.0, ARM_LINK3, 0.0)   # in the elbow (J4) frame
-CHEST_OFFSET = (-BODY_LINK2, 0.0, BODY_LINK1)
-
-ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_torsion", "elbow")
-# Right-arm ranges (deg), manual Table 6.4-1.
-LIMITS_DEG = {"shoulder_pitch": (-91.0, 151.0), "shoulder_roll": (-96.0, 1.0),
-              "shoulder_torsion": (-91.0, 91.0), "elbow": (-115.0, 1.0),
-              "gripper": (-60.0, 60.0)}
-# Link masses (kg) of a public HOAP-3 URDF: three upper-arm segments, forearm.
-MASSES = {"shoulder_pitch": 0.21, "shoulder_roll": 0.234, "shoulder_torsion": 0.1965, "elbow": 0.216}
-HAND_MASS = 0.05
-FINGER_MASS = 0.01
-EFFORT = 4.0      # N m, generous for a 0.6 m humanoid's small servos
-VELOCITY = 6.0    # rad/s
-
-ARM_RADIUS = 0.014
-HAND_LINK = "hand"
-FINGER_JOINT = "gripper"
 
 
 def _rx(a):

@@ -43,7 +43,7 @@ import xarray as xr
 from cuebench.models.checks import as_float_array, check_probability
 from cuebench.models.data import Recording, build_demo_set, resample, rescale_time
 from cuebench.models.errors import CuebenchError
-from cuebench.sim.robot import ik
+from cuebench.sim.robot import hoap3, ik
 from cuebench.sim.robot.kinematics import (
     JOINT_LIMITS,
     arm_frames,
@@ -74,8 +74,8 @@ PROFILES = ("expert", "naive")
 GAZE_ERRORS = (None, "swap", "wander")
 RATE = sensors.RATE
 #: Teacher's head in the robot frame: above the chest (the teacher's body is mapped onto the robot's).
-NECK = np.array([0.0, 0.0, 0.12])
-CHEST = np.array([-0.035, 0.0, 0.125])
+NECK = np.array(hoap3.NECK)           # the teacher's head is measured on the robot's body model
+CHEST = np.array(hoap3.CHEST_OFFSET)
 REST_DIR = np.array([0.8, -0.35, -0.3]) / np.linalg.norm([0.8, -0.35, -0.3])  # hand ~9 cm over the table
 # Nominal segment durations (s): idle, reach, approach, grasp hold, transport, release hold, lift, back.
 DURATIONS = np.array([0.3, 1.6, 0.7, 0.6, 2.5, 0.5, 0.6, 1.2])

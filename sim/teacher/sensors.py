@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 from cuebench.models.checks import as_float_array
 from cuebench.models.errors import CuebenchError
+from cuebench.sim.robot.hoap3 import COUNTS_PER_DEGREE  # noqa: F401  (re-exported)
 from cuebench.sim.robot.kinematics import JOINT_LIMITS
 from scipy.spatial.transform import Rotation
 
 RATE = 100.0                 # Hz, orientation sensors
-COUNTS_PER_DEGREE = 209      # HOAP-3 encoders
 SEGMENTS = ("torso", "upper_arm", "lower_arm", "head")
 
 

@@ -30,8 +30,14 @@ from cuebench.models.checks import as_float_array, check_probability
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path
 from cuebench.sim.robot import urdf_path
+from cuebench.sim.robot.hoap3 import (
+    EFFORT,
+    FINGER_JOINT,
+    HAND_LINK,
+    POSITION_GAIN,
+    VELOCITY,
+)
 from cuebench.sim.robot.kinematics import JOINT_NAMES, check_joint_trajectory
-from cuebench.sim.robot.urdf import FINGER_JOINT, HAND_LINK, VELOCITY
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -326,7 +332,7 @@ class StackingWorld:
         # velocity spikes and shake the held cylinder (measured: a cylinder left rolling on its rim on the cube).
         Gc = np.interp(ts, src, g) >= 0.5
         finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
-        forces, zero_v = [4.0] * 4, [0.0] * 4
+        forces, zero_v = [EFFORT] * 4, [0.0] * 4
         frames, images = [], []
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
         grasp_error, drop_error, grasped, closed, track_err = np.nan, np.nan, False, False, 0.0
@@ -334,7 +340,7 @@ class StackingWorld:
         stopped, n_done = "", n_all
         for i in range(n_all):
             p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
-                                        targetVelocities=zero_v, forces=forces, positionGains=[0.3] * 4,
+                                        targetVelocities=zero_v, forces=forces, positionGains=[POSITION_GAIN] * 4,
                                         velocityGains=[1.0] * 4, **c)
             if Gc[i] != closed:
                 closed = bool(Gc[i])
