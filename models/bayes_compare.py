@@ -1,4 +1,4 @@
-"""Held-out comparison of the cue models (issue 6): Eq. 3 against models (a)-(d).
+"""Held-out comparison of the cue models: Eq. 3 against models (a)-(d).
 
 Scored by whole demonstrations (time steps are not exchangeable): exact
 leave-one-demonstration-out refits, where each fold refits the GMM (K by BIC),

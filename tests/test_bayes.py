@@ -1,4 +1,4 @@
-"""Bayesian cue models (issue 6): envelope model (a), NIW MAP-EM (b), calibration (c), comparison."""
+"""Bayesian cue models: envelope model (a), NIW MAP-EM (b), calibration (c), comparison."""
 import json
 import warnings
 

@@ -1,4 +1,4 @@
-"""Bayesian cue priors for reproduction (issue 6): demonstrations + skill model -> covariance scale.
+"""Bayesian cue priors for reproduction: demonstrations + skill model -> covariance scale.
 
 Wires :mod:`cuebench.models.bayes` (envelope models (a) and (c)) and :mod:`cuebench.models.bayes_niw`
 (model (b)) into :func:`cuebench.sim.loop.reproduce.plan` (``priors="bayes"``): each returns a
@@ -17,6 +17,7 @@ variance factor per object frame and time step that replaces Eq. 3's
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +60,11 @@ CALIBRATION_CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop
                     "sim/loop/bayes_priors.py", "sim/loop/run_cache.py")
 
 
+def _progress(msg: str) -> None:
+    """One progress line on stderr (builds take minutes)."""
+    print(f"data: {msg}", file=sys.stderr, flush=True)
+
+
 def _check_stride(stride):
     if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
         raise CuebenchError(f"stride: expected a positive integer, got {stride!r}")
@@ -77,10 +83,12 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
     k = _check_stride(stride)
     path = Path(path)
     sessions = []
-    for s in seeds:
+    for i, s in enumerate(seeds, 1):
         ds = session_demos("expert", n_demos, int(s), cues=True)
         x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
         sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
+        _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
+    _progress("cue_prior: NUTS over the sessions (hierarchical calibration)")
     cal = calibrate(sessions, seed=0, source=f"expert sessions {list(seeds)}")
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
@@ -89,10 +97,12 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
     """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata."""
     path = Path(path)
     sessions = []
-    for s in seeds:
+    for i, s in enumerate(seeds, 1):
         ds = session_demos("expert", n_demos, int(s), cues=True)
         model = learn(ds, random_state=int(s))
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
+        _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
+    _progress("shape_prior: NUTS over the sessions (hierarchical shape model)")
     prior, idata, _ = calibrate_shape(sessions, seed=0)
     save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
 

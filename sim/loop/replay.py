@@ -1,6 +1,6 @@
 """Replay the simulated teacher's demonstrations on the simulated robot and measure stacking success.
 
-The physical check of the teacher (issue 3): each observational demonstration's
+The physical check of the teacher: each observational demonstration's
 recorded hand path (sensors -> joint angles -> FK, Fig. 4) is turned back into
 joint angles by IK along the path (the paper's geometric IK with the recorded
 elbow elevation, Sec. II-B, or the Jacobian/Lagrange tracker), the gripper

@@ -1,4 +1,4 @@
-"""Benchmarks of the Bayesian cue models (issue 6).
+"""Benchmarks of the Bayesian cue models.
 
 Goal: the posterior of one session (5 demonstrations x 2 frames x T = 200 x 3 dims)
 in <= 60 s on 2 cores, compilation included, with R-hat <= 1.01, bulk ESS >= 400
@@ -26,17 +26,8 @@ import time
 import warnings
 
 import numpy as np
+from cuebench.sim.workbench.bench import best_of
 from threadpoolctl import threadpool_limits
-
-
-def _best(fn, repeat=5, number=1):
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 def _session():
@@ -90,8 +81,8 @@ def _logp_grad_rows(data):
                     chol=pt.exp(log_s)[..., None, None] * chol[None], observed=data.x)
     lp2, dlp2 = peer.compile_logp(), peer.compile_dlogp()
     q0 = peer.initial_point()
-    ours_s = _best(lambda: f_ours(p0), repeat=5, number=20)
-    peer_s = _best(lambda: (lp2(q0), dlp2(q0)), repeat=3, number=5)
+    ours_s = best_of(lambda: f_ours(p0), repeat=5, number=20)
+    peer_s = best_of(lambda: (lp2(q0), dlp2(q0)), repeat=3, number=5)
     return {"name": "envelope logp+grad, whitened vs batched MvNormal (5x2x200x3)", "ours_s": ours_s,
             "peer": "pm.MvNormal(chol=(demo,frame,T,3,3))", "peer_s": peer_s, "ratio": peer_s / ours_s,
             "goal": "whitening faster than batched MvNormal (FACTS.md: 3-6x)",
@@ -108,8 +99,8 @@ def _niw_row():
     cue = np.exp(-0.5 * ((t - 4) / 0.5) ** 2)
     gm = GaussianMixture(5, random_state=0).fit(X)
     init = {"weights": gm.weights_, "means": gm.means_, "covariances": gm.covariances_}
-    ours = _best(lambda: CueNIWGMM(5, init=init, max_iter=100, tol=0).fit(X, cue), repeat=3)
-    peer = _best(lambda: GaussianMixture(5, weights_init=gm.weights_, means_init=gm.means_,
+    ours = best_of(lambda: CueNIWGMM(5, init=init, max_iter=100, tol=0).fit(X, cue), repeat=3)
+    peer = best_of(lambda: GaussianMixture(5, weights_init=gm.weights_, means_init=gm.means_,
                                          precisions_init=np.linalg.inv(gm.covariances_), max_iter=100,
                                          tol=0).fit(X), repeat=3)
     return {"name": "NIW MAP-EM, 100 iterations, N=1000, K=5, d=4", "ours_s": ours, "peer": "sklearn EM (100 it)",

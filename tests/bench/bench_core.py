@@ -1,4 +1,4 @@
-"""Benchmarks of the statistical core (issue 2): GMR against the `gmr` package, GMM+BIC sweep."""
+"""Benchmarks of the statistical core: GMR against the `gmr` package, GMM+BIC sweep."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Benchmarks of the gaze cue (Table II, Eq. 1) and the Eq. 3 fusion (issue 4).
+"""Benchmarks of the gaze cue (Table II, Eq. 1) and the Eq. 3 fusion.
 
 Peer: the same Table II done one time step at a time (``np.linalg.eigh`` per
 step, ``scipy.stats.multivariate_normal.logpdf`` per object), the way a direct

@@ -1,4 +1,4 @@
-"""Benchmarks of the teaching loop (issue 5): one reproduction episode, a 100-situation evaluation."""
+"""Benchmarks of the teaching loop: one reproduction episode, a 100-situation evaluation."""
 from __future__ import annotations
 
 import time

@@ -1,4 +1,4 @@
-"""Benchmarks of the simulated HOAP-3 arm, its IK, the PyBullet world and the teacher (issue 3).
+"""Benchmarks of the simulated HOAP-3 arm, its IK, the PyBullet world and the teacher.
 
 Peers, timed in the same run:
 * FK: pinocchio (``framesForwardKinematics`` per configuration) against the closed form batched in numpy.

@@ -1,4 +1,4 @@
-"""Benchmarks of the speech cue (Table III, Eq. 2; issue 4).
+"""Benchmarks of the speech cue (Table III, Eq. 2).
 
 * Streaming detector: p^S at every 10 ms step from the last W = 0.5 s, fed in
   100 ms chunks (what a sound card delivers) and in one chunk, on the features

@@ -66,7 +66,7 @@ from cuebench.sim.workbench.report.rendering import (
     render_summary_md,
 )
 
-#: ``make report`` must finish within this on 2 cores (issue 7); the index says how it fared.
+#: ``make report`` must finish within this on 2 cores; the index says how it fared.
 
 
 NEEDS_RE = re.compile(r"^# needs:([^(\n]*)", re.M)  # names up to an optional "(comment)"
