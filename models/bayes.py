@@ -90,13 +90,13 @@ class EnvelopeData:
 
     Attributes
     ----------
-    x : ndarray (demo, frame, time, D)     hand position in each object's frame
-    mean : ndarray (frame, time, D)        GMR mean of each frame
-    cov : ndarray (frame, time, D, D)      GMR covariance of each frame (SPD)
-    cue : ndarray (demo, frame, time)      joint cue p^G_dj p^S_d in [0, 1]
-    tau : ndarray (time,)                  time rescaled to [0, 1]
-    z : ndarray (demo, frame, time, D)     whitened residuals L^-1 (x - mean)
-    log_jac : ndarray (frame, time)        -sum log diag L (density Jacobian)
+    x : ndarray of shape (demo, frame, time, D)     hand position in each object's frame
+    mean : ndarray of shape (frame, time, D)        GMR mean of each frame
+    cov : ndarray of shape (frame, time, D, D)      GMR covariance of each frame (SPD)
+    cue : ndarray of shape (demo, frame, time)      joint cue p^G_dj p^S_d in [0, 1]
+    tau : ndarray of shape (time,)                  time rescaled to [0, 1]
+    z : ndarray of shape (demo, frame, time, D)     whitened residuals L^-1 (x - mean)
+    log_jac : ndarray of shape (frame, time)        -sum log diag L (density Jacobian)
     """
 
     x: np.ndarray
@@ -129,15 +129,15 @@ def prepare(x, mean, cov, cue, time=None, min_demos: int = MIN_DEMOS) -> Envelop
 
     Parameters
     ----------
-    x : array (demo, frame, time, D)
+    x : ndarray of shape (demo, frame, time, D)
         Hand positions relative to each object frame.
-    mean : array (frame, time, D)
+    mean : ndarray of shape (frame, time, D)
         GMR mean per frame and time step.
-    cov : array (frame, time, D, D)
+    cov : ndarray of shape (frame, time, D, D)
         GMR covariance per frame and time step, symmetric positive definite.
-    cue : array (demo, frame, time)
+    cue : ndarray of shape (demo, frame, time)
         Joint cue per demonstration, ``p_gaze[..., obj] * p_speech``, in [0, 1].
-    time : array (time,), optional
+    time : ndarray of shape (time,), optional
         Strictly increasing time stamps; default ``0..T-1``.
     min_demos : int
         Fewest demonstrations accepted (the cue coefficient needs several).

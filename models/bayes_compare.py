@@ -74,7 +74,7 @@ def gmr_envelope(x, time, k_range=range(2, 8), covariance: str = "paper", random
 
     Parameters
     ----------
-    x : array (demo, frame, time, D); time : array (time,)
+    x : ndarray of shape (demo, frame, time, D); time : ndarray of shape (time,)
 
     Returns
     -------
@@ -112,10 +112,10 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
 
     Parameters
     ----------
-    x : array (demo, frame, time, D)
+    x : ndarray of shape (demo, frame, time, D)
         One session's demonstrations in each object frame (at least 3).
-    time : array (time,)
-    cue : array (demo, frame, time)
+    time : ndarray of shape (time,)
+    cue : ndarray of shape (demo, frame, time)
         Joint cue per demonstration, in [0, 1].
     calibrated : CuePrior, optional
         From :func:`cuebench.models.bayes.calibrate`; needed for "(a) calibrated".
@@ -125,7 +125,7 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
         ``log mean_s N(x; mu, exp(2 b_s cbar) Sigma)`` (``shape_draws`` of them,
         evenly thinned); coverage and sharpness use the posterior-mean factor, as
         reproduction does.
-    p_gaze : array (demo, time, frame), p_speech : array (demo, time), optional
+    p_gaze : ndarray of shape (demo, time, frame), p_speech : ndarray of shape (demo, time), optional
         When given, Eq. 3's rows use the paper's product of demonstration means.
     k_range, covariance : GMM / GMR settings (BIC per fold).
     fit_kwargs : dict passed to :func:`cuebench.models.bayes.fit_envelope` (draws, tune, chains...).

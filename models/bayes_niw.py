@@ -227,9 +227,9 @@ def niw_envelope(x, time, cue, n_components: int = 5, covariance: str = "paper",
 
     Parameters
     ----------
-    x : array (demo, frame, time, D)    hand positions in each object frame
-    time : array (time,)
-    cue : array (demo, frame, time)     joint cue per demonstration
+    x : ndarray of shape (demo, frame, time, D)    hand positions in each object frame
+    time : ndarray of shape (time,)
+    cue : ndarray of shape (demo, frame, time)     joint cue per demonstration
     n_components : int                  K per frame (e.g. the BIC choice of the plain GMM)
     covariance : "paper" or "total"     GMR covariance (cuebench.models.gmr)
     **kwargs : passed to :class:`CueNIWGMM`

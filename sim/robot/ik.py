@@ -209,21 +209,21 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
 
     Parameters
     ----------
-    x_targets : array (n, 3)
+    x_targets : ndarray of shape (n, 3)
         Hand targets (m).
-    x_covs : array (n, 3, 3) or None
+    x_covs : ndarray of shape (n, 3, 3) or None
         Covariance of each hand target; weights are their inverses. None: a hard task
         constraint (``hard_cov`` * I, tiny) so FK(q) = x wherever reachable.
-    q_targets : array (n, 4) or None
+    q_targets : ndarray of shape (n, 4) or None
         Joint-space targets. None: no joint target (the step stays closest to the warm start).
-    q_weights : array (4,), (n, 4), (4, 4) or (n, 4, 4), or None (identity)
+    q_weights : ndarray of shape (4,), (n, 4), (4, 4) or (n, 4, 4), or None (identity)
         Joint-space weights Wq (diagonal or full, positive definite).
-    q0 : array (4,) or None
+    q0 : ndarray of shape (4,) or None
         Start configuration; None: the joint-range centre bent at the elbow.
 
     Returns
     -------
-    q : ndarray (n, 4), inside :data:`cuebench.sim.robot.kinematics.JOINT_LIMITS`.
+    q : ndarray of shape (n, 4), inside :data:`cuebench.sim.robot.kinematics.JOINT_LIMITS`.
     """
     X = as_float_array(x_targets, "x_targets", shape=(None, 3), min_rows=1)
     n = X.shape[0]

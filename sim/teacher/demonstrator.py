@@ -367,12 +367,12 @@ class Teacher:
         Parameters
         ----------
         situation : Situation
-        q_robot : array (n, 4)
+        q_robot : ndarray of shape (n, 4)
             The robot's commanded joint trajectory (rad), sampled every ``dt`` s.
         dt : float
         joints : sequence of int in 0..3
             Joints set passive and moved by the teacher (0 pitch, 1 roll, 2 torsion, 3 elbow).
-        gripper : array (n,), optional
+        gripper : ndarray of shape (n,), optional
             The robot's gripper command; default the teacher's own (time-scaled).
         guide : {"hand", "joints"}
             What the teacher makes the moved joints follow (see above).

@@ -277,10 +277,10 @@ class StackingWorld:
 
         Parameters
         ----------
-        q : array (n, 4)
+        q : ndarray of shape (n, 4)
             Joint angles (rad) at times ``0, dt, ..., (n-1) dt``, inside the HOAP-3 ranges; the arm
             starts at ``q[0]``. Position control follows the linear interpolation at the physics rate.
-        gripper : array (n,)
+        gripper : ndarray of shape (n,)
             Gripper command, 0 open .. 1 closed. Rising through 0.5 tries the grasp (it takes only if the
             hand point is within GRASP_TOL of the cylinder centre); falling through 0.5 releases.
         dt : float
