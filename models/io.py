@@ -1,28 +1,71 @@
-"""Atomic writers for the plain-data files users exchange (NetCDF, NPZ, JSON).
+"""Atomic writers for the files users exchange (NetCDF, NPZ, JSON, and any other via :func:`atomic_path`).
 
-Nothing half-written is left on disk: each writer fills a temporary file in
-the target directory and renames it into place only when complete.
+Nothing half-written is left at a destination: each writer fills a temporary
+file in the target directory and renames it into place only when complete, so
+a reader (another process, or a rerun after ``kill -9``) sees the old file, the
+new one, or none, never a truncated one.
+
+The temporary file is created the way a plain ``open(path, "w")`` creates a new
+file (mode ``0o666`` less the process umask), so outputs are as readable as the
+user's other files: 644 under umask 022, 600 under 077. (:func:`tempfile.mkstemp`
+would make every output 600 whatever the umask.) A file replaced by a write takes
+that new-file mode too rather than keeping its old one, so files left private by
+earlier versions become readable when rewritten.
 """
 from __future__ import annotations
 
 import contextlib
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+#: Mode of a new file before the umask applies, as for ``open(path, "w")``.
+NEW_FILE_MODE = 0o666
+
+
+def _create_temporary(path: Path, suffix: str) -> Path:
+    """Create an empty, exclusive temporary file beside ``path`` with the umask's mode."""
+    for _ in range(100):
+        tmp = path.parent / f".{path.name}.{os.urandom(4).hex()}{suffix}"
+        try:
+            # The kernel applies the umask to NEW_FILE_MODE, exactly as for open(); no need to
+            # read the umask (os.umask sets it too, which would race with other threads).
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, NEW_FILE_MODE)
+        except FileExistsError:
+            continue
+        os.close(fd)
+        return tmp
+    raise FileExistsError(f"{path.parent}: cannot create a temporary file for {path.name}")
+
+
+def _flush_to_disk(tmp: Path) -> None:
+    """fsync the finished temporary, so a crash after the rename cannot expose an empty file."""
+    with contextlib.suppress(FileNotFoundError):
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
-    """Yield a temporary path beside ``path``; rename it onto ``path`` on success."""
+    """Yield a temporary path beside ``path``; rename it onto ``path`` when the block succeeds.
+
+    The block may write the temporary in any way (``np.savez``, ``fig.savefig``, h5netcdf,
+    imageio), even delete and recreate it: the writer's own ``open()`` gives it the same
+    umask mode. On any exception, including :class:`KeyboardInterrupt`, the temporary is
+    removed and ``path`` is left as it was. ``suffix`` (default: that of ``path``) ends the
+    temporary's name, for writers that choose the format from it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
-    os.close(fd)
+    tmp = _create_temporary(path, path.suffix if suffix is None else suffix)
     try:
-        yield Path(tmp)
+        yield tmp
+        _flush_to_disk(tmp)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -30,10 +73,16 @@ def atomic_path(path, suffix: str | None = None):
         raise
 
 
-def write_json(obj, path) -> Path:
+def write_text(path, text: str, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+        tmp.write_text(text, encoding=encoding)
     return Path(path)
+
+
+def write_json(obj, path) -> Path:
+    """Write ``obj`` as indented JSON with sorted keys (a given object gives the same bytes)."""
+    return write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
 
 
 def write_npz(path, **arrays) -> Path:

@@ -4,14 +4,15 @@ A session is: a simulated teacher gives N demonstrations (optionally annotated
 with gaze and speech cues), the robot learns the skill and reproduces it in M
 new situations drawn from the same seed. Everything derives from one seed
 through :class:`numpy.random.SeedSequence`, so a seed gives the same numbers.
-Situations run in parallel with joblib (locally) or on a Dask cluster
-(``scheduler=ADDRESS``, joblib's dask backend); results are identical.
+Situations run in parallel in forked worker processes (``jobs``) or on a Dask
+cluster (``scheduler=ADDRESS``, joblib's dask backend); results are identical.
 """
 from __future__ import annotations
 
 import contextlib
 import hashlib
 import json
+import signal
 import time
 
 import numpy as np
@@ -67,20 +68,41 @@ def _backend(scheduler):
         client.close()
 
 
+def _ignore_interrupts() -> None:
+    # Workers leave Ctrl-C to the parent, which stops them (Pool.terminate): a terminal's Ctrl-C
+    # reaches the whole process group, and each worker would otherwise print its own traceback.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_star(args):
+    return _run_one(*args)
+
+
 def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=None, progress: bool = False):
-    """Reproduce in each situation; joblib over situations, optionally on a Dask cluster."""
-    from joblib import Parallel, delayed
+    """Reproduce in each situation: in this process, in ``jobs`` forked workers, or on a Dask cluster.
+
+    Results come back in the order of ``situations`` and do not depend on ``jobs`` (each episode
+    has its own world). On Ctrl-C the workers are stopped before :class:`KeyboardInterrupt`
+    propagates, so none outlives the command or prints its own traceback.
+    """
+    import multiprocessing
+
     from tqdm.auto import tqdm
 
-    if int(jobs) < 1:
-        raise CuebenchError(f"jobs: must be >= 1, got {jobs}")
-    tasks = (delayed(_run_one)(model, s, kwargs) for s in situations)
-    with _backend(scheduler):
-        if scheduler is None and int(jobs) == 1:
-            it = (_run_one(model, s, kwargs) for s in situations)
-        else:
-            it = Parallel(n_jobs=-1 if scheduler else int(jobs), return_as="generator")(tasks)
-        return list(tqdm(it, total=len(situations), disable=not progress, desc="situations", leave=False))
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
+    bar = dict(total=len(situations), disable=not progress, desc="situations", leave=False)
+    if scheduler is not None:
+        from joblib import Parallel, delayed
+
+        with _backend(scheduler):
+            it = Parallel(n_jobs=-1, return_as="generator")(delayed(_run_one)(model, s, kwargs) for s in situations)
+            return list(tqdm(it, **bar))
+    if int(jobs) == 1:
+        return list(tqdm((_run_one(model, s, kwargs) for s in situations), **bar))
+    # fork: the workers start at once, with the model already in memory (no re-import)
+    with multiprocessing.get_context("fork").Pool(int(jobs), initializer=_ignore_interrupts) as pool:
+        return list(tqdm(pool.imap(_run_star, [(model, s, kwargs) for s in situations]), **bar))
 
 
 #: Directory where :func:`evaluate` memoizes sessions within one report run (set by ``cuebench.sim.workbench.report.scheduling``).
@@ -94,6 +116,19 @@ def _cache_file(key: dict):
         return None
     digest = hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:24]
     return root / f"evaluate-{digest}.json"
+
+
+def _read_cached(path):
+    """A memoized result, or None when absent or unreadable (then recomputed and rewritten).
+
+    Entries are written atomically, so a reader never sees one half-written; an unreadable one
+    can only come from outside (a disk error, a hand edit) and must not end the run.
+    """
+    try:
+        out = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return out if isinstance(out, dict) and "outcomes" in out else None
 
 
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
@@ -127,10 +162,10 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
                ik_method=ik_method, bayes_model=bayes_model if priors == "bayes" else None,
                gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
     cached = _cache_file(key) if demos is None else None
-    if cached is not None and cached.is_file():
-        out = json.loads(cached.read_text())
-        out["cached"] = True
-        return out
+    hit = _read_cached(cached) if cached is not None else None
+    if hit is not None:
+        hit["cached"] = True
+        return hit
     out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
                     ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
                     progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,

@@ -1,7 +1,8 @@
 """The ``cuebench`` command line.
 
 Errors in user input are one line on stderr (``cuebench: error: ...``) and
-exit status 2, never a traceback.
+exit status 2, never a traceback; Ctrl-C is one line (``cuebench: interrupted``)
+and exit status 130, for every subcommand.
 """
 from __future__ import annotations
 
@@ -34,7 +35,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit status after Ctrl-C (SIGINT), as shells report a process ended by it (128 + 2).
+EXIT_INTERRUPTED = 130
+
+
 def main(argv=None) -> int:
+    """Run one subcommand; errors and interrupts end in one line on stderr.
+
+    Exit status 0 on success, 2 for bad input (:class:`CuebenchError`, unreadable files), 130
+    after Ctrl-C. Every command writes its outputs atomically (:mod:`cuebench.models.io`), so
+    an interrupt, or ``kill -9``, leaves each output and run-cache entry as it was or absent,
+    never half-written; a rerun starts afresh.
+    """
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt:
+        print("cuebench: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _dispatch(argv) -> int:
     from threadpoolctl import threadpool_limits
 
     parser = build_parser()
@@ -51,9 +71,6 @@ def main(argv=None) -> int:
     except (OSError, EOFError) as exc:
         print(f"cuebench: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("cuebench: interrupted", file=sys.stderr)
-        return 130
 
 
 if __name__ == "__main__":
