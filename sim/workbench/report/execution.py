@@ -36,6 +36,8 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -101,6 +103,64 @@ class StudyResult:
     log: str = ""
 
 
+class Interrupted(Exception):
+    """A study or data build stopped by :meth:`Stopper.stop` (the report's Ctrl-C)."""
+
+
+class Stopper:
+    """Stops the report's running kernels and data builds from the main thread.
+
+    Workers register the processes they start (a study's kernel, a data build) and check
+    :attr:`stopped` before writing anything, so an interrupted study leaves no page, results or
+    figures of its own half-run.
+    """
+
+    def __init__(self):
+        self.stopped = threading.Event()
+        self._lock = threading.Lock()
+        self._pids: set[int] = set()
+
+    def add(self, pid: int) -> None:
+        with self._lock:
+            self._pids.add(int(pid))
+            if not self.stopped.is_set():
+                return
+        self._signal({int(pid)}, signal.SIGINT)   # started while stopping
+
+    def discard(self, pid: int) -> None:
+        with self._lock:
+            self._pids.discard(int(pid))
+
+    def stop(self, sig=signal.SIGINT) -> None:
+        """Ask every registered process to stop (SIGINT: cells raise KeyboardInterrupt, atomic
+        writes remove their temporaries); ``sig=signal.SIGKILL`` for those that do not."""
+        self.stopped.set()
+        with self._lock:
+            pids = set(self._pids)
+        self._signal(pids, sig)
+
+    @staticmethod
+    def _signal(pids, sig) -> None:
+        for pid in pids:
+            try:   # kernels lead their own process group: reach the workers they forked too
+                os.killpg(pid, sig) if os.getpgid(pid) == pid else os.kill(pid, sig)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+    def check(self) -> None:
+        if self.stopped.is_set():
+            raise Interrupted()
+
+
+def discard_partial(out, stem: str) -> None:
+    """Remove what an interrupted study wrote of this run: its results, figures and temporaries."""
+    studies_dir = Path(out) / "studies"
+    (studies_dir / f"{stem}.json").unlink(missing_ok=True)
+    shutil.rmtree(studies_dir / stem, ignore_errors=True)
+    for tmp in studies_dir.glob(f".{stem}.*"):
+        tmp.unlink(missing_ok=True)
+
+
 def _error_summary(exc) -> tuple[str, str]:
     """(one-line summary, full text) of an execution error, without ANSI colours."""
     from nbclient.exceptions import CellExecutionError
@@ -115,7 +175,7 @@ def _error_summary(exc) -> tuple[str, str]:
 
 # --------------------------------------------------------------------------- TeX without MathJax
 
-def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> StudyResult:
+def run_study(path, out, *, timeout=900, progress=None, extra_env=None, stopper: Stopper | None = None) -> StudyResult:
     """Execute one study notebook and write its page; never raises for notebook errors.
 
     Parameters
@@ -130,6 +190,9 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
         Called after each executed cell.
     extra_env : dict, optional
         More environment variables for the kernel.
+    stopper : Stopper, optional
+        When it stops, the kernel is interrupted and :class:`Interrupted` raised instead of a
+        page being written; the study's partial results and figures are removed.
     """
     import jupytext
     from nbclient import NotebookClient
@@ -173,6 +236,16 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
             nb, timeout=timeout, kernel_name="python3", allow_errors=False, store_widget_state=False,
             resources={"metadata": {"path": str(path.parent.resolve())}},
             on_cell_executed=on_cell_executed)
+
+        kernel_pid = []
+
+        def on_notebook_start(notebook, client=client):
+            if stopper is not None:
+                kernel_pid.append(client.km.provisioner.process.pid)
+                stopper.add(kernel_pid[0])
+                stopper.check()   # stopped while the kernel started
+
+        client.on_notebook_start = on_notebook_start
         t0 = done["t"] = time.perf_counter()
         full = ""
         env = {**os.environ, "CUEBENCH_REPORT_DIR": str(out.resolve()), "CUEBENCH_STUDY": stem,
@@ -188,6 +261,9 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
                 client.execute(stdout=kernel_log, stderr=kernel_log, env=env)
                 res.status = "ok"
             except Exception as exc:
+                if stopper is not None and stopper.stopped.is_set():
+                    discard_partial(out, stem)
+                    raise Interrupted() from None
                 res.status = "failed"
                 res.error, full = _error_summary(exc)
                 failed = [i for i, c in enumerate(nb.cells) if c.cell_type == "code"
@@ -196,7 +272,13 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
                     res.error_cell = code_idx.index(failed[0]) + 1
                 elif done["n"] < len(code_idx):
                     res.error_cell = done["n"] + 1
+            finally:
+                for pid in kernel_pid:   # the kernel is shut down by now
+                    stopper.discard(pid)
         res.wall_s = round(time.perf_counter() - t0, 2)
+    if stopper is not None and stopper.stopped.is_set():   # finished as the stop came: no page either
+        discard_partial(out, stem)
+        raise Interrupted()
     if res.status == "failed":
         with open(log, "a") as fh:
             fh.write(f"\n=== {stem} failed ===\n{full}\n")

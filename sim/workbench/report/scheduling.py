@@ -38,6 +38,7 @@ import contextlib
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -53,7 +54,7 @@ from cuebench.sim.loop.run_cache import RUN_CACHE_ENV
 from cuebench.sim.paths import REPO as ROOT
 from cuebench.sim.workbench import studies
 from cuebench.sim.workbench.build_data import BUILDERS
-from cuebench.sim.workbench.report.execution import StudyResult, discover, run_study
+from cuebench.sim.workbench.report.execution import Stopper, StudyResult, discover, run_study
 from cuebench.sim.workbench.report.metadata import (
     git_commit,
     machine_info,
@@ -109,14 +110,40 @@ class _Task:
     cost: float = 0.0
 
 
-def _build_data(name: str, extra_env=None) -> dict:
+def _build_data(name: str, extra_env=None, stopper: Stopper | None = None) -> dict:
     """One derivative in a child process (``python -m cuebench.sim.workbench.build_data NAME``); its last line and wall time."""
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "cuebench.sim.workbench.build_data", name], capture_output=True, text=True,
-                          cwd=ROOT, env={**os.environ, **(extra_env or {})})
-    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("data:")]
+    proc = subprocess.Popen([sys.executable, "-m", "cuebench.sim.workbench.build_data", name],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            env={**os.environ, **(extra_env or {})})
+    if stopper is not None:
+        stopper.add(proc.pid)
+    try:
+        _, err = proc.communicate()
+    finally:
+        if stopper is not None:
+            stopper.discard(proc.pid)
+    if stopper is not None:
+        stopper.check()
+    lines = [ln for ln in err.splitlines() if ln.startswith("data:")]
     return {"name": name, "status": "built" if proc.returncode == 0 else "failed",
-            "message": lines[-1] if lines else proc.stderr.strip()[-300:], "wall_s": round(time.perf_counter() - t0, 2)}
+            "message": lines[-1] if lines else err.strip()[-300:], "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+#: After Ctrl-C, seconds the kernels and data builds get to stop on SIGINT before SIGKILL.
+STOP_GRACE_S = 10.0
+
+
+def _stop_all(pool, running, stopper: Stopper) -> None:
+    """Ctrl-C: start nothing more, interrupt what runs, wait until no worker can still write."""
+    from concurrent.futures import wait
+
+    pool.shutdown(wait=False, cancel_futures=True)
+    stopper.stop()
+    _, late = wait(running, timeout=STOP_GRACE_S)
+    if late:
+        stopper.stop(signal.SIGKILL)
+        wait(late)
 
 
 def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_s=None):
@@ -146,7 +173,7 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
     def run(t: _Task):
         if t.kind == "data":
             say(f"data: {t.name}: building")
-            return _build_data(t.name, extra_env)
+            return _build_data(t.name, extra_env, stopper)
         k = index[t.name]
         say(f"[{k}/{n}] {t.name}: running")
         bar = tqdm(total=None, desc=f"  {t.name}", unit="cell", leave=False, file=sys.stderr,
@@ -157,12 +184,15 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
             bar.update(d - bar.n)
 
         try:
-            return run_study(t.path, out, timeout=timeout, progress=progress, extra_env=extra_env)
+            return run_study(t.path, out, timeout=timeout, progress=progress, extra_env=extra_env,
+                             stopper=stopper)
         finally:
             bar.close()
 
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        running = {}
+    stopper = Stopper()
+    pool = ThreadPoolExecutor(max_workers=workers)
+    running = {}
+    try:
         while pending or running:
             while len(running) < workers:
                 # one data build at a time (a NUTS build uses both cores); studies fill the other worker
@@ -187,6 +217,10 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
                     say(f"[{k}/{n}] {t.name}: ok in {r.wall_s:.1f} s, {len(r.headlines)} headline numbers")
                 else:
                     say(f"[{k}/{n}] {t.name}: FAILED ({r.error}); details in {out / r.log}")
+    except BaseException:   # Ctrl-C (KeyboardInterrupt) or an error here: stop the workers first
+        _stop_all(pool, running, stopper)
+        raise
+    pool.shutdown()
     return [results[t.name] for t in tasks], data_log
 
 
