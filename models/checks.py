@@ -12,6 +12,8 @@ def as_float_array(x, name: str, ndim: int | tuple[int, ...] | None = None,
 
     ``shape`` may hold ``None`` for free axes, e.g. ``(None, 3)``.
     """
+    if np.iscomplexobj(x):   # a float cast would drop the imaginary part with only a warning
+        raise CuebenchError(f"{name}: complex values, expected real numbers")
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -54,6 +54,7 @@ Detector files are NPZ of plain arrays (load with ``allow_pickle=False``).
 from __future__ import annotations
 
 import json
+import zipfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -424,14 +425,19 @@ class SpeechDetector:
         try:
             with np.load(path, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in ("startprob", "transmat", "means", "covars", "meta")}
-        except (OSError, ValueError, KeyError, EOFError) as exc:
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise CuebenchError(f"{path}: not a speech detector file ({exc})") from None
         try:
             meta = json.loads(str(arrays.pop("meta")))
         except json.JSONDecodeError:
             raise CuebenchError(f"{path}: corrupt detector metadata") from None
-        return cls(**arrays, method=meta.get("method", "ac"), window=meta.get("window", WINDOW),
-                   min_voiced=meta.get("min_voiced", 3), silent_p=meta.get("silent_p", 0.0))
+        if not isinstance(meta, dict):
+            raise CuebenchError(f"{path}: corrupt detector metadata (not a JSON object)")
+        try:
+            return cls(**arrays, method=meta.get("method", "ac"), window=meta.get("window", WINDOW),
+                       min_voiced=meta.get("min_voiced", 3), silent_p=meta.get("silent_p", 0.0))
+        except (TypeError, ValueError, OverflowError) as exc:   # settings of the wrong type
+            raise CuebenchError(f"{path}: invalid detector settings ({exc})") from None
 
     # ---- scoring
     def emission_loglik(self, obs) -> np.ndarray:

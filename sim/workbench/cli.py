@@ -65,12 +65,14 @@ def _dispatch(argv) -> int:
     try:
         with threadpool_limits(limits=1):
             return int(args._run(args) or 0)
-    except CuebenchError as exc:
-        print(f"cuebench: error: {exc}", file=sys.stderr)
+    except (CuebenchError, OSError, EOFError) as exc:
+        print(f"cuebench: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except (OSError, EOFError) as exc:
-        print(f"cuebench: error: {exc}", file=sys.stderr)
-        return 2
+
+
+def _one_line(exc) -> str:
+    # messages quoting a library's error can span lines; the CLI promises one
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 if __name__ == "__main__":
