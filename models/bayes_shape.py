@@ -81,6 +81,11 @@ class ShapePrior:
         c = check_probability(as_float_array(joint_cue, "joint_cue"), "joint_cue")
         return np.mean(np.exp(2.0 * self.b_draws.reshape((-1,) + (1,) * c.ndim) * c[None]), axis=0)
 
+    def point_factor(self, joint_cue) -> np.ndarray:
+        """Variance factor exp(2 E[b] cbar): the same relation at the posterior mean, no uncertainty in b."""
+        c = check_probability(as_float_array(joint_cue, "joint_cue"), "joint_cue")
+        return np.exp(2.0 * float(np.mean(self.b_draws)) * c)
+
     def save(self, path) -> Path:
         return write_json({"kind": "cuebench.ShapePrior", "b_draws": self.b_draws.tolist(),
                            "summary": self.summary}, path)

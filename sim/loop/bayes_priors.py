@@ -31,6 +31,7 @@ from cuebench.models.bayes_shape import (
     save_calibration,
 )
 from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import joint_cue
 from cuebench.models.skill import SkillModel, frame_data
 from cuebench.sim.derived import Derived, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
@@ -42,7 +43,8 @@ CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
 CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
 MODELS = ("a", "b", "c", "d")
-#: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
+#: Default for ``--priors bayes``: chosen on development sessions only (``DEFAULT_BAYES_MODEL`` in
+#: :mod:`cuebench.sim.loop.protocol`, which records how; a test keeps the two equal).
 DEFAULT_MODEL = "d"
 
 
@@ -135,11 +137,14 @@ def calibration_idata_path(which: str) -> Path:
 
 
 def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
-                     part: str = "all", shape_prior=None, cue_prior=None):
+                     part: str = "all", shape_prior=None, cue_prior=None, point: bool = False):
     """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
 
     ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
-    into ``data/processed/`` (built on first use).
+    into ``data/processed/`` (built on first use). ``point=True`` gives the same cue-strength
+    relation at the posterior mean of its parameters, without posterior uncertainty:
+    ``exp(E[log factor])``, for model (d) ``exp(2 E[b] cbar)`` instead of ``E[exp(2 b cbar)]``.
+    Model (b) is a MAP estimate with no posterior; its point factor is its factor.
     """
     which = DEFAULT_MODEL if which is None else which
     if which not in MODELS:
@@ -147,8 +152,9 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     if which == "d":
         model.joint_cue()  # clear error when the set has no cue traces
         prior = shape_prior if shape_prior is not None else ensure_shape_prior()
-        scale = prior.factor(model.joint_cue().T)
-        return scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
+        cbar = model.joint_cue().T
+        scale = prior.point_factor(cbar) if point else prior.factor(cbar)
+        return scale, {"model": "d", "point": bool(point), "b_new_mean": prior.summary.get("b_new_mean"),
                        "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
     x, mean, cov, cue, t = envelope_inputs(ds, model)
     pg = ds["p_gaze"].transpose("demo", "time", "object").sel(object=model.objects_).values
@@ -162,6 +168,8 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     name = "(a) calibrated" if which == "c" else "(a) generic"
     scale, _, fit = session_envelope(x, mean, cov, cue, t, model=name, calibrated=prior, p_gaze=pg,
                                      p_speech=ps, part=part, seed=int(seed), predictive=0)  # only the scale
+    if point:
+        scale = np.exp(2.0 * fit.log_scale_draws(joint_cue(pg, ps).T, part).mean(axis=0))
     d = fit.diagnostics()
-    return np.asarray(scale), {"model": which, "part": part, "diagnostics": d,
+    return np.asarray(scale), {"model": which, "part": part, "point": bool(point), "diagnostics": d,
                                "prior": None if prior is None else prior.to_dict()}

@@ -40,7 +40,8 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     return float(min(p, max(0.0, c - h))), float(max(p, min(1.0, c + h)))
 
 
-def _run_one(model, situation, kwargs):
+def run_episode(model, situation, kwargs: dict) -> dict:
+    """One reproduction in a fresh world; the JSON-ready outcome with its situation."""
     # A fresh PyBullet client per episode (~20 ms): the contact solver warm-starts from past
     # episodes, so a reused world would make outcomes depend on what ran before.
     with StackingWorld() as world:
@@ -52,7 +53,8 @@ def _run_one(model, situation, kwargs):
 
 
 @contextlib.contextmanager
-def _backend(scheduler):
+def backend(scheduler):
+    """joblib's backend for the block: the default (local), or Dask at ``scheduler`` (an address)."""
     if scheduler is None:
         yield None
         return
@@ -74,10 +76,10 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
 
     if int(jobs) < 1:
         raise CuebenchError(f"jobs: must be >= 1, got {jobs}")
-    tasks = (delayed(_run_one)(model, s, kwargs) for s in situations)
-    with _backend(scheduler):
+    tasks = (delayed(run_episode)(model, s, kwargs) for s in situations)
+    with backend(scheduler):
         if scheduler is None and int(jobs) == 1:
-            it = (_run_one(model, s, kwargs) for s in situations)
+            it = (run_episode(model, s, kwargs) for s in situations)
         else:
             it = Parallel(n_jobs=-1 if scheduler else int(jobs), return_as="generator")(tasks)
         return list(tqdm(it, total=len(situations), disable=not progress, desc="situations", leave=False))

@@ -1,0 +1,177 @@
+"""Bayesian analysis of paired success outcomes: which condition succeeds more often in a new session.
+
+Episodes ``y[c, s, j]`` (condition ``c``, teacher session ``s``, test situation ``j``;
+0/1) come from a paired design: within a session every condition learns from the
+same demonstrations and is tested in the same situations. The model is a
+hierarchical logistic regression whose session and situation effects are shared
+by the conditions:
+
+    logit P(y[c, s, j] = 1) = beta_c + u_s + v_sj
+    beta_c ~ Normal(0, 1.5)                 condition effect (log-odds of success)
+    u_s    = sigma_session  * z_s,          z_s  ~ Normal(0, 1)   session effect
+    v_sj   = sigma_situation * z_sj,        z_sj ~ Normal(0, 1)   situation within session
+    sigma_session, sigma_situation ~ HalfNormal(1.5)
+
+Priors are weakly informative on the logit scale: ``Normal(0, 1.5)`` puts 95% of
+a condition's typical success between 5% and 95% without piling mass at 0 or 1
+(a wider prior would); ``HalfNormal(1.5)`` allows sessions and situations to
+differ by several log-odds while shrinking towards no difference. The effects
+are non-centred because few sessions put the posterior near ``sigma -> 0``.
+
+The population success of condition ``c`` in a new session averages over a
+new session and situation, ``p_c = E[logistic(beta_c + u + v)]`` with
+``u + v ~ Normal(0, sqrt(sigma_session^2 + sigma_situation^2))``, computed per
+posterior draw by Gauss-Hermite quadrature; a contrast is ``p_a - p_b`` per draw
+(94% HDIs, ``p_a_better = P(p_a > p_b)``).
+
+The exact paired test beside it is the two-sided sign test over sessions
+(:func:`sign_test`): a session counts for ``a`` when ``a`` succeeded in more of its
+situations than ``b``, ties are dropped, and ``scipy.stats.binomtest(k, n, 0.5)``.
+
+A fit counts as converged when R-hat <= 1.01, bulk ESS >= 400 for every free
+parameter and there are no divergences; :func:`fit_success` reports this in
+``diagnostics["converged"]`` and never drops the flag.
+"""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from .errors import CuebenchError
+
+R_HAT_MAX = 1.01
+ESS_BULK_MIN = 400
+HDI_PROB = 0.94
+FREE = ("beta", "sigma_session", "sigma_situation", "z_session", "z_situation")
+_GH_X, _GH_W = np.polynomial.hermite.hermgauss(40)
+
+
+def check_outcomes(y, conditions=None) -> np.ndarray:
+    """Validate ``y`` of shape (condition, session, situation), 0/1; at least 2 conditions and 2 sessions."""
+    try:
+        a = np.asarray(y, dtype=float)
+    except (TypeError, ValueError):
+        raise CuebenchError("outcomes: expected a numeric array of 0/1") from None
+    if a.ndim != 3:
+        raise CuebenchError(f"outcomes: expected shape (condition, session, situation), got {a.shape}")
+    if a.shape[0] < 2 or a.shape[1] < 2 or a.shape[2] < 1:
+        raise CuebenchError(f"outcomes: need >= 2 conditions, >= 2 sessions, >= 1 situation, got {a.shape}")
+    if not np.all(np.isin(a, (0.0, 1.0))):
+        raise CuebenchError("outcomes: every episode must be 0 (failure) or 1 (success); found other values or NaN")
+    if conditions is not None:
+        names = [str(c) for c in conditions]
+        if len(names) != a.shape[0] or len(set(names)) != len(names):
+            raise CuebenchError(f"conditions: expected {a.shape[0]} distinct names, got {names}")
+    return a.astype(np.int8)
+
+
+def sign_test(y_a, y_b) -> dict:
+    """Exact two-sided sign test over sessions of paired outcomes ``(session, situation)``."""
+    from scipy.stats import binomtest
+
+    ra, rb = np.asarray(y_a, float).mean(axis=1), np.asarray(y_b, float).mean(axis=1)
+    k, m = int(np.sum(ra > rb)), int(np.sum(rb > ra))
+    p = 1.0 if k + m == 0 else float(binomtest(k, k + m, 0.5, alternative="two-sided").pvalue)
+    return {"sessions_a_better": k, "sessions_b_better": m, "exact_p": p, "exact_test": "sign test over sessions"}
+
+
+def build_model(y):
+    """The PyMC model of the module docstring for outcomes ``y`` (condition, session, situation)."""
+    import pymc as pm
+
+    C, S, M = y.shape
+    c, s, j = (a.ravel() for a in np.indices(y.shape))
+    coords = {"condition": np.arange(C), "session": np.arange(S), "situation": np.arange(M)}
+    with pm.Model(coords=coords) as model:
+        beta = pm.Normal("beta", 0.0, 1.5, dims="condition")
+        sigma_s = pm.HalfNormal("sigma_session", 1.5)
+        sigma_j = pm.HalfNormal("sigma_situation", 1.5)
+        z_s = pm.Normal("z_session", 0.0, 1.0, dims="session")
+        z_j = pm.Normal("z_situation", 0.0, 1.0, dims=("session", "situation"))
+        eta = beta[c] + sigma_s * z_s[s] + sigma_j * z_j[s, j]
+        pm.Bernoulli("y", logit_p=eta, observed=y.ravel())
+    return model
+
+
+def diagnostics(idata) -> dict:
+    """R-hat max, bulk ESS min over the free parameters, divergences, and the convergence verdict."""
+    import arviz as az
+
+    post = idata.posterior[list(FREE)]
+    rhat = float(az.rhat(post).to_array().max())
+    ess = float(az.ess(post, method="bulk").to_array().min())
+    div = int(idata.sample_stats["diverging"].values.sum())
+    ok = bool(np.isfinite(rhat) and rhat <= R_HAT_MAX and ess >= ESS_BULK_MIN and div == 0)
+    return {"r_hat_max": rhat, "ess_bulk_min": ess, "divergences": div, "converged": ok}
+
+
+def population_draws(posterior) -> np.ndarray:
+    """Population success (draw, condition) in a new session, integrating session and situation effects."""
+    beta = posterior["beta"].values.reshape(-1, posterior.sizes["condition"])
+    sd = np.hypot(posterior["sigma_session"].values.ravel(), posterior["sigma_situation"].values.ravel())
+    eta = beta[:, :, None] + np.sqrt(2.0) * sd[:, None, None] * _GH_X[None, None, :]
+    return (1.0 / (1.0 + np.exp(-eta))) @ _GH_W / np.sqrt(np.pi)
+
+
+def _interval(draws) -> dict:
+    import arviz as az
+
+    lo, hi = az.hdi(np.asarray(draws, float), hdi_prob=HDI_PROB)
+    return {"mean": float(np.mean(draws)), "hdi94": [float(lo), float(hi)]}
+
+
+def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, chains: int = 2,
+                seed: int = 0, target_accept: float = 0.9, sampler: str = "nutpie") -> dict:
+    """Fit the model to outcomes ``y`` (condition, session, situation); JSON-ready summary.
+
+    Parameters
+    ----------
+    y : array of 0/1, shape (condition, session, situation)
+    conditions : condition names, one per row of ``y``
+    pairs : ordered pairs ``(a, b)`` of names to contrast (default: every ordered pair)
+    sampler : ``"nutpie"`` (compiled once, then fast; the default) or ``"pymc"``
+
+    Returns
+    -------
+    dict with ``"conditions"`` (name -> ``success_rate``, ``session_rates``, ``population``
+    ``{"mean", "hdi94"}``), ``"contrasts"`` (``a``, ``b``, ``mean``, ``hdi94``, ``p_a_better``,
+    the sign test's counts and ``exact_p``, ``agree`` whether a significant exact test points
+    the posterior's way), ``"diagnostics"`` and ``"model"`` (what was fitted).
+    """
+    import pymc as pm
+
+    y = check_outcomes(y, conditions)
+    names = [str(c) for c in conditions]
+    pairs = list(itertools.permutations(names, 2)) if pairs is None else [(str(a), str(b)) for a, b in pairs]
+    for a, b in pairs:
+        if a not in names or b not in names or a == b:
+            raise CuebenchError(f"contrast ({a!r}, {b!r}): both must be distinct conditions of {names}")
+    if sampler not in ("nutpie", "pymc"):
+        raise CuebenchError(f"sampler: 'nutpie' or 'pymc', got {sampler!r}")
+    for name, v in (("draws", draws), ("tune", tune), ("chains", chains)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise CuebenchError(f"{name}: expected a positive whole number, got {v!r}")
+    with build_model(y):
+        idata = pm.sample(draws=int(draws), tune=int(tune), chains=int(chains), cores=1, random_seed=int(seed),
+                          target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
+                          nuts_sampler=sampler)
+    pop = population_draws(idata.posterior)
+    out = {"conditions": {}, "contrasts": [], "diagnostics": diagnostics(idata),
+           "model": {"formula": "logit p = beta_c + u_s + v_sj", "draws": int(draws), "tune": int(tune),
+                     "chains": int(chains), "seed": int(seed), "hdi_prob": HDI_PROB}}
+    for i, n in enumerate(names):
+        out["conditions"][n] = {"success_rate": float(y[i].mean()),
+                                "session_rates": y[i].mean(axis=1).astype(float).tolist(),
+                                "population": _interval(pop[:, i])}
+    for a, b in pairs:
+        ia, ib = names.index(a), names.index(b)
+        diff = pop[:, ia] - pop[:, ib]
+        row = {"a": a, "b": b, **_interval(diff), "p_a_better": float(np.mean(diff > 0)), **sign_test(y[ia], y[ib])}
+        signif = row["exact_p"] < 0.05
+        row["agree"] = (not signif) or ((row["sessions_a_better"] > row["sessions_b_better"]) == (row["mean"] > 0))
+        out["contrasts"].append(row)
+    return out
+
+
+__all__ = ["fit_success", "sign_test", "check_outcomes", "build_model", "population_draws", "diagnostics"]

@@ -1,0 +1,228 @@
+"""Paired experiments over many teacher sessions (``cuebench experiment``).
+
+Session ``i`` of an experiment with base seed ``SEED`` is an independent teacher
+session whose seed :func:`session_seed` derives from ``(SEED, i)``. Within a
+session every condition learns from the same demonstrations and is tested in
+the same ``M`` new situations (a paired design), so differences between
+conditions are not differences of luck. The outcomes are one NetCDF dataset
+(:func:`to_dataset`): ``success``, ``grasp_error``, ``drop_error`` over
+(condition, session, situation) and the test situations, stored once.
+
+Sessions are prepared (demonstrations, learning, the Bayesian factors) and
+episodes run with joblib locally or on a Dask cluster (``scheduler=ADDRESS``);
+every episode is a fresh PyBullet world, so results do not depend on where or in
+which order they ran.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import xarray as xr
+from cuebench.models import __version__
+from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import check_alpha
+from cuebench.sim.loop.bayes_priors import MODELS, covariance_scale, ensure_calibration, ensure_shape_prior
+from cuebench.sim.loop.evaluate import backend, run_episode
+from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
+
+PRIORS = ("none", "alpha", "bayes")
+
+
+@dataclass(frozen=True)
+class Condition:
+    """How one condition reproduces: Eq. 3 (``alpha``), a Bayesian model, or neither.
+
+    ``point``: the Bayesian model's cue-strength relation at its posterior mean;
+    ``placebo``: the Bayesian model given the cue traces rolled in time by half the duration.
+    """
+
+    name: str
+    priors: str = "none"
+    alpha: float = 0.5
+    bayes_model: str | None = None
+    point: bool = False
+    placebo: bool = False
+
+    def __post_init__(self):
+        if self.priors not in PRIORS:
+            raise CuebenchError(f"condition {self.name!r}: priors must be one of {PRIORS}, got {self.priors!r}")
+        if self.priors == "alpha":
+            check_alpha(self.alpha)
+        if self.priors == "bayes" and self.bayes_model not in MODELS:
+            raise CuebenchError(f"condition {self.name!r}: bayes model must be one of {MODELS}")
+        if (self.point or self.placebo) and self.priors != "bayes":
+            raise CuebenchError(f"condition {self.name!r}: point and placebo go with a Bayesian model")
+
+    @property
+    def needs_cues(self) -> bool:
+        return self.priors != "none"
+
+
+def session_seed(base: int, i: int) -> int:
+    """Seed of session ``i`` of an experiment with base seed ``base`` (independent streams)."""
+    seeds(base)  # a clear error for a negative or non-integer base
+    if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or i < 0:
+        raise CuebenchError(f"session index: expected a non-negative integer, got {i!r}")
+    ss = np.random.SeedSequence(int(base), spawn_key=(int(i),))
+    return int(ss.generate_state(1, dtype=np.uint32)[0])
+
+
+def session_seeds(base: int, n: int) -> list[int]:
+    """Seeds of sessions 0..n-1 of an experiment with base seed ``base``."""
+    return [session_seed(base, i) for i in range(int(n))]
+
+
+def rolled_cues(ds: xr.Dataset) -> xr.Dataset:
+    """The demonstrations with their cue traces rolled in time by half the duration (the placebo)."""
+    if "p_gaze" not in ds or "p_speech" not in ds:
+        raise CuebenchError("placebo: the demonstrations carry no cue traces (p_gaze, p_speech)")
+    shift = ds.sizes["time"] // 2
+    return ds.assign(p_gaze=ds["p_gaze"].roll(time=shift, roll_coords=False),
+                     p_speech=ds["p_speech"].roll(time=shift, roll_coords=False))
+
+
+def _condition_plan(cond: Condition, ds, model, seed: int, priors_by_model: dict):
+    """(model, reproduce kwargs) for one condition of one session."""
+    kwargs = dict(priors=cond.priors, alpha=cond.alpha)
+    if cond.priors != "bayes":
+        return model, kwargs
+    if cond.placebo:
+        ds = rolled_cues(ds)
+        model = learn(ds, random_state=seeds(seed)["model"] % (2 ** 31))  # the same GMMs (memo), other cues
+    extra = priors_by_model.get(cond.bayes_model, {})
+    scale, _ = covariance_scale(ds, model, which=cond.bayes_model, seed=seed, point=cond.point, **extra)
+    kwargs["cov_scale"] = scale
+    return model, kwargs
+
+
+def prepare_session(seed: int, teacher: str, n_demos: int, conditions, n_situations: int, cues: bool = True,
+                    priors_by_model: dict | None = None):
+    """One session: its test situations and, per condition, the learned model and reproduction kwargs."""
+    ds = session_demos(teacher, n_demos, seed, cues=cues)
+    model = learn(ds, random_state=seeds(seed)["model"] % (2 ** 31))
+    plans = [_condition_plan(c, ds, model, seed, priors_by_model or {}) for c in conditions]
+    return new_situations(n_situations, seed), plans
+
+
+def check_design(teacher, n_demos, conditions, n_sessions, n_situations, cues: bool = True):
+    """Clear errors for a design that cannot run; returns the conditions as a list."""
+    conditions = list(conditions)
+    if not conditions or not all(isinstance(c, Condition) for c in conditions):
+        raise CuebenchError("conditions: expected at least one Condition")
+    names = [c.name for c in conditions]
+    if len(set(names)) != len(names):
+        raise CuebenchError(f"conditions: names must be distinct, got {names}")
+    for name, v, least in (("sessions", n_sessions, 2), ("situations", n_situations, 1), ("demos", n_demos, 2)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least:
+            raise CuebenchError(f"{name}: need a whole number of at least {least}, got {v!r}")
+    needing = [c.name for c in conditions if c.needs_cues]
+    if not cues and needing:
+        raise CuebenchError(f"condition {needing[0]!r} needs cue traces, but the teacher sessions have none")
+    return conditions
+
+
+def _shared_priors(conditions) -> dict:
+    """Cross-session calibrations loaded once here, so workers need not build or read them."""
+    used = {c.bayes_model for c in conditions if c.priors == "bayes"}
+    out = {}
+    if "d" in used:
+        out["d"] = {"shape_prior": ensure_shape_prior()}
+    if "c" in used:
+        out["c"] = {"cue_prior": ensure_calibration()}
+    return out
+
+
+def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
+    from joblib import Parallel
+    from tqdm.auto import tqdm
+
+    if scheduler is None and jobs == 1:
+        it = (f(*a) for f, a, _ in tasks)
+    else:
+        it = Parallel(n_jobs=-1 if scheduler else jobs, return_as="generator")(tasks)
+    return list(tqdm(it, total=n, disable=not progress, desc=desc, leave=False))
+
+
+def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
+                   cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False) -> xr.Dataset:
+    """Run every condition in every session on the same situations; the outcomes as a Dataset.
+
+    Parameters
+    ----------
+    teacher : "expert" or "naive"
+    n_demos : demonstrations per session (>= 2)
+    conditions : sequence of :class:`Condition`
+    session_seed_list : the sessions' seeds (>= 2), e.g. :func:`session_seeds`
+    n_situations : test situations per session (>= 1), shared by the conditions
+    cues : annotate the demonstrations with cue traces (conditions other than none need them)
+    jobs, scheduler : joblib workers, or a Dask scheduler address (same results)
+    """
+    from joblib import delayed
+
+    sess = [int(s) for s in session_seed_list]
+    for s in sess:
+        seeds(s)
+    conditions = check_design(teacher, n_demos, conditions, len(sess), n_situations, cues)
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
+    t0 = time.perf_counter()
+    shared = _shared_priors(conditions)
+    with backend(scheduler):
+        prep = _parallel([delayed(prepare_session)(s, teacher, n_demos, conditions, n_situations, cues, shared)
+                          for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
+        t_prep = time.perf_counter()
+        tasks = [delayed(run_episode)(model, sit, kw)
+                 for sits, plans in prep for model, kw in plans for sit in sits]
+        rows = _parallel(tasks, len(tasks), int(jobs), scheduler, progress, "episodes")
+    C, S, M = len(conditions), len(sess), int(n_situations)
+    rows = np.array(rows, dtype=object).reshape(S, C, M).transpose(1, 0, 2)
+    ds = to_dataset(rows, [c.name for c in conditions], sess, [p[0] for p in prep])
+    ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__,
+                    conditions_json=_conditions_json(conditions), preparation_s=t_prep - t0,
+                    episodes_s=time.perf_counter() - t_prep)
+    return ds
+
+
+def _conditions_json(conditions) -> str:
+    import json
+
+    return json.dumps([c.__dict__ for c in conditions])
+
+
+def _value(r, key):
+    v = r[key]
+    return np.nan if v is None else float(v)
+
+
+def to_dataset(rows, names, session_seed_list, situations) -> xr.Dataset:
+    """Outcomes ``rows`` (condition, session, situation) of episode dicts, and situations (session, situation)."""
+    get = np.vectorize(_value, otypes=[float])
+    succ = np.vectorize(lambda r: int(bool(r["success"])), otypes=[np.int8])(rows)
+    dims = ("condition", "session", "situation")
+    place = {k: np.array([[getattr(s, k) for s in ss] for ss in situations], float)
+             for k in ("cylinder", "cube", "cylinder_yaw", "cube_yaw")}
+    M = rows.shape[2]
+    return xr.Dataset(
+        {"success": (dims, succ, {"description": "1 when the cylinder ended stacked on the cube"}),
+         "grasp_error": (dims, get(rows, "grasp_error"), {"units": "m", "description": "NaN where not reached"}),
+         "drop_error": (dims, get(rows, "drop_error"), {"units": "m", "description": "NaN where not reached"}),
+         "cylinder": (("session", "situation", "space"), place["cylinder"], {"units": "m"}),
+         "cube": (("session", "situation", "space"), place["cube"], {"units": "m"}),
+         "cylinder_yaw": (("session", "situation"), place["cylinder_yaw"], {"units": "rad"}),
+         "cube_yaw": (("session", "situation"), place["cube_yaw"], {"units": "rad"})},
+        coords={"condition": list(names), "session": np.asarray(session_seed_list, np.int64),
+                "situation": np.arange(M), "space": ["x", "y", "z"]})
+
+
+def contrast_pairs(names) -> list[tuple[str, str]]:
+    """Contrasts to report: every condition against ``none``, and ``bayes`` against each control."""
+    names = list(names)
+    pairs = [(c, "none") for c in names if c != "none" and "none" in names]
+    if "bayes" in names:
+        pairs += [("bayes", c) for c in ("alpha", "alpha-tuned", "bayes-point", "bayes-placebo") if c in names]
+    if not pairs:
+        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    return pairs

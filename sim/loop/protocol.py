@@ -1,0 +1,127 @@
+"""Development and evaluation sessions: what is tuned where, and the values chosen.
+
+Everything tuned (Eq. 3's ``alpha-tuned``, which Bayesian model is the default) is
+chosen on :data:`DEVELOPMENT_SEEDS` only; reported numbers come from sessions
+derived from :data:`EVALUATION_BASE_SEED` (:func:`cuebench.sim.loop.experiment.session_seeds`),
+which are disjoint from them. The chosen values are recorded as constants below,
+so a run never re-tunes silently; ``python -m cuebench.sim.loop.protocol`` recomputes
+them (:func:`tune_alpha`, :func:`choose_bayes_model`) and prints what it measured.
+
+Conditions by name (``cuebench experiment --conditions``): ``none``; ``alpha`` (Eq. 3 at
+``--alpha``); ``alpha-tuned`` (Eq. 3 at :data:`TUNED_ALPHA`); ``bayes`` (model
+:data:`DEFAULT_BAYES_MODEL`); ``bayes-a`` .. ``bayes-d``; ``bayes-point`` (the default
+model at its posterior mean, without posterior uncertainty); ``bayes-placebo`` (the
+default model given the cue traces rolled in time by half the duration).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from cuebench.models.errors import CuebenchError
+from cuebench.models.fusion import check_alpha
+from cuebench.sim.loop.bayes_priors import MODELS
+from cuebench.sim.loop.experiment import Condition, run_experiment
+
+#: Teacher sessions used for all tuning (never reported).
+DEVELOPMENT_SEEDS = tuple(range(1001, 1009))
+#: Base seed of the sessions the report uses (session seeds derive from it and the session index).
+EVALUATION_BASE_SEED = 2026
+#: Eq. 3 weights tried for ``alpha-tuned`` (alpha must stay below 1).
+ALPHA_GRID = tuple(round(a, 2) for a in np.arange(0.0, 1.0, 0.05))
+#: The tuning cell: the one the workbench's question is about (a naive teacher, few demonstrations).
+TUNING_CELL = {"teacher": "naive", "n_demos": 5}
+
+#: Chosen by ``python -m cuebench.sim.loop.protocol --sessions 4 --situations 10`` (development
+#: sessions 1001-1004, naive teacher, 5 demonstrations, 40 paired episodes per alpha): the alpha
+#: with the highest pooled success, the smallest on ties. See the README for the numbers.
+TUNED_ALPHA = 0.5
+#: Chosen by the same run among models a-d: the highest pooled success, ties to the cheaper model
+#: (d, b, c, a: d and b need no per-session NUTS fit).
+DEFAULT_BAYES_MODEL = "d"
+
+CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
+              "bayes-point", "bayes-placebo")
+_COST_ORDER = ("d", "b", "c", "a")
+
+
+def condition(name: str, alpha: float = 0.5, default_model: str = DEFAULT_BAYES_MODEL,
+              tuned_alpha: float = TUNED_ALPHA) -> Condition:
+    """The :class:`Condition` a name stands for (see the module docstring)."""
+    if name not in CONDITIONS:
+        raise CuebenchError(f"unknown condition {name!r}; known: {', '.join(CONDITIONS)}")
+    if name == "none":
+        return Condition(name)
+    if name in ("alpha", "alpha-tuned"):
+        return Condition(name, "alpha", check_alpha(alpha if name == "alpha" else tuned_alpha))
+    which = name[-1] if name[-2:] in {f"-{m}" for m in MODELS} else default_model
+    return Condition(name, "bayes", bayes_model=which, point=name == "bayes-point",
+                     placebo=name == "bayes-placebo")
+
+
+def parse_conditions(text: str, alpha: float = 0.5) -> list[Condition]:
+    """Comma-separated condition names -> conditions; unknown or repeated names are an error."""
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if not names:
+        raise CuebenchError("conditions: name at least one (e.g. none,alpha,bayes)")
+    if len(set(names)) != len(names):
+        raise CuebenchError(f"conditions: each name once, got {','.join(names)}")
+    return [condition(n, alpha) for n in names]
+
+
+def _rates(ds) -> dict:
+    return {str(c): float(ds["success"].sel(condition=c).mean()) for c in ds["condition"].values}
+
+
+def _best(rates: dict, order) -> str:
+    """The highest pooled success; ties go to the earliest in ``order``."""
+    top = max(rates.values())
+    return next(k for k in order if rates[k] == top)
+
+
+def tune_alpha(n_sessions: int = 4, n_situations: int = 10, grid=ALPHA_GRID, jobs: int = 1, progress=False):
+    """Eq. 3's alpha with the highest pooled success on development sessions (paired over the grid)."""
+    grid = [check_alpha(a) for a in grid]
+    conds = [Condition(f"alpha={a:.2f}", "alpha", a) for a in grid]
+    ds = run_experiment(TUNING_CELL["teacher"], TUNING_CELL["n_demos"], conds, DEVELOPMENT_SEEDS[:n_sessions],
+                        n_situations, jobs=jobs, progress=progress)
+    rates = _rates(ds)
+    best = _best(rates, [c.name for c in conds])
+    return {"alpha": float(best.split("=")[1]), "rates": rates, "sessions": list(DEVELOPMENT_SEEDS[:n_sessions]),
+            "situations": int(n_situations)}
+
+
+def choose_bayes_model(n_sessions: int = 4, n_situations: int = 10, models=MODELS, jobs: int = 1, progress=False):
+    """The Bayesian model with the highest pooled success on development sessions (paired)."""
+    conds = [Condition(f"bayes-{m}", "bayes", bayes_model=m) for m in models]
+    ds = run_experiment(TUNING_CELL["teacher"], TUNING_CELL["n_demos"], conds, DEVELOPMENT_SEEDS[:n_sessions],
+                        n_situations, jobs=jobs, progress=progress)
+    rates = _rates(ds)
+    best = _best(rates, [f"bayes-{m}" for m in _COST_ORDER if m in models])
+    return {"model": best[-1], "rates": rates, "sessions": list(DEVELOPMENT_SEEDS[:n_sessions]),
+            "situations": int(n_situations)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m cuebench.sim.loop.protocol",
+                                description="recompute TUNED_ALPHA and DEFAULT_BAYES_MODEL on development sessions")
+    p.add_argument("--sessions", type=int, default=4, help=f"first N of {len(DEVELOPMENT_SEEDS)} development sessions")
+    p.add_argument("--situations", type=int, default=10)
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--only", choices=("alpha", "bayes"), default=None)
+    a = p.parse_args(argv)
+    if not 2 <= a.sessions <= len(DEVELOPMENT_SEEDS):
+        p.error(f"--sessions: between 2 and {len(DEVELOPMENT_SEEDS)}")
+    out = {}
+    if a.only in (None, "alpha"):
+        out["alpha"] = tune_alpha(a.sessions, a.situations, jobs=a.jobs, progress=True)
+        print(json.dumps({"alpha": out["alpha"]}), flush=True)
+    if a.only in (None, "bayes"):
+        out["bayes"] = choose_bayes_model(a.sessions, a.situations, jobs=a.jobs, progress=True)
+        print(json.dumps({"bayes": out["bayes"]}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
