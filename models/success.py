@@ -121,7 +121,7 @@ def _interval(draws) -> dict:
     return {"mean": float(np.mean(draws)), "hdi94": [float(lo), float(hi)]}
 
 
-def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, chains: int = 2,
+def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, chains: int = 4,
                 seed: int = 0, target_accept: float = 0.9, sampler: str = "nutpie") -> dict:
     """Fit the model to outcomes ``y`` (condition, session, situation); JSON-ready summary.
 
