@@ -33,12 +33,15 @@ ALPHA_GRID = tuple(round(a, 2) for a in np.arange(0.0, 1.0, 0.05))
 #: The tuning cell: the one the workbench's question is about (a naive teacher, few demonstrations).
 TUNING_CELL = {"teacher": "naive", "n_demos": 5}
 
-#: Chosen by ``python -m cuebench.sim.loop.protocol --sessions 4 --situations 10`` (development
-#: sessions 1001-1004, naive teacher, 5 demonstrations, 40 paired episodes per alpha): the alpha
-#: with the highest pooled success, the smallest on ties. See the README for the numbers.
-TUNED_ALPHA = 0.5
-#: Chosen by the same run among models a-d: the highest pooled success, ties to the cheaper model
-#: (d, b, c, a: d and b need no per-session NUTS fit).
+#: Chosen by ``python -m cuebench.sim.loop.protocol --only alpha --sessions 3 --situations 6
+#: --grid 0,0.25,0.5,0.75,0.9,0.95`` (development sessions 1001-1003, naive teacher, 5 demonstrations,
+#: 18 paired episodes per alpha): pooled success 0.11, 0.17, 0.17, 0.22, 0.44, 0.61 at those alphas,
+#: so the largest alpha tried; the rule picks the highest pooled success, the smallest alpha on ties.
+#: Success was still rising at the edge of the grid (alpha < 1 is required).
+TUNED_ALPHA = 0.95
+#: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 3 --situations 6 --models d,b``
+#: (the same 18 paired episodes): pooled success (d) 0.67, (b) 0.11. Models (a) and (c), which need a
+#: NUTS fit per session, were not in that run. Ties go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
@@ -110,15 +113,21 @@ def main(argv=None) -> int:
     p.add_argument("--situations", type=int, default=10)
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--only", choices=("alpha", "bayes"), default=None)
+    p.add_argument("--grid", default=",".join(f"{a:g}" for a in ALPHA_GRID), help="alphas to try, comma-separated")
+    p.add_argument("--models", default=",".join(MODELS), help="Bayesian models to compare, comma-separated")
     a = p.parse_args(argv)
     if not 2 <= a.sessions <= len(DEVELOPMENT_SEEDS):
         p.error(f"--sessions: between 2 and {len(DEVELOPMENT_SEEDS)}")
+    grid = [float(x) for x in a.grid.split(",")]
+    models = [m.strip() for m in a.models.split(",")]
+    if any(m not in MODELS for m in models):
+        p.error(f"--models: among {','.join(MODELS)}")
     out = {}
     if a.only in (None, "alpha"):
-        out["alpha"] = tune_alpha(a.sessions, a.situations, jobs=a.jobs, progress=True)
+        out["alpha"] = tune_alpha(a.sessions, a.situations, grid=grid, jobs=a.jobs, progress=True)
         print(json.dumps({"alpha": out["alpha"]}), flush=True)
     if a.only in (None, "bayes"):
-        out["bayes"] = choose_bayes_model(a.sessions, a.situations, jobs=a.jobs, progress=True)
+        out["bayes"] = choose_bayes_model(a.sessions, a.situations, models=models, jobs=a.jobs, progress=True)
         print(json.dumps({"bayes": out["bayes"]}), flush=True)
     return 0
 
