@@ -43,7 +43,8 @@ CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
 CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
 MODELS = tuple(cue_models.CUE_MODELS)
-#: Default for ``--priors bayes``: the model with the best measured success (study 05, README).
+#: Default for ``--priors bayes``: chosen on development sessions only (``DEFAULT_BAYES_MODEL`` in
+#: :mod:`cuebench.sim.loop.protocol`, which records how; a test keeps the two equal).
 DEFAULT_MODEL = "d"
 
 
@@ -140,12 +141,15 @@ def calibration_idata_path(which: str) -> Path:
 
 
 def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
-                     part: str = "all", shape_prior=None, cue_prior=None):
+                     part: str = "all", shape_prior=None, cue_prior=None, point: bool = False):
     """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
 
     ``which`` is a letter of :data:`cuebench.models.cue_models.CUE_MODELS` (default :data:`DEFAULT_MODEL`).
     ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
-    into ``processed/`` (built on first use).
+    into ``processed/`` (built on first use). ``point=True`` gives the same cue-strength
+    relation at the posterior mean of its parameters, without posterior uncertainty:
+    ``exp(E[log factor])``, for model (d) ``exp(2 E[b] cbar)`` instead of ``E[exp(2 b cbar)]``.
+    Model (b) is a MAP estimate with no posterior; its point factor is its factor.
     """
     which = DEFAULT_MODEL if which is None else which
     if which not in MODELS:
@@ -154,17 +158,20 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     if which == "d":
         prior = shape_prior if shape_prior is not None else ensure_shape_prior()
         session = cue_models.Session(x, mean, cov, cue, t, joint=model.joint_cue())
-        fitted = cue_models.make("d", shape_prior=prior)(session)
-        return fitted.scale, {"model": "d", "b_new_mean": prior.summary.get("b_new_mean"),
-                              "b_new_sd": prior.summary.get("b_new_sd"),
-                              "diagnostics": prior.summary.get("diagnostics")}
+        scale = (prior.point_factor(session.joint.T) if point
+                 else cue_models.make("d", shape_prior=prior)(session).scale)
+        return scale, {"model": "d", "point": bool(point), "b_new_mean": prior.summary.get("b_new_mean"),
+                       "b_new_sd": prior.summary.get("b_new_sd"), "diagnostics": prior.summary.get("diagnostics")}
     if which == "b":
         K = max(g.n_components_ for g in model.frame_gmms_.values())
         session = cue_models.Session(x, mean, cov, cue, t, n_components=K, covariance=model.covariance)
         return cue_models.make("b")(session).scale, {"model": "b", "n_components": int(K)}
     prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
     pg, ps, _ = cue_traces(ds, model.objects_)
+    joint = joint_cue(pg, ps)
     fitter = cue_models.make(which, cue_prior=prior, fit_kwargs={"seed": int(seed), "predictive": 0}, part=part)
-    fitted = fitter(cue_models.Session(x, mean, cov, cue, t, joint=joint_cue(pg, ps)))
-    return fitted.scale, {"model": which, "part": part, "diagnostics": fitted.fit.diagnostics(),
-                          "prior": None if prior is None else prior.to_dict()}
+    fitted = fitter(cue_models.Session(x, mean, cov, cue, t, joint=joint))
+    scale = np.exp(2.0 * fitted.fit.log_scale_draws(joint.T, part).mean(axis=0)) if point else fitted.scale
+    return np.asarray(scale), {"model": which, "part": part, "point": bool(point),
+                               "diagnostics": fitted.fit.diagnostics(),
+                               "prior": None if prior is None else prior.to_dict()}

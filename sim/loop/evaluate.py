@@ -39,7 +39,8 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     return float(min(p, max(0.0, ci.low))), float(max(p, min(1.0, ci.high)))
 
 
-def _run_one(model, situation, kwargs):
+def run_episode(model, situation, kwargs: dict) -> dict:
+    """One reproduction in a fresh world; the JSON-ready outcome with its situation."""
     # A fresh PyBullet client per episode (~20 ms): the contact solver warm-starts from past
     # episodes, so a reused world would make outcomes depend on what ran before.
     with StackingWorld() as world:
@@ -51,7 +52,8 @@ def _run_one(model, situation, kwargs):
 
 
 @contextlib.contextmanager
-def _backend(scheduler):
+def backend(scheduler):
+    """joblib's backend for the block: the default (local), or Dask at ``scheduler`` (an address)."""
     if scheduler is None:
         yield None
         return
@@ -73,7 +75,7 @@ def _ignore_interrupts() -> None:
 
 
 def _run_star(args):
-    return _run_one(*args)
+    return run_episode(*args)
 
 
 def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=None, progress: bool = False):
@@ -93,11 +95,11 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
     if scheduler is not None:
         from joblib import Parallel, delayed
 
-        with _backend(scheduler):
-            it = Parallel(n_jobs=-1, return_as="generator")(delayed(_run_one)(model, s, kwargs) for s in situations)
+        with backend(scheduler):
+            it = Parallel(n_jobs=-1, return_as="generator")(delayed(run_episode)(model, s, kwargs) for s in situations)
             return list(tqdm(it, **bar))
     if int(jobs) == 1:
-        return list(tqdm((_run_one(model, s, kwargs) for s in situations), **bar))
+        return list(tqdm((run_episode(model, s, kwargs) for s in situations), **bar))
     # fork: the workers start at once, with the model already in memory (no re-import)
     with multiprocessing.get_context("fork").Pool(int(jobs), initializer=_ignore_interrupts) as pool:
         return list(tqdm(pool.imap(_run_star, [(model, s, kwargs) for s in situations]), **bar))
