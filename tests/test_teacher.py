@@ -124,9 +124,9 @@ def test_gaze_error_swap(situation):
     assert np.median(angle_to(rec, situation.cylinder)[(rec.t > r - 0.6) & (rec.t < r)]) < 4.0
 
 
-def test_expert_covers_progressively_naive_repeats():
+def test_graded_covers_progressively_naive_repeats():
     feat = lambda ss: np.array([np.r_[s.cylinder[:2], s.cube[:2]] for s in ss])  # noqa: E731
-    ex = feat(Teacher("expert", seed=0).situations(8))
+    ex = feat(Teacher("graded", seed=0).situations(8))
     nv = feat(Teacher("naive", seed=0).situations(8))
     spread = lambda f: np.sqrt(np.mean(np.sum((f - f.mean(0)) ** 2, axis=1)))  # noqa: E731
     assert spread(ex) > 5 * spread(nv)
@@ -135,7 +135,7 @@ def test_expert_covers_progressively_naive_repeats():
     steps = np.linalg.norm(np.diff(ex, axis=0), axis=1)
     assert steps.max() < 0.15 and steps.min() > 0.01
     # Same seed, same situations.
-    np.testing.assert_array_equal(ex, feat(Teacher("expert", seed=0).situations(8)))
+    np.testing.assert_array_equal(ex, feat(Teacher("graded", seed=0).situations(8)))
 
 
 def test_demo_set_format(tmp_path):

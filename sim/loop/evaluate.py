@@ -22,7 +22,9 @@ from cuebench.models.io import write_json
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
+from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
+from cuebench.sim.world.situations import Situation, cube_z, cylinder_z, nearest_distance, situation_features
 from cuebench.sim.world.stacking import StackingWorld
 
 PRIORS = ("none", "alpha", "bayes")
@@ -99,7 +101,8 @@ def _cache_file(key: dict):
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
-             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None) -> dict:
+             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None,
+             spread: float | None = None, cue_reliability=None) -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
 
     When ``$CUEBENCH_RUN_CACHE`` names a directory (``python -m cuebench.sim.workbench.report`` sets a fresh one per
@@ -107,6 +110,12 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     there: studies asking for the same session (same arguments; ``jobs`` and ``scheduler`` do not
     change results) share one computation within a report run. A reused result has
     ``"cached": true``; its timings are those of the computation.
+
+    ``spread`` and ``cue_reliability`` are the teacher's settings
+    (:class:`cuebench.sim.teacher.demonstrator.Teacher`); the result records the session's cue
+    reliability and the demonstrated situations (``demonstrated``, rows of
+    :func:`cuebench.sim.world.situations.situation_features`) and each outcome's ``novelty``
+    (distance to the nearest demonstrated situation, m).
     """
 
     # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
@@ -119,6 +128,11 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     if demos is None and (isinstance(n_demos, bool) or not isinstance(n_demos, (int, np.integer))):
         raise CuebenchError(f"demos: expected a whole number of demonstrations, got {n_demos!r}")
     seeds(seed)  # a clear error for a negative or non-integer seed
+    if demos is None and teacher not in PROFILES:
+        raise CuebenchError(f"teacher: expected one of {PROFILES}, got {teacher!r}")
+    if demos is None:  # the teacher's settings, checked (and made JSON-ready) before the key
+        t_check = Teacher(teacher, seed=0, spread=spread, cue_reliability=cue_reliability)
+        cue_reliability = None if cue_reliability is None else t_check.cue_reliability.as_dict()
     if priors == "bayes" and bayes_model is None:
         bayes_model = DEFAULT_MODEL
     # arguments that do not matter for these priors are left out, so equal sessions share a key
@@ -126,6 +140,8 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
                seed=int(seed), alpha=float(alpha) if priors == "alpha" else None, covariance=covariance,
                ik_method=ik_method, bayes_model=bayes_model if priors == "bayes" else None,
                gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
+    if spread is not None or cue_reliability is not None:  # old keys unchanged for the default teachers
+        key.update(spread=spread, cue_reliability=cue_reliability)
     cached = _cache_file(key) if demos is None else None
     if cached is not None and cached.is_file():
         out = json.loads(cached.read_text())
@@ -134,7 +150,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
                     ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
                     progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
-                    bayes_kwargs=bayes_kwargs)
+                    bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability)
     if cached is not None:
 
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -143,12 +159,23 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     return out
 
 
+def _demonstrated(demos: xr.Dataset):
+    """The demonstrated situations as the robot saw them, or None if the set lacks the cylinder or the cube."""
+    if not {"position_cylinder", "position_cube"} <= set(demos):
+        return None
+    cyl = demos["position_cylinder"].transpose("demo", "space").values
+    cube = demos["position_cube"].transpose("demo", "space").values
+    yaw = demos["yaw_cube"].values if "yaw_cube" in demos else np.zeros(len(cube))
+    return [Situation(np.r_[c[:2], cylinder_z()], 0.0, np.r_[b[:2], cube_z()], float(y))
+            for c, b, y in zip(cyl, cube, yaw)]
+
+
 def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
-              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs) -> dict:
+              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs, spread, cue_reliability) -> dict:
     t0 = time.perf_counter()
     if demos is None:
         demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
-                              speech_error=speech_error)
+                              speech_error=speech_error, spread=spread, cue_reliability=cue_reliability)
     t_demo = time.perf_counter()
     model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31))
     kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
@@ -160,6 +187,10 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
     sits = new_situations(n_situations, seed)
     rows = run_situations(model, sits, kwargs, jobs=jobs, scheduler=scheduler, progress=progress)
     t_run = time.perf_counter()
+    demonstrated = _demonstrated(demos)
+    if demonstrated is not None:
+        for r, s in zip(rows, sits):
+            r["novelty"] = float(nearest_distance([s], demonstrated)[0])
     k = int(sum(r["success"] for r in rows))
     lo, hi = wilson(k, len(rows))
     return {
@@ -168,6 +199,9 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
         "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
         "success_rate": k / len(rows), "ci95": [lo, hi],
         "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
+        "spread": demos.attrs.get("spread"), "demonstrated": None if demonstrated is None
+        else situation_features(demonstrated).tolist(),
+        "cue_reliability": {k[4:]: float(v) for k, v in demos.attrs.items() if k.startswith("cue_") and k != "cue_seed"},
         "outcomes": rows,
         "timings": {"demonstrations_s": t_demo - t0, "learning_s": t_learn - t_demo,
                     "reproduction_s": t_run - t_learn, "total_s": t_run - t0,

@@ -26,9 +26,29 @@ on the table plane (Table II intersects the gaze cone with that plane). The
 times at which the teacher says "this" (grasp) and "there" (release) are the
 events ``this`` and ``there`` (and ``this_time`` / ``there_time`` in a demo set).
 
-Profiles (Sec. III): ``expert`` moves the objects progressively between
-demonstrations, covering the table broadly in graded steps; ``naive`` gives
-situations that stay nearly the same (Fig. 5's too-similar demonstrations).
+Profiles (Sec. III), :data:`PROFILES`:
+
+* ``expert``: situations that cover the reachable table broadly: a space-filling design
+  (greedy k-medoids in :func:`cuebench.sim.world.situations.situation_features`, the
+  variables that enter a frame, over a random reference cloud of situations), so test
+  situations lie near some demonstrated one.
+* ``graded``: the objects moved progressively between demonstrations, in moderate steps
+  from a central situation (the paper's expert: "displaces progressively the objects after
+  each demonstration"); for incremental teaching.
+* ``naive``: near-copies of one random situation (Fig. 5's too-similar demonstrations):
+  each object's x and y jittered with standard deviation :data:`NAIVE_SPREAD` = 3 mm,
+  each yaw with 3 mm / :data:`~cuebench.sim.world.situations.YAW_LEVER` = 0.03 rad
+  (1.7 degrees), around that situation.
+* ``different``: the paper's "too different" teacher: situations drawn independently over the
+  table and an inconsistent motion (:data:`cuebench.sim.teacher.population.INCONSISTENT`:
+  approach side and height, reach and transport paths, speed, pauses and hesitations change
+  from one demonstration to the next).
+
+``spread=S`` replaces any profile's situations by near-copies of one random situation with
+standard deviation ``S`` (m) of each object's x and y and ``S / YAW_LEVER`` (rad) of each yaw;
+the naive profile is ``spread=0.003``. Cue quality (:class:`cuebench.sim.teacher.population.CueReliability`)
+is drawn per session from the profile's population (expert and graded: reliable; naive and
+different: less so) unless ``cue_reliability`` fixes it.
 
 Robustness options: ``gaze_error="swap"`` makes the teacher look at the cube
 before grasping and at the cylinder before releasing (the wrong object each
@@ -53,6 +73,13 @@ from cuebench.sim.robot.kinematics import (
 )
 from cuebench.sim.robot.servo import rate_limit
 from cuebench.sim.teacher import sensors
+from cuebench.sim.teacher.population import (
+    CONSISTENT,
+    CUE_POPULATIONS,
+    INCONSISTENT,
+    CueReliability,
+    check_cue_reliability,
+)
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -63,14 +90,20 @@ from cuebench.sim.world.situations import (
     REGION_AZIMUTH,
     REGION_RADIUS,
     TABLE_Z,
+    YAW_LEVER,
     Situation,
     check_situation,
     grasp_height,
     release_height,
     sample_situations,
+    situation_features,
 )
 
-PROFILES = ("expert", "naive")
+PROFILES = ("expert", "naive", "graded", "different")
+#: The naive teacher's near-copies: standard deviation (m) of each object's x and y across a session.
+NAIVE_SPREAD = 0.003
+#: Largest ``spread`` accepted (m): beyond it the reachable annulus (about 4 cm deep) truncates the jitter.
+MAX_SPREAD = 0.05
 GAZE_ERRORS = (None, "swap", "wander")
 RATE = sensors.RATE
 #: Teacher's head in the robot frame: above the chest (the teacher's body is mapped onto the robot's).
@@ -87,6 +120,18 @@ def minjerk(s):
     return s ** 3 * (10 - 15 * s + 6 * s ** 2)
 
 
+def _hesitate(u, at, frac):
+    """Progress u in [0, 1] with a pause: minimum-jerk to ``at`` of the way, still for ``frac`` of the time, then on.
+
+    Zero velocity at both ends of the pause, so the segment stays smooth; ``_seg`` applies its own
+    minimum-jerk profile on top.
+    """
+    a = at * (1 - frac)
+    b = a + frac
+    out = np.where(u < a, at * minjerk(u / max(a, 1e-9)), at)
+    return np.where(u >= b, at + (1 - at) * minjerk((u - b) / max(1 - b, 1e-9)), out)
+
+
 def _seg(p0, p1, s, bulge=None):
     """Points (m, 3) from p0 to p1 along minimum-jerk progress s (m,), plus an optional sin-shaped bulge (3,)."""
     out = p0 + (p1 - p0) * minjerk(s)[:, None]
@@ -100,7 +145,8 @@ class Teacher:
 
     Parameters
     ----------
-    profile : {"expert", "naive"}
+    profile : {"expert", "naive", "graded", "different"}
+        See the module docstring.
     seed : int, numpy.random.Generator or None
     gaze_error : {None, "swap", "wander"}
         Wrong or uninformative gaze for robustness studies (module docstring).
@@ -108,10 +154,20 @@ class Teacher:
         Scale of the orientation-sensor errors (1 = default X-Sens-like model, 0 = none).
     vision_noise : float
         Std (m) of the robot vision's object position estimates (x, y).
+    spread : float, optional
+        Near-copies of one situation with this standard deviation (m) of each object's x and y
+        (yaws ``spread / YAW_LEVER`` rad), 0 to :data:`MAX_SPREAD`, whatever the profile.
+    cue_reliability : None, float, dict or CueReliability
+        ``None``: drawn for the session from the profile's population
+        (:data:`cuebench.sim.teacher.population.CUE_POPULATIONS`), from a stream of ``seed`` of
+        its own (a Generator seed is spawned), so the demonstrations do not depend on it;
+        a number ``r``: gaze and stress probabilities ``r`` without jitter (1 = Fig. 7's scripted
+        cues); else the settings themselves. Kept as ``cue_reliability``.
     """
 
     def __init__(self, profile: str = "expert", seed=None, *, gaze_error: str | None = None,
-                 sensor_noise: float = 1.0, vision_noise: float = 0.001):
+                 sensor_noise: float = 1.0, vision_noise: float = 0.001, spread: float | None = None,
+                 cue_reliability=None):
         if profile not in PROFILES:
             raise CuebenchError(f"profile: expected one of {', '.join(PROFILES)}, got {profile!r}")
         if gaze_error not in GAZE_ERRORS:
@@ -124,23 +180,44 @@ class Teacher:
         self.gaze_error = gaze_error
         self.sensor_noise = float(sensor_noise)
         self.vision_noise = float(vision_noise)
+        if spread is not None:
+            if isinstance(spread, bool) or not isinstance(spread, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(spread) and 0 <= spread <= MAX_SPREAD):
+                raise CuebenchError(f"spread: a standard deviation in [0, {MAX_SPREAD}] m, got {spread!r}")
+            spread = float(spread)
+        self.spread = spread
         self.seed = seed if isinstance(seed, (int, np.integer)) else None
         self.rng = np.random.default_rng(seed)
+        self.style = INCONSISTENT if profile == "different" else CONSISTENT
+        rel = check_cue_reliability(cue_reliability)
+        if rel is None:
+            pop_rng = (np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0E5])) if self.seed is not None
+                       else self.rng.spawn(1)[0])
+            rel = CUE_POPULATIONS[profile].draw(pop_rng)
+        self.cue_reliability: CueReliability = rel
 
     # -- situations ------------------------------------------------------------------------------
     def situations(self, n: int, pool: int = 300) -> list[Situation]:
         """Situations for ``n`` demonstrations in teaching order.
 
-        expert: from a central situation, each next one is the pool candidate farthest from all
-        situations shown so far among those within a moderate step of the previous one (graded,
-        broad coverage). naive: a random situation and near-copies of it (objects jittered ~4 mm).
+        With ``spread`` (or the naive profile, ``spread = NAIVE_SPREAD``): ``n`` near-copies of one
+        random situation (:func:`sample_situations` with ``center``; x, y jittered by ``spread`` m,
+        yaws by ``spread / YAW_LEVER`` rad). expert: a space-filling design (:meth:`_coverage`).
+        graded: from a central situation, each next one is the pool candidate farthest from all
+        situations shown so far among those within a moderate step of the previous one.
+        different: independent random situations.
         """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise CuebenchError(f"n: need at least 1 demonstration, got {n!r}")
         n = int(n)
-        if n < 1:
-            raise CuebenchError(f"n: need at least 1 demonstration, got {n}")
-        if self.profile == "naive":
+        spread = NAIVE_SPREAD if self.spread is None and self.profile == "naive" else self.spread
+        if spread is not None:
             base = sample_situations(1, self.rng)[0]
-            return [base] + sample_situations(n - 1, self.rng, center=base, spread=0.004) if n > 1 else [base]
+            return sample_situations(n, self.rng, center=base, spread=spread, yaw_spread=spread / YAW_LEVER)
+        if self.profile == "expert":
+            return self._coverage(n, pool)
+        if self.profile == "different":
+            return sample_situations(n, self.rng)
         cand = sample_situations(max(pool, n), self.rng)
         F = np.array([np.r_[s.cylinder[:2], s.cube[:2]] for s in cand])
         first = int(np.argmin(np.linalg.norm(F - F.mean(0), axis=1)))
@@ -156,6 +233,37 @@ class Teacher:
             order.append(i)
             used[i] = True
         return [cand[i] for i in order]
+
+    def _coverage(self, n: int, pool: int, reference: int = 400) -> list[Situation]:
+        """``n`` pool situations minimizing the mean distance from a reference cloud to the nearest pick.
+
+        Greedy k-medoids (facility location) in :func:`situation_features`, then swap passes until
+        no single exchange improves it: a space-filling design over the reachable situations, so a
+        new situation drawn like the test ones lies close to some demonstrated one.
+        """
+        cand = sample_situations(max(pool, n), self.rng)
+        ref = situation_features(sample_situations(reference, self.rng))
+        D = np.linalg.norm(ref[:, None] - situation_features(cand)[None], axis=2)  # (reference, pool)
+        chosen: list[int] = []
+        for _ in range(n):
+            best = D[:, chosen].min(axis=1, keepdims=True) if chosen else np.full((len(ref), 1), np.inf)
+            cost = np.minimum(D, best).mean(axis=0)
+            cost[chosen] = np.inf
+            chosen.append(int(np.argmin(cost)))
+        current = D[:, chosen].min(axis=1).mean()
+        for _ in range(10):  # swap passes; usually converges in two or three
+            improved = False
+            for j in range(n):
+                others = [c for i, c in enumerate(chosen) if i != j]
+                rest = D[:, others].min(axis=1, keepdims=True) if others else np.full((len(ref), 1), np.inf)
+                cost = np.minimum(D, rest).mean(axis=0)
+                cost[others] = np.inf
+                i = int(np.argmin(cost))
+                if cost[i] < current - 1e-12:
+                    chosen[j], current, improved = i, float(cost[i]), True
+            if not improved:
+                break
+        return [cand[i] for i in chosen]
 
     # -- the teacher's own motion ------------------------------------------------------------------
     def plan(self, situation: Situation, rate: float = RATE, max_tries: int = 20) -> dict:
@@ -175,28 +283,38 @@ class Teacher:
         raise CuebenchError("teacher: could not plan a demonstration within the arm's joint ranges for this situation")
 
     def _try_plan(self, s: Situation, rate, rng):
-        speed = np.exp(rng.normal(0, 0.12))
-        dur = DURATIONS * speed * np.exp(rng.normal(0, 0.08, DURATIONS.size))
+        st = self.style
+        speed = np.exp(rng.normal(0, st.speed_sd))
+        dur = DURATIONS * speed * np.exp(rng.normal(0, st.segment_sd, DURATIONS.size))
+        pauses = {}
+        if st.hesitation > 0:  # a pause in the reach (1) and in the transport (4), each with this probability
+            for k in (1, 4):
+                if rng.random() < st.hesitation:
+                    length, at = rng.uniform(*st.pause), rng.uniform(0.3, 0.7)
+                    dur[k] += length
+                    pauses[k] = (at, length / dur[k])
         edges = np.r_[0.0, np.cumsum(dur)]
         t = np.arange(0.0, edges[-1], 1.0 / rate)
         phase = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, len(dur) - 1)
         u = (t - edges[phase]) / dur[phase]
+        for k, (at, frac) in pauses.items():
+            u[phase == k] = _hesitate(u[phase == k], at, frac)
         sh = shoulder_position()
         rest = sh + 0.19 * REST_DIR + rng.normal(0, 0.008, 3)
         back = sh + 0.19 * REST_DIR + rng.normal(0, 0.012, 3)
         g = np.r_[s.cylinder[:2], grasp_height()] + rng.normal(0, 0.0015, 3)
         r = np.r_[s.cube[:2] + rng.normal(0, 0.0015, 2), release_height() + rng.uniform(0, 0.003)]
-        pre = g + np.r_[rng.normal(0, 0.006, 2), rng.uniform(0.035, 0.06)]
+        pre = g + np.r_[rng.normal(0, st.approach_side, 2), rng.uniform(*st.approach_height)]
         up = r + np.r_[rng.normal(0, 0.004, 2), rng.uniform(0.03, 0.05)]
         X = np.empty((t.size, 3))
         X[phase == 0] = rest
         m = phase == 1
-        X[m] = _seg(rest, pre, u[m], np.r_[rng.normal(0, 0.01, 2), rng.uniform(0.0, 0.02)])
+        X[m] = _seg(rest, pre, u[m], np.r_[rng.normal(0, st.reach_bulge, 2), rng.uniform(*st.reach_lift)])
         m = phase == 2
         X[m] = _seg(pre, g, u[m])
         X[phase == 3] = g
         m = phase == 4
-        X[m] = self._transport(g, r, u[m], rng)
+        X[m] = self._transport(g, r, u[m], rng, st)
         if X[m].size and not self._clears_cube(X[m], g, s):
             return None
         X[phase == 5] = r
@@ -214,19 +332,36 @@ class Teacher:
             return None
         ev["this"] = float(np.clip(ev["grasp"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
         ev["there"] = float(np.clip(ev["release"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
+        self._unreliable_speech(ev, t, rng)
         gaze = self._gaze(t, ev, s, rng)
         return dict(t=t, hand=X, joints=q, elevation=psi, gripper=np.clip(grip, 0, 1), gaze_point=gaze, events=ev)
 
+    def _unreliable_speech(self, ev, t, rng):
+        """Cue reliability of speech (in place): timing jitter, and words said at unrelated times."""
+        rel = self.cue_reliability
+        if rel.stress_timing > 0:
+            for k in ("this", "there"):
+                ev[k] = float(np.clip(ev[k] + rng.normal(0, rel.stress_timing), t[0], t[-1]))
+        if rel.stress < 1:
+            for k in ("this", "there"):
+                if rng.random() >= rel.stress:
+                    ev[k] = float(rng.uniform(t[0], t[-1]))
+        if ev["this"] > ev["there"]:
+            ev["this"], ev["there"] = ev["there"], ev["this"]
+        if ev["there"] - ev["this"] < 1e-3:  # the narration needs "this" strictly before "there"
+            ev["this"] = max(float(t[0]), ev["there"] - 1e-3)
+            ev["there"] = ev["this"] + 1e-3
+
     @staticmethod
-    def _transport(g, r, u, rng):
+    def _transport(g, r, u, rng, style=CONSISTENT):
         """Bell-shaped carry: lift first, move over, descend last; random peak height and sideways bulge."""
         a, b = rng.uniform(0.08, 0.15), rng.uniform(0.15, 0.22)
         sh = minjerk((u - a) / (1 - a - b))
         xy = g[:2] + (r[:2] - g[:2]) * sh[:, None]
         d = r[:2] - g[:2]
         side = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
-        xy = xy + side * rng.normal(0, 0.01) * np.sin(np.pi * sh)[:, None]
-        peak = rng.uniform(0.05, 0.08)
+        xy = xy + side * rng.normal(0, style.transport_bulge) * np.sin(np.pi * sh)[:, None]
+        peak = rng.uniform(*style.transport_peak)
         z = g[2] + (r[2] - g[2]) * minjerk(u) + peak * np.sin(np.pi * u) ** 0.8
         return np.column_stack([xy, z])
 
@@ -272,6 +407,10 @@ class Teacher:
             a = rng.uniform(*REGION_AZIMUTH)
             return np.r_[shoulder_position()[:2] + rr * np.array([np.cos(a), np.sin(a)]), TABLE_Z]
 
+        rel = self.cue_reliability
+        if rel.gaze < 1:  # each event glance: the right object with probability rel.gaze, else either at random
+            right = [(first, second), (second, first)]
+            first, second = (a if rng.random() < rel.gaze else (a, b)[int(rng.integers(0, 2))] for a, b in right)
         fix = [(0.0, wander())]
         t_look = rng.uniform(0.1, 0.5)
         if self.gaze_error == "wander":
@@ -286,6 +425,7 @@ class Teacher:
                 fix += [(tgl, second), (tgl + 0.3, first)]
             fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
             tk = ev["release"] + rng.uniform(0.1, 0.3)
+            fix, tk = self._unreliable_glances(fix, tk, t, rng, wander)
             # Half the time one of the first two fixations after the release is the cylinder's initial place.
             k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
             k = 0
@@ -293,6 +433,7 @@ class Teacher:
                 fix.append((tk, cyl if k == k_back else wander()))
                 tk += rng.uniform(0.4, 1.0)
                 k += 1
+        fix.sort(key=lambda f: f[0])
         times = np.array([f[0] for f in fix])
         pts = np.array([f[1] for f in fix]) + np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
         i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(fix) - 1)
@@ -300,6 +441,30 @@ class Teacher:
         w = minjerk((t - times[i]) / 0.2)[:, None]
         w[i == 0] = 1.0
         return prev + (pts[i] - prev) * w
+
+    def _unreliable_glances(self, fix, t_leave, t, rng, wander):
+        """Gaze timing and duration jitter on the event glances (fixations 1 and the one at the grasp switch).
+
+        ``fix``: [(0, wander), (t_look, first), (maybe the reaching glance pair), (switch, second)];
+        ``t_leave``: when the gaze leaves ``second`` after the release. Returns both, changed.
+        """
+        rel = self.cue_reliability
+        if rel.gaze_timing == 0 and rel.gaze_duration == 0:
+            return fix, t_leave
+        fix = list(fix)
+        t_look, switch = fix[1][0], fix[-1][0]
+        if rel.gaze_timing > 0:
+            switch = float(np.clip(switch + rng.normal(0, rel.gaze_timing), t_look + 0.1, t[-1] - 0.2))
+            t_leave = float(np.clip(t_leave + rng.normal(0, rel.gaze_timing), switch + 0.1, t[-1]))
+        # the reaching glance pair, if any, must stay inside the first glance
+        fix = [fix[0], fix[1]] + [f for f in fix[2:-1] if f[0] < switch - 0.05] + [(switch, fix[-1][1])]
+        if rel.gaze_duration > 0:
+            short1, short2 = np.exp(-np.abs(rng.normal(0, rel.gaze_duration, 2)))
+            start1 = switch - (switch - t_look) * short1
+            fix = [fix[0], (t_look, wander()), (start1, fix[1][1])] + [f for f in fix[2:] if f[0] > start1]
+            start2 = switch + (t_leave - switch) * (1 - short2)  # the glance at ``second`` starts later
+            fix = fix[:-1] + [(switch, wander()), (start2, fix[-1][1])]
+        return fix, t_leave
 
     # -- modalities ----------------------------------------------------------------------------------
     def demonstrate(self, situation: Situation, raw_sensors: bool = False) -> Recording:
@@ -431,6 +596,8 @@ class Teacher:
         ds = build_demo_set(recs, n_steps=n_steps, duration=duration, attrs=dict(
             teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
+            spread=-1.0 if self.spread is None else self.spread,
+            **{f"cue_{k}": v for k, v in self.cue_reliability.as_dict().items()},
             source="cuebench.sim.teacher.demonstrator"))
         add_speech_times(ds, recs)
         ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
@@ -476,4 +643,4 @@ def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:
     return ds
 
 
-__all__ = ["add_speech_times", "Teacher", "PROFILES", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]
+__all__ = ["add_speech_times", "Teacher", "PROFILES", "NAIVE_SPREAD", "MAX_SPREAD", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]

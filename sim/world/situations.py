@@ -22,7 +22,8 @@ __all__ = [
     "TABLE_Z", "CYL_RADIUS", "CYL_HEIGHT", "CUBE_SIZE", "GRASP_TOL", "RELEASE_CLEARANCE",
     "REGION_RADIUS", "REGION_AZIMUTH", "MIN_DISTANCE", "NO_OVERLAP", "MAX_DISTANCE", "JOINT_MARGIN",
     "cylinder_z", "cube_z", "grasp_height", "release_height", "Situation", "key_points",
-    "reachable_elevations", "check_situation", "sample_situations",
+    "reachable_elevations", "check_situation", "sample_situations", "YAW_LEVER", "situation_features",
+    "nearest_distance",
 ]
 
 TABLE_Z = -0.03           # table top height in the base frame (m)
@@ -39,6 +40,10 @@ MIN_DISTANCE = 0.07
 NO_OVERLAP = CYL_RADIUS + CUBE_SIZE / np.sqrt(2) + 0.002  # centre distance below which the objects may overlap
 MAX_DISTANCE = 0.16
 JOINT_MARGIN = np.radians(3.0)
+#: Lever (m) that turns a yaw into a displacement: a point this far from an object (about the
+#: cylinder-cube distance) moves by ``YAW_LEVER * yaw`` when the object's frame turns by ``yaw``.
+#: Near-copies jitter yaws by ``spread / YAW_LEVER`` rad, and situation distances weigh yaw with it.
+YAW_LEVER = 0.10
 
 
 def cylinder_z() -> float:
@@ -135,6 +140,28 @@ def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situati
     return s
 
 
+def situation_features(situations) -> np.ndarray:
+    """Every variable of a situation that enters a frame, in metres: (m, 5) rows
+    ``(cylinder x, cylinder y, cube x, cube y, YAW_LEVER * cube yaw)``.
+
+    The cylinder's yaw is left out: vision cannot see it, so its frame is axis-aligned
+    (:meth:`Situation.objects`).
+    """
+    sits = list(situations)
+    for s in sits:
+        if not isinstance(s, Situation):
+            raise CuebenchError(f"situations: expected Situation objects, got {type(s).__name__}")
+    if not sits:
+        raise CuebenchError("situations: need at least one")
+    return np.array([np.r_[s.cylinder[:2], s.cube[:2], YAW_LEVER * s.cube_yaw] for s in sits])
+
+
+def nearest_distance(situations, demonstrated) -> np.ndarray:
+    """Novelty of each situation: Euclidean distance (m) in :func:`situation_features` to the nearest demonstrated one."""
+    a, b = situation_features(situations), situation_features(demonstrated)
+    return np.min(np.linalg.norm(a[:, None] - b[None], axis=2), axis=1)
+
+
 def _key_points_batch(cyl_xy, cube_xy, peak: float = 0.06) -> np.ndarray:
     """:func:`key_points` for m layouts at once: (m, 2) xy of each object -> (m, 5, 3)."""
     m = len(cyl_xy)
@@ -158,7 +185,7 @@ def _n_elevations(P, margin=JOINT_MARGIN, elevations=np.radians(np.arange(0.0, 6
 
 
 def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_distance: float = MAX_DISTANCE,
-                      center=None, spread=None, max_batches: int = 50) -> list[Situation]:
+                      center=None, spread=None, yaw_spread=None, max_batches: int = 50) -> list[Situation]:
     """Sample ``n`` stackable situations over the reachable table area (batched rejection sampling).
 
     Accepted: centre distance within the bounds, both objects in the reachable annulus, and the task's
@@ -171,15 +198,27 @@ def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_di
     min_distance, max_distance : float
         Bounds on the cylinder-cube centre distance (m).
     center : Situation, optional
-        Sample around this situation (each object's xy jittered by ``spread`` m, normal) instead of
-        uniformly over the area; used for the naive teacher's near-identical demonstrations.
+        Sample around this situation instead of uniformly over the area (yaws uniform, the cylinder's
+        in [-180, 180) and the cube's in [-45, 45) degrees): each object's x and y jittered by
+        ``spread`` m and each object's yaw by ``yaw_spread`` rad (normal, independent); used for
+        near-copies of one situation (the naive teacher's too-similar demonstrations). Candidates
+        failing the rules are redrawn, so near the edge of the reachable area the spread shrinks.
     spread : float, optional
-        Standard deviation of that jitter (m); default 0.005.
+        Standard deviation of the xy jitter (m); default 0.005.
+    yaw_spread : float, optional
+        Standard deviation of the yaw jitter (rad); default ``spread / YAW_LEVER``.
     """
     if int(n) < 1:
         raise CuebenchError(f"n: need at least 1 situation, got {n}")
     if not (0 < min_distance < max_distance):
         raise CuebenchError(f"min_distance/max_distance: need 0 < min < max, got {min_distance}, {max_distance}")
+    spread = 0.005 if spread is None else float(spread)
+    yaw_spread = spread / YAW_LEVER if yaw_spread is None else float(yaw_spread)
+    if center is not None:
+        if not isinstance(center, Situation):
+            raise CuebenchError(f"center: expected a Situation, got {type(center).__name__}")
+        if not (np.isfinite(spread) and spread >= 0 and np.isfinite(yaw_spread) and yaw_spread >= 0):
+            raise CuebenchError(f"spread/yaw_spread: need non-negative numbers, got {spread}, {yaw_spread}")
     rng = np.random.default_rng(rng)
     n = int(n)
     out = []
@@ -191,7 +230,8 @@ def sample_situations(n: int, rng, *, min_distance: float = MIN_DISTANCE, max_di
             a = rng.uniform(*REGION_AZIMUTH, (b, 2))
             xy = shoulder_position()[:2] + np.stack([r * np.cos(a), r * np.sin(a)], -1)
         else:
-            xy = np.stack([center.cylinder[:2], center.cube[:2]]) + rng.normal(0, spread or 0.005, (b, 2, 2))
+            xy = np.stack([center.cylinder[:2], center.cube[:2]]) + rng.normal(0, spread, (b, 2, 2))
+            yaw = np.array([center.cylinder_yaw, center.cube_yaw]) + rng.normal(0, yaw_spread, (b, 2))
         d = np.linalg.norm(xy[:, 0] - xy[:, 1], axis=1)
         rr, aa = _polar(xy)
         good = (d >= min_distance) & (d <= max_distance) & np.all(

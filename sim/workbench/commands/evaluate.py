@@ -12,7 +12,15 @@ HELP = "teach the robot with a simulated teacher and measure stacking success in
 
 
 def configure(p):
-    p.add_argument("--teacher", choices=("expert", "naive"), default="expert")
+    from cuebench.sim.teacher.demonstrator import PROFILES
+
+    p.add_argument("--teacher", choices=PROFILES, default="expert",
+                   help="teacher profile (see cuebench demos --help and the README's teacher population)")
+    p.add_argument("--spread", type=float, default=None,
+                   help="near-copies of one situation: standard deviation (m) of each object's x and y")
+    p.add_argument("--cue-reliability", type=float, default=None,
+                   help="probability that glance and stress mark the right object and time (default: drawn "
+                        "for the session from the profile's population)")
     p.add_argument("--demos", type=int, default=6, help="number of demonstrations (>= 2)")
     p.add_argument("--priors", choices=("none", "alpha", "bayes"), default="none",
                    help="cue priors on the covariances: none, Eq. 3 (alpha), or a Bayesian model")
@@ -38,7 +46,12 @@ def run(args) -> int:
         raise CuebenchError(f"--situations: need at least 1, got {args.situations}")
     if args.bayes_model and args.priors != "bayes":
         raise CuebenchError("--bayes-model goes with --priors bayes")
+    from cuebench.sim.teacher.demonstrator import Teacher
+    from cuebench.sim.workbench.commands.demos import teacher_from_args
+
+    teacher_from_args(Teacher, args, seed=0)  # bad teacher settings fail here, named by option
     res = evaluate(args.teacher, args.demos, args.priors, args.situations, args.seed, alpha=args.alpha,
+                   spread=args.spread, cue_reliability=args.cue_reliability,
                    covariance=args.covariance, ik_method=args.ik, bayes_model=args.bayes_model, jobs=args.jobs,
                    scheduler=args.scheduler, progress=not args.no_progress and sys.stderr.isatty())
     write_json(res, args.json)
