@@ -52,6 +52,13 @@ class GMM:
         Candidate numbers of components; the one with the lowest BIC is kept.
     reg_covar, n_init, max_iter, tol, random_state :
         Passed to scikit-learn's EM.
+    n_effective : float, optional
+        Effective number of independent points for the BIC (default: the number of points, the
+        paper's BIC). Points sampled along smooth demonstrations are strongly correlated, so the
+        paper's BIC counts each demonstration as hundreds of independent observations and keeps
+        adding components; with ``n_effective = m`` every point counts ``m / n`` (the log-likelihood
+        is scaled by it) and the penalty is ``p ln m``:
+        ``BIC = -2 (m / n) log L + p ln m``. EM itself is unchanged.
 
     Attributes
     ----------
@@ -65,7 +72,13 @@ class GMM:
     """
 
     def __init__(self, k_range=range(1, 11), reg_covar: float = 1e-6, n_init: int = 1,
-                 max_iter: int = 500, tol: float = 1e-4, random_state: int = 0):
+                 max_iter: int = 500, tol: float = 1e-4, random_state: int = 0, n_effective: float | None = None):
+        if n_effective is not None:
+            if isinstance(n_effective, bool) or not isinstance(n_effective, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(n_effective) and n_effective >= 2):
+                raise CuebenchError(f"n_effective: an effective number of points >= 2, got {n_effective!r}")
+            n_effective = float(n_effective)
+        self.n_effective = n_effective
         self.k_range = k_range
         self.reg_covar = reg_covar
         self.n_init = n_init
@@ -112,7 +125,7 @@ class GMM:
         X = check_data(X)
         return (hashlib.sha256(np.ascontiguousarray(X).tobytes()).hexdigest(), X.shape,
                 tuple(self._k_values(X.shape[0])), float(self.reg_covar), int(self.n_init), int(self.max_iter),
-                float(self.tol), int(self.random_state))
+                float(self.tol), int(self.random_state)) + (() if self.n_effective is None else (self.n_effective,))
 
     def set_fitted(self, weights, means, covariances, n_samples: float, bic: dict) -> "GMM":
         """Take the result of an earlier identical :meth:`fit` (copies), as a memo hit does."""
@@ -128,10 +141,16 @@ class GMM:
             with warnings.catch_warnings(), threadpool_limits(limits=1):
                 warnings.simplefilter("ignore", ConvergenceWarning)
                 gm.fit(X)
-            self.bic_[k] = float(gm.bic(X))
+            self.bic_[k] = float(gm.bic(X)) if self.n_effective is None else self._bic_effective(gm, X)
             if best is None or self.bic_[k] < self.bic_[best[0]]:
                 best = (k, gm)
         self._set(best[1].weights_, best[1].means_, best[1].covariances_, X.shape[0])
+
+    def _bic_effective(self, gm: GaussianMixture, X) -> float:
+        m = min(self.n_effective, float(X.shape[0]))
+        k, d = gm.means_.shape
+        n_params = (k - 1) + k * d + k * d * (d + 1) / 2
+        return float(-2.0 * m * gm.score(X) + n_params * np.log(m))
 
     def refit(self, X, max_iter: int | None = None) -> "GMM":
         """EM on ``X`` started from the current parameters (same K)."""
@@ -158,7 +177,8 @@ class GMM:
             self.bic_ = {}
 
     def _clone_params(self) -> "GMM":
-        out = GMM(self.k_range, self.reg_covar, self.n_init, self.max_iter, self.tol, self.random_state)  # same settings
+        out = GMM(self.k_range, self.reg_covar, self.n_init, self.max_iter, self.tol, self.random_state,
+                  n_effective=self.n_effective)  # same settings
         out.bic_ = dict(getattr(self, "bic_", {}))
         return out
 

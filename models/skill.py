@@ -68,13 +68,21 @@ class SkillModel:
     covariance : GMR covariance mode, ``"paper"`` (Table I) or ``"total"``.
     channels : names of per-(demo, time) variables encoded beside time (e.g. ``gripper``).
     reg_covar, random_state : passed to EM.
+    bic_points : float, optional
+        Effective number of independent points per demonstration for the BIC: each GMM's
+        ``n_effective`` is ``bic_points`` x the number of demonstrations (:class:`cuebench.models.gmm.GMM`).
+        Default None: the paper's BIC over all points.
     gmm_fit : callable ``(gmm, X) -> gmm``, optional
         How each GMM is fitted; default ``gmm.fit(X)``. The teaching loop passes a memoized fit
         (:func:`cuebench.sim.loop.run_cache.memo_fit`), which gives identical parameters.
     """
 
     def __init__(self, k_range=range(2, 11), covariance: str = "paper", channels=("gripper",),
-                 reg_covar: float = 1e-6, random_state: int = 0, gmm_fit=None):
+                 reg_covar: float = 1e-6, random_state: int = 0, gmm_fit=None, bic_points: float | None = None):
+        if bic_points is not None and (isinstance(bic_points, bool) or not isinstance(
+                bic_points, (int, float, np.integer, np.floating)) or not (np.isfinite(bic_points) and bic_points >= 1)):
+            raise CuebenchError(f"bic_points: an effective number of points per demonstration >= 1, got {bic_points!r}")
+        self.bic_points = None if bic_points is None else float(bic_points)
         self.k_range = k_range
         self.covariance = covariance
         self.channels = tuple(channels)
@@ -82,8 +90,9 @@ class SkillModel:
         self.random_state = random_state
         self.gmm_fit = gmm_fit
 
-    def _gmm(self) -> GMM:
-        return GMM(self.k_range, reg_covar=self.reg_covar, random_state=self.random_state)
+    def _gmm(self, n_demos: int | None = None) -> GMM:
+        n_eff = None if self.bic_points is None or n_demos is None else max(2.0, self.bic_points * n_demos)
+        return GMM(self.k_range, reg_covar=self.reg_covar, random_state=self.random_state, n_effective=n_eff)
 
     def _check_set(self, ds, min_demos=1):
         ds = validate_demo_set(ds, min_demos=min_demos)
@@ -107,8 +116,9 @@ class SkillModel:
         self.times_ = ds["time"].values.copy()
         frames, chan = self._data(ds)
         fit = self.gmm_fit or (lambda gmm, X: gmm.fit(X))
-        self.frame_gmms_ = {o: fit(self._gmm(), X) for o, X in frames.items()}
-        self.channel_gmm_ = fit(self._gmm(), chan) if chan is not None else None
+        n_d = ds.sizes["demo"]
+        self.frame_gmms_ = {o: fit(self._gmm(n_d), X) for o, X in frames.items()}
+        self.channel_gmm_ = fit(self._gmm(n_d), chan) if chan is not None else None
         self._cue_sums, self.n_seen_ = None, 0
         self._accumulate_cues(ds)
         self.n_demos_ = self.n_seen_ = ds.sizes["demo"]

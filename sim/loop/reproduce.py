@@ -42,12 +42,17 @@ def with_elevation(ds: xr.Dataset) -> xr.Dataset:
     return ds.assign(elevation=(("demo", "time"), np.unwrap(e, axis=1)))
 
 
-def learn(ds: xr.Dataset, *, k_range=range(2, 11), covariance: str = "paper", random_state: int = 0) -> SkillModel:
-    """Fit the object-frame skill model on a demonstration set (at least 2 demonstrations)."""
+def learn(ds: xr.Dataset, *, k_range=range(2, 11), covariance: str = "paper", random_state: int = 0,
+          bic_points: float | None = None) -> SkillModel:
+    """Fit the object-frame skill model on a demonstration set (at least 2 demonstrations).
+
+    ``bic_points``: effective independent points per demonstration for the BIC
+    (:class:`cuebench.models.skill.SkillModel`); None is the paper's BIC over all points.
+    """
     ds = validate_demo_set(ds, min_demos=2)
     return SkillModel(gmm_fit=memo_fit,
                       k_range=k_range, covariance=covariance, channels=CHANNELS,
-                      random_state=random_state).fit(with_elevation(ds))
+                      random_state=random_state, bic_points=bic_points).fit(with_elevation(ds))
 
 
 @dataclass
