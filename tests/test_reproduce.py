@@ -68,8 +68,11 @@ def test_evaluate_is_deterministic_and_parallel_equal(tmp_path):
     ds = session_demos("expert", 3, seed=5, cues=False)
     a = evaluate("expert", 3, "none", 2, seed=5, demos=ds, jobs=1)
     b = evaluate("expert", 3, "none", 2, seed=5, demos=ds, jobs=2)
-    strip = lambda r: [{k: v for k, v in o.items() if k != "wall_time"} for o in r["outcomes"]]
+    strip = lambda r: [{k: v for k, v in o.items() if k not in ("wall_time", "max_ik_error")} for o in r["outcomes"]]
     assert strip(a) == strip(b)
+    # |FK(q) - target| differs in the last bits between processes (1e-16 m: BLAS kernels on other alignments)
+    np.testing.assert_allclose([o["max_ik_error"] for o in a["outcomes"]], [o["max_ik_error"] for o in b["outcomes"]],
+                               rtol=1e-9, atol=1e-12)
     assert a["success_rate"] == b["success_rate"] and len(a["outcomes"]) == 2
     assert a["ci95"][0] <= a["success_rate"] <= a["ci95"][1]
     json.dumps(a)  # JSON-ready

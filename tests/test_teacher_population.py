@@ -195,3 +195,17 @@ def test_cli_bad_teacher_settings(tmp_path, capsys, cmd, args, msg):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("cuebench: error:") and msg in err[0]
     assert not any(tmp_path.iterdir())
+
+
+def test_evaluate_passes_the_teacher_settings_and_records_novelty():
+    from cuebench.sim.loop.evaluate import evaluate
+    from cuebench.sim.teacher.sessions import new_situations
+
+    res = evaluate("naive", 2, "none", 1, seed=3, spread=0.01, cue_reliability=0.5)
+    assert res["spread"] == 0.01 and res["cue_reliability"]["gaze"] == 0.5
+    assert res["cue_reliability"]["gaze_timing"] == 0.0
+    dem = np.array(res["demonstrated"])
+    f = situation_features(new_situations(1, 3))
+    assert res["outcomes"][0]["novelty"] == pytest.approx(np.min(np.linalg.norm(dem - f, axis=1)), abs=1e-12)
+    with pytest.raises(CuebenchError, match="teacher"):
+        evaluate("sloppy", 2, "none", 1, seed=3)
