@@ -1,7 +1,8 @@
 """Demonstration sets as xarray Datasets, and Table I's rescaling to a fixed duration.
 
 A demonstration set has dims ``demo`` and ``time`` (plus ``space`` = x, y, z
-and ``joint`` = the 4 arm joints). Every demonstration is resampled onto one
+and, when the recordings carry joint angles, ``joint``: any number of them, named;
+the simulator writes the four HOAP-3 joints of :data:`JOINTS`). Any number of objects. Every demonstration is resampled onto one
 time axis of ``n_steps`` points spanning ``duration`` seconds (Table I: "each
 demonstration is rescaled to a fixed duration T"). Variables:
 
@@ -9,7 +10,7 @@ demonstration is rescaled to a fixed duration T"). Variables:
 name                      dims                    meaning
 ========================  ======================  =====================================
 ``hand``                  demo, time, space       hand point in the robot base frame (m)
-``joints``                demo, time, joint       arm joint angles (rad), HOAP-3 conventions
+``joints``                demo, time, joint       arm joint angles (rad), optional
 ``gripper``               demo, time              gripper command, 0 open .. 1 closed
 ``position_<obj>``        demo, space             object position when the demo starts (m)
 ``yaw_<obj>``             demo                    object orientation about z (rad)
@@ -51,20 +52,24 @@ class Recording:
     t : ndarray of shape (n,)
         Strictly increasing sample times (s), starting anywhere.
     hand : ndarray of shape (n, 3)
-    joints : ndarray of shape (n, 4)
+    joints : ndarray of shape (n, j), or None
+        Joint angles (rad), optional; ``j`` columns named by ``joint_names``.
     gripper : ndarray of shape (n,)
     objects : dict name -> (position (3,), yaw)
     events : dict with ``grasp`` and ``release`` times on the recording's clock.
     traces : dict name -> ndarray of shape (n, ...) of further per-sample signals.
+    joint_names : sequence of str, optional
+        Names of the joint columns; default :data:`JOINTS` (the HOAP-3 arm) for 4 columns.
     """
 
     t: np.ndarray
     hand: np.ndarray
-    joints: np.ndarray
+    joints: np.ndarray | None
     gripper: np.ndarray
     objects: dict
     events: dict
     traces: dict = field(default_factory=dict)
+    joint_names: tuple | None = None
 
     def __post_init__(self):
         self.t = as_float_array(self.t, "t", ndim=1, min_rows=2)
@@ -72,7 +77,7 @@ class Recording:
         if np.any(np.diff(self.t) <= 0):
             raise CuebenchError("t: sample times must be strictly increasing")
         self.hand = as_float_array(self.hand, "hand", shape=(n, 3))
-        self.joints = as_float_array(self.joints, "joints", shape=(n, len(JOINTS)))
+        self._check_joints(n)
         self.gripper = as_float_array(self.gripper, "gripper", shape=(n,))
         if not self.objects:
             raise CuebenchError("objects: a demonstration needs at least one object")
@@ -95,6 +100,18 @@ class Recording:
             traces[name] = arr
         self.traces = traces
 
+    def _check_joints(self, n):
+        if self.joints is None:
+            if self.joint_names:
+                raise CuebenchError("joint_names given without joint angles")
+            self.joint_names = ()
+            return
+        names = tuple(str(j) for j in (JOINTS if self.joint_names is None else self.joint_names))
+        if not names or len(set(names)) != len(names):
+            raise CuebenchError(f"joint_names: expected distinct names, got {list(names)}")
+        self.joints = as_float_array(self.joints, "joints", shape=(n, len(names)))
+        self.joint_names = names
+
     @property
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
@@ -109,6 +126,10 @@ def resample(t_src, values, t_dst) -> np.ndarray:
     """Linear interpolation of ``values`` (n, ...) from ``t_src`` onto ``t_dst``, vectorized over trailing axes."""
     t_src = np.asarray(t_src, float)
     values = np.asarray(values, float)
+    t_dst = np.asarray(t_dst, float)
+    if t_src.shape == t_dst.shape and t_dst.size > 1 and \
+            np.abs(t_src - t_dst).max() <= 1e-6 * np.diff(t_dst).min():
+        return values.copy()  # already on the axis (e.g. a set written out and read back): no interpolation
     flat = values.reshape(values.shape[0], -1)
     idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, t_src.size - 2)
     w = np.clip((t_dst - t_src[idx]) / (t_src[idx + 1] - t_src[idx]), 0.0, 1.0)[:, None]
@@ -138,13 +159,17 @@ def build_demo_set(recordings, n_steps: int = DEFAULT_STEPS, duration: float = D
     for i, rec in enumerate(recordings):
         if list(rec.objects) != names:
             raise CuebenchError(f"demonstration {i}: objects {list(rec.objects)} differ from {names}")
+        if rec.joint_names != recordings[0].joint_names:
+            raise CuebenchError(f"demonstration {i}: joints {list(rec.joint_names)} differ from "
+                                f"{list(recordings[0].joint_names)}")
         if set(rec.traces) != set(recordings[0].traces):
             raise CuebenchError(f"demonstration {i}: traces {sorted(rec.traces)} differ from {sorted(recordings[0].traces)}")
     per = []
     for rec in recordings:
         own = rescale_time(rec.t, rec.t[0], rec.duration, duration)
         per.append(dict(
-            hand=resample(own, rec.hand, tt), joints=resample(own, rec.joints, tt),
+            hand=resample(own, rec.hand, tt),
+            joints=None if rec.joints is None else resample(own, rec.joints, tt),
             gripper=resample(own, rec.gripper, tt),
             traces={k: resample(own, v, tt) for k, v in rec.traces.items()},
             grasp=rescale_time(rec.events["grasp"], rec.t[0], rec.duration, duration),
@@ -152,12 +177,13 @@ def build_demo_set(recordings, n_steps: int = DEFAULT_STEPS, duration: float = D
         ))
     data = {
         "hand": (("demo", "time", "space"), np.stack([p["hand"] for p in per])),
-        "joints": (("demo", "time", "joint"), np.stack([p["joints"] for p in per])),
         "gripper": (("demo", "time"), np.stack([p["gripper"] for p in per])),
         "grasp_time": ("demo", np.array([float(p["grasp"]) for p in per])),
         "release_time": ("demo", np.array([float(p["release"]) for p in per])),
         "duration": ("demo", np.array([r.duration for r in recordings])),
     }
+    if recordings[0].joint_names:
+        data["joints"] = (("demo", "time", "joint"), np.stack([p["joints"] for p in per]))
     for name in names:
         data[f"position_{name}"] = (("demo", "space"), np.stack([r.objects[name][0] for r in recordings]))
         data[f"yaw_{name}"] = ("demo", np.array([r.objects[name][1] for r in recordings]))
@@ -171,7 +197,9 @@ def build_demo_set(recordings, n_steps: int = DEFAULT_STEPS, duration: float = D
         elif arr.ndim == 3 and arr.shape[2] == 3:
             extra = ("space",)
         data[k] = (("demo", "time") + extra, arr)
-    coords = {"demo": np.arange(len(recordings)), "time": tt, "space": list(SPACE), "joint": list(JOINTS)}
+    coords = {"demo": np.arange(len(recordings)), "time": tt, "space": list(SPACE)}
+    if recordings[0].joint_names:
+        coords["joint"] = list(recordings[0].joint_names)
     if "p_gaze" in recordings[0].traces:
         coords["object"] = names
     ds = xr.Dataset(data, coords=coords)
