@@ -23,7 +23,9 @@ HOAP-3 scene of :mod:`cuebench.sim.teacher.demonstrator` (head about 0.3 m above
 7-16 cm apart) the attended object then gets a mean saliency of about 0.98
 (0.78-0.83 at 10 degrees, 0.59 at 20), measured on an expert set (seed 1).
 
-Speech: each demonstration is narrated "You take THIS and you put it THERE" by
+Speech: a demonstration that carries the teacher's recorded speech (variables ``audio``,
+``audio_length``, ``audio_offset`` as :mod:`cuebench.sim.teacher.session_folder` imports them) is
+heard from it (:func:`recorded_speech_trace`). Any other demonstration is narrated "You take THIS and you put it THERE" by
 :func:`cuebench.sim.teacher.voice.narrate` with the stresses at the times the teacher says "this"
 and "there" (the set's ``this_time`` / ``there_time`` when present, as
 :mod:`cuebench.sim.teacher.demonstrator` writes them, else ``grasp_time`` / ``release_time``), mapped
@@ -123,10 +125,55 @@ def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_err
     return p, flags
 
 
-def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, narrate=None, seed=0):
-    """Speech attention of every demonstration on the set's axis, ``(demo, time)``."""
+def has_audio(ds: xr.Dataset) -> np.ndarray:
+    """Which demonstrations carry the teacher's recorded speech (``audio``, ``audio_length`` > 0), (demo,) bool."""
+    if "audio" not in ds:
+        return np.zeros(ds.sizes["demo"], bool)
+    for name in ("audio_length", "audio_offset"):
+        if name not in ds:
+            raise CuebenchError(f"demonstration set: 'audio' without '{name}'")
+    n = np.asarray(ds["audio_length"].values)
+    if np.any(n < 0) or np.any(n > ds.sizes["audio_sample"]):
+        raise CuebenchError("demonstration set: 'audio_length' outside 0..the stored samples")
+    return n > 0
+
+
+def recorded_speech_trace(ds: xr.Dataset, demo: int, detector) -> np.ndarray:
+    """Eq. 2 on demonstration ``demo``'s recorded audio, on the set's axis, ``(time,)``.
+
+    The audio's first sample plays at ``audio_offset`` on the demonstration's own clock; the
+    detector's ``p^S`` (every 10 ms) is put onto the rescaled axis by the same time warp as the
+    motion (``t_own = t * duration / T``); steps outside the audio get 0 (nothing heard).
+    """
+    rate = int(ds["audio"].attrs.get("rate", 16000))
+    n = int(ds["audio_length"].values[demo])
+    audio = np.asarray(ds["audio"].values[demo, :n], float)
+    try:
+        times, p = detector.attention(audio, rate)
+    except CuebenchError as exc:
+        raise CuebenchError(f"demo {demo}: recorded audio: {exc}") from None
+    set_duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    own = ds["time"].values * float(ds["duration"].values[demo]) / set_duration
+    if len(times) == 0:
+        return np.zeros_like(own)
+    return np.interp(own, np.asarray(times) + float(ds["audio_offset"].values[demo]), p, left=0.0, right=0.0)
+
+
+def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, narrate=None, seed=0,
+                  use_audio: bool = True):
+    """Speech attention of every demonstration on the set's axis, ``(demo, time)``.
+
+    Demonstrations that carry recorded audio (``use_audio``) are heard from it
+    (:func:`recorded_speech_trace`); the others from the synthesized narration.
+    """
     narrate = narrate or voice_narrate
     detector = detector or default_detector()
+    recorded = has_audio(ds) if use_audio else np.zeros(ds.sizes["demo"], bool)
+    if speech_error is not None and recorded.any():
+        raise CuebenchError(f"speech_error={speech_error!r} changes the synthesized narration, but this set carries "
+                            "the teacher's recorded audio (ignore it to synthesize instead)")
+    if recorded.all():
+        return np.stack([recorded_speech_trace(ds, k, detector) for k in range(ds.sizes["demo"])])
     kwargs = {}
     if speech_error is not None:
         try:
@@ -145,6 +192,9 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
     seeds = np.random.SeedSequence([int(seed), 1]).spawn(ds.sizes["demo"])
     out = np.empty((ds.sizes["demo"], ds.sizes["time"]))
     for k in range(ds.sizes["demo"]):
+        if recorded[k]:
+            out[k] = recorded_speech_trace(ds, k, detector)
+            continue
         dur = float(ds["duration"].values[k])
         scale = dur / set_duration
         grasp = float(ds[say_this].values[k]) * scale
@@ -158,10 +208,25 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
     return out
 
 
+def speech_source(recorded) -> str:
+    """The ``speech_source`` attribute for a (demo,) mask of demonstrations heard from recorded audio."""
+    recorded = np.asarray(recorded, bool)
+    if recorded.all():
+        return "recorded audio"
+    if not recorded.any():
+        return "synthesized narration"
+    return ("recorded audio for demos " + " ".join(str(k) for k in np.flatnonzero(recorded))
+            + ", synthesized narration for the others")
+
+
 def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE,
              gaze_error=None, speech_error=None, voice=None, narrate=None, speech: bool = True,
-             on_degenerate: str = "uniform") -> xr.Dataset:
+             on_degenerate: str = "uniform", use_audio: bool = True) -> xr.Dataset:
     """Return a copy of ``ds`` with ``p_gaze``, ``gaze_flag`` and (``speech=True``) ``p_speech``.
+
+    ``attrs["speech_source"]`` says where ``p_speech`` was heard: ``"recorded audio"`` (every
+    demonstration carries the teacher's speech, ``use_audio``), ``"synthesized narration"``, or
+    ``"recorded audio for demos i j ..., synthesized narration for the others"``.
 
     Parameters
     ----------
@@ -203,8 +268,12 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
     out["gaze_flag"].attrs.update(long_name="gaze cut flag", flag_values=np.arange(len(gaze.FLAG_NAMES)),
                                   flag_meanings=" ".join(gaze.FLAG_NAMES))
     if speech:
-        out["p_speech"] = (("demo", "time"), speech_traces(ds, detector, speech_error, voice, narrate, seed))
+        out["p_speech"] = (("demo", "time"), speech_traces(ds, detector, speech_error, voice, narrate, seed,
+                                                           use_audio))
         out["p_speech"].attrs.update(long_name="speech attention (Eq. 2)")
+        out.attrs["speech_source"] = speech_source(has_audio(ds) if use_audio else np.zeros(ds.sizes["demo"], bool))
+    elif "speech_source" in out.attrs:
+        del out.attrs["speech_source"]
     out.attrs.update(table_height=table_height(ds), cue_seed=int(seed),
                      gaze_error="none" if gaze_error is None else str(gaze_error),
                      speech_error="none" if speech_error is None else str(speech_error))

@@ -14,6 +14,7 @@ import xarray as xr
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.teacher.cues import annotate
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
+from cuebench.sim.teacher.voice import narrate
 from cuebench.sim.world.situations import Situation, sample_situations
 
 
@@ -45,3 +46,39 @@ def new_situations(n: int, seed: int) -> list[Situation]:
     return sample_situations(int(n), np.random.default_rng(seeds(seed)["situations"]))
 
 
+
+
+def with_recorded_narration(ds: xr.Dataset, demos=(0,), seed: int = 0, margin: float = 0.3) -> xr.Dataset:
+    """A copy of ``ds`` carrying the narration of ``demos`` as if recorded (``audio``, ``audio_length``, ``audio_offset``).
+
+    The narration of :func:`cuebench.sim.teacher.voice.narrate` ("You take THIS and you put it THERE",
+    stresses at ``this_time``/``there_time`` on each demonstration's own clock) is cut to its words
+    plus ``margin`` s either side and rounded to 16-bit values, as a microphone recording would be.
+    """
+    demos = sorted({int(k) for k in demos})
+    if not demos or demos[0] < 0 or demos[-1] >= ds.sizes["demo"]:
+        raise CuebenchError(f"demos: indices in 0..{ds.sizes['demo'] - 1}, got {demos}")
+    T = float(ds.attrs.get("duration", ds["time"].values[-1]))
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 2]))
+    clips, offsets = {}, {}
+    for k in demos:
+        dur = float(ds["duration"].values[k])
+        this, there = (float(ds[v].values[k]) * dur / T for v in ("this_time", "there_time"))
+        audio, sr, segs = narrate(this, there, dur, rng=rng, return_segments=True)
+        a = max(0.0, segs[0]["start"] - margin)
+        b = min(dur, segs[-1]["end"] + margin)
+        i, j = int(round(a * sr)), int(round(b * sr))
+        clips[k] = np.clip(np.round(audio[i:j] * 32768.0), -32768, 32767) / 32768.0
+        offsets[k] = i / sr
+    n = max(c.size for c in clips.values())
+    audio = np.zeros((ds.sizes["demo"], n), np.float32)
+    for k, c in clips.items():
+        audio[k, :c.size] = c
+    out = ds.copy()
+    out["audio"] = (("demo", "audio_sample"), audio)
+    out["audio"].attrs.update(long_name="teacher's speech, mono", rate=16000)
+    out["audio_length"] = ("demo", np.array([clips[k].size if k in clips else 0 for k in range(ds.sizes["demo"])]))
+    out["audio_length"].attrs["long_name"] = "audio samples per demonstration (0 = none)"
+    out["audio_offset"] = ("demo", np.array([offsets.get(k, 0.0) for k in range(ds.sizes["demo"])]))
+    out["audio_offset"].attrs["long_name"] = "own-clock time of the first audio sample (s)"
+    return out

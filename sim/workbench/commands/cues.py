@@ -20,6 +20,8 @@ def configure(p):
     p.add_argument("--speech-error", choices=("swap", "none"), default=None,
                    help="robustness: stress on the wrong words (swap) or no stress (none)")
     p.add_argument("--no-speech", action="store_true", help="gaze only")
+    p.add_argument("--ignore-audio", action="store_true",
+                   help="synthesize the narration even for demonstrations that carry recorded audio")
 
 
 def run(args) -> int:
@@ -34,8 +36,9 @@ def run(args) -> int:
     if not args.no_speech:
         det = SpeechDetector.load(args.model) if args.model else default_detector()
     out = annotate(ds, detector=det, seed=args.seed, half_angle=math.radians(args.half_angle),
-                   gaze_error=args.gaze_error, speech_error=args.speech_error, speech=not args.no_speech)
+                   gaze_error=args.gaze_error, speech_error=args.speech_error, speech=not args.no_speech,
+                   use_audio=not args.ignore_audio)
     save_demo_set(out, args.out)
-    print(f"wrote {args.out}: {out.sizes['demo']} demonstrations with "
-          + ("p_gaze" if args.no_speech else "p_gaze and p_speech"))
+    speech = "" if args.no_speech else f" and p_speech from the {out.attrs['speech_source']}"
+    print(f"wrote {args.out}: {out.sizes['demo']} demonstrations with p_gaze{speech}")
     return 0

@@ -1,0 +1,23 @@
+"""``cuebench export``: a demonstration set written as a session folder (CSV per demonstration, session.json, WAVs)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+NAME = "export"
+HELP = "write a demonstration set (NetCDF) as a session folder (README: Session folders)"
+
+
+def configure(p) -> None:
+    p.add_argument("demos", type=Path, metavar="SET.nc", help="demonstration set, e.g. from 'cuebench demos'")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="new or empty folder (written atomically)")
+
+
+def run(args) -> int:
+    from cuebench.models.data import load_demo_set
+    from cuebench.sim.teacher.session_folder import write_session
+
+    ds = load_demo_set(args.demos)
+    write_session(ds, args.out)
+    n_files = len(list(args.out.iterdir()))
+    print(f"wrote {args.out}: {ds.sizes['demo']} demonstrations, {n_files} files")
+    return 0
