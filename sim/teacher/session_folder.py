@@ -237,7 +237,7 @@ def _split(values, header, groups, objects, name, body_lines, units):
         k = out_of[0]
         raise CuebenchError(f"{name} line {body_lines[k]}: gripper {g[k]:g} outside 0..1")
     length = UNITS["length"][units["length"]]
-    tri = lambda b: np.column_stack([col[f"{b}_{a}"] for a in "xyz"])  # noqa: E731
+    tri = lambda b: np.column_stack([col[f"{b}_{a}"] for a in "xyz"])
     traces = {b: tri(b) * (length if b in LENGTH_TRACES else 1.0) for b in groups["triples"]}
     traces.update({s: col[s] for s in groups["scalars"]})
     if groups["gaze"]:

@@ -26,7 +26,7 @@ import xarray as xr
 from cuebench.models.bayes import ESS_MIN, RHAT_MAX, CuePrior
 from cuebench.models.bayes_compare import compare_models, session_arrays
 from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.data import object_names, validate_demo_set
+from cuebench.models.data import validate_demo_set
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import joint_cue
 from cuebench.models.gmm import GMM
@@ -36,7 +36,9 @@ from cuebench.models.io import atomic_path, write_json
 PLAIN_MODELS = ("no cues", "alpha 0.5", "(b) NIW")
 NUTS_MODELS = ("alpha estimated", "(a) generic")
 #: Fast defaults: 6 demonstrations in under 3 minutes on 2 cores (README, Session folders).
-FAST = dict(k_max=6, draws=300, tune=300, chains=2)
+#: The comparison runs on every ``stride``-th time step (its NUTS cost scales with the data; BIC and figures
+#: use every step).
+FAST = dict(k_max=6, draws=1200, tune=600, chains=2, stride=2)
 
 
 def load_calibrations(paths) -> dict:
@@ -44,7 +46,8 @@ def load_calibrations(paths) -> dict:
     out = {}
     for p in paths or ():
         try:
-            kind = json.loads(open(p).read()).get("kind")
+            with open(p, encoding="utf-8") as fh:
+                kind = json.load(fh).get("kind")
         except (OSError, ValueError, AttributeError) as exc:
             raise CuebenchError(f"{p}: unreadable calibration file ({exc})") from None
         if kind == "cuebench.CuePrior":
@@ -61,7 +64,7 @@ def bic_per_frame(ds: xr.Dataset, k_range, seed: int = 0) -> dict:
     """K by BIC for each object frame on all demonstrations' (t, x^(n)): ``{obj: GMM}``."""
     arrays = session_arrays(ds)
     x, t = arrays["x"], arrays["time"]
-    n, J, T, D = x.shape
+    n, _, T, D = x.shape
     out = {}
     for j, obj in enumerate(arrays["objects"]):
         X = np.concatenate([np.broadcast_to(t, (n, T))[..., None], x[:, j]], -1).reshape(-1, D + 1)
@@ -71,7 +74,7 @@ def bic_per_frame(ds: xr.Dataset, k_range, seed: int = 0) -> dict:
 
 def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws"], tune: int = FAST["tune"],
             chains: int = FAST["chains"], nuts: bool = True, calibrations: dict | None = None, seed: int = 0,
-            progress=None) -> dict:
+            progress=None, stride: int = FAST["stride"]) -> dict:
     """Run the study; a dict of numbers and figures (PNG bytes under ``"figures"``).
 
     Parameters
@@ -81,6 +84,7 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
     draws, tune, chains : NUTS settings of the Bayesian rows.
     nuts : False skips the NUTS-fitted rows (alpha estimated, (a) generic, (a) calibrated).
     calibrations : from :func:`load_calibrations`.
+    stride : the held-out comparison uses every ``stride``-th time step.
     progress : callable(str), optional; told each stage.
     """
     say = progress or (lambda msg: None)
@@ -90,6 +94,8 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
             raise CuebenchError(f"demonstration set: no '{v}'; run 'cuebench cues' first")
     if int(k_max) < 2:
         raise CuebenchError(f"k_max: need at least 2, got {k_max}")
+    if not 1 <= int(stride) <= ds.sizes["time"] // 10:
+        raise CuebenchError(f"stride: need 1..{ds.sizes['time'] // 10} (at least 10 time steps kept), got {stride}")
     calibrations = dict(calibrations or {})
     arrays = session_arrays(ds)
     objects, t = arrays["objects"], arrays["time"]
@@ -100,10 +106,13 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
         models.append("(a) calibrated")
     if "shape_prior" in calibrations:
         models.append("(d) shape")
-    say(f"held-out comparison by whole demonstrations ({ds.sizes['demo']} folds: {', '.join(models)})")
+    say(f"held-out comparison by whole demonstrations ({ds.sizes['demo']} folds, one time step in {stride}: "
+        f"{', '.join(models)})")
     t0 = time.perf_counter()
-    rows = compare_models(arrays["x"], t, arrays["cue"], models=models, p_gaze=arrays["p_gaze"],
-                          p_speech=arrays["p_speech"], k_range=range(2, int(k_max) + 1), seed=seed,
+    s = slice(None, None, int(stride))
+    rows = compare_models(arrays["x"][:, :, s], t[s], arrays["cue"][:, :, s], models=models,
+                          p_gaze=arrays["p_gaze"][:, s], p_speech=arrays["p_speech"][:, s],
+                          k_range=range(2, int(k_max) + 1), seed=seed,
                           calibrated=calibrations.get("calibrated"), shape_prior=calibrations.get("shape_prior"),
                           fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains), cores=2))
     for r in rows:
@@ -118,7 +127,7 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
         "bic": {o: {"k": int(g.n_components_), "bic": {str(k): v for k, v in g.bic_.items()}} for o, g in gmms.items()},
         "comparison": rows, "best_model": best,
         "settings": {"k_max": int(k_max), "draws": int(draws), "tune": int(tune), "chains": int(chains),
-                     "nuts": bool(nuts), "seed": int(seed), "rhat_max": RHAT_MAX, "ess_min": ESS_MIN,
+                     "nuts": bool(nuts), "seed": int(seed), "stride": int(stride), "rhat_max": RHAT_MAX, "ess_min": ESS_MIN,
                      "calibrations": sorted(calibrations)},
         "cue_means": {"p_gaze": {o: float(arrays["p_gaze"][..., j].mean()) for j, o in enumerate(objects)},
                       "p_speech": float(arrays["p_speech"].mean())},
@@ -224,7 +233,8 @@ td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}} td:first-child{{
 last row: Eq. 3's joint cue (product of the demonstrations' means).</p>
 <img src="data:image/png;base64,{img['cues']}" style="max-width:100%">
 <h2>Held-out comparison by whole demonstrations</h2>
-<p>Leave one demonstration out, refit everything on the others, score the held-out path in the object frames.
+<p>Leave one demonstration out, refit everything on the others, score the held-out path in the object frames
+(one time step in {s['stride']}).
 lpd: log predictive density (nats, sum over folds; higher is better); coverage at 1 and 2 sd (nominal 0.683, 0.954);
 sharpness: mean envelope sd (m). Bayesian fits: NUTS {s['draws']} draws after {s['tune']} tuning, {s['chains']} chains;
 converged = R-hat &le; {s['rhat_max']}, bulk ESS &ge; {s['ess_min']}, no divergence, else not used.

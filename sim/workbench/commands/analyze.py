@@ -23,6 +23,8 @@ def configure(p) -> None:
     p.add_argument("--draws", type=int, default=FAST["draws"], help=f"NUTS draws per chain (default {FAST['draws']})")
     p.add_argument("--tune", type=int, default=FAST["tune"], help=f"NUTS tuning steps (default {FAST['tune']})")
     p.add_argument("--chains", type=int, default=FAST["chains"], help=f"NUTS chains (default {FAST['chains']})")
+    p.add_argument("--stride", type=int, default=FAST["stride"],
+                   help=f"the comparison uses every STRIDE-th time step (default {FAST['stride']})")
     p.add_argument("--no-nuts", action="store_true", help="skip the NUTS-fitted Bayesian rows")
     p.add_argument("--seed", type=int, default=0)
 
@@ -50,7 +52,8 @@ def run(args) -> int:
         ds = annotate(ds, seed=args.seed)
         progress(f"p_speech from the {ds.attrs['speech_source']}")
     result = analyze(ds, k_max=args.k_max, draws=args.draws, tune=args.tune, chains=args.chains,
-                     nuts=not args.no_nuts, calibrations=calibrations, seed=args.seed, progress=progress)
+                     nuts=not args.no_nuts, calibrations=calibrations, seed=args.seed, progress=progress,
+                     stride=args.stride)
     result["seconds"] = round(time.perf_counter() - t0, 1)
     page, numbers = write_analysis(result, args.out, title=f"cuebench analysis of {args.demos.name}")
     progress("done")
