@@ -239,6 +239,8 @@ def validate_demo_set(ds, min_demos: int = 1) -> xr.Dataset:
             raise CuebenchError(f"demonstration set: missing variable '{name}'")
         if tuple(ds[name].dims) != dims:
             raise CuebenchError(f"demonstration set: '{name}' has dims {ds[name].dims}, expected {dims}")
+    if "joints" in ds and tuple(ds["joints"].dims) != ("demo", "time", "joint"):
+        raise CuebenchError(f"demonstration set: 'joints' has dims {ds['joints'].dims}, expected ('demo', 'time', 'joint')")
     if ds.sizes.get("space") != 3:
         raise CuebenchError("demonstration set: 'space' must have 3 entries (x, y, z)")
     names = object_names(ds)

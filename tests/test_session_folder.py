@@ -321,3 +321,20 @@ def test_cues_say_when_they_synthesize(tmp_path, capsys):
     assert main(["cues", str(nc), "--out", str(cued)]) == 0
     assert "p_speech from the synthesized narration" in capsys.readouterr().out
     assert load_demo_set(cued).attrs["speech_source"] == "synthesized narration"
+
+
+@pytest.mark.parametrize("change,expect", [
+    (lambda h: h.replace("gripper", "gripper,duration", 1), "demo_000.csv line 1: column 'duration' clashes"),
+    (lambda h: h.replace("head_position_x", "hand_x", 1), "demo_000.csv line 1: column 'hand_x' appears more than once"),
+])
+def test_header_problems(capsys, folder, tmp_path, change, expect):
+    p = folder / "demo_000.csv"
+    lines = p.read_text().splitlines()
+    lines[0] = change(lines[0])                              # the header is checked before any row
+    p.write_text("\n".join(lines) + "\n")
+    assert expect in import_error(capsys, folder, tmp_path)
+
+
+def test_gripper_outside_range(capsys, folder, tmp_path):
+    edit_csv(folder / "demo_001.csv", 3, "gripper", "1.5")
+    assert "demo_001.csv line 4: gripper 1.5 outside 0..1" in import_error(capsys, folder, tmp_path)

@@ -198,6 +198,8 @@ def _columns(header, objects, name) -> dict:
         raise CuebenchError(f"{name} line 1: missing column {missing[0]!r}{hint}")
     rest = [h for h in header if h not in REQUIRED]
     joints = [h[len("joint_"):] for h in rest if h.startswith("joint_")]
+    if "" in joints:
+        raise CuebenchError(f"{name} line 1: column 'joint_' names no joint (joint_<name>)")
     gaze = [h[len("p_gaze_"):] for h in rest if h.startswith("p_gaze_")]
     if gaze and sorted(gaze) != sorted(objects):
         raise CuebenchError(f"{name} line 1: p_gaze columns for {sorted(gaze)}, the session's objects are {sorted(objects)}")
@@ -214,12 +216,10 @@ def _columns(header, objects, name) -> dict:
                 triples.append(base)
         else:
             scalars.append(h)
-    taken = set(EVENT_VARS.values()) | {"duration", "joints", "p_gaze", *AUDIO_VARS} | set(triples)
-    for s in scalars:
-        if s in taken or s in ("time", "hand", "gripper"):
-            raise CuebenchError(f"{name} line 1: column {s!r} clashes with a demonstration-set variable")
-    if "hand" in scalars or "hand" in [t for t in triples if t != "hand"]:
-        raise CuebenchError(f"{name} line 1: column 'hand' is spelled hand_x, hand_y, hand_z")
+    taken = set(EVENT_VARS.values()) | {"duration", "joints", "p_gaze", "time", "gripper", *AUDIO_VARS}
+    for v in scalars + [t for t in triples if t != "hand"]:
+        if v in taken or v in triples and v in scalars or v.startswith(("position_", "yaw_")) or v == "hand":
+            raise CuebenchError(f"{name} line 1: column {v!r} clashes with a demonstration-set variable")
     return dict(joints=joints, gaze=gaze, triples=[t for t in triples if t != "hand"], scalars=scalars)
 
 
