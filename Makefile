@@ -11,7 +11,7 @@ export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup test report bench lab data browser clean distclean
+.PHONY: setup test report bench lab data browser voices clean distclean
 
 setup: $(STAMP)
 
@@ -23,28 +23,45 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # Derived data (data/processed) is rebuilt from data/raw when missing.
-data: setup
+data: setup voices
 	$(PY) -m cuebench.sim.workbench.build_data
 
 # Debian packages: chromium for tests/test_report_browser.py (no downloaded browser), espeak-ng to
-# regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible).
+# regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible), and
+# the recorded voices of the real-speech corpus (cuebench.sim.teacher.real_corpus): Asterisk's IVR
+# prompts in five languages (/usr/share/asterisk/sounds/<lang>_<sex>_<speaker>/) and codec2's
+# example recordings (/usr/share/codec2/{wav,raw}/). One file each package installs marks it installed.
 CHROMIUM := /usr/bin/chromium
 ESPEAK := /usr/bin/espeak-ng
+VOICE_PACKAGES := asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav \
+	asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav codec2-examples
+VOICE_MARKERS := /usr/share/asterisk/sounds/en_US_f_Allison/hello-world.wav \
+	/usr/share/asterisk/sounds/es_MX_f_Allison/hello-world.wav \
+	/usr/share/asterisk/sounds/fr_CA_f_June/hello-world.wav \
+	/usr/share/asterisk/sounds/it_IT_m_Carlo/hello-world.wav \
+	/usr/share/asterisk/sounds/ru_RU_f_IvrvoiceRU/hello-world.wav \
+	/usr/share/codec2/wav/hts1a.wav
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 browser: $(CHROMIUM) $(ESPEAK)
+voices: $(ESPEAK) $(VOICE_MARKERS)
 
 $(CHROMIUM) $(ESPEAK):
 	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install chromium and espeak-ng" >&2; exit 1; }
 	$(SUDO) apt-get update -qq
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium espeak-ng
 
-test: setup browser
+$(VOICE_MARKERS) &:
+	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install $(VOICE_PACKAGES)" >&2; exit 1; }
+	$(SUDO) apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(VOICE_PACKAGES)
+
+test: setup browser voices
 	$(PY) -m pytest -q -m "not bench" tests
 
 bench: setup
 	$(PY) -m cuebench.sim.workbench.bench --out reports/benchmarks.md
 
-report: setup
+report: setup voices
 	$(PY) -m cuebench.sim.workbench.report --out reports
 
 lab: setup
