@@ -1,0 +1,110 @@
+"""The real-voice corpus (cuebench.sim.teacher.real_corpus): selection, deterministic build, resynthesis."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from cuebench.models import prosody
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.teacher import real_corpus as rc
+
+
+@pytest.fixture(scope="module")
+def selection():
+    return rc.load_selection()
+
+
+def _subset(selection, n_per_speaker=1, speakers=("allison", "carlo", "codec2_vk5qi")):
+    out, seen = [], {}
+    for it in selection["utterances"]:
+        if it["speaker"] in speakers and seen.get(it["speaker"], 0) < n_per_speaker:
+            seen[it["speaker"]] = seen.get(it["speaker"], 0) + 1
+            out.append(it)
+    return {**selection, "utterances": out}
+
+
+def test_selection_groups_by_speaker_not_language(selection):
+    u = selection["utterances"]
+    allison = {x["language"] for x in u if x["speaker"] == "allison"}
+    assert allison == {"en", "es"}                      # en_US and es_MX are one woman
+    assert {x["speaker"] for x in u if x["language"] == "fr"} == {"june"}
+    assert {x["sex"] for x in u if x["speaker"] == "carlo"} == {"m"}
+    assert all(not any(bad in x["source"] for bad in ("pocketsphinx", "alsa")) for x in u)
+    ev = {x["speaker"] for x in u if x["role"] == "evaluation"}
+    assert len(ev) >= 5
+    for s in ev:
+        assert 4 <= sum(x["speaker"] == s for x in u) <= 15
+    assert len({x["id"] for x in u}) == len(u)
+
+
+def test_build_is_deterministic_and_manifest_complete(tmp_path, selection):
+    sub = _subset(selection)
+    m1 = rc.build(tmp_path / "a", sub)
+    m2 = rc.build(tmp_path / "b", sub)
+    assert m1 == m2
+    assert (tmp_path / "a" / "manifest.json").read_bytes() == (tmp_path / "b" / "manifest.json").read_bytes()
+    for f in m1["files"]:
+        assert (tmp_path / "a" / f["file"]).read_bytes() == (tmp_path / "b" / f["file"]).read_bytes()
+        for key in ("speaker", "language", "sex", "rate", "source_rate", "source", "label"):
+            assert f[key] not in (None, "")
+    assert json.loads((tmp_path / "a" / "manifest.json").read_text())["files"] == m1["files"]
+    assert len(m1["files"]) == 2 * len(sub["utterances"])
+    for f in m1["files"]:
+        if f["label"] == "attentional":
+            for k, (lo, hi) in rc.BID_RANGES.items():
+                assert lo <= f["manipulation"][k] <= hi
+    assert not (tmp_path / "a.partial").exists()
+
+
+def _tracks(x, sr):
+    f = prosody.extract(x, sr)
+    return f.f0, f.energy, f.voiced
+
+
+def test_identity_resynthesis_keeps_pitch_and_energy(selection):
+    """Tolerance: voicing agrees on >= 90 % of frames; on frames voiced in both the pitch differs by a
+    median <= 0.15 semitone (95th percentile <= 1 st); energy on voiced frames by a median <= 0.4 dB
+    (95th percentile <= 1.5 dB)."""
+    for it in _subset(selection, 1, ("allison", "june", "carlo", "codec2_ve9qrp"))["utterances"]:
+        x, sr = rc.read_source(it["source"], it["start"], it["end"])
+        y = rc.resynthesize(x, sr, 150.0)
+        f0a, ea, va = _tracks(x, sr)
+        f0b, eb, vb = _tracks(y, sr)
+        n = min(f0a.size, f0b.size)
+        assert abs(f0a.size - f0b.size) <= 1
+        assert np.mean(va[:n] == vb[:n]) >= 0.9
+        both = va[:n] & vb[:n]
+        dst = np.abs(12 * np.log2(f0b[:n][both] / f0a[:n][both]))
+        de = np.abs(eb[:n] - ea[:n])[va[:n]]
+        assert np.median(dst) <= 0.15 and np.quantile(dst, 0.95) <= 1.0, it["id"]
+        assert np.median(de) <= 0.4 and np.quantile(de, 0.95) <= 1.5, it["id"]
+
+
+def test_bid_moves_pitch_duration_and_level_as_drawn(selection):
+    it = _subset(selection, 1, ("june",))["utterances"][0]
+    x, sr = rc.read_source(it["source"], it["start"], it["end"])
+    med = 200.0
+    bid = {"shift_st": 5.0, "range_factor": 1.0, "slower": 0.2, "gain_db": 6.0}
+    y = rc.resynthesize(x, sr, med, **bid)
+    ya = rc.resynthesize(x, sr, med)
+    assert y.size / ya.size == pytest.approx(1.2, abs=0.02)
+    f0a, ea, va = _tracks(ya, sr)
+    f0b, eb, vb = _tracks(y, sr)
+    shift = np.median(12 * np.log2(f0b[vb])) - np.median(12 * np.log2(f0a[va]))
+    assert shift == pytest.approx(5.0, abs=0.5)
+    assert np.median(eb[vb]) - np.median(ea[va]) == pytest.approx(6.0, abs=1.0)
+    # range expansion around the median: excursions grow by the factor
+    z = rc.resynthesize(x, sr, med, range_factor=2.0)
+    f0z, _, vz = _tracks(z, sr)
+    iqr = lambda f: np.subtract(*np.quantile(12 * np.log2(f), [0.9, 0.1]))  # noqa: E731
+    assert iqr(f0z[vz]) / iqr(f0a[va]) == pytest.approx(2.0, rel=0.25)
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(CuebenchError, match="missing source"):
+        rc.read_source(tmp_path / "nope.wav")
+    with pytest.raises(CuebenchError, match="median f0"):
+        rc.resynthesize(np.zeros(8000), 8000, -1.0)
+    with pytest.raises(CuebenchError, match="selection"):
+        rc.load_selection(tmp_path / "none.json")
