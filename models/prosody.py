@@ -15,10 +15,25 @@ One frame every 10 ms on a fixed grid ``t_k = 0.02 + 0.01 k`` s (audio is
 (``method="ac"``: Praat autocorrelation, floor 75 Hz, ceiling 600 Hz, the
 default; ``"shs"``: Praat subharmonic summation) or Sun's SHR
 (``"shr"``, :mod:`cuebench.models.shr`, the paper's choice). Energy is Praat intensity
-(dB). Normalisation per utterance: pitch in semitones and energy in dB, both
-relative to the mean over the voiced frames of the utterance. The values are
-*not* divided by their spread, because the wider pitch range and energy swings
-of an attentional bid are the cue itself.
+(dB). Two normalisations (``SpeechDetector.norm``):
+
+* ``"utterance"`` (the paper-structure baseline): pitch in semitones and
+  energy in dB, both relative to the mean over the voiced frames of the
+  utterance, *not* divided by their spread, because the wider pitch range
+  and energy swings of an attentional bid are the cue itself;
+* ``"speaker"``: z-scores relative to the speaker's neutral baseline
+  (:class:`SpeakerReference`: mean and spread of pitch and energy), from a
+  short enrolment or, while streaming without one, a causal running estimate
+  over everything the speaker said so far. A bid's raised pitch and level then
+  stay visible, and voices and recordings of any pitch and gain share a scale.
+
+Calibration
+-----------
+The log-likelihood ratio of a 0.5 s window grows with its number of frames
+and saturates Eq. 2 at 0 or 1. ``SpeechDetector.calibration = (a, b)`` maps it
+to ``p^S = expit(a (log L^A - log L^N) + b)`` (Platt scaling,
+:func:`fit_calibration`, fitted on speakers the detector is not tested on);
+``(1, 0)`` is Eq. 2 itself. :func:`reliability` gives the reliability diagram.
 
 Unvoiced frames
 ---------------
@@ -36,7 +51,8 @@ Features of the newest frames are computed on a trailing buffer (``context``
 seconds of past audio) and held back ``lookahead`` frames until the pitch
 tracker has seen enough of the future; on arrival a frame is normalised by the
 running mean of the voiced frames so far (the causal form of per-utterance
-normalisation) and never revisited. The forward procedure over a window is the
+normalisation; speaker-normalised detectors use their reference or the running
+speaker estimate) and never revisited. The forward procedure over a window is the
 product ``pi^T D_s A D_{s+1} ... A D_t 1`` of per-frame matrices (augmented by
 a start state so that masked frames can be identities), carried in log space
 as (matrix renormalised to sum 1, log scale) pairs -- Rabiner's scaled forward:
@@ -73,6 +89,8 @@ T0 = SEG / 2 / SR          # centre of frame 0 (s)
 METHODS = ("ac", "shs", "shr")
 WINDOW = 0.5               # W of Table III (s)
 LABELS = ("attentional", "neutral")
+NORMS = ("utterance", "speaker")
+PRIOR_FRAMES = 50          # voiced frames of weight of the prior spread in a running speaker estimate
 _NEG = -1e100              # log(0) stand-in: keeps log-semiring sums finite
 
 
@@ -183,9 +201,58 @@ class Features:
         e = self.energy - self.energy[self.voiced].mean()
         return np.column_stack([st, e])
 
-    def observations(self) -> np.ndarray:
-        """The HMM's observation sequence: normalised voiced frames only, shape (n_voiced, 2)."""
-        return self.normalised()[self.voiced]
+    def observations(self, reference: "SpeakerReference | None" = None) -> np.ndarray:
+        """The HMM's observation sequence: normalised voiced frames only, shape (n_voiced, 2).
+
+        Per-utterance normalisation (:meth:`normalised`) unless a speaker ``reference`` is given.
+        """
+        if reference is None:
+            return self.normalised()[self.voiced]
+        return reference.apply(self.f0, self.energy)[self.voiced]
+
+
+@dataclass(frozen=True)
+class SpeakerReference:
+    """The neutral baseline of one speaker: pitch (semitones re 1 Hz) and energy (dB) centre and spread.
+
+    Speaker normalisation maps a frame to ``((st - pitch_st) / pitch_scale, (e - energy_db) /
+    energy_scale)``: a raised, wider pitch or a louder voice stays visible (unlike per-utterance
+    normalisation, which subtracts the utterance's own level), while a low male voice and a high
+    female one, a quiet and a loud recording, share one scale.
+    """
+    pitch_st: float
+    pitch_scale: float
+    energy_db: float
+    energy_scale: float
+
+    def __post_init__(self):
+        vals = (self.pitch_st, self.pitch_scale, self.energy_db, self.energy_scale)
+        if not all(np.isfinite(v) for v in vals) or self.pitch_scale <= 0 or self.energy_scale <= 0:
+            raise CuebenchError(f"speaker reference: need finite values and positive scales, got {vals}")
+
+    @classmethod
+    def from_features(cls, features, min_scale: float = 0.1) -> "SpeakerReference":
+        """Mean and standard deviation over the voiced frames of some (enrolment) utterances."""
+        feats = list(features)
+        if not feats or not all(isinstance(f, Features) for f in feats):
+            raise CuebenchError("speaker reference: need a non-empty list of Features")
+        v = [f.voiced for f in feats]
+        st = np.concatenate([12 * np.log2(f.f0[m]) for f, m in zip(feats, v)])
+        e = np.concatenate([f.energy[m] for f, m in zip(feats, v)])
+        if st.size < 10:
+            raise CuebenchError(f"speaker reference: {st.size} voiced frames, need at least 10")
+        return cls(float(st.mean()), max(float(st.std()), min_scale), float(e.mean()), max(float(e.std()), min_scale))
+
+    def apply(self, f0, energy_db) -> np.ndarray:
+        """Normalised (pitch, energy) of frames, shape (m, 2); NaN pitch where unvoiced (f0 = 0)."""
+        f0 = np.asarray(f0, dtype=float)
+        voiced = f0 > 0
+        st = np.where(voiced, 12 * np.log2(np.where(voiced, f0, 1.0)), np.nan)
+        return np.column_stack([(st - self.pitch_st) / self.pitch_scale,
+                                (np.asarray(energy_db, dtype=float) - self.energy_db) / self.energy_scale])
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.pitch_st, self.pitch_scale, self.energy_db, self.energy_scale])
 
 
 def n_frames(n_samples: int) -> int:
@@ -306,8 +373,9 @@ def extract(audio, sr, method: str = "ac") -> Features:
 
 def _hmm(n_states: int, random_state: int, n_iter: int = 100):
     from hmmlearn.hmm import GaussianHMM
+    # "scaling": Rabiner's scaled forward-backward, the same fit as "log" (to rounding) in a third of the time
     return GaussianHMM(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-2,
-                       random_state=random_state, min_covar=1e-3)
+                       random_state=random_state, min_covar=1e-3, implementation="scaling")
 
 
 def fit_hmm(sequences, n_states: int = 3, random_state: int = 0, n_iter: int = 100):
@@ -346,10 +414,22 @@ class SpeechDetector:
     min_voiced : int
         Windows with fewer voiced frames give ``silent_p``.
     silent_p : float
+    norm : {"utterance", "speaker"}
+        Feature normalisation the models were trained with: relative to the
+        running mean of the utterance (the paper-structure baseline), or
+        z-scores relative to the speaker's neutral baseline
+        (:class:`SpeakerReference`, from an enrolment or, when streaming
+        without one, a causal running estimate).
+    calibration : (float, float)
+        ``(a, b)`` of ``p^S = expit(a (log L^A - log L^N) + b)``; ``(1, 0)`` is Eq. 2.
+    prior_scale : (float, float)
+        Pitch and energy spreads a running speaker estimate starts from
+        (shrunk towards them over the first :data:`PRIOR_FRAMES` voiced frames).
     """
 
     def __init__(self, startprob, transmat, means, covars, method: str = "ac", window: float = WINDOW,
-                 min_voiced: int = 3, silent_p: float = 0.0):
+                 min_voiced: int = 3, silent_p: float = 0.0, norm: str = "utterance", calibration=(1.0, 0.0),
+                 prior_scale=(1.0, 1.0)):
         self.startprob = as_float_array(startprob, "startprob", ndim=2)
         k = self.startprob.shape[1]
         if self.startprob.shape[0] != 2:
@@ -372,6 +452,15 @@ class SpeechDetector:
         if self.min_voiced < 1:
             raise CuebenchError(f"min_voiced must be at least 1, got {min_voiced}")
         self.silent_p = float(check_probability(silent_p, "silent_p"))
+        if norm not in NORMS:
+            raise CuebenchError(f"norm must be one of {', '.join(NORMS)}; got {norm!r}")
+        self.norm = norm
+        self.calibration = tuple(float(v) for v in as_float_array(calibration, "calibration", shape=(2,)))
+        if self.calibration[0] <= 0:
+            raise CuebenchError(f"calibration: the slope must be positive, got {self.calibration[0]}")
+        self.prior_scale = tuple(float(v) for v in as_float_array(prior_scale, "prior_scale", shape=(2,)))
+        if min(self.prior_scale) <= 0:
+            raise CuebenchError(f"prior_scale: spreads must be positive, got {self.prior_scale}")
         self.n_states = k
         self._hmms = None
         with np.errstate(divide="ignore"):
@@ -408,12 +497,21 @@ class SpeechDetector:
         m.covars_ = self.covars[which].copy()
         return m
 
-    def save(self, path) -> Path:
-        """Write the detector as an NPZ of plain arrays (atomic)."""
-        meta = {"method": self.method, "window": self.window, "min_voiced": self.min_voiced,
-                "silent_p": self.silent_p, "labels": list(LABELS), "format": "cuebench-speech-detector-1"}
-        return write_npz(path, startprob=self.startprob, transmat=self.transmat, means=self.means,
-                         covars=self.covars, meta=np.array(json.dumps(meta)))
+    def with_calibration(self, calibration) -> "SpeechDetector":
+        """The same HMMs with another ``(a, b)`` of the window log-likelihood ratio."""
+        return type(self)(**self._arrays(), **{**self._meta_kwargs(), "calibration": calibration})
+
+    def _arrays(self) -> dict:
+        return dict(startprob=self.startprob, transmat=self.transmat, means=self.means, covars=self.covars)
+
+    def _meta_kwargs(self) -> dict:
+        return dict(method=self.method, window=self.window, min_voiced=self.min_voiced, silent_p=self.silent_p,
+                    norm=self.norm, calibration=list(self.calibration), prior_scale=list(self.prior_scale))
+
+    def save(self, path, **extra) -> Path:
+        """Write the detector as an NPZ of plain arrays (atomic); ``extra`` JSON-ready metadata rides along."""
+        meta = {**self._meta_kwargs(), "labels": list(LABELS), "format": "cuebench-speech-detector-2", **extra}
+        return write_npz(path, **self._arrays(), meta=np.array(json.dumps(meta)))
 
     @classmethod
     def load(cls, path) -> "SpeechDetector":
@@ -431,7 +529,18 @@ class SpeechDetector:
         except json.JSONDecodeError:
             raise CuebenchError(f"{path}: corrupt detector metadata") from None
         return cls(**arrays, method=meta.get("method", "ac"), window=meta.get("window", WINDOW),
-                   min_voiced=meta.get("min_voiced", 3), silent_p=meta.get("silent_p", 0.0))
+                   min_voiced=meta.get("min_voiced", 3), silent_p=meta.get("silent_p", 0.0),
+                   norm=meta.get("norm", "utterance"), calibration=meta.get("calibration", (1.0, 0.0)),
+                   prior_scale=meta.get("prior_scale", (1.0, 1.0)))
+
+    @staticmethod
+    def load_meta(path) -> dict:
+        """The JSON metadata of a detector file (including what :meth:`save` got as ``extra``)."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                return json.loads(str(z["meta"]))
+        except (OSError, ValueError, KeyError, EOFError, json.JSONDecodeError) as exc:
+            raise CuebenchError(f"{path}: not a speech detector file ({exc})") from None
 
     # ---- scoring
     def emission_loglik(self, obs) -> np.ndarray:
@@ -451,9 +560,19 @@ class SpeechDetector:
             self._hmms = (self.to_hmmlearn(0), self.to_hmmlearn(1))
         return np.array([m.score(obs) for m in self._hmms])
 
-    def score(self, features) -> float:
+    def probability(self, llr) -> np.ndarray:
+        """p^S from window log-likelihood ratios log L^A - log L^N (Eq. 2 through the calibration)."""
+        a, b = self.calibration
+        return expit(a * np.asarray(llr, dtype=float) + b)
+
+    def score(self, features, reference: SpeakerReference | None = None) -> float:
         """log L^A - log L^N of a whole utterance (:class:`Features` or (n, 2) observations)."""
-        obs = features.observations() if isinstance(features, Features) else features
+        if isinstance(features, Features):
+            if self.norm == "speaker" and reference is None:
+                raise CuebenchError("a speaker-normalised detector scores Features against a SpeakerReference")
+            obs = features.observations(reference if self.norm == "speaker" else None)
+        else:
+            obs = features
         la, ln = self.log_likelihood(obs)
         return float(la - ln)
 
@@ -461,13 +580,16 @@ class SpeechDetector:
         """A fresh :class:`StreamingDetector` using these models."""
         return StreamingDetector(self, sr=sr, **kwargs)
 
-    def attention(self, audio, sr, return_features: bool = False):
+    def attention(self, audio, sr, return_features: bool = False, reference: SpeakerReference | None = None):
         """p^S every 10 ms for a whole recording (the streaming detector fed in one chunk).
 
         Parameters
         ----------
         audio : array_like of shape (n,) or (n, channels)
         sr : int
+        reference : SpeakerReference, optional
+            The speaker's enrolment baseline (speaker-normalised detectors; without
+            one they estimate it causally from the recording).
         return_features : bool
             Also return the frame :class:`Features` and the normalised
             observations (m, 2) the HMMs saw (NaN pitch where unvoiced).
@@ -480,18 +602,13 @@ class SpeechDetector:
         observations : ndarray of shape (m, 2), optional
         """
         audio, sr = as_audio(audio, sr)
-        det = self.stream(sr)
+        det = self.stream(sr, reference=reference)
         det.push(audio)
         det.flush()
         t, p = det.times, det.p
         if return_features:
             return t, p, det.features, det.observations
         return t, p
-
-
-def _lse(x, axis):
-    m = np.max(x, axis=axis, keepdims=True)
-    return np.squeeze(m, axis) + np.log(np.sum(np.exp(x - m), axis=axis))
 
 
 def _max_last(x):
@@ -551,6 +668,13 @@ class StreamingDetector:
         pitch on the narrations, see the tests).
     lookahead : int
         Frames held back until the pitch tracker has this much future (50 ms).
+    reference : SpeakerReference, optional
+        Fixed speaker baseline (an enrolment) for a speaker-normalised
+        detector; without one, such a detector estimates it causally from the
+        voiced frames heard so far (see :meth:`normalise`).
+    running : tuple, optional
+        :attr:`running_state` of an earlier stream of the same speaker (the
+        estimate then continues from everything heard before).
 
     Attributes
     ----------
@@ -562,10 +686,16 @@ class StreamingDetector:
         The normalised (semitone, dB) frames; NaN pitch where unvoiced.
     """
 
-    def __init__(self, detector: SpeechDetector, sr: int = SR, context: float = 0.3, lookahead: int = 5):
+    def __init__(self, detector: SpeechDetector, sr: int = SR, context: float = 0.3, lookahead: int = 5,
+                 reference: SpeakerReference | None = None, running: tuple | None = None):
         if int(sr) != SR:
             raise CuebenchError(f"streaming needs {SR} Hz chunks (got {sr} Hz); resample first")
+        if reference is not None and detector.norm != "speaker":
+            raise CuebenchError("a speaker reference needs a speaker-normalised detector (norm='speaker')")
+        if reference is not None and not isinstance(reference, SpeakerReference):
+            raise CuebenchError(f"reference must be a SpeakerReference, got {type(reference).__name__}")
         self.det = detector
+        self.reference = reference
         self.B = max(1, int(round(detector.window / STEP)))  # frames per window (and per block)
         self.context = int(context * SR)
         self.lookahead = int(lookahead)
@@ -580,10 +710,12 @@ class StreamingDetector:
         self._audio_start = 0            # sample index of _audio[0]
         self._n_samples = 0
         self._next_frame = 0             # next grid frame to extract
-        # running normalisation (sums over voiced frames so far)
-        self._nv = 0
-        self._sum_st = 0.0
-        self._sum_e = 0.0
+        # running normalisation: count, sums and sums of squares of the voiced (semitone, dB) frames so far
+        self._nv, self._sum1, self._sum2 = 0, np.zeros(2), np.zeros(2)
+        if running is not None:
+            nv, s1, s2 = running
+            self._nv, self._sum1, self._sum2 = int(nv), as_float_array(s1, "running sums", shape=(2,)).copy(), \
+                as_float_array(s2, "running sums of squares", shape=(2,)).copy()
         # window scorer state
         self._n = 0                      # frames scored
         self._block_M = np.zeros((0, 2, k1, k1))   # scaled M of the current block so far
@@ -597,6 +729,12 @@ class StreamingDetector:
         self._out_t, self._out_p, self._out_f0, self._out_e, self._out_obs = [], [], [], [], []
 
     # ---- results
+    @property
+    def running_state(self) -> tuple:
+        """(count, sums, sums of squares) of the voiced (semitone, dB) frames so far: pass it as ``running``
+        to the stream of the same speaker's next utterance to carry the causal estimate over."""
+        return self._nv, self._sum1.copy(), self._sum2.copy()
+
     @property
     def times(self) -> np.ndarray:
         return np.concatenate(self._out_t) if self._out_t else np.zeros(0)
@@ -656,20 +794,14 @@ class StreamingDetector:
     def push_features(self, f0, energy_db, times=None) -> tuple[np.ndarray, np.ndarray]:
         """Add raw frames (pitch Hz with 0 = unvoiced, energy dB); return their (times, p).
 
-        Frames are normalised on arrival by the running means of the voiced frames so far.
+        Frames are normalised on arrival (:meth:`normalise`) and never revisited.
         """
         f0 = as_float_array(f0, "f0", ndim=1)
         energy_db = as_float_array(energy_db, "energy", shape=(f0.size,))
         if times is None:
             times = T0 + STEP * (self._n + np.arange(f0.size))
         voiced = f0 > 0
-        st = np.where(voiced, 12 * np.log2(np.where(voiced, f0, 1.0)), 0.0)
-        nv = self._nv + np.cumsum(voiced)
-        ref_st = (self._sum_st + np.cumsum(st * voiced)) / np.maximum(nv, 1)
-        ref_e = (self._sum_e + np.cumsum(energy_db * voiced)) / np.maximum(nv, 1)
-        self._nv, self._sum_st, self._sum_e = int(nv[-1]) if f0.size else self._nv, \
-            float(self._sum_st + (st * voiced).sum()), float(self._sum_e + (energy_db * voiced).sum())
-        obs = np.column_stack([np.where(voiced, st - ref_st, np.nan), energy_db - ref_e])
+        obs = self.normalise(f0, energy_db, voiced)
         p = self.push_observations(obs, voiced)
         self._out_t.append(np.asarray(times, dtype=float))
         self._out_p.append(p)
@@ -677,6 +809,33 @@ class StreamingDetector:
         self._out_e.append(energy_db)
         self._out_obs.append(obs)
         return self._out_t[-1], p
+
+    def normalise(self, f0, energy_db, voiced) -> np.ndarray:
+        """Observations of new frames (and update of the running estimate): fixed speaker reference, or
+        running sums over the voiced frames so far. Called by :meth:`push_features`.
+
+        Per-utterance mode subtracts the running means (semitones, dB); speaker mode without an
+        enrolment also divides by the running standard deviations, shrunk towards the detector's
+        ``prior_scale`` with the weight of :data:`PRIOR_FRAMES` voiced frames.
+        """
+        if self.reference is not None:
+            return self.reference.apply(f0, energy_db)
+        st = np.where(voiced, 12 * np.log2(np.where(voiced, f0, 1.0)), 0.0)
+        x = np.column_stack([st, energy_db]) * voiced[:, None]
+        nv = self._nv + np.cumsum(voiced)
+        s1 = self._sum1 + np.cumsum(x, axis=0)
+        s2 = self._sum2 + np.cumsum(x ** 2, axis=0)
+        if f0.size:
+            self._nv, self._sum1, self._sum2 = int(nv[-1]), s1[-1].copy(), s2[-1].copy()
+        n = np.maximum(nv, 1)[:, None]
+        mean = s1 / n
+        obs = np.column_stack([st, energy_db]) - mean
+        if self.det.norm == "speaker":
+            var = np.maximum(s2 / n - mean ** 2, 0.0) * nv[:, None]
+            prior = PRIOR_FRAMES * np.square(self.det.prior_scale)
+            obs = obs / np.sqrt((var + prior) / (nv[:, None] + PRIOR_FRAMES))
+        obs[~voiced, 0] = np.nan
+        return obs
 
     # ---- normalised observations in: the incremental forward procedure
     def push_observations(self, obs, voiced=None, return_loglik: bool = False):
@@ -697,13 +856,25 @@ class StreamingDetector:
         if c == 0:
             return (np.zeros(0), np.zeros((0, 2))) if return_loglik else np.zeros(0)
         voiced = np.ones(c, dtype=bool) if voiced is None else np.asarray(voiced, dtype=bool)
-        B, det = self.B, self.det
-        k1 = det.n_states + 1
-        # per-frame augmented matrices M_t = A_aug diag(0, b_t) (start row pi, state rows A), kept
-        # as E_t e^{m_t} with m_t = max_k log b_t(k): E_t = A_aug * exp(log b_t - m_t) <= 1
+        E, m = self._frame_matrices(obs, voiced)
+        if (self._n % self.B) + c <= self.B:   # common streaming case: the chunk stays inside one block
+            loglik = self._score_in_block(E, m, voiced)
+        else:
+            loglik = self._score_blocks(E, m, voiced)
+        count = self._window_counts(voiced)
+        p = np.where(count >= self.det.min_voiced, self.det.probability(loglik[:, 0] - loglik[:, 1]),
+                     self.det.silent_p)
+        self._n += c
+        return (p, loglik) if return_loglik else p
+
+    def _frame_matrices(self, obs, voiced):
+        """Per-frame augmented matrices M_t = A_aug diag(0, b_t), as E_t e^{m_t} with m_t = max_k log b_t(k).
+
+        E_t = A_aug * exp(log b_t - m_t) <= 1 (start row pi, state rows A); masked frames are identities.
+        """
+        c, det, k1 = obs.shape[0], self.det, self.det.n_states + 1
         m = np.zeros((c, 2))
-        e = np.zeros((c, 2, k1))
-        e[:, :, 0] = 0.0                              # nothing ever returns to the start state
+        e = np.zeros((c, 2, k1))                      # column 0: nothing ever returns to the start state
         all_voiced = bool(voiced.all())
         if voiced.any():
             lb = det.emission_loglik(obs if all_voiced else obs[voiced])    # (v, 2, K)
@@ -716,97 +887,169 @@ class StreamingDetector:
         E = self._A_aug * e[:, :, None, :]
         if not all_voiced:
             E[~voiced] = self._ident
-        n_old = self._block_M.shape[0]            # frames of the current block already seen
+        return E, m
+
+    def _score_in_block(self, E, m, voiced):
+        """Window log-likelihoods (c, 2) of a chunk that ends inside (or exactly at the end of) the current block.
+
+        Masked frames are identities, so only voiced frames are multiplied; the others repeat the
+        product so far. The window ending at block position q is the previous block's suffix from
+        q + 1 times this block's prefix up to q.
+        """
+        c, B = E.shape[0], self.B
         p0 = self._n % B
-        nb = (p0 + c - 1) // B + 1
-        if nb == 1:
-            # common streaming case: the chunk stays inside one block. Masked frames are
-            # identities, so only voiced frames are multiplied; the others repeat the product so far.
-            vi = np.flatnonzero(voiced)
-            if vi.size:
-                pv, sv = _scan(E[vi][None], m[vi][None])
-                pv, sv = _pmm(self._prefix, self._prefix_s, pv[0], sv[0])
-                k = np.cumsum(voiced)
-                pre = np.concatenate([self._prefix[None], pv])[k]
-                spre = np.concatenate([self._prefix_s[None], sv])[k]
-            else:
-                pre = np.broadcast_to(self._prefix, (c,) + self._prefix.shape)
-                spre = np.broadcast_to(self._prefix_s, (c, 2))
-            pre_col = pre @ self._final                       # (c, 2, k1)
-            pos = p0 + np.arange(c)
-            loglik = spre + np.log(np.maximum(pre_col[..., 0], 1e-300))
-            if self._prev_suffix is not None:
-                use = pos < B - 1
-                su, ss = self._prev_suffix[pos[use] + 1], self._prev_suffix_s[pos[use] + 1]
-                loglik[use] = ss + spre[use] + np.log(np.maximum(
-                    np.einsum("...i,...i->...", su, pre_col[use]), 1e-300))
-            block_v = np.concatenate([self._block_v, voiced])
-            block_M = np.concatenate([self._block_M, E])
-            block_s = np.concatenate([self._block_s, m])
-            if p0 + c == B:  # block completed: its suffixes (voiced frames only) serve the next block
-                vb = np.flatnonzero(block_v)
-                rows = np.zeros((B + 1, 2, k1))
-                rows[:, :, 0] = 1.0        # e_0: the empty product's start row
-                srow = np.zeros((B + 1, 2))
-                if vb.size:
-                    suf, ssuf = _scan(block_M[vb][None], block_s[vb][None], reverse=True)
-                    # position q uses the suffix from the first voiced frame at or after q
-                    j = np.searchsorted(vb, np.arange(B))
-                    have = j < vb.size
-                    rows[:B][have] = suf[0, j[have], :, 0, :]
-                    srow[:B][have] = ssuf[0, j[have]]
-                self._prev_suffix, self._prev_suffix_s = rows[:B], srow[:B]
-                self._block_M, self._block_s, self._block_v = block_M[:0], block_s[:0], block_v[:0]
-                self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
-            else:
-                self._block_M, self._block_s, self._block_v = block_M, block_s, block_v
-                self._prefix, self._prefix_s = pre[-1].copy(), spre[-1].copy()
+        vi = np.flatnonzero(voiced)
+        if vi.size:
+            pv, sv = _scan(E[vi][None], m[vi][None])
+            pv, sv = _pmm(self._prefix, self._prefix_s, pv[0], sv[0])
+            k = np.cumsum(voiced)
+            pre = np.concatenate([self._prefix[None], pv])[k]
+            spre = np.concatenate([self._prefix_s[None], sv])[k]
         else:
-            grid = np.broadcast_to(self._ident, (nb * B, 2, k1, k1)).copy()
-            grid_s = np.zeros((nb * B, 2))
-            grid[p0: p0 + c], grid_s[p0: p0 + c] = E, m
-            grid[:n_old], grid_s[:n_old] = self._block_M, self._block_s
-            grid, grid_s = grid.reshape(nb, B, 2, k1, k1), grid_s.reshape(nb, B, 2)
-            pre, spre = _scan(grid, grid_s, sequential=True)   # products from each block's start
-            pre_col = (pre @ self._final).reshape(nb * B, 2, k1)[p0: p0 + c]
-            spre_f = spre.reshape(nb * B, 2)[p0: p0 + c]
-            n_done = (p0 + c) // B                     # blocks finished in this chunk
-            suf, ssuf = _scan(grid[:n_done], grid_s[:n_done], reverse=True, sequential=True)
-            suf = suf[:, :, :, 0, :]                   # (n_done, B, 2, k1): row 0 is all a query needs
-            if self._prev_suffix is not None:
-                suf = np.concatenate([self._prev_suffix[None], suf])
-                ssuf = np.concatenate([self._prev_suffix_s[None], ssuf])
-            off = 0 if self._prev_suffix is None else 1  # table row of block j - 1 is j - 1 + off
-            loc = p0 + np.arange(c)
-            blk, pos = loc // B, loc % B
-            loglik = spre_f + np.log(np.maximum(pre_col[..., 0], 1e-300))
-            use = (pos < B - 1) & (blk - 1 + off >= 0)
-            r, q = blk[use] - 1 + off, pos[use] + 1
-            loglik[use] = ssuf[r, q] + spre_f[use] + np.log(np.maximum(
-                np.einsum("...i,...i->...", suf[r, q], pre_col[use]), 1e-300))
-            last_pos = (p0 + c - 1) % B
-            if n_done:
-                self._prev_suffix, self._prev_suffix_s = suf[-1], ssuf[-1]
-            if last_pos == B - 1:
-                self._block_M, self._block_s = self._block_M[:0], self._block_s[:0]
-                self._block_v = self._block_v[:0]
-                self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
-            else:
-                self._block_M = grid[-1, : last_pos + 1].copy()
-                self._block_s = grid_s[-1, : last_pos + 1].copy()
-                self._block_v = voiced[c - last_pos - 1:].copy()  # the last block began in this chunk
-                self._prefix, self._prefix_s = pre[-1, last_pos].copy(), spre[-1, last_pos].copy()
-        # voiced frames per window (t - B, t]
+            pre = np.broadcast_to(self._prefix, (c,) + self._prefix.shape)
+            spre = np.broadcast_to(self._prefix_s, (c, 2))
+        pre_col = pre @ self._final                       # (c, 2, k1)
+        pos = p0 + np.arange(c)
+        loglik = spre + np.log(np.maximum(pre_col[..., 0], 1e-300))
+        if self._prev_suffix is not None:
+            use = pos < B - 1
+            su, ss = self._prev_suffix[pos[use] + 1], self._prev_suffix_s[pos[use] + 1]
+            loglik[use] = ss + spre[use] + np.log(np.maximum(np.einsum("...i,...i->...", su, pre_col[use]), 1e-300))
+        block_v = np.concatenate([self._block_v, voiced])
+        block_M = np.concatenate([self._block_M, E])
+        block_s = np.concatenate([self._block_s, m])
+        if p0 + c == B:
+            self._close_block(block_M, block_s, block_v)
+        else:
+            self._block_M, self._block_s, self._block_v = block_M, block_s, block_v
+            self._prefix, self._prefix_s = pre[-1].copy(), spre[-1].copy()
+        return loglik
+
+    def _close_block(self, block_M, block_s, block_v):
+        """A completed block: its suffix products (voiced frames only) serve the windows of the next block."""
+        B, k1 = self.B, self.det.n_states + 1
+        vb = np.flatnonzero(block_v)
+        rows = np.zeros((B + 1, 2, k1))
+        rows[:, :, 0] = 1.0        # e_0: the empty product's start row
+        srow = np.zeros((B + 1, 2))
+        if vb.size:
+            suf, ssuf = _scan(block_M[vb][None], block_s[vb][None], reverse=True)
+            # position q uses the suffix from the first voiced frame at or after q
+            j = np.searchsorted(vb, np.arange(B))
+            have = j < vb.size
+            rows[:B][have] = suf[0, j[have], :, 0, :]
+            srow[:B][have] = ssuf[0, j[have]]
+        self._prev_suffix, self._prev_suffix_s = rows[:B], srow[:B]
+        self._block_M, self._block_s, self._block_v = block_M[:0], block_s[:0], block_v[:0]
+        self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
+
+    def _score_blocks(self, E, m, voiced):
+        """Window log-likelihoods (c, 2) of a chunk spanning several blocks: scans vectorized over blocks."""
+        c, B, k1 = E.shape[0], self.B, self.det.n_states + 1
+        n_old, p0 = self._block_M.shape[0], self._n % B
+        nb = (p0 + c - 1) // B + 1
+        grid = np.broadcast_to(self._ident, (nb * B, 2, k1, k1)).copy()
+        grid_s = np.zeros((nb * B, 2))
+        grid[p0: p0 + c], grid_s[p0: p0 + c] = E, m
+        grid[:n_old], grid_s[:n_old] = self._block_M, self._block_s
+        grid, grid_s = grid.reshape(nb, B, 2, k1, k1), grid_s.reshape(nb, B, 2)
+        pre, spre = _scan(grid, grid_s, sequential=True)   # products from each block's start
+        pre_col = (pre @ self._final).reshape(nb * B, 2, k1)[p0: p0 + c]
+        spre_f = spre.reshape(nb * B, 2)[p0: p0 + c]
+        n_done = (p0 + c) // B                     # blocks finished in this chunk
+        suf, ssuf = _scan(grid[:n_done], grid_s[:n_done], reverse=True, sequential=True)
+        suf = suf[:, :, :, 0, :]                   # (n_done, B, 2, k1): row 0 is all a query needs
+        if self._prev_suffix is not None:
+            suf = np.concatenate([self._prev_suffix[None], suf])
+            ssuf = np.concatenate([self._prev_suffix_s[None], ssuf])
+        off = 0 if self._prev_suffix is None else 1  # table row of block j - 1 is j - 1 + off
+        loc = p0 + np.arange(c)
+        blk, pos = loc // B, loc % B
+        loglik = spre_f + np.log(np.maximum(pre_col[..., 0], 1e-300))
+        use = (pos < B - 1) & (blk - 1 + off >= 0)
+        r, q = blk[use] - 1 + off, pos[use] + 1
+        loglik[use] = ssuf[r, q] + spre_f[use] + np.log(np.maximum(
+            np.einsum("...i,...i->...", suf[r, q], pre_col[use]), 1e-300))
+        last_pos = (p0 + c - 1) % B
+        if n_done:
+            self._prev_suffix, self._prev_suffix_s = suf[-1], ssuf[-1]
+        if last_pos == B - 1:
+            self._block_M, self._block_s, self._block_v = self._block_M[:0], self._block_s[:0], self._block_v[:0]
+            self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
+        else:
+            self._block_M = grid[-1, : last_pos + 1].copy()
+            self._block_s = grid_s[-1, : last_pos + 1].copy()
+            self._block_v = voiced[c - last_pos - 1:].copy()  # the last block began in this chunk
+            self._prefix, self._prefix_s = pre[-1, last_pos].copy(), spre[-1, last_pos].copy()
+        return loglik
+
+    def _window_counts(self, voiced):
+        """Voiced frames in each new step's window (t - B, t]; keeps the last B - 1 flags."""
+        B, c = self.B, voiced.size
         hist = np.concatenate([self._voiced_hist, voiced])
         cs = np.cumsum(hist)
         j = self._voiced_hist.size + np.arange(c)
         lo = j - B
         count = cs[j] - np.where(lo >= 0, cs[np.maximum(lo, 0)], 0)
-        p = expit(loglik[:, 0] - loglik[:, 1])
-        p = np.where(count >= det.min_voiced, p, det.silent_p)
         self._voiced_hist = hist[-(B - 1):] if B > 1 else hist[:0]
-        self._n += c
-        return (p, loglik) if return_loglik else p
+        return count
+
+
+# --------------------------------------------------------------------------- calibration
+
+def fit_calibration(llr, attentional, max_iter: int = 200) -> tuple[float, float]:
+    """Platt scaling of window log-likelihood ratios: ``(a, b)`` of ``P(attentional) = expit(a llr + b)``.
+
+    Maximum likelihood logistic regression on one feature with both classes
+    weighted equally (sklearn, no penalty), so that ``p^S = 0.5`` is the
+    balanced decision threshold whatever the number of windows per class.
+
+    Parameters
+    ----------
+    llr : array_like of shape (n,)
+        Finite log L^A - log L^N of windows.
+    attentional : array_like of shape (n,), bool
+        Class of the utterance each window belongs to.
+    """
+    from sklearn.linear_model import LogisticRegression
+
+    x = as_float_array(llr, "llr", ndim=1)
+    y = np.asarray(attentional, dtype=bool)
+    if y.shape != x.shape:
+        raise CuebenchError(f"attentional: expected shape {x.shape}, got {y.shape}")
+    if y.all() or not y.any():
+        raise CuebenchError("calibration needs windows of both classes")
+    scale = max(float(np.std(x)), 1e-9)       # fit on a unit scale (well conditioned), map back
+    lr = LogisticRegression(C=np.inf, class_weight="balanced", max_iter=max_iter)
+    lr.fit((x / scale)[:, None], y)
+    a, b = float(lr.coef_[0, 0]) / scale, float(lr.intercept_[0])
+    if a <= 0:
+        raise CuebenchError(f"calibration: the log-likelihood ratio does not increase with attention (slope {a:.3g})")
+    return a, b
+
+
+def reliability(p, attentional, n_bins: int = 10) -> dict:
+    """Reliability diagram data: per bin of predicted p, its mean, the observed frequency and the count.
+
+    Returns
+    -------
+    dict of ndarray
+        ``edges`` (n_bins + 1,), ``mean_p``, ``frequency`` (NaN in empty bins), ``count``;
+        and ``ece``: the count-weighted mean |frequency - mean_p| (expected calibration error).
+    """
+    p = as_float_array(p, "p", ndim=1)
+    y = np.asarray(attentional, dtype=float)
+    if y.shape != p.shape:
+        raise CuebenchError(f"attentional: expected shape {p.shape}, got {y.shape}")
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    b = np.clip(np.searchsorted(edges, p, side="right") - 1, 0, n_bins - 1)
+    count = np.bincount(b, minlength=n_bins)
+    with np.errstate(invalid="ignore"):
+        mean_p = np.bincount(b, weights=p, minlength=n_bins) / count
+        freq = np.bincount(b, weights=y, minlength=n_bins) / count
+    ok = count > 0
+    ece = float(np.sum(count[ok] * np.abs(freq[ok] - mean_p[ok])) / max(count.sum(), 1))
+    return {"edges": edges, "mean_p": mean_p, "frequency": freq, "count": count, "ece": ece}
 
 
 # --------------------------------------------------------------------------- corpus & defaults
