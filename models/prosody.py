@@ -1021,7 +1021,9 @@ def fit_calibration(llr, attentional, max_iter: int = 200) -> tuple[float, float
         raise CuebenchError("calibration needs windows of both classes")
     scale = max(float(np.std(x)), 1e-9)       # fit on a unit scale (well conditioned), map back
     lr = LogisticRegression(C=np.inf, class_weight="balanced", max_iter=max_iter)
-    lr.fit((x / scale)[:, None], y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # sklearn notes that C = inf means no penalty
+        lr.fit((x / scale)[:, None], y)
     a, b = float(lr.coef_[0, 0]) / scale, float(lr.intercept_[0])
     if a <= 0:
         raise CuebenchError(f"calibration: the log-likelihood ratio does not increase with attention (slope {a:.3g})")

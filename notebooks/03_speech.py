@@ -24,21 +24,23 @@
 # **Data.** The demonstration of study 02 (same teacher seed), its narration composed by
 # `cuebench.sim.teacher.voice.narrate` from the committed espeak-ng corpus (`data/raw/speech/`), the gaze saliency
 # of `cuebench.models.gaze` on the same clock; synthetic voiced signals of known f0 (`cuebench.sim.teacher.pitch_signals`);
-# held-out utterances (other voices and phrases).
+# held-out utterances (other voices and phrases); real recorded speakers (Asterisk IVR prompts in five languages,
+# codec2's example recordings; `cuebench.sim.teacher.real_corpus`) with attentional twins made by Praat PSOLA
+# resynthesis, evaluated leave-one-speaker-out (`cuebench.sim.teacher.speech_eval`).
 #
 # **Model.** `cuebench.models.prosody` (Praat pitch by Parselmouth, Sun's SHR in `cuebench.models.shr`, Praat
 # intensity, hmmlearn Baum-Welch, the streaming forward procedure), `cuebench.models.gaze` (Eq. 1).
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~16 s on 2 cores beside another study (the report starts long studies first)
+# needs: speech_detector speech_loso  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~25 s on 2 cores beside another study (the report starts long studies first)
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import gaze, prosody
-from cuebench.sim.teacher import detector, pitch_signals
+from cuebench.sim.teacher import detector, pitch_signals, speech_eval
 from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE
 from cuebench.sim.teacher.demonstrator import Teacher
 from cuebench.sim.teacher.voice import manifest, narrate
@@ -250,20 +252,21 @@ studies.headline("narration_ac_shr_agreement", agree.loc["shr", "ac"], ".3f",
                  description="fraction of narration frames voiced for both where SHR is within 20% of Praat AC");
 
 # %% [markdown]
-# ## Attentional vs neutral on held-out utterances
+# ## Attentional vs neutral on held-out espeak utterances (paper structure)
 #
-# The detectors are trained on the corpus's training utterances, attentional bids and neutral
-# instruction-like sentences (Table III); the held-out utterances are other phrases by other
-# voices. The score of a whole
+# Detectors of the paper's structure (per-utterance normalisation, Eq. 2) are trained on the espeak
+# corpus's training utterances, attentional bids and neutral instruction-like sentences (Table III);
+# the held-out utterances are other phrases by other voices. The score of a whole
 # utterance is $\log L^A - \log L^N$ (forward procedure); the AUC is that of this score as a
-# classifier. We train a detector for the paper's SHR pitch as well as the default Praat AC.
+# classifier. We train a detector for the paper's SHR pitch as well as Praat AC. (The default
+# detector is now trained on real voices too; it is evaluated on them below.)
 
 # %%
 held = [u for u in manifest()["utterances"] if u["split"] == "heldout"]
 labels = np.array([u["label"] == "attentional" for u in held])
 corpus = studies.data_path("raw", "speech")
-detectors = {"ac": det, "shr": prosody.train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral",
-                                                     method="shr")}
+detectors = {m: prosody.train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral", method=m)
+             for m in ("ac", "shr")}
 auc, roc = {}, {}
 for method, d in detectors.items():
     feats_h = prosody.wav_features([corpus / u["file"] for u in held], method)
@@ -288,6 +291,110 @@ plt.show()
 for method in detectors:
     studies.headline(f"heldout_auc_{method}", auc[method], ".3f",
                      description=f"attentional vs neutral AUC on held-out voices and phrases, pitch '{method}'")
+
+# %% [markdown]
+# ## Real voices, leave one speaker out
+#
+# Six recorded speakers are held out in turn (Allison in English and Spanish, June in French, Carlo in
+# Italian, the Russian IVR voice, two codec2 radio recordings); the detectors train on the other five,
+# six short codec2 clips and the espeak voices. Every recorded utterance gives a neutral version
+# (identity PSOLA resynthesis) and an attentional twin (pitch +2..+8 st, range x1.3-2.5 around the
+# speaker's median, 5-25 % slower, +3..+9 dB). The held-out speaker's first two utterances are an
+# enrolment and are never tested. Rows:
+#
+# - **baseline**: the paper's structure (per-utterance normalisation, Eq. 2, Praat AC);
+# - **utterance+cal**: the same HMMs, window log-likelihood ratio calibrated (Platt, fitted on the
+#   other speakers' out-of-fold windows);
+# - **speaker+cal** (the improved detector): HMMs on speaker z-scores, the enrolment as the held-out
+#   speaker's reference, calibrated, the pitch tracker chosen per fold on the other speakers;
+# - **running+cal**: the same HMMs without an enrolment, the speaker's baseline estimated causally from
+#   everything heard so far (what `cuebench speech` and the default detector do).
+#
+# Utterance score: the 90th percentile of the frames' $p^S$ (as a user reading `--csv` would); hits and false
+# alarms at 0.5; frame false alarms: neutral voiced windows with $p^S > 0.5$. A second score, the mean
+# $p^S$ over voiced windows, is shown beside it: it was added after the first run showed the 90th
+# percentile of calibrated windows firing on neutral speech, so it was not chosen blind.
+
+# %%
+loso = speech_eval.loso_results()
+DETS = ("baseline", "utterance+cal", "speaker+cal", "running+cal")
+rows = []
+for d in DETS:
+    for stat, key in (("q90", "rows"), ("mean", "rows_mean")):
+        for spk, r in loso["detectors"][d][key].items():
+            rows.append({"detector": d, "score": stat, "speaker": spk, "AUC": r["auc"], "hits": r["hits"],
+                         "false alarms": r["false_alarms"], "frame FA": r["frame_false_alarms"],
+                         "n": r["n_attentional"] + r["n_neutral"]})
+table = pd.DataFrame(rows)
+wide_loso = table.pivot_table(index=["detector", "score"], columns="speaker", values="AUC", sort=False)
+display(wide_loso.style.format("{:.3f}").set_caption("AUC per held-out speaker and pooled"))
+pooled = table[table["speaker"] == "pooled"].set_index(["detector", "score"])[["AUC", "hits", "false alarms",
+                                                                               "frame FA", "n"]]
+display(pooled.style.format({"AUC": "{:.3f}", "hits": "{:.0%}", "false alarms": "{:.0%}", "frame FA": "{:.0%}"})
+        .set_caption("pooled over the held-out speakers' test utterances"))
+per_speaker_rates = table[table["speaker"] != "pooled"].pivot_table(
+    index=["detector", "score"], columns="speaker", values="false alarms", sort=False)
+display(per_speaker_rates.style.format("{:.0%}").set_caption("false alarms (neutral utterances above 0.5) per speaker"))
+trackers = pd.DataFrame({m: {f"{v} pooled AUC": r["q90"]["auc"] for v, r in res.items()}
+                         for m, res in loso["per_method_pooled"].items()}).T
+display(trackers.style.format("{:.3f}").set_caption("pitch trackers, all folds (the choice per fold used only the "
+                                                    "other speakers)"))
+print("tracker chosen per held-out speaker:", loso["tracker_choice"])
+cal = pd.DataFrame({d: {s: f"a={c[0]:.4f}, b={c[1]:+.2f}" for s, c in loso["detectors"][d]["calibration"].items()}
+                    for d in DETS[1:]})
+display(cal.style.set_caption("Platt calibration fitted for each held-out speaker (on the others)"))
+
+# %% [markdown]
+# ### Reliability of $p^S$ on held-out speakers
+#
+# Voiced windows of the held-out speakers' test utterances, pooled; a window's class is its
+# utterance's. Perfect calibration lies on the diagonal; the expected calibration error (ECE) is the
+# count-weighted mean distance from it.
+
+# %%
+fig, ax = plt.subplots(1, 2, figsize=(11, 4.4))
+for k, d in enumerate(DETS):
+    rel = loso["detectors"][d]["reliability"]
+    mp, fr, n = (np.array(rel[x], dtype=float) for x in ("mean_p", "frequency", "count"))
+    ok = n > 0
+    ax[0].plot(mp[ok], fr[ok], "o-", color=f"C{k}", label=f"{d} (ECE {rel['ece']:.3f})")
+    ax[1].bar(np.arange(n.size) + (k - 1.5) * 0.2, n / n.sum(), 0.2, color=f"C{k}", label=d)
+ax[0].plot([0, 1], [0, 1], color="0.6", ls=":")
+ax[0].set_xlabel("predicted $p^S$ (bin mean)")
+ax[0].set_ylabel("fraction of windows from attentional utterances")
+ax[0].set_title("Reliability, held-out speakers")
+ax[0].legend(fontsize=8)
+ax[1].set_xticks(np.arange(n.size), [f"{e:.1f}" for e in np.linspace(0, 0.9, n.size)], fontsize=8)
+ax[1].set_xlabel("bin of $p^S$ (lower edge)")
+ax[1].set_ylabel("fraction of windows")
+ax[1].set_title("Where the windows' $p^S$ falls")
+ax[1].legend(fontsize=8)
+fig.tight_layout()
+studies.savefig(fig, "speech_reliability")
+plt.show()
+goals = loso["goals"]
+
+
+def goal_check(d, key):
+    rws = loso["detectors"][d][key]
+    spk = {s: r["auc"] for s, r in rws.items() if s != "pooled"}
+    p = rws["pooled"]
+    return {"pooled AUC": (p["auc"], p["auc"] >= goals["pooled_auc"]),
+            "worst speaker AUC": (min(spk.values()), min(spk.values()) >= goals["min_speaker_auc"]),
+            "false alarms": (p["false_alarms"], p["false_alarms"] <= goals["false_alarms"]),
+            "hits": (p["hits"], p["hits"] >= goals["hits"]), "worst speaker": min(spk, key=spk.get)}
+
+
+checks = {(d, k): goal_check(d, k) for d in DETS for k in ("rows", "rows_mean")}
+for d in DETS:
+    for k, stat in (("rows", "q90"), ("rows_mean", "mean")):
+        p = loso["detectors"][d][k]["pooled"]
+        studies.headline(f"loso_auc_{d.replace('+', '_')}_{stat}", p["auc"], ".3f",
+                         description=f"pooled leave-one-speaker-out AUC on real voices, {d}, utterance score {stat}")
+        studies.headline(f"loso_fa_{d.replace('+', '_')}_{stat}", p["false_alarms"], ".0%",
+                         description=f"false alarms (neutral utterances above 0.5), {d}, utterance score {stat}")
+studies.headline("loso_ece_speaker_cal", loso["detectors"]["speaker+cal"]["reliability"]["ece"], ".3f",
+                 description="expected calibration error of p^S on held-out speakers, improved detector");
 
 # %% [markdown]
 # ## The streaming detector is the forward procedure
@@ -330,6 +437,32 @@ studies.headline("stream_vs_hmmlearn", diff, ".1e",
 
 # %%
 best_auc = max(auc, key=auc.get)
+
+
+def loso_text():
+    """The leave-one-speaker-out conclusion, from the numbers against the goals."""
+    def fmt(c):
+        return (f"pooled AUC {c['pooled AUC'][0]:.3f}, worst speaker {c['worst speaker']} "
+                f"{c['worst speaker AUC'][0]:.3f}, hits {c['hits'][0]:.0%}, false alarms {c['false alarms'][0]:.0%}")
+
+    def missed(c):
+        names = [k for k in ("pooled AUC", "worst speaker AUC", "false alarms", "hits") if not c[k][1]]
+        return "meets every goal" if not names else "misses: " + ", ".join(names)
+
+    out = (f"- Real voices, leave one speaker out ({len(loso['speakers'])} speakers; goals: pooled AUC >= "
+           f"{goals['pooled_auc']}, no speaker below {goals['min_speaker_auc']}, false alarms <= "
+           f"{goals['false_alarms']:.0%}, hits >= {goals['hits']:.0%}). With the 90th-percentile utterance score: ")
+    out += "; ".join(f"**{d}** {fmt(checks[(d, 'rows')])} ({missed(checks[(d, 'rows')])})" for d in DETS) + ".\n"
+    out += ("- With the mean over voiced windows (chosen after seeing the first run): "
+            + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_mean')])} ({missed(checks[(d, 'rows_mean')])})"
+                        for d in DETS) + ".\n")
+    eces = {d: loso["detectors"][d]["reliability"]["ece"] for d in DETS}
+    out += ("- Calibration on held-out speakers: expected calibration error "
+            + ", ".join(f"{d} {e:.3f}" for d, e in eces.items()) + f". Pitch tracker chosen per fold: "
+            + ", ".join(f"{s} {m}" for s, m in loso["tracker_choice"].items()) + ".\n")
+    return out
+
+
 pS_h, pG_h = "<i>p</i><sup>S</sup>", "<i>p</i><sup>G</sup>"
 back = pG[after, 0].max()
 after_text = (f"After the release the cylinder's {pG_h} reaches {back:.2f} (the gaze goes back to its initial place, "
@@ -351,5 +484,6 @@ display(Markdown(
     + f" (at 0 dB up to {synth[synth['SNR (dB)'] == 0]['gross error'].max():.1%}); mean voicing recall "
     + ", ".join(f"{m} {synth[synth['method'] == m]['voicing recall'].mean():.2f}" for m in prosody.METHODS)
     + f". On the narration SHR agrees with Praat AC on {agree.loc['shr', 'ac']:.1%} of the frames both call voiced.\n"
-    f"- Held-out AUC: " + ", ".join(f"{m} {a:.3f}" for m, a in auc.items()) + f" (best: {best_auc}).\n"
+    f"- Held-out espeak AUC (paper structure): " + ", ".join(f"{m} {a:.3f}" for m, a in auc.items())
+    + f" (best: {best_auc}).\n" + loso_text() +
     f"- The streaming detector equals hmmlearn's forward procedure on every window to {diff:.0e}."))

@@ -35,7 +35,8 @@ def with_window(detector, window: float):
     """The same trained HMM pair scored on a window of ``window`` seconds (Table III's ``W``)."""
     return SpeechDetector(detector.startprob, detector.transmat, detector.means, detector.covars,
                           method=detector.method, window=float(window), min_voiced=detector.min_voiced,
-                          silent_p=detector.silent_p)
+                          silent_p=detector.silent_p, norm=detector.norm, calibration=detector.calibration,
+                          prior_scale=detector.prior_scale)
 
 
 class NoisyProsodyDetector:

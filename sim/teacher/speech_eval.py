@@ -18,7 +18,13 @@ Per frame, ``p^S`` from the streaming detector fed the whole-file features
 ``min_voiced`` voiced frames have ``p^S = 0``. The score of an utterance is
 the 90th percentile of its frames' ``p^S`` (what ``cuebench speech --csv``
 users look at). Hit: an attentional utterance scoring above 0.5; false alarm:
-a neutral one above 0.5; frame false alarms: neutral frames with ``p^S > 0.5``.
+a neutral one above 0.5; frame false alarms: neutral voiced windows (at least
+``min_voiced`` voiced frames) with ``p^S > 0.5``. A second utterance score,
+the mean ``p^S`` over the voiced windows (the expected fraction of
+attentional windows once ``p^S`` is a probability), is reported beside it
+(``rows_mean``); it was added after the first run showed the 90th percentile
+of calibrated windows firing on neutral speech, so it is not a choice made
+blind to the evaluation speakers.
 
 Detectors compared
 ------------------
@@ -46,6 +52,7 @@ import numpy as np
 from cuebench.models import prosody
 from cuebench.models.errors import CuebenchError
 from cuebench.models.prosody import Features, SpeakerReference, SpeechDetector
+from cuebench.sim.derived import Derived, ensure
 from cuebench.sim.paths import raw_dir
 
 ENROL = 2          # enrolment utterances per held-out speaker
@@ -204,7 +211,10 @@ def check_items(items) -> None:
 
 def utterance_scores(tracks: dict, calibration) -> dict[str, float]:
     """Score of each utterance: the :data:`QUANTILE` of its frames' p^S."""
-    return {k: float(np.quantile(probabilities(llr, c, calibration), QUANTILE)) for k, (llr, c) in tracks.items()}
+    # an order statistic ("higher", not interpolated): it commutes with any increasing map of p^S, so the
+    # AUC of the score is the same for every positive-slope calibration
+    return {k: float(np.quantile(probabilities(llr, c, calibration), QUANTILE, method="higher"))
+            for k, (llr, c) in tracks.items()}
 
 
 def metrics(keys, scores: dict, frame_p: dict, by_key: dict) -> dict:
@@ -219,10 +229,14 @@ def metrics(keys, scores: dict, frame_p: dict, by_key: dict) -> dict:
             "frame_false_alarms": float(np.mean(neutral_frames > 0.5))}
 
 
-def _auc_of(tracks, keys, by_key) -> float:
+def llr_auc(tracks, keys, by_key, min_voiced: int = 3) -> float:
+    """AUC of the utterance score computed on the LLR scale (silent windows -inf): the AUC every
+    positive-slope calibration of the 90th-percentile score has, free of the ties that Eq. 2's
+    saturation at p^S = 1.0 creates in floating point."""
     from sklearn.metrics import roc_auc_score
-    sc = utterance_scores({k: tracks[k] for k in keys}, (1.0, 0.0))
-    return float(roc_auc_score([by_key[k].attentional for k in keys], [sc[k] for k in keys]))
+    sc = [float(np.quantile(np.where(tracks[k][1] >= min_voiced, tracks[k][0], -np.inf), QUANTILE, method="higher"))
+          for k in keys]
+    return float(roc_auc_score([by_key[k].attentional for k in keys], sc))
 
 
 def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> dict:
@@ -232,7 +246,7 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
     choice is made by the caller); with ``calibrated``, speaker ``s``'s Platt fit uses the windows
     of the other speakers' tracks.
     """
-    rows, scores, frame_p, cals = {}, {}, {}, {}
+    rows, rows_mean, scores, scores_mean, frame_p, cals = {}, {}, {}, {}, {}, {}
     for s in speakers:
         tr = variant_tracks[s]
         mine = [k for k in tr if by_key[k].speaker == s]
@@ -244,19 +258,25 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
         for k in mine:      # voiced windows only (silent ones are 0 by construction)
             llr, count = tr[k]
             frame_p[k] = probabilities(llr, count, cal)[count >= 3]
+            scores_mean[k] = float(frame_p[k].mean()) if frame_p[k].size else 0.0
         scores.update(utterance_scores({k: tr[k] for k in mine}, cal))
         rows[s] = metrics(mine, scores, frame_p, by_key)
+        rows_mean[s] = metrics(mine, scores_mean, frame_p, by_key)
     rows["pooled"] = metrics(sorted(scores), scores, frame_p, by_key)
-    return {"rows": rows, "calibration": cals, "scores": scores,
-            "frame_p": {k: np.round(v, 5).tolist() for k, v in frame_p.items()}}
+    rows_mean["pooled"] = metrics(sorted(scores), scores_mean, frame_p, by_key)
+    keys = sorted(frame_p)
+    rel = prosody.reliability(np.concatenate([frame_p[k] for k in keys]),
+                              np.concatenate([np.full(frame_p[k].size, by_key[k].attentional) for k in keys]))
+    return {"rows": rows, "rows_mean": rows_mean, "calibration": cals, "scores": scores,
+            "scores_mean": scores_mean, "reliability": {k: np.asarray(v).tolist() for k, v in rel.items()}}
 
 
 def choose_tracker(tracks_by_method: dict, by_key: dict, speakers) -> dict[str, str]:
     """For each held-out speaker, the tracker with the best pooled AUC over the *other* speakers
-    (AUC does not depend on a monotone calibration, so the uncalibrated scores decide)."""
+    (:func:`llr_auc`: the same for every calibration)."""
     out = {}
     for s in speakers:
-        auc = {m: _auc_of(tr, [k for k in tr if by_key[k].speaker != s], by_key) for m, tr in tracks_by_method.items()}
+        auc = {m: llr_auc(tr, [k for k in tr if by_key[k].speaker != s], by_key) for m, tr in tracks_by_method.items()}
         out[s] = max(sorted(auc), key=auc.get)
     return out
 
@@ -287,9 +307,51 @@ def evaluate(manifest: dict, methods=prosody.METHODS, say=None) -> dict:
         "speaker+cal": assemble({s: spk[chosen[s]] for s in speakers}, True, by_key, speakers),
         "running+cal": assemble({s: run[chosen[s]] for s in speakers}, True, by_key, speakers),
     }
-    per_method = {m: {v: assemble(per(tr[m]), True, by_key, speakers)["rows"]["pooled"]
-                      for v, tr in (("speaker+cal", spk), ("running+cal", run))} for m in methods}
+    per_method = {}
+    for m in methods:
+        for v, tr in (("speaker+cal", spk), ("running+cal", run)):
+            a = assemble(per(tr[m]), True, by_key, speakers)
+            per_method.setdefault(m, {})[v] = {"q90": a["rows"]["pooled"], "mean": a["rows_mean"]["pooled"],
+                                               "auc_by_speaker": {s: a["rows"][s]["auc"] for s in speakers}}
     return {"speakers": speakers, "enrol": ENROL, "quantile": QUANTILE, "n_iter": N_ITER, "goals": GOALS,
             "tracker_choice": chosen, "per_method_pooled": per_method, "detectors": detectors,
             "items": {k: {"speaker": it.speaker, "label": it.label, "uid": it.uid} for k, it in by_key.items()
                       if k in detectors["baseline"]["scores"]}}
+
+
+# ----------------------------------------------------------------------------- derived data
+
+def _inputs() -> dict:
+    from cuebench.sim.derived import file_digest, source_digest
+    from cuebench.sim.teacher.real_corpus import REAL_CORPUS
+    return {"real_corpus": REAL_CORPUS.key()["sha256"], "espeak_manifest": file_digest(raw_dir("speech", "manifest.json")),
+            "enrol": ENROL, "n_iter": N_ITER, "quantile": QUANTILE,
+            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "sim/teacher/speech_eval.py"])}
+
+
+def _build(path) -> None:
+    import sys
+
+    from cuebench.models.io import write_json
+    from cuebench.sim.teacher.real_corpus import manifest
+    res = evaluate(manifest(), say=lambda msg: print(f"data: speech_loso: {msg}", file=sys.stderr, flush=True))
+    write_json(res, path)
+
+
+def _check(path) -> None:
+    import json
+    from pathlib import Path
+    r = json.loads(Path(path).read_text())
+    if "detectors" not in r or "baseline" not in r["detectors"]:
+        raise CuebenchError("not a leave-one-speaker-out result")
+
+
+LOSO = Derived("speech_loso", "speech_loso.json", build=_build, inputs=_inputs, check=_check,
+               description="leave-one-speaker-out evaluation of the speech detectors on the real-voice corpus "
+                           "(study 03)")
+
+
+def loso_results(path=None) -> dict:
+    """The leave-one-speaker-out result (built first when missing or stale)."""
+    import json
+    return json.loads(ensure(LOSO, path).read_text())

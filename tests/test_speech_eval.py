@@ -1,0 +1,71 @@
+"""Leave-one-speaker-out evaluation (cuebench.sim.teacher.speech_eval) on a few real speakers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from cuebench.models import prosody
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.teacher import real_corpus, speech_eval
+
+SPEAKERS = ("allison", "carlo", "june")
+
+
+@pytest.fixture(scope="module")
+def small():
+    items = [it for it in speech_eval.real_items(real_corpus.manifest()) if it.speaker in SPEAKERS]
+    feats = speech_eval.extract_all(items, "ac")
+    tracks = speech_eval.loso_tracks(items, feats, "speaker", "ac")
+    return items, feats, tracks
+
+
+def test_folds_never_test_enrolment_or_training_speakers(small):
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    for variant in ("speaker", "running"):
+        keys = set(tracks[variant])
+        assert {by_key[k].speaker for k in keys} == set(SPEAKERS)
+        assert all(by_key[k].order >= speech_eval.ENROL for k in keys)
+        want = {it.key for it in items if it.order >= speech_eval.ENROL}
+        assert keys == want
+
+
+def test_calibrated_detector_is_reliable_on_held_out_speakers(small):
+    """Platt calibration fitted on the other speakers: on the held-out speakers' voiced windows the
+    expected calibration error drops below 0.15 and below the uncalibrated (Eq. 2) error."""
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    per = {s: tracks["speaker"] for s in SPEAKERS}
+    cal = speech_eval.assemble(per, True, by_key, SPEAKERS)
+    raw = speech_eval.assemble(per, False, by_key, SPEAKERS)
+    print("ECE calibrated", cal["reliability"]["ece"], "uncalibrated", raw["reliability"]["ece"])
+    assert cal["reliability"]["ece"] < 0.15
+    assert cal["reliability"]["ece"] < raw["reliability"]["ece"]
+    for s in SPEAKERS:      # each speaker's calibration came from the others: refit and compare
+        others = [k for k in tracks["speaker"] if by_key[k].speaker != s]
+        want = prosody.fit_calibration(*speech_eval.window_data(tracks["speaker"], by_key, others))
+        np.testing.assert_allclose(cal["calibration"][s], want)
+    # the AUC of a calibrated score is the AUC on the LLR scale (the tracker choice relies on it)
+    for s in SPEAKERS:
+        mine = [k for k in tracks["speaker"] if by_key[k].speaker == s]
+        assert cal["rows"][s]["auc"] == pytest.approx(speech_eval.llr_auc(tracks["speaker"], mine, by_key))
+
+
+def test_metrics_match_their_definitions(small):
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    res = speech_eval.assemble({s: tracks["speaker"] for s in SPEAKERS}, True, by_key, SPEAKERS)
+    sc = res["scores"]
+    att = [k for k in sc if by_key[k].attentional]
+    neu = [k for k in sc if not by_key[k].attentional]
+    pooled = res["rows"]["pooled"]
+    assert pooled["hits"] == pytest.approx(np.mean([sc[k] > 0.5 for k in att]))
+    assert pooled["false_alarms"] == pytest.approx(np.mean([sc[k] > 0.5 for k in neu]))
+    wins = sum((sc[a] > sc[n]) + 0.5 * (sc[a] == sc[n]) for a in att for n in neu)
+    assert pooled["auc"] == pytest.approx(wins / (len(att) * len(neu)))
+
+
+def test_speakers_without_test_utterances_are_refused(small):
+    items, _, _ = small
+    few = [it for it in items if it.speaker != "allison" or it.order < speech_eval.ENROL]
+    with pytest.raises(CuebenchError, match="allison"):
+        speech_eval.check_items(few)
