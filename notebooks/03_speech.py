@@ -458,7 +458,7 @@ def loso_text():
                         for d in DETS) + ".\n")
     eces = {d: loso["detectors"][d]["reliability"]["ece"] for d in DETS}
     out += ("- Calibration on held-out speakers: expected calibration error "
-            + ", ".join(f"{d} {e:.3f}" for d, e in eces.items()) + f". Pitch tracker chosen per fold: "
+            + ", ".join(f"{d} {e:.3f}" for d, e in eces.items()) + ". Pitch tracker chosen per fold: "
             + ", ".join(f"{s} {m}" for s, m in loso["tracker_choice"].items()) + ".\n")
     return out
 

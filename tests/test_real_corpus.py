@@ -97,7 +97,7 @@ def test_bid_moves_pitch_duration_and_level_as_drawn(selection):
     # range expansion around the median: excursions grow by the factor
     z = rc.resynthesize(x, sr, med, range_factor=2.0)
     f0z, _, vz = _tracks(z, sr)
-    iqr = lambda f: np.subtract(*np.quantile(12 * np.log2(f), [0.9, 0.1]))  # noqa: E731
+    iqr = lambda f: np.subtract(*np.quantile(12 * np.log2(f), [0.9, 0.1]))
     assert iqr(f0z[vz]) / iqr(f0a[va]) == pytest.approx(2.0, rel=0.25)
 
 
