@@ -180,3 +180,15 @@ studies.headline("new_situation_success_after_6", int(outcomes[6]), fmt="d",
 # the grasp and the cube frame around the release (table above), which is what lets the product of
 # Gaussians follow the right object at the right time in a new situation. Success rates over many
 # situations and the learning curve are in study 06.
+
+# %%
+studies.verdict(
+    question="Does GMM/GMR find where each object's frame constrains the task as demonstrations accumulate?",
+    sentence=(f"After 6 expert demonstrations the cylinder frame's envelope is "
+              f"{last.loc['cylinder', 'sd at grasp (mm)']:.1f} mm at the grasp and the cube frame's "
+              f"{last.loc['cube', 'sd at release (mm)']:.1f} mm at the release (against "
+              f"{last.loc['cube', 'sd at grasp (mm)']:.1f} mm for the cube at the grasp); the shown new situation "
+              f"was {'stacked' if outcomes[6] else 'not stacked'}."),
+    key_figure=fig,
+    key_numbers=["sd_cylinder_at_grasp_6", "sd_cube_at_release_6", "sd_cube_at_grasp_6",
+                 "new_situation_success_after_6"])

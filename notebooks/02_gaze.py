@@ -355,3 +355,14 @@ display(Markdown(
        if row["flagged steps"] == 0 else "; in the sweep ")
     + "as the gaze tilts up the ellipse grows without bound before the parabola, and the uniform saliency "
     "is the limit the ellipse's saliencies approach."))
+
+# %%
+studies.verdict(
+    question="Does the gaze cone's cut of the table (Eq. 1, Table II) single out the object the teacher attends to?",
+    sentence=(f"With a {np.degrees(theta):.0f}° cone the attended object dominates: mean saliency "
+              f"{row['p^G cylinder before grasp']:.2f} for the cylinder before the grasp and "
+              f"{row['p^G cube before release']:.2f} for the cube before the release over {n_set} expert "
+              f"demonstrations; at 20° these fall to {table.loc[20.0, 'p^G cylinder before grasp']:.2f} and "
+              f"{table.loc[20.0, 'p^G cube before release']:.2f}."),
+    key_figure="fig6_gaze",
+    key_numbers=["pG_set_grasp", "pG_set_release", "flagged_fraction"])

@@ -353,3 +353,12 @@ display(Markdown(
     + f". On the narration SHR agrees with Praat AC on {agree.loc['shr', 'ac']:.1%} of the frames both call voiced.\n"
     f"- Held-out AUC: " + ", ".join(f"{m} {a:.3f}" for m, a in auc.items()) + f" (best: {best_auc}).\n"
     f"- The streaming detector equals hmmlearn's forward procedure on every window to {diff:.0e}."))
+
+# %%
+studies.verdict(
+    question="Does the speech prior p^S (Eq. 2) light up at the stressed words and stay low elsewhere?",
+    sentence=(f"Max p^S is {max_this:.2f} near THIS and {max_there:.2f} near THERE, mean {pS[far].mean():.3f} "
+              f"farther than 0.75 s from them; on held-out voices and phrases the best pitch tracker "
+              f"({best_auc}) separates attentional from neutral utterances with AUC {auc[best_auc]:.3f}."),
+    key_figure="fig7_speech_gaze",
+    key_numbers=["pS_max_this", "pS_max_there", "pS_mean_elsewhere", f"heldout_auc_{best_auc}"])

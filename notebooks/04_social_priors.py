@@ -163,3 +163,14 @@ for p, r in res.items():
 # in sd (a factor 2 in variance), which bounds how strongly the fused controller can be pulled to
 # the right object. Study 05 asks whether a Bayesian treatment can do better, and study 07 varies
 # $\alpha$.
+
+# %%
+studies.verdict(
+    question="Do gaze and speech priors (Eq. 3, alpha = 0.5) make a naive teacher's 5 demonstrations generalize?",
+    sentence=(f"Eq. 3 thins the cylinder envelope at the grasp by x{thin_grasp:.2f} and the cube envelope at the "
+              f"release by x{thin_drop:.2f} (floor {np.sqrt(1 - ALPHA):.2f}); in 30 new situations the success "
+              f"rate goes from {res['none']['success_rate']:.2f} without priors to "
+              f"{res['alpha']['success_rate']:.2f} with them."),
+    key_figure=fig,
+    key_numbers=["naive5_success_none", "naive5_success_alpha", "thinning_cylinder_at_grasp",
+                 "thinning_cube_at_release"])

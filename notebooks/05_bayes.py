@@ -281,3 +281,16 @@ plt.show()
 # all look alike (the lpd), but they make the fused controller follow the right object in new
 # situations (the success rates), which is the task. The tables are the measured numbers for this
 # seed; `cuebench evaluate --priors bayes --situations 100` tightens the intervals.
+
+# %%
+studies.verdict(
+    question="How strongly do gaze and speech indicate constraints, and can a model that learns the strength "
+             "make 5 naive demonstrations generalize?",
+    sentence=(f"Within the naive session the cue adds little (alpha {alpha_d.mean():.2f}, model (a) b "
+              f"{b_a.mean():.2f}); learned across expert sessions, model (d)'s cue coefficient is "
+              f"{shape_prior.summary['b_new_mean']:.2f} against Eq. 3's cap of {0.5 * np.log(0.5):.2f}, and success "
+              f"in {M} new situations is {succ.loc['none', 'success']:.2f} without priors, "
+              f"{succ.loc['alpha', 'success']:.2f} with Eq. 3 and {succ.loc['bayes (d)', 'success']:.2f} with "
+              f"model (d); best held-out lpd: {best['model']}."),
+    key_figure=fig,
+    key_numbers=["naive5_success_none", "naive5_success_alpha", "naive5_success_bayes_d", "model_d_b_new"])

@@ -191,3 +191,21 @@ studies.embed_image(gif, alt="reproduction of the stacking skill in a new situat
 # gain as the support faded (0.47 -> 0.00, one session). Interval widths at M = 30 are about
 # +-15 points: for decisions use `cuebench evaluate --situations 100` (closing numbers of the
 # evaluation are in the README).
+
+# %%
+# The success-rate figure of the first section is the key figure (redrawn: `fig` is the scaffold's now).
+key_fig, key_ax = plt.subplots(figsize=(8, 3.8))
+plots.plot_rates(key_ax, labels, table["success"].values, table[["ci95 low", "ci95 high"]].values)
+key_ax.set_title(f"stacking success in {M} new situations (95% Wilson intervals)")
+key_fig.tight_layout()
+plt.close(key_fig)
+rate = {(r["teacher"], r["demos"], r["priors"]): r["success"] for r in rows}
+studies.verdict(
+    question="Does the skill generalize to new situations, by teacher and priors, and does scaffolding help?",
+    sentence=(f"In {M} new situations the expert's 6 demonstrations succeed at {rate[('expert', 6, 'none')]:.2f}, "
+              f"the naive teacher's 5 at {rate[('naive', 5, 'none')]:.2f} without priors, "
+              f"{rate[('naive', 5, 'alpha')]:.2f} with Eq. 3 and {rate[('naive', 5, 'bayes')]:.2f} with the "
+              f"Bayesian priors; kinesthetic scaffolding takes the naive robot from {pooled[0]:.2f} to "
+              f"{pooled[-1]:.2f}."),
+    key_figure=key_fig,
+    key_numbers=["success_expert6_none", "success_naive5_none", "success_naive5_bayes", "scaffold_after"])

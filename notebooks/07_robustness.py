@@ -225,3 +225,13 @@ lines.append(f"With {ref['situations']} episodes per condition the intervals are
              "differences smaller than that are not resolved by this study; the paired counts (gained/lost) "
              "are the sharper comparison.")
 display(Markdown("\n".join(f"- {line}" for line in lines)))
+
+# %%
+studies.verdict(
+    question="Does the robot degrade gracefully when the cues are wrong or the sensors noisy?",
+    sentence=(f"Paper setting {ref['success_rate']:.2f}, without cues {no_cue['success_rate']:.2f}; "
+              f"{len(below)} of {len(results)} conditions fall clearly (whole 95% interval) below their no-cue "
+              f"rate, and the worst condition with cues is '{worst['label']}' at {worst['success_rate']:.2f}."),
+    key_figure="robustness",
+    key_numbers=["baseline_success", "no_cue_success", "worst_condition_success",
+                 "conditions_clearly_below_no_cue"])

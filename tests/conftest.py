@@ -5,7 +5,10 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest  # noqa: E402
+from cuebench.sim.workbench import pytensor_blas  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
+
+pytensor_blas.configure()   # PyTensor links scipy's OpenBLAS (no "could not link to a BLAS" warning)
 
 
 @pytest.fixture(autouse=True, scope="session")

@@ -34,12 +34,30 @@ studies.headline("mean", x.mean(), fmt=".6f", description="sample mean", ci=(x.m
 studies.headline("kernel_python", sys.executable, description="kernel interpreter")
 import os
 studies.headline("eval_cache_dir", int(os.path.isdir(os.environ.get("CUEBENCH_RUN_CACHE", "/nonexistent"))), fmt="d")
+studies.headline("kernel_blas_flags", int("blas__ldflags" in os.environ.get("PYTENSOR_FLAGS", "")), fmt="d")
+print("a declared note", file=sys.stderr)  # stderr: expected (the test writes a note on purpose)
 
 # %%
 fig, ax = plt.subplots(figsize=(4, 3))
 ax.plot(sorted(x))
 studies.savefig(fig, "sorted")
 plt.show()
+
+# %%
+studies.verdict(question="What is the mean of 100 standard normal draws?",
+                sentence=f"The sample mean is {x.mean():.3f}, within [{x.min():.2f}, {x.max():.2f}].",
+                key_figure="sorted", key_numbers=["mean", "kernel_blas_flags"])
+'''
+
+NOISY = '''\
+# %% [markdown]
+# # Noisy study
+
+# %%
+import warnings
+from cuebench.sim.workbench import studies
+studies.headline("fine", 1, fmt="d")
+warnings.warn("something the page would show in red")
 '''
 
 BROKEN = '''\
@@ -72,6 +90,7 @@ def tiny(tmp_path_factory):
     nbdir.mkdir()
     (nbdir / "01_alpha.py").write_text(GOOD)
     (nbdir / "02_broken.py").write_text(BROKEN)
+    (nbdir / "03_noisy.py").write_text(NOISY)
     (nbdir / "README.md").write_text("not a study")
     out = root / "reports"
     first = run_cli("--out", str(out), "--notebooks", str(nbdir), cwd=root)
@@ -88,9 +107,10 @@ def test_cli_exit_status_and_console(tiny):
     assert first.returncode == 1, first.stderr
     assert "Traceback" not in first.stderr
     last = first.stderr.strip().splitlines()[-1]
-    assert last.startswith("report: 1 of 2 studies failed: 02_broken (ZeroDivisionError: division by zero)")
+    assert last.startswith("report: 2 of 3 studies failed: 02_broken (ZeroDivisionError: division by zero)")
+    assert "03_noisy (code cell 1 wrote to stderr" in last and "something the page would show" in last
     # progress: one line per study
-    assert "[1/2] 01_alpha: ok" in first.stderr and "[2/2] 02_broken: FAILED" in first.stderr
+    assert "[1/3] 01_alpha: ok" in first.stderr and "[2/3] 02_broken: FAILED" in first.stderr
     assert second.returncode == 0, second.stderr
     assert "[1/1] 01_alpha: ok" in second.stderr and "02_broken: running" not in second.stderr
 
@@ -108,7 +128,7 @@ def test_headline_numbers_are_the_notebooks_and_repeat(tiny):
     assert (tiny["out"] / "studies" / "01_alpha" / "sorted.png").read_bytes() == tiny["png1"]
     # and the same page, but for the wall time in its header
     page2 = (tiny["out"] / "studies" / "01_alpha.html").read_text()
-    wall = re.compile(r"\u00b7 [0-9.]+ s</div>")
+    wall = re.compile(r"\u00b7 [0-9.]+ s(?= \u00b7 <a)")
     assert len(wall.findall(page2)) == 1
     assert wall.sub("", page2) == wall.sub("", tiny["page1"])
 
@@ -157,16 +177,17 @@ def test_index_links_summary_and_metadata(tiny):
     summary = index.split('id="summary"')[1].split('id="metadata"')[0]
     assert f'<code>mean</code></td><td class="num">{expected}</td><td>sample mean' in summary
     assert "before_error" in summary and "(failed run)" in summary  # 02 kept from the first run
-    assert '1 of 2 studies failed: 02_broken' in index
+    assert '2 of 3 studies failed: 02_broken, 03_noisy' in index
     meta = json.loads((out / "run.json").read_text())["meta"]
     assert meta["packages"]["numpy"] == np.__version__ and f"numpy</th><td>{np.__version__}" in index
     assert re.fullmatch(r"[0-9a-f]{40}(\+dirty)?|unknown", meta["git_commit"])
     assert meta["machine"]["cores"] == os.cpu_count()
     rows = {r["study"]: r for r in json.loads((out / "run.json").read_text())["studies"]}
     assert rows["01_alpha"]["status"] == "ok" and rows["02_broken"]["status"] == "failed"
+    assert rows["03_noisy"]["status"] == "failed" and rows["03_noisy"]["error_cell"] == 1
     assert rows["01_alpha"]["wall_s"] > 0 and rows["01_alpha"]["seeds"] == {"main": 3}
-    cells = rows["01_alpha"]["cell_s"]          # per-cell wall times of the two code cells
-    assert len(cells) == 2 and all(c >= 0 for c in cells) and sum(cells) <= rows["01_alpha"]["wall_s"] + 0.05
+    cells = rows["01_alpha"]["cell_s"]          # per-cell wall times of the three code cells
+    assert len(cells) == 3 and all(c >= 0 for c in cells) and sum(cells) <= rows["01_alpha"]["wall_s"] + 0.05
     assert meta["workers"] == 2 and meta["data_builds"] == []   # nothing declared: nothing built
     rec_env = json.loads((out / "studies" / "01_alpha.json").read_text())["headlines"]
     assert rec_env["eval_cache_dir"]["value"] == 1   # the run's evaluate() cache reached the kernel
@@ -423,7 +444,9 @@ def test_render_math():
     svg = base64.b64decode(imgs[0][2]).decode()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg and "<dc:date>" not in svg
     assert out.startswith("Cost $5 and $10; <img") and "`$x$`" in out
-    assert out.endswith(r"$\begin{aligned}a\end{aligned}$")  # mathtext cannot: left as TeX
+    # mathtext cannot draw it: its source as code, without the dollars
+    assert out.endswith('<span class="cb-tex-unrendered" title="mathtext cannot draw this formula">'
+                        r'<code>\begin{aligned}a\end{aligned}</code></span>')
     assert report.render_math(text) == out  # same bytes again
 
 
@@ -492,3 +515,208 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     assert pos[("start", "03_data")] > pos[("end", "shape_prior")]
     assert pos[("start", "03_data")] > pos[("end", "cue_prior")]
     assert pos[("start", "02_long")] < pos[("start", "01_short")]                 # longest ready first
+
+
+# ----------------------------------------------------------------- issue 16: front page, stderr, files beside the pages
+
+def test_front_page_verdicts(tiny):
+    out = tiny["out"]
+    index = (out / "index.html").read_text()
+    front = index.split('id="verdicts"')[1].split('id="studies"')[0]
+    rec = json.loads((out / "studies" / "01_alpha.json").read_text())
+    x = np.random.default_rng(3).normal(size=100)
+    v = rec["verdict"]
+    assert v["sentence"] == f"The sample mean is {x.mean():.3f}, within [{x.min():.2f}, {x.max():.2f}]."
+    assert v["key_figure"] == "01_alpha/sorted.png" and v["key_numbers"] == ["mean", "kernel_blas_flags"]
+    alpha = front.split('id="study-01_alpha"')[1].split('id="study-02_broken"')[0]
+    assert "What is the mean of 100 standard normal draws?" in alpha and v["sentence"] in alpha
+    assert f'<strong class="num">{studies.format_value(rec["headlines"]["mean"])}</strong>' in alpha
+    assert '<a href="studies/01_alpha.html"><img src="studies/01_alpha/sorted.png"' in alpha
+    assert rec["headlines"]["kernel_blas_flags"]["value"] == 1   # the kernels got PyTensor's BLAS flags
+    broken = front.split('id="study-02_broken"')[1]
+    assert "No verdict recorded (this run failed: ZeroDivisionError: division by zero)" in broken
+    assert front.index("study-01_alpha") < front.index("study-02_broken") < front.index("study-03_noisy")
+
+
+def test_stderr_fails_a_study_unless_declared(tiny):
+    out = tiny["out"]
+    rows = {r["study"]: r for r in json.loads((out / "run.json").read_text())["studies"]}
+    assert rows["01_alpha"]["status"] == "ok"
+    assert rows["01_alpha"]["stderr"] == [{"cell": 1, "text": "a declared note\n",
+                                           "expected": "the test writes a note on purpose"}]
+    noisy = rows["03_noisy"]
+    assert noisy["error"].startswith("code cell 1 wrote to stderr")
+    assert [c["expected"] for c in noisy["stderr"]] == [""]
+    assert json.loads((out / "studies" / "03_noisy.json").read_text())["headlines"]["fine"]["value"] == 1
+    page = (out / "studies" / "01_alpha.html").read_text()
+    assert "Code cell 1 writes to stderr:\nexpected, because the test writes a note on purpose." in page
+    page = (out / "studies" / "03_noisy.html").read_text()
+    assert "cb-stderr-unexpected" in page and 'id="cb-error"' in page
+
+
+def test_notebook_and_json_beside_the_page(tiny):
+    import nbformat
+
+    studies_dir = tiny["out"] / "studies"
+    nb = nbformat.read(studies_dir / "01_alpha.ipynb", as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert len(code) == 3 and all(c.execution_count for c in code)
+    assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
+               for o in code[1].outputs)   # the figure, as in Jupyter Lab
+    broken = nbformat.read(studies_dir / "02_broken.ipynb", as_version=4)
+    assert any(o.get("ename") == "ZeroDivisionError" for c in broken.cells for o in c.get("outputs", []))
+    page = (studies_dir / "01_alpha.html").read_text()
+    assert 'href="01_alpha.ipynb"' in page and 'href="01_alpha.json"' in page
+    assert 'href="../logs/01_alpha.log"' in page
+
+
+def _local_refs(html_text: str) -> list[str]:
+    refs = re.findall(r'(?:href|src)="([^"#]+)', html_text)
+    return [r for r in refs if not r.startswith(("data:", "#"))]
+
+
+def test_report_folder_is_self_contained(tiny, tmp_path):
+    """Copied elsewhere, every link and image of every page points at a file inside the copy."""
+    import shutil
+
+    copy = tmp_path / "elsewhere" / "report"
+    shutil.copytree(tiny["out"], copy)
+    pages = [copy / "index.html", *sorted((copy / "studies").glob("*.html"))]
+    assert len(pages) == 4
+    for page in pages:
+        for ref in _local_refs(page.read_text()):
+            assert not re.match(r"[a-z]+:", ref) and not ref.startswith("/"), (page.name, ref)
+            target = (page.parent / ref).resolve()
+            assert target.is_file(), (page.name, ref)
+            assert copy.resolve() in target.parents, (page.name, ref)
+
+
+def test_verdict_bad_input(report_dir):
+    studies.headline("a", 1, fmt="d", study="05_x")
+    studies.headline("b", 2, fmt="d", study="05_x")
+    ok = dict(question="Q?", sentence="S.", key_numbers=["a", "b"], study="05_x")
+    for bad, match in [(dict(question=""), "question must be a non-empty"),
+                       (dict(sentence="x" * 401), "keep it to one line"),
+                       (dict(key_numbers=["a"]), "2 to 4 distinct"),
+                       (dict(key_numbers="ab"), "list of headline keys"),
+                       (dict(key_numbers=["a", "zz"]), r"\['zz'\] are not headline numbers"),
+                       (dict(key_figure="missing"), "no figure of that name"),
+                       (dict(key_figure=3), "matplotlib Figure or the name")]:
+        with pytest.raises(CuebenchError, match=match):
+            studies.verdict(**{**ok, **bad})
+    assert studies.load_results("05_x")["verdict"] is None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, _ = plt.subplots()
+    v = studies.verdict(**{**ok, "question": "Two\n lines?"}, key_figure=fig)
+    assert v == {"question": "Two lines?", "sentence": "S.", "key_figure": "05_x/key_figure.png",
+                 "key_numbers": ["a", "b"]}
+    assert (report_dir / "studies" / "05_x" / "key_figure.png").is_file()
+    assert studies.load_results("05_x")["verdict"] == v
+    plt.close(fig)
+
+
+def test_progress_logs_go_to_the_log_warnings_stay(monkeypatch):
+    import logging
+
+    log = logging.getLogger("pymc")
+    saved = (log.handlers[:], log.level)
+    page, kernel_log = io.StringIO(), io.StringIO()
+    try:
+        log.handlers[:] = [logging.StreamHandler(page)]   # as PyMC makes it at import
+        monkeypatch.setattr(sys, "stderr", page)
+        studies.route_progress_logs(kernel_log)
+        studies.route_progress_logs(kernel_log)            # idempotent
+        log.info("Sampling 2 chains took 20 seconds")
+        log.warning("There were 3 divergences")
+        assert kernel_log.getvalue() == "Sampling 2 chains took 20 seconds\n"
+        assert page.getvalue() == "There were 3 divergences\n"
+    finally:
+        log.handlers[:], _ = saved[0], log.setLevel(saved[1])
+
+
+def test_pytensor_links_scipys_openblas():
+    """The flags name scipy's OpenBLAS; PyTensor then compiles BLAS ops without its warning."""
+    from cuebench.sim.workbench import pytensor_blas as pb
+
+    lib = pb.scipy_openblas()
+    assert lib is not None and lib.is_file()
+    flags = pb.blas_ldflags()
+    assert str(lib) in flags and "-Ddgemm_=scipy_dgemm_" in flags and "-Ddgemv_=scipy_dgemv_" in flags
+    env = {"PYTENSOR_FLAGS": "floatX=float64"}
+    pb.configure(env)
+    assert env["PYTENSOR_FLAGS"] == f'floatX=float64,blas__ldflags="{flags}"'
+    assert dict(pb._items(env["PYTENSOR_FLAGS"]))["blas__ldflags"] == flags
+    mine = {"PYTENSOR_FLAGS": "blas__ldflags=-lmyblas"}
+    pb.configure(mine)
+    assert mine == {"PYTENSOR_FLAGS": "blas__ldflags=-lmyblas"}      # the user's choice stays
+    assert pb.blas_ldflags(lib.parent / "no such lib.so") == ""
+    code = ("import numpy as np, pytensor, pytensor.tensor as pt\n"
+            "A, v = pt.matrix('A'), pt.vector('v')\n"
+            "f = pytensor.function([A, v], [A @ A, A @ v])\n"
+            "ops = {type(n.op).__name__ for n in f.maker.fgraph.apply_nodes}\n"
+            "a = np.arange(9.0).reshape(3, 3); x = np.arange(3.0)\n"
+            "r = f(a, x)\n"
+            "assert np.allclose(r[0], a @ a) and np.allclose(r[1], a @ x)\n"
+            "print(pytensor.config.blas__ldflags == " + repr(flags) + ", sorted(ops))\n")
+    env = {**os.environ}
+    pb.configure(env)
+    res = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", code], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith("True") and "CGemv" in res.stdout, res.stdout
+    assert "could not link to a BLAS" not in res.stderr
+
+
+def test_every_study_markdown_renders_its_math(tmp_path):
+    """Every $...$ and $$...$$ in the studies' markdown cells is drawn: none left in the page text."""
+    import jupytext
+    import nbformat
+
+    for path in report.discover(studies.ROOT / "notebooks"):
+        nb = jupytext.read(path)
+        md = [c for c in nb.cells if c.cell_type == "markdown"]
+        page = tmp_path / f"{path.stem}.html"
+        info = {"study": path.stem, "title": "", "status": "ok", "wall_s": 0.0, "error": "",
+                "error_cell": None, "log": "", "stderr": [], "notebook": "", "results": ""}
+        text = report.export_html(nbformat.v4.new_notebook(cells=md), page, info).read_text()
+        assert "cb-tex-unrendered" not in text, path.name
+        for cell in re.findall(r'<div class="jp-Cell jp-MarkdownCell.*?(?=<div class="jp-Cell |</main>)', text, re.S):
+            visible = re.sub(r"<code>.*?</code>|<pre>.*?</pre>", "", cell, flags=re.S)
+            visible = re.sub(r'alt="[^"]*"', "", visible)
+            assert not re.search(r"\$[^$]+\$", re.sub(r"<[^>]+>", "", visible)), (path.name, visible[:300])
+        n_math = sum(c.source.count("$") for c in md)
+        assert text.count('class="cb-math"') >= n_math // 4, path.name   # formulas became images
+
+
+def _key_patterns(node) -> list[str]:
+    """Regexes a headline key expression can produce (f-string fields match anything)."""
+    import ast
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [re.escape(node.value)]
+    if isinstance(node, ast.JoinedStr):
+        return ["".join(re.escape(v.value) if isinstance(v, ast.Constant) else ".+" for v in node.values)]
+    return []
+
+
+def test_every_study_records_a_verdict_of_its_own_numbers():
+    """Each shipped study ends with studies.verdict naming 2-4 keys it records with studies.headline."""
+    import ast
+
+    for path in report.discover(studies.ROOT / "notebooks"):
+        tree = ast.parse(path.read_text())
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
+                 and isinstance(n.func.value, ast.Name) and n.func.value.id == "studies"]
+        heads = [p for c in calls if c.func.attr == "headline" for p in _key_patterns(c.args[0])]
+        verdicts = [c for c in calls if c.func.attr == "verdict"]
+        assert len(verdicts) == 1, path.name
+        kw = {k.arg: k.value for k in verdicts[0].keywords}
+        assert {"question", "sentence", "key_figure", "key_numbers"} <= set(kw), path.name
+        keys = kw["key_numbers"].elts
+        assert 2 <= len(keys) <= 4, path.name
+        for key in keys:
+            (want,) = _key_patterns(key)
+            literal = want.replace(".+", "x")
+            assert any(re.fullmatch(h, re.sub(r"\\(.)", r"\1", literal)) or h == want for h in heads), \
+                (path.name, want, heads)

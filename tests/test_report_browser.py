@@ -1,6 +1,8 @@
 """The generated report renders in headless Chromium: no console errors, every
 image loads, every study page linked from the index exists and renders, and
-nothing is fetched from the network.
+nothing is fetched from the network. The report folder is first copied
+elsewhere, so a link or figure that points back into the original folder, or
+outside it, fails.
 
 Uses Debian's ``/usr/bin/chromium`` (``make browser`` installs it; ``make test``
 depends on that target) driven through the Chrome DevTools protocol over a
@@ -39,9 +41,14 @@ STUDY = '''\
 import matplotlib.pyplot as plt
 from cuebench.sim.workbench import studies
 studies.headline("answer", 42, fmt="d", description="the answer")
+studies.headline("share", 0.25, fmt=".2f", ci=(0.1, 0.4), description="a share with its interval")
 fig, ax = plt.subplots(figsize=(4, 3))
 ax.plot([0, 1, 2], [1, 0, 1])
 plt.show()
+
+# %%
+studies.verdict(question="What is the answer?", sentence=f"The answer is {6 * 7}.", key_figure=fig,
+                key_numbers=["answer", "share"])
 '''
 
 BROKEN = '''\
@@ -57,7 +64,7 @@ PAGE_PROBE = """(async () => {
   await Promise.all(imgs.map(i => i.decode().catch(() => null)));
   return {
     title: document.title,
-    images: imgs.map(i => ({src: i.src.slice(0, 60), ok: i.complete && i.naturalWidth > 0,
+    images: imgs.map(i => ({src: i.src.startsWith('data:') ? i.src.slice(0, 60) : i.src, ok: i.complete && i.naturalWidth > 0,
                             w: i.naturalWidth, h: i.naturalHeight})),
     links: [...document.querySelectorAll('a[href]')].map(a => a.getAttribute('href')),
     tables: document.querySelectorAll('table').length,
@@ -197,6 +204,14 @@ def tiny_report(tmp_path_factory):
     return root / "reports" / "index.html"
 
 
+def copied(index: Path, dest: Path) -> Path:
+    """The report folder of ``index`` copied to ``dest``; the copy's index.html."""
+    import shutil
+
+    shutil.copytree(index.parent, dest)
+    return dest / "index.html"
+
+
 def _is_blank(png: Path) -> bool:
     return np.asarray(Image.open(io.BytesIO(png.read_bytes())).convert("L")).std() < 1
 
@@ -213,9 +228,13 @@ def check_report(browser, index: Path, screenshot: Path):
     study_links = [link for link in page["links"] if re.fullmatch(r"studies/\d{2}_\w+\.html", link)]
     assert sorted(set(study_links)) == sorted(f"studies/{r['study']}.html" for r in recorded
                                          if r["status"] != "not run"), page["links"]
+    def inside(base: Path, link: str) -> bool:
+        target = (base / link).resolve()
+        return target.is_file() and index.parent.resolve() in target.parents
+
     for link in page["links"]:
         if not re.match(r"[a-z]+:", link) and not link.startswith("#"):
-            assert (index.parent / link).is_file(), f"index links to missing {link}"
+            assert inside(index.parent, link), f"index links to {link}, not a file of the report folder"
     pages = {}
     for link in sorted(set(study_links)):
         sp = browser.visit((index.parent / link).resolve().as_uri())
@@ -223,15 +242,32 @@ def check_report(browser, index: Path, screenshot: Path):
         assert sp["remote_requests"] == [], (link, sp["remote_requests"])
         assert all(img["ok"] for img in sp["images"]), (link, sp["images"])
         assert "../index.html" in sp["links"]
+        stem = Path(link).stem
+        assert f"{stem}.ipynb" in sp["links"], sp["links"]
+        has_json = (index.parent / "studies" / f"{stem}.json").is_file()
+        assert (f"{stem}.json" in sp["links"]) == has_json, sp["links"]
+        for other in sp["links"]:
+            if not re.match(r"[a-z]+:", other) and not other.startswith("#"):
+                assert inside((index.parent / link).parent, other), (link, other)
         pages[link] = sp
     return page, pages
 
 
 def test_tiny_report_renders(browser, tiny_report, tmp_path):
-    page, pages = check_report(browser, tiny_report, tmp_path / "index.png")
+    shot = ROOT / "reports" / "screenshots" / "tiny_front_page.png"
+    index = copied(tiny_report, tmp_path / "elsewhere" / "report")
+    page, pages = check_report(browser, index, shot)
+    assert shot.is_file()
     assert sorted(pages) == ["studies/01_browser.html", "studies/02_broken.html"]
     assert "42" in page["text"] and "the answer" in page["text"]
     assert "1 of 2 studies failed: 02_broken" in page["text"]
+    # the front page: question, verdict, key numbers with interval, key figure thumbnail
+    assert "Question. What is the answer?" in page["text"] and "Verdict. The answer is 42." in page["text"]
+    assert "a share with its interval: 0.25 [0.10, 0.40]" in page["text"]
+    assert "No verdict recorded (this run failed: RuntimeError: deliberate failure)" in page["text"]
+    thumbs = [img for img in page["images"] if "studies/01_browser/key_figure.png" in img["src"]]
+    assert len(thumbs) == 1 and thumbs[0]["ok"] and thumbs[0]["w"] > 200
+    assert thumbs[0]["src"] == (index.parent / "studies/01_browser/key_figure.png").resolve().as_uri()
     fig = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/png")]
     assert len(fig) == 1 and fig[0]["w"] > 200 and fig[0]["h"] > 150
     math = [img for img in pages["studies/01_browser.html"]["images"] if img["src"].startswith("data:image/svg")]
@@ -250,7 +286,8 @@ def test_browser_reports_a_missing_image(browser, tmp_path):
 
 @pytest.mark.skipif(not (ROOT / "reports" / "index.html").exists(),
                     reason="no reports/index.html yet (make report builds it)")
-def test_repo_report_renders(browser):
+def test_repo_report_renders(browser, tmp_path):
+    """After ``make report``: the real report, copied elsewhere; its front page's screenshot for the README."""
     shot = ROOT / "reports" / "screenshots" / "index.png"
-    check_report(browser, ROOT / "reports" / "index.html", shot)
+    check_report(browser, copied(ROOT / "reports" / "index.html", tmp_path / "copy"), shot)
     assert shot.is_file()

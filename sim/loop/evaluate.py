@@ -70,7 +70,7 @@ def _backend(scheduler):
 def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=None, progress: bool = False):
     """Reproduce in each situation; joblib over situations, optionally on a Dask cluster."""
     from joblib import Parallel, delayed
-    from tqdm.auto import tqdm
+    from tqdm import tqdm   # plain text bar: tqdm.auto warns "IProgress not found" in a kernel without ipywidgets
 
     if int(jobs) < 1:
         raise CuebenchError(f"jobs: must be >= 1, got {jobs}")

@@ -210,6 +210,8 @@ def main(argv=None) -> int:
     parser.add_argument("--only", nargs="+", metavar="AREA", help="run only bench_AREA.py modules")
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args(argv)
+    from cuebench.sim.workbench import pytensor_blas
+    pytensor_blas.configure()   # PyTensor's C ops link scipy's OpenBLAS, as in the report
     try:
         results = build(args.out, args.dir, args.only, args.quiet)
     except CuebenchError as exc:

@@ -74,6 +74,8 @@ def main(argv=None) -> int:
     parser.add_argument("--force", action="store_true", help="rebuild even when current")
     parser.add_argument("--list", action="store_true", help="list the derivatives and their state, and exit")
     args = parser.parse_args(argv)
+    from cuebench.sim.workbench import pytensor_blas
+    pytensor_blas.configure()   # the calibrations sample with PyMC: link PyTensor to scipy's OpenBLAS
     if args.list:
         for b in BUILDERS:
             print(f"{b.name}\t{b.path}\t{stale_reason(b) or 'current'}\t{b.description}")

@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     from threadpoolctl import threadpool_limits
 
+    from cuebench.sim.workbench import pytensor_blas
+
+    pytensor_blas.configure()   # before any command imports PyTensor: link it to scipy's OpenBLAS
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):

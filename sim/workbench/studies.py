@@ -7,7 +7,11 @@ A study (``notebooks/NN_name.py``) records
 - the *seeds* it used with :func:`seed` or :func:`rng`,
 - figures it wants as files with :func:`savefig` (figures shown in the
   notebook are embedded in its HTML page anyway; use :func:`embed_image` to
-  show a saved GIF or PNG inline).
+  show a saved GIF or PNG inline),
+- its *verdict* with :func:`verdict`, at the end: the question in one line, the
+  answer in one sentence built from the numbers it computed, its key figure and
+  the 2-4 headline numbers that carry the answer. The report's front page shows
+  these per study (a study that records none shows "no verdict recorded").
 
 Everything goes to ``<report dir>/studies/NN_name.json`` (written atomically and
 merged, so each call adds to or replaces one entry). The report dir is the
@@ -36,6 +40,13 @@ first markdown heading is its title in the index; ``$...$`` TeX is drawn)::
     plt.show()
     studies.headline("rmse_3_demos", rmse, fmt=".4f", unit="m",
                      description="GMR RMSE after 3 demonstrations")
+    studies.headline("rmse_6_demos", rmse6, fmt=".4f", unit="m",
+                     description="GMR RMSE after 6 demonstrations")
+
+    # %%
+    studies.verdict(question="Does GMR reproduce the demonstrations?",
+                    sentence=f"After 3 demonstrations the RMSE is {rmse * 1000:.1f} mm.",
+                    key_figure=fig, key_numbers=["rmse_3_demos", "rmse_6_demos"])
 
 Run it alone with ``python -m cuebench.sim.workbench.report --only 01``.
 """
@@ -43,9 +54,11 @@ from __future__ import annotations
 
 import base64
 import json
+import logging
 import math
 import os
 import re
+import sys
 from numbers import Integral, Real
 from pathlib import Path
 
@@ -90,6 +103,53 @@ def start(study: str) -> None:
     if env and env != study:
         raise CuebenchError(f"this notebook calls itself {study!r} but is the file {env}.py")
     _current = study
+    if env:
+        route_progress_logs()
+
+
+#: Loggers whose INFO records are sampler progress ("Sampling 2 chains ... took 20 seconds").
+PROGRESS_LOGGERS = ("pymc", "nutpie", "arviz")
+
+
+class _Below:
+    """Logging filter: records below ``level``."""
+
+    def __init__(self, level):
+        self.level = level
+
+    def filter(self, record):
+        return record.levelno < self.level
+
+
+def route_progress_logs(stream=None) -> None:
+    """Send the samplers' progress (log records below WARNING) to ``stream``, not the page.
+
+    ``stream`` defaults to the kernel process's own stderr (``sys.__stderr__``),
+    which the report writes to ``logs/NN_name.log``; warnings and errors stay
+    on the notebook's stderr, where the report sees them. Works whether PyMC
+    is imported before or after (PyMC adds no handler of its own to a logger
+    that has one). Called by :func:`start` under the report.
+    """
+    stream = stream or sys.__stderr__
+    if stream is None:
+        return
+    for name in PROGRESS_LOGGERS:
+        log = logging.getLogger(name)
+        if any(getattr(h, "_cuebench_progress", False) for h in log.handlers):
+            continue
+        for h in log.handlers:   # PyMC's own handler, made at import on the notebook's stderr
+            if type(h) is logging.StreamHandler:
+                h.setLevel(max(h.level, logging.WARNING))
+        if not log.handlers:
+            notebook = logging.StreamHandler(sys.stderr)
+            notebook.setLevel(logging.WARNING)
+            log.addHandler(notebook)
+        progress = logging.StreamHandler(stream)
+        progress.addFilter(_Below(logging.WARNING))
+        progress._cuebench_progress = True
+        log.addHandler(progress)
+        if log.level == logging.NOTSET or log.level > logging.INFO:
+            log.setLevel(logging.INFO)
 
 
 def _study(study: str | None) -> str:
@@ -108,20 +168,25 @@ def load_results(study: str | None = None, path=None) -> dict:
     """Read a study's results file; an empty record when it does not exist yet."""
     path = Path(path) if path is not None else results_path(study)
     if not path.exists():
-        return {"study": path.stem, "headlines": {}, "seeds": {}}
+        return {"study": path.stem, "headlines": {}, "seeds": {}, "verdict": None}
     with open(path) as fh:
         rec = json.load(fh)
     rec.setdefault("headlines", {})
     rec.setdefault("seeds", {})
+    rec.setdefault("verdict", None)
     return rec
 
 
-def _update(study: str | None, section: str, key: str, entry) -> Path:
+def _update(study: str | None, section: str, key: str | None, entry) -> Path:
+    """Set ``rec[section][key]`` (or ``rec[section]`` when ``key`` is None) in the study's JSON."""
     study = _study(study)
     path = results_path(study)
     rec = load_results(path=path)
     rec["study"] = study
-    rec[section][key] = entry
+    if key is None:
+        rec[section] = entry
+    else:
+        rec[section][key] = entry
     return write_json(rec, path)
 
 
@@ -213,6 +278,72 @@ def format_value(entry: dict) -> str:
         lo, hi = entry["ci"]
         text += f" [{one(lo)}, {one(hi)}]"
     return text
+
+
+def _one_line(text, what: str, limit: int) -> str:
+    if not isinstance(text, str) or not text.strip():
+        raise CuebenchError(f"verdict {what} must be a non-empty string")
+    text = " ".join(text.split())
+    if len(text) > limit:
+        raise CuebenchError(f"verdict {what} is {len(text)} characters; keep it to one line (<= {limit})")
+    return text
+
+
+def verdict(question: str, sentence: str, key_figure=None, key_numbers=(), *,
+            study: str | None = None) -> dict:
+    """Record what the study found, for the report's front page (call once, at the end).
+
+    Parameters
+    ----------
+    question : str
+        The study's question in one line (<= 160 characters).
+    sentence : str
+        The answer in one sentence (<= 400 characters), built from numbers the
+        notebook computed (an f-string), never retyped.
+    key_figure : matplotlib Figure or str, optional
+        The figure that shows the answer: a Figure (saved as ``key_figure.png``
+        with :func:`savefig`) or the name of a figure saved earlier with
+        :func:`savefig` (``"robustness"`` or ``"robustness.png"``).
+    key_numbers : sequence of str
+        2 to 4 keys of headline numbers recorded earlier with :func:`headline`
+        (shown with their intervals).
+    study : str, optional
+        ``NN_name``; defaults to the current study.
+
+    Returns
+    -------
+    dict
+        The stored verdict: question, sentence, key_figure (path relative to the
+        report's ``studies/`` folder, or None) and key_numbers.
+    """
+    study = _study(study)
+    question = _one_line(question, "question", 160)
+    sentence = _one_line(sentence, "sentence", 400)
+    if isinstance(key_numbers, str) or not all(isinstance(k, str) for k in key_numbers):
+        raise CuebenchError("verdict key_numbers must be a list of headline keys (strings)")
+    keys = list(key_numbers)
+    if not 2 <= len(keys) <= 4 or len(set(keys)) != len(keys):
+        raise CuebenchError(f"verdict key_numbers: give 2 to 4 distinct headline keys, got {keys}")
+    recorded = load_results(study)["headlines"]
+    missing = [k for k in keys if k not in recorded]
+    if missing:
+        raise CuebenchError(f"verdict key_numbers {missing} are not headline numbers of {study} "
+                            f"(record them with studies.headline first; recorded: {sorted(recorded)})")
+    figure = None
+    if key_figure is not None:
+        if isinstance(key_figure, str):
+            path = figure_dir(study) / (key_figure if Path(key_figure).suffix else f"{key_figure}.png")
+            if "/" in key_figure or not path.is_file():
+                raise CuebenchError(f"verdict key_figure {key_figure!r}: no figure of that name saved with "
+                                    f"studies.savefig in {figure_dir(study)}")
+        elif hasattr(key_figure, "savefig"):
+            path = savefig(key_figure, "key_figure.png", study=study)
+        else:
+            raise CuebenchError("verdict key_figure must be a matplotlib Figure or the name of a saved figure")
+        figure = f"{study}/{path.name}"
+    entry = {"question": question, "sentence": sentence, "key_figure": figure, "key_numbers": keys}
+    _update(study, "verdict", None, entry)
+    return entry
 
 
 def figure_dir(study: str | None = None) -> Path:

@@ -42,7 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cuebench.models.errors import CuebenchError
-from cuebench.sim.workbench import studies
+from cuebench.models.io import atomic_path
+from cuebench.sim.workbench import pytensor_blas, studies
 from cuebench.sim.workbench.report.metadata import utc_now
 from cuebench.sim.workbench.report.rendering import export_html
 
@@ -97,8 +98,36 @@ class StudyResult:
     cell_s: list = field(default_factory=list)   # wall time of each code cell, in order
     headlines: dict = field(default_factory=dict)
     seeds: dict = field(default_factory=dict)
+    verdict: dict | None = None
+    stderr: list = field(default_factory=list)   # code cells that wrote to stderr (see stderr_cells)
     page: str = ""
+    notebook: str = ""                           # the executed .ipynb, beside the page
+    results: str = ""                            # the study's JSON (headlines, seeds, verdict)
     log: str = ""
+
+
+#: A code cell whose stderr is expected says why: ``# stderr: expected (PyMC warns about ...)``.
+STDERR_OK_RE = re.compile(r"#\s*stderr:\s*expected\s*\((.+)\)\s*$", re.M)
+
+
+def stderr_cells(nb) -> list[dict]:
+    """Code cells of an executed notebook that wrote to stderr.
+
+    One dict per cell: ``cell`` (1-based code cell number), ``text`` (what it
+    wrote, ANSI colours removed), ``expected`` (the reason the cell declares in a
+    ``# stderr: expected (why)`` comment, or ``""`` when it declares none).
+    """
+    out, k = [], 0
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        k += 1
+        text = "".join(o.get("text", "") for o in cell.get("outputs", [])
+                       if o.get("output_type") == "stream" and o.get("name") == "stderr")
+        if text.strip():
+            m = STDERR_OK_RE.search(cell.source)
+            out.append({"cell": k, "text": ANSI_RE.sub("", text), "expected": m.group(1).strip() if m else ""})
+    return out
 
 
 def _error_summary(exc) -> tuple[str, str]:
@@ -113,7 +142,24 @@ def _error_summary(exc) -> tuple[str, str]:
     return ANSI_RE.sub("", one).strip().splitlines()[0] if one.strip() else type(exc).__name__, full
 
 
-# --------------------------------------------------------------------------- TeX without MathJax
+def _check_stderr(res: StudyResult, nb) -> None:
+    """Fail a study whose code cells wrote to stderr without declaring it expected."""
+    res.stderr = stderr_cells(nb)
+    bad = [c for c in res.stderr if not c["expected"]]
+    if bad and res.status == "ok":
+        first = bad[0]["text"].strip().splitlines()[0][:200]
+        res.status = "failed"
+        res.error = (f"code cell {bad[0]['cell']} wrote to stderr (declare it with '# stderr: expected (why)' "
+                     f"if intended): {first}")
+        res.error_cell = bad[0]["cell"]
+
+
+def _save_notebook(nb, path: Path) -> None:
+    """The executed notebook, outputs included, beside the page (atomically)."""
+    import nbformat
+
+    with atomic_path(path) as tmp:
+        nbformat.write(nb, str(tmp))
 
 def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> StudyResult:
     """Execute one study notebook and write its page; never raises for notebook errors.
@@ -139,10 +185,13 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
     res = StudyResult(study=stem, started=utc_now())
     page = out / "studies" / f"{stem}.html"
     log = out / "logs" / f"{stem}.log"
-    res.page, res.log = str(page.relative_to(out)), str(log.relative_to(out))
-    # Stale results of an earlier run must not survive into this one.
     results = out / "studies" / f"{stem}.json"
+    executed = out / "studies" / f"{stem}.ipynb"
+    res.page, res.log = str(page.relative_to(out)), str(log.relative_to(out))
+    res.results, res.notebook = str(results.relative_to(out)), str(executed.relative_to(out))
+    # Stale results of an earlier run must not survive into this one.
     results.unlink(missing_ok=True)
+    executed.unlink(missing_ok=True)
     shutil.rmtree(out / "studies" / stem, ignore_errors=True)
     log.parent.mkdir(parents=True, exist_ok=True)
 
@@ -181,6 +230,7 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
                **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                                         "MKL_NUM_THREADS")},
                **(extra_env or {})}
+        pytensor_blas.configure(env)   # PyTensor's C ops link scipy's OpenBLAS (no BLAS warning)
         with open(log, "w") as kernel_log:
             try:
                 # The kernel's own stdout/stderr (warnings, crashes) go to the log.
@@ -197,18 +247,22 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
                 elif done["n"] < len(code_idx):
                     res.error_cell = done["n"] + 1
         res.wall_s = round(time.perf_counter() - t0, 2)
+        _check_stderr(res, nb)
+        _save_notebook(nb, executed)
     if res.status == "failed":
         with open(log, "a") as fh:
             fh.write(f"\n=== {stem} failed ===\n{full}\n")
 
     rec = studies.load_results(path=results)
-    res.headlines, res.seeds = rec["headlines"], rec["seeds"]
+    res.headlines, res.seeds, res.verdict = rec["headlines"], rec["seeds"], rec["verdict"]
     import nbformat
 
     if nb is None:
         nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(f"# {stem}")])
     info = {"study": stem, "title": res.title, "status": res.status, "wall_s": res.wall_s,
-            "error": res.error, "error_cell": res.error_cell, "log": res.log}
+            "error": res.error, "error_cell": res.error_cell, "log": res.log, "stderr": res.stderr,
+            "notebook": executed.name if executed.is_file() else "",
+            "results": results.name if results.is_file() else ""}
     try:
         export_html(nb, page, info, nb_dir=path.parent.resolve())
     except Exception as exc:  # an output nbconvert cannot render: still give the study a page

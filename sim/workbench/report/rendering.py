@@ -57,19 +57,27 @@ PAGE_TEMPLATE = r"""{%- extends 'index.html.j2' -%}
 .cb-header { font-family: sans-serif; padding: 8px 16px; border-bottom: 1px solid #ccc; }
 .cb-failed { background: #fde2e1; color: #7a1410; padding: 8px 16px; font-family: sans-serif; }
 .cb-failed pre { white-space: pre-wrap; }
+.cb-stderr { background: #fff6e0; color: #5c4300; padding: 6px 16px; font-family: sans-serif; }
 </style>
 {%- endblock extra_css -%}
 {%- block body_header -%}
 {{ super() }}
 <div class="cb-header"><a href="../index.html">&larr; all studies</a> &middot;
 {{ resources.cuebench.study | e }} &middot; {{ resources.cuebench.status | e }}
-&middot; {{ resources.cuebench.wall_s }} s</div>
+&middot; {{ resources.cuebench.wall_s }} s
+{%- if resources.cuebench.notebook %} &middot; <a id="cb-notebook" href="{{ resources.cuebench.notebook | e }}" download>executed notebook (.ipynb)</a>{% endif %}
+{%- if resources.cuebench.results %} &middot; <a id="cb-results" href="{{ resources.cuebench.results | e }}">headline numbers (JSON)</a>{% endif %}
+{%- if resources.cuebench.log %} &middot; <a id="cb-log" href="../{{ resources.cuebench.log | e }}">kernel log</a>{% endif %}</div>
 {%- if resources.cuebench.error %}
 <div class="cb-failed" id="cb-error"><strong>This study failed</strong>
 {%- if resources.cuebench.error_cell is not none %} at code cell {{ resources.cuebench.error_cell }}{% endif -%}:
 <pre>{{ resources.cuebench.error | e }}</pre>
-Full traceback: <code>{{ resources.cuebench.log | e }}</code></div>
+Full traceback: <a href="../{{ resources.cuebench.log | e }}"><code>{{ resources.cuebench.log | e }}</code></a></div>
 {%- endif %}
+{%- for c in resources.cuebench.stderr %}
+<div class="cb-stderr cb-stderr-{{ 'expected' if c.expected else 'unexpected' }}">Code cell {{ c.cell }} writes to stderr:
+{% if c.expected %}expected, because {{ c.expected | e }}.{% else %}<strong>not declared expected</strong> (this fails the study).{% endif %}</div>
+{%- endfor %}
 {%- endblock body_header -%}
 """
 
@@ -78,7 +86,30 @@ Full traceback: <code>{{ resources.cuebench.log | e }}</code></div>
 
 _CODE_RE = re.compile(r"(```.*?```|~~~.*?~~~|`[^`\n]*`)", re.S)
 _DISPLAY_RE = re.compile(r"\$\$(.+?)\$\$", re.S)
-_INLINE_RE = re.compile(r"(?<![\\$\w])\$(?=\S)([^$\n]+?)(?<=\S)\$(?![$\w])")
+# Inline math may wrap onto the next line of its paragraph (a soft line break), not past a blank line.
+_INLINE_RE = re.compile(r"(?<![\\$\w])\$(?=\S)((?:[^$\n]|\n(?![ \t]*\n))+?)(?<=\S)\$(?![$\w])")
+
+# LaTeX that matplotlib's mathtext does not parse, rewritten to what it does (same drawing).
+_TEX_REWRITES = (
+    (re.compile(r"\\(le|ge|ne)(?![A-Za-z])"), r"\\\1q"),                  # \le -> \leq
+    (re.compile(r"\\[td]frac(?![A-Za-z])"), r"\\frac"),                   # \tfrac, \dfrac -> \frac
+    (re.compile(r"\\boldsymbol(?![A-Za-z])"), r"\\mathbf"),
+    (re.compile(r"\\(?:text|textrm|operatorname)(?![A-Za-z])"), r"\\mathrm"),
+    # \mathcal N -> \mathcal{N}: font commands with an unbraced one-letter argument
+    (re.compile(r"\\(mathcal|mathbf|mathrm|mathit|mathbb|mathsf|mathtt|mathfrak)\s*([A-Za-z0-9])"),
+     r"\\\1{\2}"),
+    # \frac12, \frac1n, \frac{a}2: one-character arguments braced
+    (re.compile(r"\\frac\s*([A-Za-z0-9])\s*([A-Za-z0-9])"), r"\\frac{\1}{\2}"),
+    (re.compile(r"\\frac\s*(\{[^{}]*\})\s*([A-Za-z0-9])"), r"\\frac\1{\2}"),
+    (re.compile(r"\\frac\s*([A-Za-z0-9])\s*(\{)"), r"\\frac{\1}\2"),
+)
+
+
+def mathtext_tex(tex: str) -> str:
+    """``tex`` with the LaTeX spellings mathtext lacks replaced by ones it has (``\\le`` by ``\\leq`` ...)."""
+    for pattern, repl in _TEX_REWRITES:
+        tex = pattern.sub(repl, tex)
+    return tex
 
 
 def math_image(tex: str, display: bool = False) -> str | None:
@@ -96,7 +127,7 @@ def math_image(tex: str, display: bool = False) -> str | None:
     from matplotlib.font_manager import FontProperties
     from matplotlib.mathtext import MathTextParser
 
-    s = f"${' '.join(tex.split())}$"
+    s = f"${' '.join(mathtext_tex(tex).split())}$"
     prop = FontProperties(size=15 if display else 13, math_fontfamily="cm")
     try:
         with matplotlib.rc_context({"svg.hashsalt": "cuebench", "svg.fonttype": "path"}):
@@ -114,16 +145,27 @@ def math_image(tex: str, display: bool = False) -> str | None:
             f'src="data:image/svg+xml;base64,{data}">')
 
 
+def math_fallback(tex: str, display: bool = False) -> str:
+    """A formula mathtext cannot draw: its TeX source as code, marked, without the dollars."""
+    tag = "div" if display else "span"
+    return (f'<{tag} class="cb-tex-unrendered" title="mathtext cannot draw this formula">'
+            f'<code>{html.escape(" ".join(tex.split()))}</code></{tag}>')
+
+
 def render_math(source: str, cache: dict | None = None) -> str:
-    """Replace ``$$...$$`` and ``$...$`` outside code in markdown by :func:`math_image` images."""
+    """Replace ``$$...$$`` and ``$...$`` outside code in markdown by :func:`math_image` images.
+
+    A formula mathtext cannot parse becomes :func:`math_fallback` (its source as
+    code, class ``cb-tex-unrendered``), so no ``$...$`` is left in the text.
+    """
     cache = {} if cache is None else cache
 
     def sub(display):
         def repl(m):
             key = (m.group(1), display)
             if key not in cache:
-                cache[key] = math_image(m.group(1), display)
-            return cache[key] or m.group(0)
+                cache[key] = math_image(m.group(1), display) or math_fallback(m.group(1), display)
+            return cache[key]
         return repl
 
     parts = _CODE_RE.split(source)
@@ -176,6 +218,12 @@ th { background: #f3f3f3; } td.num { text-align: right; font-variant-numeric: ta
 .ok { color: #1a7f37; font-weight: bold; } .failed { color: #b42318; font-weight: bold; }
 .notrun { color: #888; } .banner { background: #fde2e1; color: #7a1410; padding: 8px 12px; }
 code { background: #f6f6f6; padding: 0 3px; } .small { font-size: 0.9em; color: #444; }
+.study { display: flex; gap: 1.2em; border: 1px solid #ddd; border-radius: 6px; padding: 0.8em 1em;
+         margin: 0 0 1em; } .study .text { flex: 1; min-width: 0; }
+.study h3 { margin: 0 0 0.3em; font-size: 1.1em; } .question { color: #444; margin: 0.2em 0; }
+.verdict { font-size: 1.05em; margin: 0.4em 0; } .noverdict { color: #888; font-style: italic; }
+.study ul.keynums { margin: 0.3em 0 0; padding-left: 1.2em; } .keynums .num { font-variant-numeric: tabular-nums; }
+.thumb img { width: 280px; max-height: 220px; object-fit: contain; border: 1px solid #eee; background: #fff; }
 """
 
 
@@ -184,8 +232,51 @@ def _status_html(status: str) -> str:
     return f'<span class="{cls}">{html.escape(status)}</span>'
 
 
+def _key_number(r: dict, key: str) -> str:
+    """One ``<li>`` of a study's key numbers: description, value with interval."""
+    e = html.escape
+    entry = r.get("headlines", {}).get(key)
+    if entry is None:
+        return f'<li><code>{e(key)}</code>: <span class="failed">not recorded</span></li>'
+    try:
+        text = studies.format_value(entry)
+    except CuebenchError as exc:
+        text = f"(unformattable: {exc})"
+    what = entry.get("description") or key
+    return f'<li>{e(what)}: <strong class="num">{e(text)}</strong></li>'
+
+
+def render_verdicts(results: list[dict]) -> str:
+    """Per study: title, question, verdict sentence, key figure (thumbnail), key numbers."""
+    e = html.escape
+    cards = []
+    for r in results:
+        page = r.get("page") if r.get("page_exists") else None
+        title = e(f'{r["study"]}: {r.get("title") or ""}'.rstrip(": "))
+        head = f'<a href="{e(page)}">{title}</a>' if page else title
+        v = r.get("verdict")
+        stale = " (failed run)" if r["status"] == "failed" else ""
+        if v:
+            body = (f'<p class="question"><strong>Question.</strong> {e(v["question"])}</p>'
+                    f'<p class="verdict"><strong>Verdict{stale}.</strong> {e(v["sentence"])}</p>'
+                    '<ul class="keynums">' + "".join(_key_number(r, k) for k in v.get("key_numbers", []))
+                    + "</ul>")
+        else:
+            why = {"failed": f'this run failed: {r.get("error", "")}', "not run": "the study has not run"}.get(
+                r["status"], "the study did not call studies.verdict")
+            body = f'<p class="noverdict">No verdict recorded ({e(why)}).</p>'
+        thumb = ""
+        if v and v.get("key_figure"):
+            src = e(f'studies/{v["key_figure"]}')
+            img = f'<img src="{src}" alt="key figure of {e(r["study"])}" loading="eager">'
+            thumb = f'<div class="thumb"><a href="{e(page)}">{img}</a></div>' if page else f'<div class="thumb">{img}</div>'
+        cards.append(f'<div class="study" id="study-{e(r["study"])}"><div class="text"><h3>{head} '
+                     f'{_status_html(r["status"])}</h3>{body}</div>{thumb}</div>')
+    return "\n".join(cards) if cards else '<p class="notrun">No study notebooks found.</p>'
+
+
 def render_index(results: list[dict], meta: dict) -> str:
-    """The ``index.html`` text: study links, summary table, run metadata."""
+    """The ``index.html`` text: each study's verdict, the study table, headline table, run metadata."""
     e = html.escape
     failed = [r for r in results if r["status"] == "failed"]
     rows = []
@@ -194,9 +285,12 @@ def render_index(results: list[dict], meta: dict) -> str:
                 else e(r["study"]))
         wall = f'{r["wall_s"]:.1f} s' if r.get("wall_s") is not None else "&ndash;"
         err = f'<br><span class="small">{e(r["error"])}</span>' if r.get("error") else ""
+        files = " &middot; ".join(f'<a href="{e(r[k])}">{label}</a>' for k, label in
+                                  (("notebook", ".ipynb"), ("results", "JSON"), ("log", "log"))
+                                  if r.get(f"{k}_exists"))
         rows.append(f'<tr><td>{link}</td><td>{e(r.get("title", ""))}{err}</td>'
                     f'<td>{_status_html(r["status"])}</td><td class="num">{wall}</td>'
-                    f'<td class="small">{e(r.get("started", ""))}</td></tr>')
+                    f'<td class="small">{e(r.get("started", ""))}</td><td class="small">{files}</td></tr>')
     heads = []
     for r in results:
         for key, entry in r.get("headlines", {}).items():
@@ -246,8 +340,10 @@ def render_index(results: list[dict], meta: dict) -> str:
 cues to teach a humanoid robot new skills&rdquo;. Generated {e(meta["generated"])} at commit
 <code>{e(meta["git_commit"])}</code>.</p>
 {banner}
+<h2 id="verdicts">What each study found</h2>
+{render_verdicts(results)}
 <h2 id="studies">Studies</h2>
-{table(["study", "title", "status", "wall time", "started"], rows, "No study notebooks found.")}
+{table(["study", "title", "status", "wall time", "started", "files"], rows, "No study notebooks found.")}
 <h2 id="summary">Headline numbers</h2>
 {table(["study", "key", "value", "what it is"], heads, "No headline numbers recorded.")}
 {extra}

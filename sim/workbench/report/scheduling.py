@@ -51,7 +51,7 @@ from cuebench.models.io import atomic_path, write_json
 from cuebench.sim.derived import stale_reason
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV
 from cuebench.sim.paths import REPO as ROOT
-from cuebench.sim.workbench import studies
+from cuebench.sim.workbench import pytensor_blas, studies
 from cuebench.sim.workbench.build_data import BUILDERS
 from cuebench.sim.workbench.report.execution import StudyResult, discover, run_study
 from cuebench.sim.workbench.report.metadata import (
@@ -231,8 +231,9 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
         if path.stem not in ran and r["status"] != "not run":
             # Numbers of a study not re-run this time come from its JSON as it stands.
             rec = studies.load_results(path=out / "studies" / f"{path.stem}.json")
-            r["headlines"], r["seeds"] = rec["headlines"], rec["seeds"]
-        r["page_exists"] = bool(r.get("page")) and (out / r["page"]).is_file()
+            r["headlines"], r["seeds"], r["verdict"] = rec["headlines"], rec["seeds"], rec["verdict"]
+        for what in ("page", "notebook", "results", "log"):
+            r[f"{what}_exists"] = bool(r.get(what)) and (out / r[what]).is_file()
         rows.append(r)
     meta = {
         "generated": utc_now(),
@@ -268,6 +269,7 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=2,
                         help="data builds and studies run at once (default 2: the two cores)")
     args = parser.parse_args(argv)
+    pytensor_blas.configure()   # data builds and kernels inherit PYTENSOR_FLAGS linking scipy's OpenBLAS
     try:
         results = build_report(args.out, args.notebooks, args.only, args.timeout, args.quiet, args.workers)
     except CuebenchError as exc:
