@@ -89,7 +89,7 @@ def run_situations(model, situations, kwargs: dict, jobs: int = 1, scheduler=Non
     """
     import multiprocessing
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm   # plain text bar: tqdm.auto warns "IProgress not found" in a kernel without ipywidgets
 
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")

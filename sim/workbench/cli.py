@@ -57,6 +57,9 @@ def main(argv=None) -> int:
 def _dispatch(argv) -> int:
     from threadpoolctl import threadpool_limits
 
+    from cuebench.sim.workbench import pytensor_blas
+
+    pytensor_blas.configure()   # before any command imports PyTensor: link it to scipy's OpenBLAS
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "_run", None):
