@@ -11,7 +11,7 @@ export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup test report bench lab data browser voices clean distclean
+.PHONY: setup test report bench lab data browser voices readme clean distclean
 
 setup: $(STAMP)
 
@@ -63,6 +63,10 @@ bench: setup
 
 report: setup voices
 	$(PY) -m cuebench.sim.workbench.report --out reports
+
+# The README's Results section, generated from the last report (reports/run.json).
+readme: setup
+	$(PY) -m cuebench.sim.workbench.readme --report reports --readme README.md
 
 lab: setup
 	$(VENV)/bin/jupyter lab --ip=127.0.0.1 --no-browser notebooks

@@ -209,7 +209,7 @@ def _plain_number(value, what: str):
 
 
 def headline(key: str, value, fmt: str = ".3g", *, description: str = "", unit: str = "",
-             ci=None, study: str | None = None) -> dict:
+             ci=None, scope: str = "", study: str | None = None) -> dict:
     """Record one headline number of a study (a row of the report's summary table).
 
     Parameters
@@ -226,6 +226,8 @@ def headline(key: str, value, fmt: str = ".3g", *, description: str = "", unit: 
         Shown after the value (``"m"``, ``"s"``).
     ci : (float, float), optional
         A confidence or credible interval, shown as ``[lo, hi]`` with ``fmt``.
+    scope : str, optional
+        Where the number holds: ``"one session"`` or ``"20 sessions"`` (the README's Results say it).
     study : str, optional
         ``NN_name``; defaults to ``$CUEBENCH_STUDY``.
 
@@ -238,6 +240,8 @@ def headline(key: str, value, fmt: str = ".3g", *, description: str = "", unit: 
         raise CuebenchError("headline key must be a non-empty string")
     value = _plain_number(value, f"headline {key!r}")
     entry = {"value": value, "fmt": fmt, "description": description, "unit": unit}
+    if scope:
+        entry["scope"] = _one_line(scope, "scope", 60)
     if ci is not None:
         lo, hi = (_plain_number(c, f"headline {key!r} interval bound") for c in ci)
         entry["ci"] = [lo, hi]
