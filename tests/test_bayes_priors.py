@@ -45,3 +45,36 @@ def test_envelope_inputs_shapes_and_errors(naive):
         covariance_scale(ds, model, which="z")
     with pytest.raises(CuebenchError, match="stride"):
         ensure_calibration(stride=0)
+
+
+def test_convergence_gate_refits_then_refuses(monkeypatch):
+    """A calibration whose fit has divergences or R-hat > 1.01 is refitted with longer tuning, then refused."""
+    from cuebench.sim.loop import bayes_priors as bp
+
+    assert bp.convergence_problem({"rhat_max": 1.005, "divergences": 0}) is None
+    assert "divergences" in bp.convergence_problem({"rhat_max": 1.0, "divergences": 1})
+    assert "R-hat" in bp.convergence_problem({"rhat_max": 1.02, "divergences": 0})
+    assert bp.convergence_problem({"rhat_max": float("nan"), "divergences": 0})      # NaN is not converged
+    tried = []
+
+    def fit(tune, acc):
+        tried.append((tune, acc))
+        return {"rhat_max": 1.0, "divergences": 0 if len(tried) == 2 else 3}
+
+    assert bp._gated("toy", fit, lambda d: d) == {"rhat_max": 1.0, "divergences": 0}
+    assert tried == list(bp.CALIBRATION_ATTEMPTS)                 # refitted with the second settings
+    with pytest.raises(CuebenchError, match="did not converge .*3 divergences.* refusing"):
+        bp._gated("toy", lambda tune, acc: {"rhat_max": 1.0, "divergences": 3}, lambda d: d)
+
+
+def test_stored_calibration_that_failed_the_gate_is_refused():
+    from cuebench.models.bayes import CuePrior
+    from cuebench.models.bayes_shape import ShapePrior
+    from cuebench.sim.loop import bayes_priors as bp
+
+    good = CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.001, "divergences": 0}})
+    assert bp._usable("cue_prior", good) is good
+    with pytest.raises(CuebenchError, match="did not converge .*2 divergences"):
+        bp._usable("cue_prior", CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.0, "divergences": 2}}))
+    with pytest.raises(CuebenchError, match="no convergence diagnostics"):
+        bp._usable("shape_prior", ShapePrior(np.array([-1.0, -0.9]), {}))

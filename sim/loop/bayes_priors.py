@@ -66,6 +66,33 @@ def _progress(msg: str) -> None:
     print(f"data: {msg}", file=sys.stderr, flush=True)
 
 
+#: NUTS settings tried in turn for a calibration: the default, then longer tuning and smaller steps.
+CALIBRATION_ATTEMPTS = ((1000, 0.99), (3000, 0.995))
+
+
+def convergence_problem(diag: dict) -> str | None:
+    """Why a calibration's fit may not be used (R-hat > 1.01 or any divergence), or None."""
+    problems = []
+    if not diag.get("rhat_max", np.inf) <= 1.01:
+        problems.append(f"R-hat {diag.get('rhat_max')} > 1.01")
+    if int(diag.get("divergences", 1)) > 0:
+        problems.append(f"{diag.get('divergences')} divergences")
+    return "; ".join(problems) or None
+
+
+def _gated(name: str, fit, diagnostics_of):
+    """``fit(tune, target_accept)`` with each of :data:`CALIBRATION_ATTEMPTS` until it converges; else refuse."""
+    for k, (tune, acc) in enumerate(CALIBRATION_ATTEMPTS, 1):
+        _progress(f"{name}: NUTS over the sessions (tune {tune}, target_accept {acc})")
+        result = fit(tune, acc)
+        why = convergence_problem(diagnostics_of(result))
+        if why is None:
+            return result
+        _progress(f"{name}: not converged ({why})" + ("; refitting" if k < len(CALIBRATION_ATTEMPTS) else ""))
+    raise CuebenchError(f"{name}: the calibration did not converge ({why}) after {len(CALIBRATION_ATTEMPTS)} "
+                        "attempts; refusing to use it")
+
+
 def _check_stride(stride):
     if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
         raise CuebenchError(f"stride: expected a positive integer, got {stride!r}")
@@ -89,8 +116,9 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
         x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
         sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
         _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    _progress("cue_prior: NUTS over the sessions (hierarchical calibration)")
-    cal = calibrate(sessions, seed=0, source=f"expert sessions {list(seeds)}")
+    cal = _gated("cue_prior", lambda tune, acc: calibrate(sessions, seed=0, tune=tune, target_accept=acc,
+                                                          source=f"expert sessions {list(seeds)}"),
+                 lambda c: c.prior.extra["diagnostics"])
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
 
@@ -103,8 +131,9 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
         model = learn(ds, random_state=int(s))
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
         _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    _progress("shape_prior: NUTS over the sessions (hierarchical shape model)")
-    prior, idata, _ = calibrate_shape(sessions, seed=0)
+    prior, idata, _ = _gated("shape_prior", lambda tune, acc: calibrate_shape(sessions, seed=0, tune=tune,
+                                                                              target_accept=acc),
+                             lambda res: res[2])
     save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
 
 
@@ -121,18 +150,29 @@ SHAPE_PRIOR = Derived(
     companions=(SHAPE_IDATA,))
 
 
+def _usable(name: str, prior):
+    """A loaded calibration, refused when its recorded fit failed the convergence gate."""
+    record = prior.extra if isinstance(prior, CuePrior) else prior.summary
+    diag = (record or {}).get("diagnostics")
+    why = convergence_problem(diag) if diag else "no convergence diagnostics recorded"
+    if why:
+        raise CuebenchError(f"{name}: the stored calibration did not converge ({why}); rebuild it with "
+                            "`python -m cuebench.sim.workbench.build_data --force`")
+    return prior
+
+
 def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION_STRIDE) -> CuePrior:
     """Model (c)'s calibrated prior, built first when missing, stale or unreadable."""
     if _check_stride(stride) != CALIBRATION_STRIDE:   # another stride is another derivative: build it here
         path = Path(path) if path is not None else CUE_PRIOR.path.with_name(f"cue_prior_stride{stride}.json")
         build_calibration(path, stride=stride)
         return CuePrior.load(path)
-    return CuePrior.load(ensure(CUE_PRIOR, path, force=force))
+    return _usable("cue_prior", CuePrior.load(ensure(CUE_PRIOR, path, force=force)))
 
 
 def ensure_shape_prior(path=None, force: bool = False) -> ShapePrior:
     """Model (d)'s prior learned across expert sessions, built first when missing, stale or unreadable."""
-    return ShapePrior.load(ensure(SHAPE_PRIOR, path, force=force))
+    return _usable("shape_prior", ShapePrior.load(ensure(SHAPE_PRIOR, path, force=force)))
 
 
 def calibration_idata_path(which: str) -> Path:
