@@ -182,6 +182,8 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
         def progress(d, total, bar=bar):
             bar.total = total
             bar.update(d - bar.n)
+            if workers > 1 and not quiet and d > 0:   # two studies at once: one line per finished cell
+                say(f"[{k}/{n}] {t.name}: cell {d}/{total} done")
 
         try:
             return run_study(t.path, out, timeout=timeout, progress=progress, extra_env=extra_env,
