@@ -338,7 +338,6 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
     ``z`` (demo, frame, time, dim) or ``z_<s>`` for several sessions.
     """
     import pymc as pm
-    import pytensor.tensor as pt
 
     if isinstance(sessions, EnvelopeData):
         sessions = [sessions]
@@ -352,66 +351,92 @@ def build_model(sessions, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None =
         raise CuebenchError("sessions: every session needs the same object frames")
     coords = {"frame": np.arange(J), "session": np.arange(n_sess), "basis": np.arange(int(spec.n_basis))}
     with pm.Model(coords=coords) as model:
-        if spec.intercept:
-            a = pm.Normal("a", 0.0, 1.0, dims=("session", "frame") if n_sess > 1 else "frame")
-        if spec.link == "log-linear":
-            if n_sess == 1:
-                # Prior as data: generic and calibrated fits share one compiled model.
-                b_prior = pm.Data("b_prior", np.array([prior.b_mu, prior.b_sd], float))
-                # Fixed start: the initial point must not depend on the swapped-in prior.
-                b = pm.Normal("b", b_prior[0], b_prior[1], initval=0.0)
-            else:
-                mu_b = pm.Normal("mu_b", 0.0, 1.0)
-                tau_b = pm.Gamma("tau_b", alpha=2.0, beta=10.0)   # boundary-avoiding: few sessions
-                # Centred: each session's data pin its b_s down (sd ~0.05 on demonstration
-                # sets) far more tightly than tau_b, where the non-centred form has the funnel.
-                b = pm.Normal("b_session", mu_b, tau_b, dims="session")
-        else:
-            alpha = (pm.Beta("alpha", 2.0, 2.0) if spec.alpha is None
-                     else pt.as_tensor_variable(float(spec.alpha)))
-        dims_w = ("session", "frame", "basis") if n_sess > 1 else ("frame", "basis")
-        if spec.smooth == "hsgp":
-            eta = pm.HalfNormal("eta", 1.0) if spec.eta is None else pt.as_tensor_variable(float(spec.eta))
-            ell = (pm.LogNormal("ell", np.log(0.25), 0.35) if spec.ell is None
-                   else pt.as_tensor_variable(float(spec.ell)))
-            omega0 = hsgp_basis(sessions[0].tau, int(spec.n_basis))[1]
-            # ExpQuad spectral density, square-rooted (the prior sd of each basis weight).
-            sqrt_psd = eta * pt.sqrt(np.sqrt(2 * np.pi) * ell) * pt.exp(-0.25 * ell ** 2 * omega0 ** 2)
-            if spec.centered:   # data inform every weight strongly: centred mixes better
-                w_all = pm.Normal("beta", 0.0, sqrt_psd, dims=dims_w)
-            else:
-                w_all = pm.Normal("beta_raw", 0.0, 1.0, dims=dims_w) * sqrt_psd
-        elif spec.smooth == "rw":
-            sigma_rw = pm.HalfNormal("sigma_rw", 0.3)
-            steps = pm.Normal("steps", 0.0, 1.0, dims=dims_w)
+        # Random variables are created in a fixed order (cue terms, smooth term, likelihoods):
+        # the order sets the sampler's parameter vector, so it keeps seeded draws repeatable.
+        cue_terms = _cue_terms(spec, prior, n_sess)
+        smooth_terms = _smooth_terms(spec, sessions[0].tau, n_sess)
         for s, d in enumerate(sessions):
             pick = (lambda v: v[s]) if n_sess > 1 else (lambda v: v)
-            if n_sess == 1:
-                # Residuals and cues as data (no static shape): a compiled sampler is reused
-                # for every session with the same spec and time grid (see _sample).
-                cue_d = pm.Data("cue_obs", d.cue)
-                z_d = pm.Data("z_obs", d.z)
-            else:
-                cue_d, z_d = pt.as_tensor_variable(d.cue), d.z
-            log_s = pt.zeros_like(cue_d)                                    # (demo, frame, time)
-            if spec.intercept:
-                log_s = log_s + pick(a)[None, :, None]
-            if spec.link == "log-linear":
-                log_s = log_s + pick(b) * cue_d
-            else:
-                log_s = log_s + 0.5 * pt.log1p(-alpha * cue_d)
-            if spec.smooth == "hsgp":
-                phi = hsgp_basis(d.tau, int(spec.n_basis))[0]
-                f = pt.dot(pick(w_all), phi.T)                                # (frame, time)
-                log_s = log_s + f[None]
-            elif spec.smooth == "rw":
-                phi = rw_basis(d.tau, int(spec.n_basis))
-                walk = pt.cumsum(pick(steps) * sigma_rw, axis=1)
-                walk = walk - walk.mean(axis=1, keepdims=True)
-                log_s = log_s + pt.dot(walk, phi.T)[None]
-            name = "z" if n_sess == 1 else f"z_{s}"
-            pm.Normal(name, 0.0, pt.exp(log_s)[..., None], observed=z_d)
+            _session_likelihood(spec, d, s, n_sess, cue_terms, smooth_terms, pick)
     return model
+
+
+def _cue_terms(spec: EnvelopeSpec, prior: CuePrior, n_sess: int) -> dict:
+    """Intercepts ``a`` and the cue coefficient ``b`` (or ``alpha`` of Eq. 3's nested link)."""
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    out = {}
+    if spec.intercept:
+        out["a"] = pm.Normal("a", 0.0, 1.0, dims=("session", "frame") if n_sess > 1 else "frame")
+    if spec.link == "log-linear":
+        if n_sess == 1:
+            # Prior as data: generic and calibrated fits share one compiled model.
+            b_prior = pm.Data("b_prior", np.array([prior.b_mu, prior.b_sd], float))
+            # Fixed start: the initial point must not depend on the swapped-in prior.
+            out["b"] = pm.Normal("b", b_prior[0], b_prior[1], initval=0.0)
+        else:
+            mu_b = pm.Normal("mu_b", 0.0, 1.0)
+            tau_b = pm.Gamma("tau_b", alpha=2.0, beta=10.0)   # boundary-avoiding: few sessions
+            # Centred: each session's data pin its b_s down (sd ~0.05 on demonstration
+            # sets) far more tightly than tau_b, where the non-centred form has the funnel.
+            out["b"] = pm.Normal("b_session", mu_b, tau_b, dims="session")
+    else:
+        out["alpha"] = (pm.Beta("alpha", 2.0, 2.0) if spec.alpha is None
+                        else pt.as_tensor_variable(float(spec.alpha)))
+    return out
+
+
+def _smooth_terms(spec: EnvelopeSpec, tau, n_sess: int) -> dict:
+    """The smooth term's weights: HSGP basis weights or random-walk steps."""
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    dims_w = ("session", "frame", "basis") if n_sess > 1 else ("frame", "basis")
+    if spec.smooth == "hsgp":
+        eta = pm.HalfNormal("eta", 1.0) if spec.eta is None else pt.as_tensor_variable(float(spec.eta))
+        ell = (pm.LogNormal("ell", np.log(0.25), 0.35) if spec.ell is None
+               else pt.as_tensor_variable(float(spec.ell)))
+        omega0 = hsgp_basis(tau, int(spec.n_basis))[1]
+        # ExpQuad spectral density, square-rooted (the prior sd of each basis weight).
+        sqrt_psd = eta * pt.sqrt(np.sqrt(2 * np.pi) * ell) * pt.exp(-0.25 * ell ** 2 * omega0 ** 2)
+        if spec.centered:   # data inform every weight strongly: centred mixes better
+            return {"w_all": pm.Normal("beta", 0.0, sqrt_psd, dims=dims_w)}
+        return {"w_all": pm.Normal("beta_raw", 0.0, 1.0, dims=dims_w) * sqrt_psd}
+    if spec.smooth == "rw":
+        sigma_rw = pm.HalfNormal("sigma_rw", 0.3)
+        return {"sigma_rw": sigma_rw, "steps": pm.Normal("steps", 0.0, 1.0, dims=dims_w)}
+    return {}
+
+
+def _session_likelihood(spec: EnvelopeSpec, d, s: int, n_sess: int, cue_terms: dict, smooth_terms: dict, pick):
+    """Session ``s``'s whitened residuals ``z ~ N(0, s^2)`` with ``log s = a + b cue + f(t)``."""
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    if n_sess == 1:
+        # Residuals and cues as data (no static shape): a compiled sampler is reused
+        # for every session with the same spec and time grid (see _sample).
+        cue_d = pm.Data("cue_obs", d.cue)
+        z_d = pm.Data("z_obs", d.z)
+    else:
+        cue_d, z_d = pt.as_tensor_variable(d.cue), d.z
+    log_s = pt.zeros_like(cue_d)                                    # (demo, frame, time)
+    if spec.intercept:
+        log_s = log_s + pick(cue_terms["a"])[None, :, None]
+    if spec.link == "log-linear":
+        log_s = log_s + pick(cue_terms["b"]) * cue_d
+    else:
+        log_s = log_s + 0.5 * pt.log1p(-cue_terms["alpha"] * cue_d)
+    if spec.smooth == "hsgp":
+        phi = hsgp_basis(d.tau, int(spec.n_basis))[0]
+        log_s = log_s + pt.dot(pick(smooth_terms["w_all"]), phi.T)[None]      # (frame, time)
+    elif spec.smooth == "rw":
+        phi = rw_basis(d.tau, int(spec.n_basis))
+        walk = pt.cumsum(pick(smooth_terms["steps"]) * smooth_terms["sigma_rw"], axis=1)
+        walk = walk - walk.mean(axis=1, keepdims=True)
+        log_s = log_s + pt.dot(walk, phi.T)[None]
+    pm.Normal("z" if n_sess == 1 else f"z_{s}", 0.0, pt.exp(log_s)[..., None], observed=z_d)
 
 
 # ---------------------------------------------------------------------------

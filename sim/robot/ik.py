@@ -246,33 +246,39 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
     Wi = np.ascontiguousarray(Wi)
     S = np.ascontiguousarray(S)
     out = np.empty((n, 4))
-    zero = np.zeros(4)
     pure_task = QT is None and x_covs is None  # hard hand constraint only: stop once it is met
     for t in range(n):
-        for _ in range(iters):
-            x, J = fk_jac_one(q)
-            if pure_task and float(np.sum((X[t] - x) ** 2)) < (0.1 * tol) ** 2:
-                break
-            free = np.ones(4, bool)
-            Wf = Wi[t]
-            for _lock in range(5):
-                # Linearised at q; clamped joints are locked: their rows/cols of Wq^-1 and target steps are zeroed.
-                dq_j = zero if QT is None else (QT[t] - q) * free
-                JW = J @ Wf
-                dq = dq_j + JW.T @ _solve3(JW @ J.T + S[t], X[t] - x - J @ dq_j)
-                step = float(np.abs(dq).max())
-                if step > MAX_STEP:  # near singular: keep Gauss-Newton local
-                    dq *= MAX_STEP / step
-                q_new = q + dq
-                hit = free & ((q_new < lo) | (q_new > hi))
-                if not hit.any():
-                    break
-                free &= ~hit
-                q = np.where(hit, np.clip(q_new, lo, hi), q)
-                x, J = fk_jac_one(q)
-                Wf = Wi[t] * np.outer(free, free)
-            q = np.clip(q_new, lo, hi)
-            if float(dq @ dq) < tol ** 2:
-                break
+        q = _track_step(q, X[t], S[t], Wi[t], None if QT is None else QT[t], pure_task, iters, tol, lo, hi)
         out[t] = q
     return out
+
+
+def _track_step(q, x_t, s_t, w_t, qt_t, pure_task: bool, iters: int, tol: float, lo, hi) -> np.ndarray:
+    """Gauss-Newton iterations of :func:`track` at one time step, from the warm start ``q``."""
+    zero = np.zeros(4)
+    for _ in range(iters):
+        x, J = fk_jac_one(q)
+        if pure_task and float(np.sum((x_t - x) ** 2)) < (0.1 * tol) ** 2:
+            break
+        free = np.ones(4, bool)
+        Wf = w_t
+        for _lock in range(5):
+            # Linearised at q; clamped joints are locked: their rows/cols of Wq^-1 and target steps are zeroed.
+            dq_j = zero if qt_t is None else (qt_t - q) * free
+            JW = J @ Wf
+            dq = dq_j + JW.T @ _solve3(JW @ J.T + s_t, x_t - x - J @ dq_j)
+            step = float(np.abs(dq).max())
+            if step > MAX_STEP:  # near singular: keep Gauss-Newton local
+                dq *= MAX_STEP / step
+            q_new = q + dq
+            hit = free & ((q_new < lo) | (q_new > hi))
+            if not hit.any():
+                break
+            free &= ~hit
+            q = np.where(hit, np.clip(q_new, lo, hi), q)
+            x, J = fk_jac_one(q)
+            Wf = w_t * np.outer(free, free)
+        q = np.clip(q_new, lo, hi)
+        if float(dq @ dq) < tol ** 2:
+            break
+    return q
