@@ -147,7 +147,26 @@ def shr_pitch(x, sr: int, f0_min: float = 50.0, f0_max: float = 500.0, frame_len
     amp = (interp @ spec[:, : limit + 2].T).T  # (m, L) on the log axis
     amp -= amp.min(axis=1, keepdims=True)
     diff = (shift @ amp.T).T  # (m, L) even minus odd shifted sums
-    L = diff.shape[1]
+    peak, idx1, mag1, shr = _choose_peak(diff, lower, upper, min_bin, threshold)
+    f0 = _refined_f0(diff, peak, interp_logf, min_bin, f0_max)
+    voiced = mag1 > 0
+    # extra voicing gates: energy and periodicity at the estimated period
+    energy = np.sum(frames ** 2, axis=1)
+    e_db = 10 * np.log10(energy + 1e-20)
+    voiced &= e_db > e_db.max() - silence_db
+    if voicing_threshold > 0:
+        voiced &= _periodicity(frames, sr / f0) >= voicing_threshold
+    f0 = np.where(voiced, f0, 0.0)
+    times = (np.arange(m) * hop + seg / 2) / sr
+    return ShrResult(times=times, f0=f0, shr=np.where(voiced, shr, 0.0), voiced=voiced)
+
+
+def _choose_peak(diff, lower: int, upper: int, min_bin: float, threshold: float):
+    """Sun's choice per frame: the highest peak, or the one an octave above when the SHR is small.
+
+    Returns (chosen peak index, highest peak index, its magnitude, SHR), each of shape (m,).
+    """
+    m, L = diff.shape
     search = diff[:, lower: upper + 1]
     idx1 = lower + np.argmax(search, axis=1)
     mag1 = diff[np.arange(m), idx1]
@@ -165,7 +184,12 @@ def shr_pitch(x, sr: int, f0_min: float = 50.0, f0_max: float = 500.0, frame_len
     with np.errstate(invalid="ignore", divide="ignore"):
         shr = np.where(two, (mag1 - mag2) / (mag1 + mag2), 0.0)
     peak = np.where(two & (shr <= threshold), idx2, idx1)
-    # parabolic refinement of the chosen peak on the log axis
+    return peak, idx1, mag1, shr
+
+
+def _refined_f0(diff, peak, interp_logf, min_bin: float, f0_max: float) -> np.ndarray:
+    """f0 (Hz) of the chosen peaks, refined by a parabola on the log-frequency axis."""
+    m, L = diff.shape
     pc = np.clip(peak, 1, L - 2)
     y0, y1, y2 = diff[np.arange(m), pc - 1], diff[np.arange(m), pc], diff[np.arange(m), pc + 1]
     den = y0 - 2 * y1 + y2
@@ -173,17 +197,7 @@ def shr_pitch(x, sr: int, f0_min: float = 50.0, f0_max: float = 500.0, frame_len
         delta = np.where((den < 0) & (pc == peak), 0.5 * (y0 - y2) / den, 0.0)
     delta = np.clip(delta, -0.5, 0.5)
     f0 = 2.0 * 2.0 ** (interp_logf[pc] + delta * min_bin)
-    f0 = np.where(f0 > f0_max, f0 / 2, f0)
-    voiced = mag1 > 0
-    # extra voicing gates: energy and periodicity at the estimated period
-    energy = np.sum(frames ** 2, axis=1)
-    e_db = 10 * np.log10(energy + 1e-20)
-    voiced &= e_db > e_db.max() - silence_db
-    if voicing_threshold > 0:
-        voiced &= _periodicity(frames, sr / f0) >= voicing_threshold
-    f0 = np.where(voiced, f0, 0.0)
-    times = (np.arange(m) * hop + seg / 2) / sr
-    return ShrResult(times=times, f0=f0, shr=np.where(voiced, shr, 0.0), voiced=voiced)
+    return np.where(f0 > f0_max, f0 / 2, f0)
 
 
 def _periodicity(frames: np.ndarray, lag: np.ndarray) -> np.ndarray:
