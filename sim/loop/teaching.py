@@ -109,30 +109,8 @@ def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, sche
              "correction_hand_error_mm": None, **_success(model, tests, "none", 0.5, jobs)}]
     for a, joints in enumerate(schedule, start=1):
         train = sample_situations(int(n_train), rng)
-        corrections, learned, train_ok, errs = 0, 0, 0, []
-        for sit in train:
-            p = plan(model, sit)
-            with StackingWorld() as world:
-                out, _ = execute(p, sit, world)
-            train_ok += bool(out.success)
-            if out.success or not joints:
-                continue
-            # the teacher's own motion, for the hand error of the correction (same rng state, then restored)
-            state = tutor.rng.bit_generator.state
-            own = tutor.kinesthetic(sit, p.q, p.dt, joints=(0, 1, 2, 3), gripper=None)
-            tutor.rng.bit_generator.state = state
-            rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None, guide=guide)
-            errs.append(float(np.linalg.norm(rec.hand - own.hand, axis=1).mean()))
-            corrections += 1
-            if learn_from == "stacked":
-                if errs[-1] > max_deviation:
-                    continue
-                with StackingWorld() as world:
-                    if not world.run_episode(rec.joints, rec.gripper, p.dt, sit).success:
-                        continue
-            one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
-            update(model, one, method)
-            learned += 1
+        corrections, learned, train_ok, errs = _scaffold_attempt(model, tutor, train, joints, guide, learn_from,
+                                                                 max_deviation, method)
         # nothing learned: the model is the last attempt's, and so is its (deterministic) test result
         score = _success(model, tests, "none", 0.5, jobs) if learned else {
             k: rows[-1][k] for k in ("success_rate", "ci95", "successes", "situations")}
@@ -140,3 +118,36 @@ def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, sche
                      "learned": learned, "train_successes": train_ok,
                      "correction_hand_error_mm": 1e3 * float(np.mean(errs)) if errs else None, **score})
     return rows
+
+
+def _scaffold_attempt(model, tutor, train, joints, guide, learn_from, max_deviation, method):
+    """One scaffolding attempt over the training situations: (corrections, learned, stacked, hand errors).
+
+    Each failure is corrected by the teacher holding ``joints``; a correction is learned (the model is
+    updated in place) when ``learn_from="all"``, or when it stacked and stayed within ``max_deviation``.
+    """
+    corrections, learned, train_ok, errs = 0, 0, 0, []
+    for sit in train:
+        p = plan(model, sit)
+        with StackingWorld() as world:
+            out, _ = execute(p, sit, world)
+        train_ok += bool(out.success)
+        if out.success or not joints:
+            continue
+        # the teacher's own motion, for the hand error of the correction (same rng state, then restored)
+        state = tutor.rng.bit_generator.state
+        own = tutor.kinesthetic(sit, p.q, p.dt, joints=(0, 1, 2, 3), gripper=None)
+        tutor.rng.bit_generator.state = state
+        rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None, guide=guide)
+        errs.append(float(np.linalg.norm(rec.hand - own.hand, axis=1).mean()))
+        corrections += 1
+        if learn_from == "stacked":
+            if errs[-1] > max_deviation:
+                continue
+            with StackingWorld() as world:
+                if not world.run_episode(rec.joints, rec.gripper, p.dt, sit).success:
+                    continue
+        one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
+        update(model, one, method)
+        learned += 1
+    return corrections, learned, train_ok, errs
