@@ -1,7 +1,7 @@
 """Build the derived data under ``processed/``: ``python -m cuebench.sim.workbench.build_data [NAME ...]``.
 
 :data:`BUILDERS` lists every derivative (:class:`cuebench.sim.derived.Derived`):
-the real-voice speech corpus, its leave-one-speaker-out evaluation, the default speech detector and the two cross-session calibrations of the
+the real-voice speech corpus, its leave-one-speaker-out evaluation, the real-voice speech detector and its calibration, the default speech detector and the two cross-session calibrations of the
 Bayesian cue models. A file that is present, readable and keyed by the
 current inputs is left alone, so a second run is instant; a missing, stale
 (its inputs changed) or unreadable one is rebuilt with one line saying why;
@@ -20,11 +20,11 @@ from dataclasses import dataclass
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
-from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR
+from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, REAL_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
 
-BUILDERS: tuple[Derived, ...] = (REAL_CORPUS, LOSO, CALIBRATION, DETECTOR, SHAPE_PRIOR, CUE_PRIOR)
+BUILDERS: tuple[Derived, ...] = (REAL_CORPUS, LOSO, CALIBRATION, REAL_DETECTOR, DETECTOR, SHAPE_PRIOR, CUE_PRIOR)
 
 
 @dataclass

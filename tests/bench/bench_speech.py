@@ -5,8 +5,8 @@
   of a 20 s narration. Peer: hmmlearn ``GaussianHMM.score`` of both models on
   each window (the direct way to run Table III's online phase), over the same
   steps in the same run. The real-time factor is audio seconds / our seconds.
-* The same worst case from raw frames (pitch Hz, energy dB) through the default
-  detector's speaker normalisation (causal running estimate) and calibration.
+* The same worst case from raw frames (pitch Hz, energy dB) through the
+  real-voice detector's speaker normalisation (causal running estimate) and calibration.
 * End to end from audio (pitch + intensity on a trailing buffer + HMMs), no peer.
 * Pitch extraction on 10 s of speech per method; Sun's SHR (ours, vectorized
   over frames) against Praat's subharmonic summation, its closest relative.
@@ -90,19 +90,22 @@ def run() -> list[dict]:
             peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
             goal="real-time factor >= 1000x", note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case"))
 
-        # worst case through the speaker normalisation (running estimate) as well: raw frames in
+        # worst case through the speaker normalisation (running estimate) and calibration of the
+        # real-voice detector: raw frames in
+        real = detector.real_detector()
         f0_v = np.where(feats.f0 > 0, feats.f0, 120.0)
 
         def ours_features_voiced():
-            s = det.stream()
+            s = real.stream()
             for i in range(0, n, 10):
                 s.push_features(f0_v[i:i + 10], feats.energy[i:i + 10])
         t_f = _best(ours_features_voiced, repeat=5)
         rows.append(dict(
-            name=f"speech: streaming p^S from raw frames (normalisation '{det.norm}', calibrated), 100 ms chunks, "
+            name=f"speech: streaming p^S from raw frames (real-voice detector, normalisation '{real.norm}', "
+                 f"calibrated), 100 ms chunks, "
                  f"every frame voiced ({secs:.0f} s)", ours_s=t_f, peer="hmmlearn score per window (2 models)",
             peer_s=t_p, ratio=t_p / t_f, goal="real-time factor >= 1000x",
-            note=f"RTF {secs / t_f:.0f}x (peer {secs / t_p:.0f}x), worst case, default detector"))
+            note=f"RTF {secs / t_f:.0f}x (peer {secs / t_p:.0f}x), worst case"))
 
         def end_to_end():
             s = det.stream()
