@@ -339,7 +339,10 @@ trackers = pd.DataFrame({m: {f"{v} pooled AUC": r["q90"]["auc"] for v, r in res.
                          for m, res in loso["per_method_pooled"].items()}).T
 display(trackers.style.format("{:.3f}").set_caption("pitch trackers, all folds (the choice per fold used only the "
                                                     "other speakers)"))
-print("tracker chosen per held-out speaker:", loso["tracker_choice"])
+choice_counts = pd.Series(loso["tracker_choice"]).value_counts()
+print("tracker chosen per held-out speaker (on the other speakers):", loso["tracker_choice"])
+print(f"most often chosen: {choice_counts.index[0]} ({choice_counts.iloc[0]} of {choice_counts.sum()} folds); "
+      f"the real-voice detector (data/processed/speech_detector_real.npz) uses '{detector.METHOD}'")
 cal = pd.DataFrame({d: {s: f"a={c[0]:.4f}, b={c[1]:+.2f}" for s, c in loso["detectors"][d]["calibration"].items()}
                     for d in DETS[1:]})
 display(cal.style.set_caption("Platt calibration fitted for each held-out speaker (on the others)"))
@@ -456,6 +459,14 @@ def loso_text():
     out += ("- With the mean over voiced windows (chosen after seeing the first run): "
             + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_mean')])} ({missed(checks[(d, 'rows_mean')])})"
                         for d in DETS) + ".\n")
+    fixed = loso["per_method_pooled"]
+    out += ("- For reference, one tracker in every fold (a choice that would use the test speakers, so not the "
+            "result): pooled AUC of speaker+cal with the 90th-percentile score "
+            + ", ".join(f"{m} {fixed[m]['speaker+cal']['q90']['auc']:.3f}" for m in fixed)
+            + "; false alarms " + ", ".join(f"{m} {fixed[m]['speaker+cal']['q90']['false_alarms']:.0%}"
+                                            for m in fixed)
+            + ". Within each speaker the improved detectors separate the classes almost perfectly; pooled over "
+              "speakers, whose scores come from different calibrations (and trackers), they separate less.\n")
     eces = {d: loso["detectors"][d]["reliability"]["ece"] for d in DETS}
     out += ("- Calibration on held-out speakers: expected calibration error "
             + ", ".join(f"{d} {e:.3f}" for d, e in eces.items()) + ". Pitch tracker chosen per fold: "

@@ -20,7 +20,7 @@ training corpus, with
   test utterance is a fresh recording with that running estimate
   (:func:`cold_start_tracks`; :data:`CALIBRATION`, ``speech_calibration.json``);
 * the pitch tracker :data:`METHOD`, the one study 03's leave-one-speaker-out
-  comparison of the three trackers chooses.
+  comparison of the three trackers chooses most often.
 
 It is not (yet) the default: calibrated, its ``p^S`` on the espeak narration
 of a demonstration is no longer saturated at 0 and 1, which changes the
@@ -44,7 +44,9 @@ from cuebench.sim.derived import Derived, ensure, file_digest, source_digest
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher import real_corpus, speech_eval
 
-METHOD = "ac"          # pitch tracker: Praat AC, chosen by leave-one-speaker-out in study 03
+# pitch tracker of the real-voice detector: Sun's SHR, the tracker chosen most often (4 of 6 folds) when
+# study 03 picks one per held-out speaker by the other speakers' leave-one-speaker-out AUC
+METHOD = "shr"
 RANDOM_STATE = speech_eval.RANDOM_STATE
 _CODE = ["models/prosody.py", "models/shr.py", "sim/teacher/detector.py", "sim/teacher/speech_eval.py"]
 
