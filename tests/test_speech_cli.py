@@ -120,3 +120,26 @@ def test_speech_bad_model_file(tmp_path, narration, capsys):
     bogus.write_bytes(b"not a zip")
     assert main(["speech", str(narration[0]), "--model", str(bogus)]) == 2
     assert "not a speech detector" in capsys.readouterr().err
+
+
+def test_enrolment_with_the_real_voice_detector(tmp_path):
+    """--enrol: neutral recordings of the speaker as the baseline; the attentional twin then scores
+    above its neutral version for every tested pair."""
+    from cuebench.sim.teacher import detector, real_corpus
+    model = detector.ensure_real_detector()
+    files = [f for f in real_corpus.manifest()["files"] if f["speaker"] == "carlo"]
+    enrol = [f["path"] for f in files if f["label"] == "neutral"][:2]
+    q90 = {}
+    for f in files[4:8]:
+        out = tmp_path / f"{f['id']}_{f['label']}.csv"
+        assert main(["speech", f["path"], "--model", str(model), "--enrol", *enrol, "--csv", str(out)]) == 0
+        q90[(f["id"], f["label"])] = np.quantile(_csv(out)[1][:, 3], 0.9)
+    for uid in {k[0] for k in q90}:
+        assert q90[(uid, "attentional")] > q90[(uid, "neutral")]
+
+
+def test_enrolment_needs_a_speaker_normalised_detector(tmp_path, narration, capsys):
+    path, _ = narration
+    assert main(["speech", str(path), "--enrol", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cuebench: error:") and "speaker-normalised" in err and len(err.strip().splitlines()) == 1

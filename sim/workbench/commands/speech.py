@@ -20,6 +20,10 @@ def configure(parser) -> None:
     parser.add_argument("--model", type=Path, default=None, metavar="FILE",
                         help="detector from train-speech (default: data/processed/speech_detector.npz, "
                              "trained from data/raw/speech when missing)")
+    parser.add_argument("--enrol", type=Path, nargs="+", default=None, metavar="NEUTRAL.wav",
+                        help="neutral recordings of the same speaker, the baseline of a speaker-normalised "
+                             "detector (e.g. --model data/processed/speech_detector_real.npz); without it such a "
+                             "detector estimates the baseline from the recording itself as it goes")
     parser.add_argument("--csv", type=Path, default=None, metavar="OUT.csv",
                         help="write time, f0, energy, p_attention every 10 ms")
     parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
@@ -35,7 +39,15 @@ def run(args) -> int:
     if audio.size < 640:
         from cuebench.models.errors import CuebenchError
         raise CuebenchError(f"{args.wav}: too short ({audio.size / sr * 1e3:.0f} ms, need at least 40 ms)")
-    t, p, feats, _ = det.attention(audio, sr, return_features=True)
+    reference = None
+    if args.enrol:
+        from cuebench.models.errors import CuebenchError
+        from cuebench.models.prosody import SpeakerReference, wav_features
+        if det.norm != "speaker":
+            raise CuebenchError("--enrol needs a speaker-normalised detector (--model "
+                                "data/processed/speech_detector_real.npz); this one normalises per utterance")
+        reference = SpeakerReference.from_features(wav_features(args.enrol, det.method))
+    t, p, feats, _ = det.attention(audio, sr, return_features=True, reference=reference)
     if args.csv:
         write_csv(args.csv, t, feats.f0, feats.energy, p)
     if args.plot:
