@@ -4,7 +4,10 @@
 demonstrations, head pose, narration times), :mod:`.sensors` (orientation
 sensors and encoders), :mod:`.voice` (the espeak-ng corpus and narration),
 :mod:`.pitch_signals` (voiced signals of known f0), :mod:`.cues` (gaze and
-speech cue traces on a demonstration set), :mod:`.detector` (the default
-speech detector, derived data), :mod:`.sessions` (seed streams and seeded
-teacher sessions, new test situations).
+speech cue traces on a demonstration set), :mod:`.real_corpus` (recorded
+speakers with neutral and PSOLA attentional twins, derived data),
+:mod:`.speech_eval` (leave-one-speaker-out evaluation of the speech
+detectors), :mod:`.detector` (the default and the real-voice speech
+detectors, derived data), :mod:`.sessions` (seed streams and seeded teacher
+sessions, new test situations).
 """
