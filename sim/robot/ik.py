@@ -72,6 +72,32 @@ def _with_torsion(q1, q2, q4, fore):
     return np.stack([q1, q2, q3, q4], -1)
 
 
+def _arm_angles(r, dist, psi) -> np.ndarray:
+    """Joint angles (n, 4) putting the hand at shoulder-relative ``r`` with elbow elevation ``psi``.
+
+    Targets outside the span are pulled onto it (``dist`` clipped); the caller checks the ranges.
+    """
+    d = np.clip(dist, D_MIN, D_MAX)
+    r_hat = r / np.maximum(dist, 1e-12)[:, None]
+    # Law of cosines: elbow flexion phi (0 = straight), angle alpha between upper arm and shoulder-hand axis.
+    cos_phi = np.clip((d ** 2 - L2 ** 2 - L3 ** 2) / (2 * L2 * L3), -1.0, 1.0)
+    q4 = -np.arccos(cos_phi)
+    cos_a = np.clip((L2 ** 2 + d ** 2 - L3 ** 2) / (2 * L2 * d), -1.0, 1.0)
+    sin_a = np.sqrt(1.0 - cos_a ** 2)
+    u, v = _axis_basis(r_hat)
+    upper = cos_a[:, None] * r_hat + sin_a[:, None] * (np.cos(psi)[:, None] * u + np.sin(psi)[:, None] * v)
+    hand = d[:, None] * r_hat
+    fore = (hand - L2 * upper) / L3
+    q2 = np.arcsin(np.clip(upper[:, 1], -1.0, 1.0))
+    q1 = np.arctan2(-upper[:, 2], upper[:, 0])
+    q = _with_torsion(q1, q2, q4, fore)
+    # The roll range reaches past -90 deg, where (q1 -/+ pi, -pi - q2) gives the same upper arm:
+    # use that branch where the main one leaves the ranges and it does not.
+    qb = _with_torsion(np.where(q1 > 0, q1 - np.pi, q1 + np.pi), -np.pi - q2, q4, fore)
+    use_b = ~_in_limits(q) & _in_limits(qb)
+    return np.where(use_b[:, None], qb, q)
+
+
 def geometric(x, elevation, strict: bool = True):
     """Closed-form IK: hand positions and elbow elevations -> joint angles.
 
@@ -110,25 +136,7 @@ def geometric(x, elevation, strict: bool = True):
         i = int(np.argmax(~in_span))
         raise CuebenchError(f"x: target {i} {x2[i].round(4).tolist()} is unreachable: {dist[i]:.4f} m from the shoulder, "
                             f"the arm spans {D_MIN:.4f}..{D_MAX:.4f} m")
-    d = np.clip(dist, D_MIN, D_MAX)
-    r_hat = r / np.maximum(dist, 1e-12)[:, None]
-    # Law of cosines: elbow flexion phi (0 = straight), angle alpha between upper arm and shoulder-hand axis.
-    cos_phi = np.clip((d ** 2 - L2 ** 2 - L3 ** 2) / (2 * L2 * L3), -1.0, 1.0)
-    q4 = -np.arccos(cos_phi)
-    cos_a = np.clip((L2 ** 2 + d ** 2 - L3 ** 2) / (2 * L2 * d), -1.0, 1.0)
-    sin_a = np.sqrt(1.0 - cos_a ** 2)
-    u, v = _axis_basis(r_hat)
-    upper = cos_a[:, None] * r_hat + sin_a[:, None] * (np.cos(psi)[:, None] * u + np.sin(psi)[:, None] * v)
-    hand = d[:, None] * r_hat
-    fore = (hand - L2 * upper) / L3
-    q2 = np.arcsin(np.clip(upper[:, 1], -1.0, 1.0))
-    q1 = np.arctan2(-upper[:, 2], upper[:, 0])
-    q = _with_torsion(q1, q2, q4, fore)
-    # The roll range reaches past -90 deg, where (q1 -/+ pi, -pi - q2) gives the same upper arm:
-    # use that branch where the main one leaves the ranges and it does not.
-    qb = _with_torsion(np.where(q1 > 0, q1 - np.pi, q1 + np.pi), -np.pi - q2, q4, fore)
-    use_b = ~_in_limits(q) & _in_limits(qb)
-    q = np.where(use_b[:, None], qb, q)
+    q = _arm_angles(r, dist, psi)
     lo, hi = JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]
     in_lim = _in_limits(q)
     if strict:
