@@ -212,6 +212,27 @@ def _pieces(voice: str, root: str = str(CORPUS)) -> dict:
     return out
 
 
+def _check_narration(grasp_t, release_t, duration, voice, stress):
+    """Validated (grasp_t, release_t, duration, voice) of :func:`narrate`."""
+    try:
+        grasp_t, release_t, duration = float(grasp_t), float(release_t), float(duration)
+    except (TypeError, ValueError):
+        raise CuebenchError("narrate: grasp_t, release_t and duration must be numbers") from None
+    if not all(np.isfinite([grasp_t, release_t, duration])):
+        raise CuebenchError("narrate: times must be finite")
+    if not 1.0 <= duration <= 600.0:
+        raise CuebenchError(f"narrate: duration must lie in [1, 600] s, got {duration}")
+    if not 0.0 <= grasp_t < release_t <= duration:
+        raise CuebenchError(f"narrate: need 0 <= grasp_t < release_t <= duration, got "
+                            f"{grasp_t}, {release_t}, {duration}")
+    if stress not in STRESS_MODES:
+        raise CuebenchError(f"narrate: stress must be one of {', '.join(STRESS_MODES)}, got {stress!r}")
+    voice = NARRATION_VOICES[0] if voice is None else voice
+    if voice not in NARRATION_VOICES:
+        raise CuebenchError(f"narrate: unknown voice {voice!r} (have {', '.join(NARRATION_VOICES)})")
+    return grasp_t, release_t, duration, voice
+
+
 def narrate(grasp_t: float, release_t: float, duration: float, voice: str | None = None,
             rng: np.random.Generator | None = None, stress: str = "correct", return_segments: bool = False):
     """The teacher's narration "You take THIS and you put it THERE" for one demonstration.
@@ -243,22 +264,7 @@ def narrate(grasp_t: float, release_t: float, duration: float, voice: str | None
         16000.
     segments : list of dict, optional
     """
-    try:
-        grasp_t, release_t, duration = float(grasp_t), float(release_t), float(duration)
-    except (TypeError, ValueError):
-        raise CuebenchError("narrate: grasp_t, release_t and duration must be numbers") from None
-    if not all(np.isfinite([grasp_t, release_t, duration])):
-        raise CuebenchError("narrate: times must be finite")
-    if not 1.0 <= duration <= 600.0:
-        raise CuebenchError(f"narrate: duration must lie in [1, 600] s, got {duration}")
-    if not 0.0 <= grasp_t < release_t <= duration:
-        raise CuebenchError(f"narrate: need 0 <= grasp_t < release_t <= duration, got "
-                            f"{grasp_t}, {release_t}, {duration}")
-    if stress not in STRESS_MODES:
-        raise CuebenchError(f"narrate: stress must be one of {', '.join(STRESS_MODES)}, got {stress!r}")
-    voice = NARRATION_VOICES[0] if voice is None else voice
-    if voice not in NARRATION_VOICES:
-        raise CuebenchError(f"narrate: unknown voice {voice!r} (have {', '.join(NARRATION_VOICES)})")
+    grasp_t, release_t, duration, voice = _check_narration(grasp_t, release_t, duration, voice, stress)
     rng = np.random.default_rng(0) if rng is None else rng
     pieces = _pieces(voice)
     stressed_words = {"correct": ("this", "there"), "swap": ("take", "put it"), "none": ()}[stress]
