@@ -67,3 +67,13 @@ def test_analyze_refuses_bad_input(cued, tmp_path, capsys, case):
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("cuebench: error:")
     assert not out.exists()
+
+
+def test_help_names_the_fast_defaults():
+    from cuebench.sim.workbench.analyze import FAST
+    from cuebench.sim.workbench.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices["analyze"]
+    helps = {a.dest: a.help for a in sub._actions}
+    for name, value in FAST.items():
+        assert f"(default {value})" in helps[name], name

@@ -13,26 +13,28 @@ HELP = ("statistical study of a demonstration set without physics: K by BIC, GMR
 
 
 def configure(p) -> None:
-    from cuebench.sim.workbench.analyze import FAST
-
+    # Defaults (None) are the fast settings of cuebench.sim.workbench.analyze.FAST, resolved in run()
+    # so that building the parser does not import the study.
     p.add_argument("demos", type=Path, metavar="SET.nc", help="demonstration set (>= 3 demonstrations), e.g. from 'cuebench import'")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for analysis.html and analysis.json")
     p.add_argument("--calibration", type=Path, action="append", default=[], metavar="FILE",
                    help="calibration file (a CuePrior JSON enables '(a) calibrated', a ShapePrior JSON '(d) shape'); repeatable")
-    p.add_argument("--k-max", type=int, default=FAST["k_max"], help=f"largest K for BIC (default {FAST['k_max']})")
-    p.add_argument("--draws", type=int, default=FAST["draws"], help=f"NUTS draws per chain (default {FAST['draws']})")
-    p.add_argument("--tune", type=int, default=FAST["tune"], help=f"NUTS tuning steps (default {FAST['tune']})")
-    p.add_argument("--chains", type=int, default=FAST["chains"], help=f"NUTS chains (default {FAST['chains']})")
-    p.add_argument("--stride", type=int, default=FAST["stride"],
-                   help=f"the comparison uses every STRIDE-th time step (default {FAST['stride']})")
+    p.add_argument("--k-max", type=int, default=None, help="largest K for BIC (default 6)")
+    p.add_argument("--draws", type=int, default=None, help="NUTS draws per chain (default 1200)")
+    p.add_argument("--tune", type=int, default=None, help="NUTS tuning steps (default 600)")
+    p.add_argument("--chains", type=int, default=None, help="NUTS chains (default 2)")
+    p.add_argument("--stride", type=int, default=None, help="the comparison uses every STRIDE-th time step (default 2)")
     p.add_argument("--no-nuts", action="store_true", help="skip the NUTS-fitted Bayesian rows")
     p.add_argument("--seed", type=int, default=0)
 
 
 def run(args) -> int:
     from cuebench.models.data import load_demo_set
-    from cuebench.sim.workbench.analyze import analyze, load_calibrations, write_analysis
+    from cuebench.sim.workbench.analyze import FAST, analyze, load_calibrations, write_analysis
 
+    for name in FAST:
+        if getattr(args, name) is None:
+            setattr(args, name, FAST[name])
     for name in ("draws", "tune", "chains"):
         if getattr(args, name) < 1:
             raise CuebenchError(f"--{name}: need at least 1, got {getattr(args, name)}")
