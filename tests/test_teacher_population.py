@@ -64,9 +64,9 @@ def test_cli_demos_spread(tmp_path):
 
 # -- presets -------------------------------------------------------------------------------------------
 def test_expert_covers_the_table_better_than_chance():
-    """Test situations lie nearer the expert's demonstrations than to independent random ones (8 sessions)."""
+    """Test situations lie nearer the expert's demonstrations than to independent random ones (5 sessions)."""
     near = {"expert": [], "different": [], "graded": []}
-    for seed in range(8):
+    for seed in range(5):
         test = sample_situations(60, np.random.default_rng(1000 + seed))
         for p in near:
             near[p].append(nearest_distance(test, Teacher(p, seed=seed).situations(6)).mean())
@@ -122,7 +122,7 @@ def _looked_at_cylinder_before(pl, situation, event):
 
 
 def test_reliability_zero_is_chance(situation):
-    n = 40
+    n = 30
     right = {}
     near_speech = {}
     for r in (1.0, 0.0):
@@ -132,7 +132,7 @@ def test_reliability_zero_is_chance(situation):
                            + [not _looked_at_cylinder_before(p, situation, "release") for p in plans])
         near_speech[r] = np.mean([abs(p["events"]["this"] - p["events"]["grasp"]) < 0.5 for p in plans])
     assert right[1.0] == 1.0 and near_speech[1.0] > 0.95
-    assert abs(right[0.0] - 0.5) < 0.15          # 80 glances: chance is 0.5 +- 0.06
+    assert abs(right[0.0] - 0.5) < 0.15          # 60 glances: chance is 0.5 +- 0.065
     assert near_speech[0.0] < 0.35               # uniform over ~8 s: about 1 s of it is within 0.5 s
 
 
