@@ -19,6 +19,7 @@ import xarray as xr
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
 from cuebench.models.io import write_json
+from cuebench.models.skill import SkillModel
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
@@ -102,7 +103,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
              gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None,
-             spread: float | None = None, cue_reliability=None) -> dict:
+             spread: float | None = None, cue_reliability=None, bic_points: float | None = None) -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
 
     When ``$CUEBENCH_RUN_CACHE`` names a directory (``python -m cuebench.sim.workbench.report`` sets a fresh one per
@@ -115,7 +116,8 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     (:class:`cuebench.sim.teacher.demonstrator.Teacher`); the result records the session's cue
     reliability and the demonstrated situations (``demonstrated``, rows of
     :func:`cuebench.sim.world.situations.situation_features`) and each outcome's ``novelty``
-    (distance to the nearest demonstrated situation, m).
+    (distance to the nearest demonstrated situation, m). ``bic_points`` selects K by the BIC with
+    an effective sample size (:func:`cuebench.sim.loop.reproduce.learn`); None is the paper's BIC.
     """
 
     # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
@@ -142,6 +144,9 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
                gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
     if spread is not None or cue_reliability is not None:  # old keys unchanged for the default teachers
         key.update(spread=spread, cue_reliability=cue_reliability)
+    if bic_points is not None:
+        SkillModel(bic_points=bic_points)  # a clear error for a bad value
+        key.update(bic_points=float(bic_points))
     cached = _cache_file(key) if demos is None else None
     if cached is not None and cached.is_file():
         out = json.loads(cached.read_text())
@@ -150,7 +155,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
                     ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
                     progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
-                    bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability)
+                    bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability, bic_points=bic_points)
     if cached is not None:
 
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -171,13 +176,14 @@ def _demonstrated(demos: xr.Dataset):
 
 
 def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
-              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs, spread, cue_reliability) -> dict:
+              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs, spread, cue_reliability,
+              bic_points) -> dict:
     t0 = time.perf_counter()
     if demos is None:
         demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
                               speech_error=speech_error, spread=spread, cue_reliability=cue_reliability)
     t_demo = time.perf_counter()
-    model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31))
+    model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31), bic_points=bic_points)
     kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
     bayes_info = None
     if priors == "bayes":
@@ -199,7 +205,7 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
         "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
         "success_rate": k / len(rows), "ci95": [lo, hi],
         "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
-        "spread": demos.attrs.get("spread"), "demonstrated": None if demonstrated is None
+        "bic_points": bic_points, "spread": demos.attrs.get("spread"), "demonstrated": None if demonstrated is None
         else situation_features(demonstrated).tolist(),
         "cue_reliability": {k[4:]: float(v) for k, v in demos.attrs.items() if k.startswith("cue_") and k != "cue_seed"},
         "outcomes": rows,

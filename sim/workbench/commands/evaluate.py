@@ -30,6 +30,9 @@ def configure(p):
     p.add_argument("--situations", type=int, default=100, help="number of new test situations")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--covariance", choices=("paper", "total"), default="paper", help="GMR covariance mode")
+    p.add_argument("--bic-points", type=float, default=None,
+                   help="select K by the BIC with this many independent points per demonstration "
+                        "(default: the paper's BIC over all points)")
     p.add_argument("--ik", choices=("geometric", "jacobian"), default="geometric")
     p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (runs the sweep on that cluster)")
@@ -51,7 +54,7 @@ def run(args) -> int:
 
     teacher_from_args(Teacher, args, seed=0)  # bad teacher settings fail here, named by option
     res = evaluate(args.teacher, args.demos, args.priors, args.situations, args.seed, alpha=args.alpha,
-                   spread=args.spread, cue_reliability=args.cue_reliability,
+                   spread=args.spread, cue_reliability=args.cue_reliability, bic_points=args.bic_points,
                    covariance=args.covariance, ik_method=args.ik, bayes_model=args.bayes_model, jobs=args.jobs,
                    scheduler=args.scheduler, progress=not args.no_progress and sys.stderr.isatty())
     write_json(res, args.json)
