@@ -228,7 +228,7 @@ def test_real_teacher_gives_fig7_like_cues():
     """cuebench.sim.teacher.demonstrator's head traces and narration events: the joint cue (Eq. 3) peaks at the grasp for the
     cylinder and at the release for the cube, as in Fig. 7."""
     teacher = pytest.importorskip("cuebench.sim.teacher.demonstrator")
-    ds = teacher.Teacher("expert", seed=1).demo_set(3, n_steps=200)
+    ds = teacher.Teacher("expert", seed=1, cue_reliability=1.0).demo_set(3, n_steps=200)  # the scripted cues
     out = cues.annotate(ds, seed=0)
     assert out.attrs["table_height"] == pytest.approx(float(ds.attrs["table_z"]))
     tt = out["time"].values

@@ -5,8 +5,18 @@ from cuebench.models.data import load_demo_set
 from cuebench.models.errors import CuebenchError
 from cuebench.sim import world as W
 from cuebench.sim.teacher.demonstrator import MAX_SPREAD, NAIVE_SPREAD, Teacher
-from cuebench.sim.teacher.population import CONSISTENT, INCONSISTENT, CueReliability, CuePopulation
-from cuebench.sim.world.situations import YAW_LEVER, nearest_distance, sample_situations, situation_features
+from cuebench.sim.teacher.population import (
+    CONSISTENT,
+    INCONSISTENT,
+    CuePopulation,
+    CueReliability,
+)
+from cuebench.sim.world.situations import (
+    YAW_LEVER,
+    nearest_distance,
+    sample_situations,
+    situation_features,
+)
 
 
 @pytest.fixture(scope="module")
