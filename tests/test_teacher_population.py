@@ -220,3 +220,16 @@ def test_evaluate_passes_the_teacher_settings_and_records_novelty():
     assert res["outcomes"][0]["novelty"] == pytest.approx(np.min(np.linalg.norm(dem - f, axis=1)), abs=1e-12)
     with pytest.raises(CuebenchError, match="teacher"):
         evaluate("sloppy", 2, "none", 1, seed=3)
+
+
+def test_cue_reliability_leaves_situations_and_motion_paired(situation):
+    """Only the cues change with the reliability: same situations, hand paths and events of the motion."""
+    a = Teacher("expert", seed=8, cue_reliability=1.0)
+    b = Teacher("expert", seed=8, cue_reliability=CueReliability(gaze=0.0, gaze_timing=0.3, gaze_duration=1.0,
+                                                                  stress=0.0, stress_timing=0.3))
+    np.testing.assert_array_equal(frame_variables(a.situations(3)), frame_variables(b.situations(3)))
+    for _ in range(3):
+        pa, pb = a.plan(situation), b.plan(situation)
+        np.testing.assert_array_equal(pa["hand"], pb["hand"])
+        assert pa["events"]["grasp"] == pb["events"]["grasp"]
+        assert not np.array_equal(pa["gaze_point"], pb["gaze_point"])

@@ -195,6 +195,10 @@ class Teacher:
                        else self.rng.spawn(1)[0])
             rel = CUE_POPULATIONS[profile].draw(pop_rng)
         self.cue_reliability: CueReliability = rel
+        # The cues' own randomness (wrong glances, jitter) has a stream of its own, so the situations and the
+        # motion do not depend on the cue reliability: sessions differing only in it are paired.
+        self.cue_rng = (np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0E6])) if self.seed is not None
+                        else self.rng.spawn(1)[0])
 
     # -- situations ------------------------------------------------------------------------------
     def situations(self, n: int, pool: int = 300) -> list[Situation]:
@@ -332,7 +336,7 @@ class Teacher:
             return None
         ev["this"] = float(np.clip(ev["grasp"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
         ev["there"] = float(np.clip(ev["release"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
-        self._unreliable_speech(ev, t, rng)
+        self._unreliable_speech(ev, t, self.cue_rng)
         gaze = self._gaze(t, ev, s, rng)
         return dict(t=t, hand=X, joints=q, elevation=psi, gripper=np.clip(grip, 0, 1), gaze_point=gaze, events=ev)
 
@@ -402,15 +406,15 @@ class Teacher:
         cyl, cube = foot(s.cylinder), foot(s.cube)
         first, second = (cube, cyl) if self.gaze_error == "swap" else (cyl, cube)
 
-        def wander():
-            rr = rng.uniform(*REGION_RADIUS)
-            a = rng.uniform(*REGION_AZIMUTH)
+        def wander(g=rng):
+            rr = g.uniform(*REGION_RADIUS)
+            a = g.uniform(*REGION_AZIMUTH)
             return np.r_[shoulder_position()[:2] + rr * np.array([np.cos(a), np.sin(a)]), TABLE_Z]
 
-        rel = self.cue_reliability
+        rel, crng = self.cue_reliability, self.cue_rng
         if rel.gaze < 1:  # each event glance: the right object with probability rel.gaze, else either at random
             right = [(first, second), (second, first)]
-            first, second = (a if rng.random() < rel.gaze else (a, b)[int(rng.integers(0, 2))] for a, b in right)
+            first, second = (a if crng.random() < rel.gaze else (a, b)[int(crng.integers(0, 2))] for a, b in right)
         fix = [(0.0, wander())]
         t_look = rng.uniform(0.1, 0.5)
         if self.gaze_error == "wander":
@@ -424,8 +428,8 @@ class Teacher:
                 tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
                 fix += [(tgl, second), (tgl + 0.3, first)]
             fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
+            n_pre = len(fix)
             tk = ev["release"] + rng.uniform(0.1, 0.3)
-            fix, tk = self._unreliable_glances(fix, tk, t, rng, wander)
             # Half the time one of the first two fixations after the release is the cylinder's initial place.
             k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
             k = 0
@@ -433,9 +437,14 @@ class Teacher:
                 fix.append((tk, cyl if k == k_back else wander()))
                 tk += rng.uniform(0.4, 1.0)
                 k += 1
+        noise = np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
+        fix = [(tt, p + e) for (tt, p), e in zip(fix, noise)]
+        if self.gaze_error != "wander":  # the cues' randomness after the motion's, from the cue stream
+            t_leave = fix[n_pre][0] if len(fix) > n_pre else float(t[-1])
+            fix = self._unreliable_glances(fix[:n_pre], t_leave, t, crng, wander) + fix[n_pre:]
         fix.sort(key=lambda f: f[0])
         times = np.array([f[0] for f in fix])
-        pts = np.array([f[1] for f in fix]) + np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
+        pts = np.array([f[1] for f in fix])
         i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(fix) - 1)
         prev = pts[np.maximum(i - 1, 0)]
         w = minjerk((t - times[i]) / 0.2)[:, None]
@@ -446,25 +455,25 @@ class Teacher:
         """Gaze timing and duration jitter on the event glances (fixations 1 and the one at the grasp switch).
 
         ``fix``: [(0, wander), (t_look, first), (maybe the reaching glance pair), (switch, second)];
-        ``t_leave``: when the gaze leaves ``second`` after the release. Returns both, changed.
+        ``t_leave``: when the gaze leaves ``second`` after the release (kept: the fixations after it
+        come from the motion's stream). ``rng`` is the cue stream. Returns ``fix``, changed.
         """
         rel = self.cue_reliability
         if rel.gaze_timing == 0 and rel.gaze_duration == 0:
-            return fix, t_leave
+            return fix
         fix = list(fix)
         t_look, switch = fix[1][0], fix[-1][0]
         if rel.gaze_timing > 0:
-            switch = float(np.clip(switch + rng.normal(0, rel.gaze_timing), t_look + 0.1, t[-1] - 0.2))
-            t_leave = float(np.clip(t_leave + rng.normal(0, rel.gaze_timing), switch + 0.1, t[-1]))
+            switch = float(np.clip(switch + rng.normal(0, rel.gaze_timing), t_look + 0.1, min(t_leave - 0.1, t[-1] - 0.2)))
         # the reaching glance pair, if any, must stay inside the first glance
         fix = [fix[0], fix[1]] + [f for f in fix[2:-1] if f[0] < switch - 0.05] + [(switch, fix[-1][1])]
         if rel.gaze_duration > 0:
             short1, short2 = np.exp(-np.abs(rng.normal(0, rel.gaze_duration, 2)))
             start1 = switch - (switch - t_look) * short1
-            fix = [fix[0], (t_look, wander()), (start1, fix[1][1])] + [f for f in fix[2:] if f[0] > start1]
+            fix = [fix[0], (t_look, wander(rng)), (start1, fix[1][1])] + [f for f in fix[2:] if f[0] > start1]
             start2 = switch + (t_leave - switch) * (1 - short2)  # the glance at ``second`` starts later
-            fix = fix[:-1] + [(switch, wander()), (start2, fix[-1][1])]
-        return fix, t_leave
+            fix = fix[:-1] + [(switch, wander(rng)), (start2, fix[-1][1])]
+        return fix
 
     # -- modalities ----------------------------------------------------------------------------------
     def demonstrate(self, situation: Situation, raw_sensors: bool = False) -> Recording:

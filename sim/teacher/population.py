@@ -29,8 +29,8 @@ The grasp and release points keep their millimetric precision in both.
 * ``gaze``: with this probability the glance before each event (at the cylinder before the
   grasp, at the cube before the release) goes to the right object; otherwise to one of the two
   objects at random. 1 is Fig. 7's scripted gaze, 0 gaze no better than chance.
-* ``gaze_timing``: standard deviation (s) of a shift of each gaze switch (from the cylinder to the
-  cube after the grasp, away from the cube after the release); nominally 0.1-0.3 s after the event.
+* ``gaze_timing``: standard deviation (s) of a shift of the gaze switch from the cylinder to the
+  cube, nominally 0.1-0.3 s after the grasp (a negative shift looks at the cube before the grasp).
 * ``gaze_duration``: each event glance is shortened by the factor ``exp(-|N(0, gaze_duration)|)``
   (its start comes later; the teacher looks over the table before it).
 * ``stress``: with this probability the stressed word ("this", "there") is said at the event
@@ -48,7 +48,9 @@ expert    Beta(19, 1), mean 0.95  U(0, 0.10)            U(0, 0.3)            U(0
 naive     Beta(6, 2), mean 0.75   U(0.05, 0.30)         U(0.2, 0.8)          U(0.05, 0.30)
 ========  ======================  ====================  ===================  ===================
 
-``graded`` draws from the expert population, ``different`` from the naive one. Why they differ:
+``graded`` draws from the expert population, ``different`` from the naive one. The cues' own
+randomness has a stream of its own: the situations and the motion of a seed are the same
+whatever the cue reliability (paired sessions). Why they differ:
 in the paper the expert is a user who knows how the robot reads the cues and gives them on
 purpose (looks at the object to be grasped, stresses the deictic words at the events), while an
 untrained user looks around and speaks casually. The numbers are choices, not measurements;
