@@ -196,7 +196,7 @@ def test_bad_population_and_style():
     ("demos", ["--teacher", "lazy"], "--teacher"),
     ("evaluate", ["--spread", "0.5", "--json", "x.json"], "spread"),
     ("evaluate", ["--cue-reliability", "-0.5", "--json", "x.json"], "cue"),
-    ("evaluate", ["--bic-points", "0", "--json", "x.json"], "bic_points"),
+    ("evaluate", ["--bic-points", "0", "--json", "x.json"], "--bic-points"),
 ])
 def test_cli_bad_teacher_settings(tmp_path, capsys, cmd, args, msg):
     from cuebench.sim.workbench.cli import main
