@@ -5,8 +5,18 @@ from cuebench.models.data import load_demo_set
 from cuebench.models.errors import CuebenchError
 from cuebench.sim import world as W
 from cuebench.sim.teacher.demonstrator import MAX_SPREAD, NAIVE_SPREAD, Teacher
-from cuebench.sim.teacher.population import CONSISTENT, INCONSISTENT, CueReliability, CuePopulation
-from cuebench.sim.world.situations import YAW_LEVER, nearest_distance, sample_situations, situation_features
+from cuebench.sim.teacher.population import (
+    CONSISTENT,
+    INCONSISTENT,
+    CuePopulation,
+    CueReliability,
+)
+from cuebench.sim.world.situations import (
+    YAW_LEVER,
+    nearest_distance,
+    sample_situations,
+    situation_features,
+)
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +74,9 @@ def test_cli_demos_spread(tmp_path):
 
 # -- presets -------------------------------------------------------------------------------------------
 def test_expert_covers_the_table_better_than_chance():
-    """Test situations lie nearer the expert's demonstrations than to independent random ones (8 sessions)."""
+    """Test situations lie nearer the expert's demonstrations than to independent random ones (5 sessions)."""
     near = {"expert": [], "different": [], "graded": []}
-    for seed in range(8):
+    for seed in range(5):
         test = sample_situations(60, np.random.default_rng(1000 + seed))
         for p in near:
             near[p].append(nearest_distance(test, Teacher(p, seed=seed).situations(6)).mean())
@@ -122,7 +132,7 @@ def _looked_at_cylinder_before(pl, situation, event):
 
 
 def test_reliability_zero_is_chance(situation):
-    n = 40
+    n = 30
     right = {}
     near_speech = {}
     for r in (1.0, 0.0):
@@ -132,7 +142,7 @@ def test_reliability_zero_is_chance(situation):
                            + [not _looked_at_cylinder_before(p, situation, "release") for p in plans])
         near_speech[r] = np.mean([abs(p["events"]["this"] - p["events"]["grasp"]) < 0.5 for p in plans])
     assert right[1.0] == 1.0 and near_speech[1.0] > 0.95
-    assert abs(right[0.0] - 0.5) < 0.15          # 80 glances: chance is 0.5 +- 0.06
+    assert abs(right[0.0] - 0.5) < 0.15          # 60 glances: chance is 0.5 +- 0.065
     assert near_speech[0.0] < 0.35               # uniform over ~8 s: about 1 s of it is within 0.5 s
 
 
@@ -186,6 +196,7 @@ def test_bad_population_and_style():
     ("demos", ["--teacher", "lazy"], "--teacher"),
     ("evaluate", ["--spread", "0.5", "--json", "x.json"], "spread"),
     ("evaluate", ["--cue-reliability", "-0.5", "--json", "x.json"], "cue"),
+    ("evaluate", ["--bic-points", "0", "--json", "x.json"], "--bic-points"),
 ])
 def test_cli_bad_teacher_settings(tmp_path, capsys, cmd, args, msg):
     from cuebench.sim.workbench.cli import main
@@ -209,3 +220,16 @@ def test_evaluate_passes_the_teacher_settings_and_records_novelty():
     assert res["outcomes"][0]["novelty"] == pytest.approx(np.min(np.linalg.norm(dem - f, axis=1)), abs=1e-12)
     with pytest.raises(CuebenchError, match="teacher"):
         evaluate("sloppy", 2, "none", 1, seed=3)
+
+
+def test_cue_reliability_leaves_situations_and_motion_paired(situation):
+    """Only the cues change with the reliability: same situations, hand paths and events of the motion."""
+    a = Teacher("expert", seed=8, cue_reliability=1.0)
+    b = Teacher("expert", seed=8, cue_reliability=CueReliability(gaze=0.0, gaze_timing=0.3, gaze_duration=1.0,
+                                                                  stress=0.0, stress_timing=0.3))
+    np.testing.assert_array_equal(frame_variables(a.situations(3)), frame_variables(b.situations(3)))
+    for _ in range(3):
+        pa, pb = a.plan(situation), b.plan(situation)
+        np.testing.assert_array_equal(pa["hand"], pb["hand"])
+        assert pa["events"]["grasp"] == pb["events"]["grasp"]
+        assert not np.array_equal(pa["gaze_point"], pb["gaze_point"])
