@@ -35,9 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from threadpoolctl import threadpool_limits
-
     from cuebench.sim.workbench import pytensor_blas
+    from threadpoolctl import threadpool_limits
 
     pytensor_blas.configure()   # before any command imports PyTensor: link it to scipy's OpenBLAS
     parser = build_parser()

@@ -68,6 +68,7 @@ from cuebench.models.io import atomic_path, write_json
 
 #: Repository root (the directory holding ``models/``, ``sim/``, ``data/``).
 from cuebench.sim.paths import REPO as ROOT  # noqa: E402
+from cuebench.sim.workbench import pytensor_blas
 
 STUDY_RE = re.compile(r"^\d{2}_[A-Za-z0-9_]+$")
 
@@ -95,7 +96,9 @@ def start(study: str) -> None:
     """Name the study this notebook is (call once, at the top); later calls default to it.
 
     Under ``python -m cuebench.sim.workbench.report`` the name must match the notebook's file name
-    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming.
+    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming, and the samplers'
+    progress goes to the report log (:func:`route_progress_logs`). PyTensor is pointed at
+    scipy's OpenBLAS (:func:`cuebench.sim.workbench.pytensor_blas.configure`).
     """
     global _current
     _check_name(study)
@@ -103,6 +106,7 @@ def start(study: str) -> None:
     if env and env != study:
         raise CuebenchError(f"this notebook calls itself {study!r} but is the file {env}.py")
     _current = study
+    pytensor_blas.configure()   # in Jupyter Lab too: PyTensor links scipy's OpenBLAS
     if env:
         route_progress_logs()
 
