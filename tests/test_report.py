@@ -195,6 +195,7 @@ def test_index_links_summary_and_metadata(tiny):
     md = (out / "summary.md").read_text()
     assert f"| 01_alpha | ok | {rows['01_alpha']['wall_s']:.1f} s | `mean` | {expected} | sample mean |" in md
     assert "| 02_broken | failed |" in md and "`before_error` | 1 |" in md
+    assert f"- **01_alpha**: {rec['verdict']['sentence']}" in md
 
 
 def test_study_needs(tmp_path):
@@ -336,6 +337,11 @@ def test_render_index_escapes(tmp_path):
             "packages": {"numpy": "1"}, "total_wall_s": 1.0, "command": "c", "benchmarks": ""}
     text = report.render_index(rows, meta)
     assert "<b>t</b>" not in text and "&lt;b&gt;t&lt;/b&gt;" in text and "&lt;i&gt;" in text
+    assert "No verdict recorded (the study did not call studies.verdict)." in text
+    rows[0]["verdict"] = {"question": "<q>", "sentence": "<s>", "key_figure": 'x"y.png', "key_numbers": ["k"]}
+    text = report.render_index(rows, meta)
+    assert "&lt;q&gt;" in text and "&lt;s&gt;" in text and 'src="studies/x&quot;y.png"' in text
+    assert "<q>" not in text and "<s>" not in text
 
 
 def test_notebook_title():
@@ -555,16 +561,15 @@ def test_stderr_fails_a_study_unless_declared(tiny):
 
 
 def test_notebook_and_json_beside_the_page(tiny):
-    import nbformat
-
     studies_dir = tiny["out"] / "studies"
-    nb = nbformat.read(studies_dir / "01_alpha.ipynb", as_version=4)
-    code = [c for c in nb.cells if c.cell_type == "code"]
-    assert len(code) == 3 and all(c.execution_count for c in code)
+    nb = json.loads((studies_dir / "01_alpha.ipynb").read_text())   # nbformat 4 JSON, as Jupyter Lab reads it
+    assert nb["nbformat"] == 4 and nb["metadata"]["kernelspec"]["name"] == "python3"
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    assert len(code) == 3 and all(c["execution_count"] for c in code)
     assert any(o.get("output_type") == "display_data" and "image/png" in o.get("data", {})
-               for o in code[1].outputs)   # the figure, as in Jupyter Lab
-    broken = nbformat.read(studies_dir / "02_broken.ipynb", as_version=4)
-    assert any(o.get("ename") == "ZeroDivisionError" for c in broken.cells for o in c.get("outputs", []))
+               for o in code[1]["outputs"])   # the figure, as in Jupyter Lab
+    broken = json.loads((studies_dir / "02_broken.ipynb").read_text())
+    assert any(o.get("ename") == "ZeroDivisionError" for c in broken["cells"] for o in c.get("outputs", []))
     page = (studies_dir / "01_alpha.html").read_text()
     assert 'href="01_alpha.ipynb"' in page and 'href="01_alpha.json"' in page
     assert 'href="../logs/01_alpha.log"' in page

@@ -366,6 +366,10 @@ def render_summary_md(results: list[dict], meta: dict) -> str:
              f"{meta['machine']['cpu']} ({meta['machine']['usable_cores']} cores), "
              f"total {meta['total_wall_s']:.0f} s.", "",
              "| study | status | wall time | key | value | what it is |", "|---|---|---:|---|---:|---|"]
+    verdicts = [f"- **{r['study']}**{' (failed run)' if r['status'] == 'failed' else ''}: "
+                f"{cell(r['verdict']['sentence'])}" for r in results if r.get("verdict")]
+    if verdicts:
+        lines[2:2] = ["Verdicts:", "", *verdicts, ""]
     for r in results:
         wall = f"{r['wall_s']:.1f} s" if r.get("wall_s") is not None else "–"
         heads = r.get("headlines") or {}
