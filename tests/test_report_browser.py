@@ -100,6 +100,7 @@ class Chromium:
         if session:
             msg["sessionId"] = session
         self.ws.send(json.dumps(msg))
+        self.ws.settimeout(120)   # wait_for and drain leave a short timeout behind; a screenshot may be slow
         while True:
             reply = json.loads(self.ws.recv())
             if reply.get("id") == self._id:
