@@ -15,7 +15,21 @@ in its own process, since PyTensor reads ``blas__ldflags`` once:
 The peer column is nutpie (the sampler the studies use) on the same data in the
 configured process. Sampling rows run once each (minutes on the shared 2-core
 machine); the note gives R-hat, bulk ESS, divergences and b, so a faster run
-that samples worse shows.
+that samples worse shows. Setting ``blas__ldflags`` empty reproduces what
+PyTensor's own search finds on this machine but skips the search, so that
+row's process does not print the warning; the warning itself is checked in
+``tests/test_report.py::test_pytensor_links_scipys_openblas``.
+
+Measured 2026-12-16 on the shared 2-core machine under heavy load from other
+work (load average 12-20), end to end with compilation: PyMC NUTS without BLAS
+1500 s, with scipy's OpenBLAS 1370 s (1.1x), nutpie 406 s. Both PyMC runs drew
+the same samples (same seed: R-hat 1.005, bulk ESS 374, 0 divergences,
+b = 0.010 +- 0.049): the BLAS changes the speed, not the numbers. nutpie: R-hat
+1.008, bulk ESS 923, 0 divergences, b = 0.011 +- 0.051. PyMC stays 3.4x slower
+than nutpie and below the bulk ESS goal of 400 at these settings, so the studies
+keep nutpie. The absolute times are inflated by the load (the issue measured
+150-270 s for PyMC and 42-52 s for nutpie on a quieter machine); the ratios are
+the comparison.
 """
 from __future__ import annotations
 
@@ -86,7 +100,8 @@ def run():
     return [
         dict(name="study 05 model (a), PyMC NUTS, no BLAS (blas__ldflags empty)", ours_s=before["pymc"]["s"],
              peer="nutpie", peer_s=nut["s"], ratio=nut["s"] / before["pymc"]["s"], goal="(before the fix)",
-             note=f"{_note(before['pymc'])}; BLAS warning {'shown' if warn_b else 'not shown'}"),
+             note=f"{_note(before['pymc'])}; flags set empty, so no search and "
+                  f"{'yet a' if warn_b else 'no'} BLAS warning"),
         dict(name="study 05 model (a), PyMC NUTS, scipy's OpenBLAS", ours_s=after["pymc"]["s"],
              peer="nutpie", peer_s=nut["s"], ratio=nut["s"] / after["pymc"]["s"],
              goal="no BLAS warning; PyMC ~ nutpie to drop nutpie",
