@@ -17,12 +17,16 @@ each one this module
    elsewhere (require.js, MathJax and mermaid references are removed; TeX in
    markdown, ``$...$`` and ``$$...$$``, is drawn by matplotlib's mathtext as
    embedded SVG, see :func:`render_math`);
-3. reads the headline numbers and seeds the notebook recorded through
-   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``).
+3. reads the headline numbers, seeds and verdict the notebook recorded through
+   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``);
+4. saves the executed notebook, outputs included, as ``<out>/studies/NN_name.ipynb``
+   (the page links it, the JSON and the log), and fails the study when a code
+   cell wrote to stderr without a ``# stderr: expected (why)`` comment.
 
-Then it writes ``<out>/index.html`` (links to every study page, the summary
-table of headline numbers, run metadata: package versions, seeds, wall time
-per study, machine, git commit), ``<out>/run.json`` (the same metadata as
+Then it writes ``<out>/index.html`` (per study its question, verdict, key figure
+and key numbers; links to every study page, the summary table of headline
+numbers, run metadata: package versions, seeds, wall time per study, machine,
+git commit), ``<out>/run.json`` (the same metadata as
 data) and ``<out>/summary.md`` (the headline table in Markdown). All files are written atomically.
 
 A failing study does not stop the others. Its page shows the notebook up to
