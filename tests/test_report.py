@@ -626,8 +626,10 @@ def test_progress_logs_go_to_the_log_warnings_stay(monkeypatch):
     import logging
 
     log = logging.getLogger("pymc")
-    saved = (log.handlers[:], log.level)
-    page, kernel_log = io.StringIO(), io.StringIO()
+    saved = (log.handlers[:], log.level, log.propagate)
+    page, kernel_log, root_out = io.StringIO(), io.StringIO(), io.StringIO()
+    root_handler = logging.StreamHandler(root_out)   # a kernel's root logger may have one
+    logging.root.addHandler(root_handler)
     try:
         log.handlers[:] = [logging.StreamHandler(page)]   # as PyMC makes it at import
         monkeypatch.setattr(sys, "stderr", page)
@@ -637,8 +639,11 @@ def test_progress_logs_go_to_the_log_warnings_stay(monkeypatch):
         log.warning("There were 3 divergences")
         assert kernel_log.getvalue() == "Sampling 2 chains took 20 seconds\n"
         assert page.getvalue() == "There were 3 divergences\n"
+        assert root_out.getvalue() == ""
     finally:
-        log.handlers[:], _ = saved[0], log.setLevel(saved[1])
+        logging.root.removeHandler(root_handler)
+        log.handlers[:], log.propagate = saved[0], saved[2]
+        log.setLevel(saved[1])
 
 
 def test_pytensor_links_scipys_openblas():

@@ -125,18 +125,26 @@ class _Below:
         return record.levelno < self.level
 
 
+#: Set by the report for each kernel: its log file (``<out>/logs/NN_name.log``).
+KERNEL_LOG_ENV = "CUEBENCH_KERNEL_LOG"
+
+
 def route_progress_logs(stream=None) -> None:
     """Send the samplers' progress (log records below WARNING) to ``stream``, not the page.
 
-    ``stream`` defaults to the kernel process's own stderr (``sys.__stderr__``),
-    which the report writes to ``logs/NN_name.log``; warnings and errors stay
+    ``stream`` defaults to the report's log of this kernel (``$CUEBENCH_KERNEL_LOG``,
+    opened for appending; the kernel's own stderr would not do, ipykernel forwards
+    it to the notebook); without it nothing changes. Warnings and errors stay
     on the notebook's stderr, where the report sees them. Works whether PyMC
     is imported before or after (PyMC adds no handler of its own to a logger
-    that has one). Called by :func:`start` under the report.
+    that has one); the records do not propagate to the root logger. Called by
+    :func:`start` under the report.
     """
-    stream = stream or sys.__stderr__
     if stream is None:
-        return
+        path = os.environ.get(KERNEL_LOG_ENV)
+        if not path:
+            return
+        stream = open(path, "a", buffering=1)  # noqa: SIM115 (open for the kernel's lifetime)
     for name in PROGRESS_LOGGERS:
         log = logging.getLogger(name)
         if any(getattr(h, "_cuebench_progress", False) for h in log.handlers):
@@ -154,6 +162,9 @@ def route_progress_logs(stream=None) -> None:
         log.addHandler(progress)
         if log.level == logging.NOTSET or log.level > logging.INFO:
             log.setLevel(logging.INFO)
+        # The kernel's root logger may have a handler on the notebook's stderr (then PyMC adds none of
+        # its own): the records stop at this logger, whose two handlers split them.
+        log.propagate = False
 
 
 def _study(study: str | None) -> str:

@@ -229,13 +229,16 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None) -> Study
         t0 = done["t"] = time.perf_counter()
         full = ""
         env = {**os.environ, "CUEBENCH_REPORT_DIR": str(out.resolve()), "CUEBENCH_STUDY": stem,
+               studies.KERNEL_LOG_ENV: str(log.resolve()),
                "MPLBACKEND": "module://matplotlib_inline.backend_inline",
                "PYTHONHASHSEED": "0", "PYDEVD_DISABLE_FILE_VALIDATION": "1",
                **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                                         "MKL_NUM_THREADS")},
                **(extra_env or {})}
         pytensor_blas.configure(env)   # PyTensor's C ops link scipy's OpenBLAS (no BLAS warning)
-        with open(log, "w") as kernel_log:
+        log.write_text("")
+        # Append mode: the kernel appends its sampler progress to the same file (studies.route_progress_logs).
+        with open(log, "a") as kernel_log:
             try:
                 # The kernel's own stdout/stderr (warnings, crashes) go to the log.
                 # The environment goes to the kernel process only (studies may run concurrently).
