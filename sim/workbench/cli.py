@@ -55,9 +55,8 @@ def main(argv=None) -> int:
 
 
 def _dispatch(argv) -> int:
-    from threadpoolctl import threadpool_limits
-
     from cuebench.sim.workbench import pytensor_blas
+    from threadpoolctl import threadpool_limits
 
     pytensor_blas.configure()   # before any command imports PyTensor: link it to scipy's OpenBLAS
     parser = build_parser()

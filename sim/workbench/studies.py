@@ -68,6 +68,7 @@ from cuebench.models.io import atomic_path, write_json
 
 #: Repository root (the directory holding ``models/``, ``sim/``, ``data/``).
 from cuebench.sim.paths import REPO as ROOT  # noqa: E402
+from cuebench.sim.workbench import pytensor_blas
 
 STUDY_RE = re.compile(r"^\d{2}_[A-Za-z0-9_]+$")
 
@@ -95,7 +96,9 @@ def start(study: str) -> None:
     """Name the study this notebook is (call once, at the top); later calls default to it.
 
     Under ``python -m cuebench.sim.workbench.report`` the name must match the notebook's file name
-    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming.
+    (``$CUEBENCH_STUDY``), which catches a notebook copied without renaming, and the samplers'
+    progress goes to the report log (:func:`route_progress_logs`). PyTensor is pointed at
+    scipy's OpenBLAS (:func:`cuebench.sim.workbench.pytensor_blas.configure`).
     """
     global _current
     _check_name(study)
@@ -103,6 +106,7 @@ def start(study: str) -> None:
     if env and env != study:
         raise CuebenchError(f"this notebook calls itself {study!r} but is the file {env}.py")
     _current = study
+    pytensor_blas.configure()   # in Jupyter Lab too: PyTensor links scipy's OpenBLAS
     if env:
         route_progress_logs()
 
@@ -121,18 +125,26 @@ class _Below:
         return record.levelno < self.level
 
 
+#: Set by the report for each kernel: its log file (``<out>/logs/NN_name.log``).
+KERNEL_LOG_ENV = "CUEBENCH_KERNEL_LOG"
+
+
 def route_progress_logs(stream=None) -> None:
     """Send the samplers' progress (log records below WARNING) to ``stream``, not the page.
 
-    ``stream`` defaults to the kernel process's own stderr (``sys.__stderr__``),
-    which the report writes to ``logs/NN_name.log``; warnings and errors stay
+    ``stream`` defaults to the report's log of this kernel (``$CUEBENCH_KERNEL_LOG``,
+    opened for appending; the kernel's own stderr would not do, ipykernel forwards
+    it to the notebook); without it nothing changes. Warnings and errors stay
     on the notebook's stderr, where the report sees them. Works whether PyMC
     is imported before or after (PyMC adds no handler of its own to a logger
-    that has one). Called by :func:`start` under the report.
+    that has one); the records do not propagate to the root logger. Called by
+    :func:`start` under the report.
     """
-    stream = stream or sys.__stderr__
     if stream is None:
-        return
+        path = os.environ.get(KERNEL_LOG_ENV)
+        if not path:
+            return
+        stream = open(path, "a", buffering=1)  # noqa: SIM115 (open for the kernel's lifetime)
     for name in PROGRESS_LOGGERS:
         log = logging.getLogger(name)
         if any(getattr(h, "_cuebench_progress", False) for h in log.handlers):
@@ -150,6 +162,9 @@ def route_progress_logs(stream=None) -> None:
         log.addHandler(progress)
         if log.level == logging.NOTSET or log.level > logging.INFO:
             log.setLevel(logging.INFO)
+        # The kernel's root logger may have a handler on the notebook's stderr (then PyMC adds none of
+        # its own): the records stop at this logger, whose two handlers split them.
+        log.propagate = False
 
 
 def _study(study: str | None) -> str:

@@ -17,12 +17,16 @@ each one this module
    elsewhere (require.js, MathJax and mermaid references are removed; TeX in
    markdown, ``$...$`` and ``$$...$$``, is drawn by matplotlib's mathtext as
    embedded SVG, see :func:`render_math`);
-3. reads the headline numbers and seeds the notebook recorded through
-   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``).
+3. reads the headline numbers, seeds and verdict the notebook recorded through
+   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``);
+4. saves the executed notebook, outputs included, as ``<out>/studies/NN_name.ipynb``
+   (the page links it, the JSON and the log), and fails the study when a code
+   cell wrote to stderr without a ``# stderr: expected (why)`` comment.
 
-Then it writes ``<out>/index.html`` (links to every study page, the summary
-table of headline numbers, run metadata: package versions, seeds, wall time
-per study, machine, git commit), ``<out>/run.json`` (the same metadata as
+Then it writes ``<out>/index.html`` (per study its question, verdict, key figure
+and key numbers; links to every study page, the summary table of headline
+numbers, run metadata: package versions, seeds, wall time per study, machine,
+git commit), ``<out>/run.json`` (the same metadata as
 data) and ``<out>/summary.md`` (the headline table in Markdown). All files are written atomically.
 
 A failing study does not stop the others. Its page shows the notebook up to
@@ -299,13 +303,16 @@ def run_study(path, out, *, timeout=900, progress=None, extra_env=None, stopper:
         t0 = done["t"] = time.perf_counter()
         full = ""
         env = {**os.environ, "CUEBENCH_REPORT_DIR": str(out.resolve()), "CUEBENCH_STUDY": stem,
+               studies.KERNEL_LOG_ENV: str(log.resolve()),
                "MPLBACKEND": "module://matplotlib_inline.backend_inline",
                "PYTHONHASHSEED": "0", "PYDEVD_DISABLE_FILE_VALIDATION": "1",
                **{v: os.environ.get(v, "1") for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
                                                         "MKL_NUM_THREADS")},
                **(extra_env or {})}
         pytensor_blas.configure(env)   # PyTensor's C ops link scipy's OpenBLAS (no BLAS warning)
-        with open(log, "w") as kernel_log:
+        log.write_text("")
+        # Append mode: the kernel appends its sampler progress to the same file (studies.route_progress_logs).
+        with open(log, "a") as kernel_log:
             try:
                 # The kernel's own stdout/stderr (warnings, crashes) go to the log.
                 # The environment goes to the kernel process only (studies may run concurrently).
