@@ -51,8 +51,10 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import bayes as B
+from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import alpha_factor
 from cuebench.models.bayes_compare import (
+    MODELS,
     compare_models,
     comparison_table,
     session_arrays,
@@ -77,9 +79,14 @@ naive = session_demos("naive", 5, SEED, cues=True)
 expert = session_demos("expert", 5, SEED, cues=True)
 t = naive["time"].values
 events = {"grasp": float(naive["grasp_time"].mean()), "release": float(naive["release_time"].mean())}
-cue_prior = ensure_calibration()       # model (c), data/processed/cue_prior.json
-shape_prior = ensure_shape_prior()     # model (d), data/processed/shape_prior.json
-print("model (c) calibrated prior on b:", cue_prior.to_dict())
+try:   # model (c), processed/cue_prior.json: refused when its fit did not converge, even after a refit
+    cue_prior, cue_prior_refused = ensure_calibration(), ""
+except CuebenchError as exc:
+    cue_prior, cue_prior_refused = None, str(exc)
+shape_prior = ensure_shape_prior()     # model (d), processed/shape_prior.json
+print("model (c) calibrated prior on b:", cue_prior.to_dict() if cue_prior else f"REFUSED: {cue_prior_refused}")
+studies.headline("model_c_calibration_used", int(cue_prior is not None), fmt="d",
+                 description="1 if model (c)'s calibration passed the convergence gate (R-hat <= 1.01, no divergence)")
 print("model (d) predictive b_new: mean %.2f, sd %.2f" % (shape_prior.summary["b_new_mean"],
                                                           shape_prior.summary["b_new_sd"]))
 
@@ -100,10 +107,11 @@ fit_alpha.save(studies.data_path("processed", "bayes_05_naive_alpha.nc"))
 diag_rows = []
 for name, fit in (("(a) generic", fit_a), ("alpha estimated", fit_alpha)):
     diag_rows.append({"fit": name, **fit.diagnostics(), "seconds": fit.seconds})
-cal_idata = az.from_netcdf(calibration_idata_path("c"))
 shape_idata = az.from_netcdf(calibration_idata_path("d"))
-diag_rows.append({"fit": "(c) calibration, 3 expert sessions", **B.diagnostics(cal_idata),
-                  "seconds": float("nan")})
+if cue_prior is not None:
+    cal_idata = az.from_netcdf(calibration_idata_path("c"))
+    diag_rows.append({"fit": "(c) calibration, 3 expert sessions", **B.diagnostics(cal_idata),
+                      "seconds": float("nan")})
 diag_rows.append({"fit": "(d) shape calibration, 6 expert sessions",
                   **B.diagnostics(shape_idata, var_names=["mu_a", "tau_a", "mu_b", "tau_b", "a_raw", "b_raw", "sigma"]),
                   "seconds": shape_prior.summary.get("seconds", float("nan"))})
@@ -126,8 +134,9 @@ az.plot_posterior(fit_alpha.idata, var_names=["alpha"], ax=axes[1], hdi_prob=0.9
 axes[1].set_title(r"alpha estimated ($\alpha$ = 0.5: Eq. 3)")
 bd = shape_prior.b_draws
 axes[2].hist(bd, bins=50, density=True, color="tab:purple", alpha=0.7, label=r"(d) $b_{new}$")
-bc = np.random.default_rng(SEED).normal(cue_prior.b_mu, cue_prior.b_sd, 4000)
-axes[2].hist(bc, bins=50, density=True, color="tab:gray", alpha=0.6, label="(c) calibrated prior on b")
+if cue_prior is not None:
+    bc = np.random.default_rng(SEED).normal(cue_prior.b_mu, cue_prior.b_sd, 4000)
+    axes[2].hist(bc, bins=50, density=True, color="tab:gray", alpha=0.6, label="(c) calibrated prior on b")
 axes[2].axvline(0.5 * np.log(0.5), color="k", ls=":", label=r"Eq. 3 at c = 1: $\frac{1}{2}\log(1-\alpha)$")
 axes[2].set_xlabel("b")
 axes[2].legend(fontsize=8)
@@ -222,7 +231,8 @@ plt.show()
 # %%
 arr_n, arr_e = session_arrays(naive), session_arrays(expert)
 t0 = time.perf_counter()
-rows = compare_models(arr_n["x"], arr_n["time"], arr_n["cue"], calibrated=cue_prior,
+compared = [m for m in MODELS if cue_prior is not None or m != "(a) calibrated"]
+rows = compare_models(arr_n["x"], arr_n["time"], arr_n["cue"], calibrated=cue_prior, models=compared,
                       p_gaze=arr_n["p_gaze"], p_speech=arr_n["p_speech"], shape_prior=shape_prior,
                       test=(arr_e["x"], arr_e["cue"]), seed=SEED,
                       # held-out lpd needs fewer draws than the diagnostics above; no predictive groups
@@ -246,7 +256,8 @@ for r in rows:
 # mean factor; the same 30 new situations for every row.
 
 # %%
-cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b"), ("bayes", "c"), ("bayes", "d")]
+cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b")] + \
+    ([("bayes", "c")] if cue_prior is not None else []) + [("bayes", "d")]
 succ = []
 for priors, which in cells:
     r = evaluate("naive", 5, priors, M, SEED, bayes_model=which, jobs=2)
