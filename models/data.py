@@ -25,6 +25,9 @@ Files are NetCDF (h5netcdf engine), written atomically.
 """
 from __future__ import annotations
 
+import contextlib
+import gc
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -227,16 +230,43 @@ def validate_demo_set(ds, min_demos: int = 1) -> xr.Dataset:
     return ds
 
 
+@contextlib.contextmanager
+def _quiet_half_open_files():
+    """Drop the finaliser error of an h5netcdf file whose opening failed.
+
+    h5netcdf leaves a half-built ``File`` behind when a corrupt file fails to open; collecting it
+    raises in ``__del__`` and Python prints that as a traceback ("Exception ignored in ...")
+    after the one-line error. Other unraisable errors go to the hook as before.
+    """
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        where = f"{getattr(unraisable.object, '__module__', '')} {type(unraisable.object).__module__}"
+        if "h5netcdf" not in where:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
 def load_demo_set(path, min_demos: int = 1) -> xr.Dataset:
     """Open a demonstration set from NetCDF, load it into memory and validate it."""
     path = Path(path)
     if not path.is_file():
         raise CuebenchError(f"{path}: no such file")
-    try:
-        with xr.open_dataset(path, engine="h5netcdf") as ds:
-            ds = ds.load()
-    except Exception as exc:  # h5py/netCDF raise many types for a corrupt file
-        raise CuebenchError(f"{path}: not a readable NetCDF demonstration set ({type(exc).__name__}: {exc})") from None
+    failure = None
+    with _quiet_half_open_files():
+        try:
+            with xr.open_dataset(path, engine="h5netcdf") as ds:
+                ds = ds.load()
+        except Exception as exc:  # h5py/netCDF raise many types for a corrupt file
+            failure = f"{type(exc).__name__}: {exc}"
+        gc.collect()   # the failed open's objects go now, under the filter
+    if failure is not None:
+        raise CuebenchError(f"{path}: not a readable NetCDF demonstration set ({failure})")
     return validate_demo_set(ds, min_demos=min_demos)
 
 

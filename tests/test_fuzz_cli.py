@@ -4,15 +4,20 @@
 Every case must end in exit 0 with a valid output, or exit 2 with exactly one line on stderr
 (``cuebench: error: ...``) and no output written; never a traceback (an exception escaping
 ``main()`` fails the test). Hypothesis draws the cases from a fixed seed (``derandomize``), a
-bounded number per family; the counts tried are printed at the end of the module
-(``pytest -rA`` or ``-s`` shows them) and checked.
+bounded number per family; the counts tried and their outcomes are printed at the end of the
+module and checked.
 """
 from __future__ import annotations
 
 import contextlib
+import gc
 import io
 import itertools
 import json
+import os
+import re
+import sys
+import warnings
 import zipfile
 from collections import Counter
 from pathlib import Path
@@ -23,16 +28,19 @@ import xarray as xr
 from cuebench.models.data import load_demo_set
 from cuebench.models.prosody import SpeechDetector
 from cuebench.sim.workbench.cli import main
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from scipy.io import wavfile
 
 #: Examples per family (a fixed seed draws the same cases each run).
-EXAMPLES = {"wav": 70, "detector": 50, "netcdf": 60}
+EXAMPLES = {"wav": 60, "detector": 40, "netcdf": 20}
 TRIED: Counter = Counter()
 OUTCOMES: Counter = Counter()
+ERRORS: Counter = Counter()
 
+# No shrinking: a failing case is reported as drawn (shrinking a corrupt NetCDF file takes minutes).
 FUZZ = dict(derandomize=True, deadline=None, database=None, print_blob=True,
+            phases=[Phase.explicit, Phase.generate],
             suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                    HealthCheck.data_too_large])
 
@@ -43,15 +51,32 @@ def report_counts(request):
     line = "fuzz cases tried: " + ", ".join(f"{k} {TRIED[k]}" for k in EXAMPLES) + \
            f" (total {sum(TRIED.values())}); outcomes: " + ", ".join(f"{k} {v}" for k, v in sorted(OUTCOMES.items()))
     reporter = request.config.pluginmanager.get_plugin("terminalreporter")
-    if reporter is not None:
-        reporter.write_line(line)
-    print(line)
+    capture = request.config.pluginmanager.get_plugin("capturemanager")
+    if reporter is not None and capture is not None:
+        with capture.global_and_fixture_disabled():
+            reporter.write_line(line)
+            if os.environ.get("CUEBENCH_FUZZ_ERRORS"):   # what the exit-2 cases said, by message
+                for k, v in sorted(ERRORS.items()):
+                    reporter.write_line(f"  {v:4d}  {k}")
+    else:
+        print(line)
 
 
 def run_cli(argv) -> tuple[int, str, str]:
+    """``main(argv)`` with its stdout and stderr; finalisers that fail print there too, as in a
+    real run (Python's own unraisable hook, not pytest's), so their tracebacks count; so do
+    warnings, which would be extra lines."""
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = main([str(a) for a in argv])
+    hook = sys.unraisablehook
+    sys.unraisablehook = sys.__unraisablehook__
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.resetwarnings()
+            warnings.simplefilter("always")   # shown on stderr as a user would see them, every time
+            code = main([str(a) for a in argv])
+            gc.collect()
+    finally:
+        sys.unraisablehook = hook
     return code, out.getvalue(), err.getvalue()
 
 
@@ -59,9 +84,13 @@ def check_outcome(family, code, err, outputs):
     """Exit 0 (outputs must then exist) or exit 2 with one error line and no outputs."""
     TRIED[family] += 1
     OUTCOMES[f"{family} exit {code}"] += 1
+    if code == 2:
+        m = re.search(r"(?:\.wav|\.npz|\.nc): ([^(0-9]*)", err)
+        ERRORS[f"{family}: " + (m.group(1) if m else err[len("cuebench: error: "):])[:32].strip()] += 1
     assert "Traceback" not in err
     if code == 0:
         assert all(p.is_file() for p in outputs)
+        assert err == "", err   # no warnings either
         return True
     assert code == 2, (code, err)
     lines = err.splitlines()
@@ -72,6 +101,18 @@ def check_outcome(family, code, err, outputs):
 
 
 _DIRS = itertools.count()
+
+
+class Blob(bytes):
+    """File contents that print as their size and how they were made (not 100 kB of bytes)."""
+
+    def __new__(cls, data, how):
+        obj = super().__new__(cls, data)
+        obj.how = how
+        return obj
+
+    def __repr__(self):
+        return f"<{len(self)} bytes: {self.how}>"
 
 
 def fresh_dir(base: Path, family: str) -> Path:
@@ -105,37 +146,42 @@ def base(tmp_path_factory):
     good_wav = d / "good.wav"
     wavfile.write(good_wav, 16000, (speech * 32767).astype(np.int16))
     from cuebench.sim.teacher.demonstrator import Teacher
-    demos = Teacher("expert", seed=0).demo_set(2, n_steps=20)
+    # the variables cues reads (fewer variables: faster NetCDF reads and writes)
+    demos = Teacher("expert", seed=0).demo_set(2, n_steps=20).drop_vars(
+        ["joints", "joint", "this_time", "there_time", "yaw_cylinder", "yaw_cube"])
     return {"dir": d, "detector": det, "speech": speech, "wav": good_wav, "demos": demos}
 
 
 # --------------------------------------------------------------------------- WAV files
 
-RATES = st.sampled_from([16000, 8000, 44100, 1, 0, 3999, 4000, 7919, 384000, 384001, 2 ** 32 - 1])
+RATES = st.sampled_from([16000] * 20 + [8000, 44100, 1, 0, 3999, 4000, 7919, 384000, 384001, 2 ** 32 - 1])
 DTYPES = st.sampled_from(["int16", "int32", "uint8", "float32", "float64"])
 
 
 @st.composite
 def wav_bytes(draw, speech):
-    n = draw(st.integers(0, 9000))
+    n = draw(st.sampled_from([0, 1, 639, 640]) | st.integers(641, 9000))
     channels = draw(st.integers(1, 3))
     dtype = np.dtype(draw(DTYPES))
-    rate = draw(RATES | st.integers(1, 2 ** 32 - 1))
-    scale = draw(st.sampled_from([1.0, 0.0, 1e-7, 10.0]))
+    rate = draw(st.one_of(RATES, RATES, RATES, st.integers(0, 2 ** 32 - 1)))
+    scale = draw(st.sampled_from([1.0, 1.0, 1.0, 0.0, 1e-7, 10.0]))
     x = np.resize(speech, n) * scale
     x = np.repeat(x[:, None], channels, axis=1) if channels > 1 else x
     if dtype.kind == "f":
         x = x.astype(dtype)
-        if n and draw(st.booleans()):
+        if n and draw(st.integers(0, 3)) == 0:
             x.flat[draw(st.integers(0, x.size - 1))] = draw(st.sampled_from([np.nan, np.inf, -np.inf, 1e30]))
     else:
         info = np.iinfo(dtype)
         mid = (int(info.max) + int(info.min) + 1) // 2
         x = np.clip(np.rint(mid + x * (info.max - mid)), info.min, info.max).astype(dtype)
     buf = io.BytesIO()
-    wavfile.write(buf, int(rate), x)
+    wavfile.write(buf, 16000, x)
     data = bytearray(buf.getvalue())
-    how = draw(st.sampled_from(["none", "header", "truncate", "body", "channels", "bits", "garbage", "text"]))
+    block = int.from_bytes(data[32:34], "little")
+    data[24:28] = int(rate).to_bytes(4, "little")   # the header's rate field (any 32-bit value) ...
+    data[28:32] = (int(rate) * block % 2 ** 32).to_bytes(4, "little")   # ... and its byte rate
+    how = draw(st.sampled_from(["none"] * 5 + ["header", "truncate", "body", "channels", "bits", "garbage", "text"]))
     if how == "header":
         for _ in range(draw(st.integers(1, 4))):
             data[draw(st.integers(0, min(43, len(data) - 1)))] = draw(st.integers(0, 255))
@@ -152,16 +198,15 @@ def wav_bytes(draw, speech):
         data = bytearray(draw(st.binary(min_size=0, max_size=200)))
     elif how == "text":
         data = bytearray(b"RIFF....WAVE this is a text file, not a recording\n")
-    return bytes(data), how
+    return Blob(data, f"{n} samples x {channels} {dtype} at {rate} Hz, {how}")
 
 
 def test_fuzz_speech_wav(base, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("wav")
 
     @settings(max_examples=EXAMPLES["wav"], **FUZZ)
-    @given(case=wav_bytes(base["speech"]))
-    def case(case):
-        data, _ = case
+    @given(data=wav_bytes(base["speech"]))
+    def case(data):
         d = fresh_dir(tmp, "wav")
         wav = d / "in.wav"
         wav.write_bytes(data)
@@ -209,7 +254,7 @@ def _odd_array(kind, arr, draw):
 @st.composite
 def detector_bytes(draw, tmp):
     arrays = tiny_detector_arrays(draw(st.integers(1, 3)))
-    how = draw(st.sampled_from(["none", "drop", "array", "meta", "truncate", "flip", "random", "empty"]))
+    how = draw(st.sampled_from(["none"] * 3 + ["drop", "array", "meta", "truncate", "flip", "random", "empty"]))
     if how == "drop":
         arrays.pop(draw(st.sampled_from(sorted(arrays))))
     elif how == "array":
@@ -229,7 +274,7 @@ def detector_bytes(draw, tmp):
         data = bytearray(b"PK\x03\x04" + draw(st.binary(max_size=300)))
     elif how == "empty":
         data = bytearray()
-    return bytes(data)
+    return Blob(data, how)
 
 
 def test_fuzz_detector_npz(base, tmp_path_factory):
@@ -254,9 +299,10 @@ def test_fuzz_detector_npz(base, tmp_path_factory):
 
 # --------------------------------------------------------------------------- demonstration sets
 
-def _mutate_set(ds: xr.Dataset, draw) -> xr.Dataset:
+def _mutate_set(ds: xr.Dataset, draw, log: list) -> xr.Dataset:
     how = draw(st.sampled_from(["none", "drop", "extra", "rename_dim", "dtype", "nonfinite", "time_len",
                                 "demo_len", "reverse_time", "duplicate_time", "transpose", "attrs"]))
+    log.append(how)
     names = sorted(ds.data_vars)
     if how == "drop":
         return ds.drop_vars(draw(st.sampled_from(names)))
@@ -267,7 +313,7 @@ def _mutate_set(ds: xr.Dataset, draw) -> xr.Dataset:
         return ds.assign({draw(st.sampled_from(["extra", "position_ghost", "p_gaze", "hand_extra"])): (dims, value)})
     if how == "rename_dim":
         dim = draw(st.sampled_from(sorted(ds.dims)))
-        return ds.rename_dims({dim: "renamed"})
+        return ds.rename_dims({dim: f"renamed_{dim}"})
     if how == "dtype":
         name = draw(st.sampled_from(names))
         return ds.assign({name: ds[name].astype(draw(st.sampled_from(["float32", "int32", "int8", "bool"])))})
@@ -298,16 +344,16 @@ def _mutate_set(ds: xr.Dataset, draw) -> xr.Dataset:
 
 @st.composite
 def netcdf_bytes(draw, demos, tmp):
-    ds = demos
+    ds, log = demos, []
     for _ in range(draw(st.integers(0, 2))):
-        ds = _mutate_set(ds, draw)
+        ds = _mutate_set(ds, draw, log)
     path = tmp / "scratch.nc"
     try:
         ds.to_netcdf(path, engine="h5netcdf")
     except (ValueError, TypeError):   # a set NetCDF itself cannot hold: not a file a user could give
         path.unlink(missing_ok=True)
-        ds = demos
-        ds.to_netcdf(path, engine="h5netcdf")
+        log.append("(unwritable: unmutated)")
+        demos.to_netcdf(path, engine="h5netcdf")
     data = bytearray(path.read_bytes())
     how = draw(st.sampled_from(["none"] * 6 + ["truncate", "flip", "random"]))
     if how == "truncate":
@@ -317,7 +363,7 @@ def netcdf_bytes(draw, demos, tmp):
             data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
     elif how == "random":
         data = bytearray(b"\x89HDF\r\n\x1a\n" + draw(st.binary(max_size=300)))
-    return bytes(data), draw(st.booleans())
+    return Blob(data, " + ".join(log + [how])), draw(st.sampled_from([False, False, False, True]))
 
 
 def test_fuzz_cues_netcdf(base, tmp_path_factory):

@@ -231,3 +231,20 @@ def test_report_ctrl_c_then_a_rerun(tmp_path):
     assert {"index.html", "run.json", "summary.md", "01_slow.html"} <= {p.name for p in files}
     assert {str(p.relative_to(out)): oct(p.stat().st_mode & 0o777) for p in files} == \
         {str(p.relative_to(out)): "0o644" for p in files}   # readable by a web server under umask 022
+
+
+def test_demos_netcdf_is_byte_identical_across_processes(tmp_path, monkeypatch):
+    """``cuebench demos`` in a subprocess and in this process (another hash seed, other state)
+    write the same bytes: h5py records no times and the attributes hold no date."""
+    from cuebench.sim.workbench.cli import main
+
+    argv = ["demos", "--n", "2", "--steps", "20", "--seed", "4"]
+    child = subprocess.run([sys.executable, "-m", "cuebench.sim.workbench.cli", *argv, "--out", str(tmp_path / "a.nc")],
+                           env=_env(PYTHONHASHSEED="123"), capture_output=True, text=True, timeout=600)
+    assert child.returncode == 0, child.stderr
+    assert main([*argv, "--out", str(tmp_path / "b.nc")]) == 0
+    assert (tmp_path / "a.nc").read_bytes() == (tmp_path / "b.nc").read_bytes()
+    # and the cue annotation of it, twice
+    for name in ("c1.nc", "c2.nc"):
+        assert main(["cues", str(tmp_path / "a.nc"), "--out", str(tmp_path / name), "--no-speech"]) == 0
+    assert (tmp_path / "c1.nc").read_bytes() == (tmp_path / "c2.nc").read_bytes()
