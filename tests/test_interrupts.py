@@ -36,7 +36,8 @@ HOOKED = textwrap.dedent("""
     original = getattr(mod, sys.argv[2])
 
     def announced(*args, **kwargs):
-        print("mid-run", flush=True)   # the test sends its signal now, and it lands in this pause
+        sys.stdout.write("mid-run\\n")   # one write: workers announce at once
+        sys.stdout.flush()             # the test sends its signal now, and it lands in this pause
         time.sleep(60)
         return original(*args, **kwargs)
 
@@ -52,18 +53,25 @@ def _env(**extra):
     return env
 
 
+def _default_sigint():
+    # A shell starts background jobs with SIGINT ignored, and children inherit that; a terminal's
+    # foreground command has the default, which is what these tests are about.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(argv, env, hook=None, cwd=None):
     """``cuebench ARGV`` in a new session; with ``hook=(module, function)`` it announces "mid-run"."""
     cmd = ([sys.executable, "-c", HOOKED, *hook, *argv] if hook
            else [sys.executable, "-m", "cuebench.sim.workbench.cli", *argv])
     return subprocess.Popen(cmd, env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_default_sigint)
 
 
 def signal_mid_run(proc, sig):
     """Wait for the child's first "mid-run", signal its process group; (returncode, stdout, stderr)."""
     first = proc.stdout.readline()
     assert first == "mid-run\n", (first, proc.stderr.read())
+    time.sleep(0.2)   # let the other workers reach the pause too
     os.killpg(proc.pid, sig)
     out, err = proc.communicate(timeout=120)
     return proc.returncode, out, err
@@ -161,7 +169,8 @@ def test_concurrent_writers_and_readers_of_one_entry(tmp_path):
     code = textwrap.dedent(f"""
         import sys
         import numpy as np
-                for i in range(int(sys.argv[1]), int(sys.argv[2])):
+        from cuebench.models.io import write_npz
+        for i in range(int(sys.argv[1]), int(sys.argv[2])):
             write_npz({str(entry)!r}, weights=np.full(8, 1 / 8), means=np.full((8, 4), float(i)),
                       covariances=np.tile(np.eye(4), (8, 1, 1)) * (1 + i), bic_k=np.arange(1, 9),
                       bic_v=np.full(8, float(i)), pad=np.zeros(50000))
@@ -209,7 +218,7 @@ def test_report_ctrl_c_then_a_rerun(tmp_path):
     env = _env(CUEBENCH_TEST_FLAG=flag)
     cmd = [sys.executable, "-m", "cuebench.sim.workbench.report", "--out", str(out), "--notebooks", str(nb), "--quiet"]
     proc = subprocess.Popen(cmd, env=env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_default_sigint)
     t0 = time.monotonic()
     while not (tmp_path / "mid-run").exists():
         assert proc.poll() is None and time.monotonic() - t0 < 300, proc.stderr.read()
