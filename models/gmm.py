@@ -115,8 +115,18 @@ class GMM:
                 float(self.tol), int(self.random_state))
 
     def set_fitted(self, weights, means, covariances, n_samples: float, bic: dict) -> "GMM":
-        """Take the result of an earlier identical :meth:`fit` (copies), as a memo hit does."""
-        self._set(np.array(weights, float), np.array(means, float), np.array(covariances, float), n_samples)
+        """Take the result of an earlier identical :meth:`fit` (copies), as a memo hit does.
+
+        The parameters are taken as they are: :meth:`fit` already normalised the weights and
+        symmetrised the covariances, and normalising again would move the weights by an ulp, so a
+        hit would not reproduce the fit bit for bit (and outcomes downstream would differ in the
+        last digits).
+        """
+        self.weights_ = np.array(weights, float)
+        self.means_ = np.array(means, float)
+        self.covariances_ = np.array(covariances, float)
+        self.n_components_ = self.means_.shape[0]
+        self.n_samples_ = float(n_samples)
         self.bic_ = {int(k): float(v) for k, v in dict(bic).items()}
         return self
 

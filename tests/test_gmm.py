@@ -204,3 +204,18 @@ def test_update_checks_input():
         update_direct(g, np.zeros((10, 2)) + np.arange(10)[:, None] * [1, 2.5] + np.random.default_rng(0).normal(size=(10, 2)))
     with pytest.raises(CuebenchError, match="not fitted"):
         update_direct(GMM(), np.ones((3, 4)))
+
+
+def test_set_fitted_takes_parameters_bit_for_bit():
+    """A memo hit reproduces a fit exactly: weights are not renormalised (that moves them by an ulp)."""
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        w = rng.dirichlet(np.ones(5))
+        if not np.array_equal(w / w.sum(), w):
+            break
+    else:
+        pytest.skip("no weight vector that renormalisation changes")
+    means, covs = rng.normal(size=(5, 2)), np.tile(np.eye(2), (5, 1, 1))
+    g = GMM(range(5, 6)).set_fitted(w, means, covs, n_samples=10.0, bic={5: 1.0})
+    np.testing.assert_array_equal(g.weights_, w)
+    assert g.n_components_ == 5 and g.n_samples_ == 10.0
