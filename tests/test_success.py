@@ -3,7 +3,13 @@ import arviz as az
 import numpy as np
 import pytest
 from cuebench.models.errors import CuebenchError
-from cuebench.models.success import check_outcomes, diagnostics, fit_success, population_draws, sign_test
+from cuebench.models.success import (
+    check_outcomes,
+    diagnostics,
+    fit_success,
+    population_draws,
+    sign_test,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import expit

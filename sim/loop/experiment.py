@@ -23,7 +23,12 @@ import xarray as xr
 from cuebench.models import __version__
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
-from cuebench.sim.loop.bayes_priors import MODELS, covariance_scale, ensure_calibration, ensure_shape_prior
+from cuebench.sim.loop.bayes_priors import (
+    MODELS,
+    covariance_scale,
+    ensure_calibration,
+    ensure_shape_prior,
+)
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
@@ -86,7 +91,7 @@ def rolled_cues(ds: xr.Dataset) -> xr.Dataset:
 
 def _condition_plan(cond: Condition, ds, model, seed: int, priors_by_model: dict):
     """(model, reproduce kwargs) for one condition of one session."""
-    kwargs = dict(priors=cond.priors, alpha=cond.alpha)
+    kwargs = {"priors": cond.priors, "alpha": cond.alpha}
     if cond.priors != "bayes":
         return model, kwargs
     if cond.placebo:

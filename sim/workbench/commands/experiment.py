@@ -79,7 +79,7 @@ def run(args) -> int:
               f"conditions = {args.sessions * args.situations * len(conditions)} episodes", file=sys.stderr)
     ds = run_experiment(args.teacher, args.demos, conditions, session_seeds(seed, args.sessions), args.situations,
                         cues=not args.no_cues, jobs=args.jobs, scheduler=args.scheduler,
-                        progress=progress and sys.stderr.isatty())
+                        progress=progress)
     ds.attrs.update(alpha=float(args.alpha), alpha_tuned=float(TUNED_ALPHA), bayes_default=DEFAULT_BAYES_MODEL,
                     base_seed=int(seed))
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
