@@ -48,8 +48,13 @@ def test_condition_names():
         condition("alpha", 1.0)
 
 
-def test_placebo_rolls_cues_by_half_the_duration():
-    ds = session_demos("naive", 2, 7, cues=True)
+@pytest.fixture(scope="module")
+def naive2():
+    return session_demos("naive", 2, 7, cues=True)
+
+
+def test_placebo_rolls_cues_by_half_the_duration(naive2):
+    ds = naive2
     r = exp.rolled_cues(ds)
     T = ds.sizes["time"]
     np.testing.assert_array_equal(r["p_speech"].values, np.roll(ds["p_speech"].values, T // 2, axis=1))
@@ -67,16 +72,22 @@ def test_point_factor_is_the_relation_at_the_posterior_mean():
     assert np.all(prior.point_factor(c) <= prior.factor(c) + 1e-12)   # Jensen: no uncertainty, less variance
 
 
-def test_every_condition_sees_the_same_demonstrations_and_situations(monkeypatch):
-    seen = []
+def test_every_condition_sees_the_same_demonstrations_and_situations(monkeypatch, naive2):
+    seen, asked = [], []
+
+    def fake_demos(teacher, n_demos, seed, cues=True):   # one real session, stood in for each seed
+        asked.append((teacher, n_demos, seed, cues))
+        return naive2
 
     def fake_episode(model, situation, kwargs):
         seen.append((id(model), kwargs["priors"], situation.cylinder.tolist(), situation.cube.tolist()))
         return {"success": True, "grasp_error": 0.0, "drop_error": None}
 
     monkeypatch.setattr(exp, "run_episode", fake_episode)
+    monkeypatch.setattr(exp, "session_demos", fake_demos)
     seeds = exp.session_seeds(5, 2)
     ds = exp.run_experiment("naive", 2, TWO, seeds, 3)
+    assert asked == [("naive", 2, s, True) for s in seeds]     # one demonstration set per session
     assert ds["success"].dims == ("condition", "session", "situation") and ds["success"].shape == (2, 2, 3)
     assert list(ds["session"].values) == seeds and list(ds["condition"].values) == ["none", "alpha"]
     assert np.isnan(ds["drop_error"]).all() and (ds["grasp_error"] == 0).all()
