@@ -31,7 +31,7 @@ def true_population(beta, sigma_s, sigma_j, n=400_000):
 def test_recovers_known_effects():
     beta, ss, sj = np.array([-1.0, 1.2]), 0.5, 0.6
     y = simulate(beta, ss, sj, S=12, M=8, seed=3)
-    out = fit_success(y, ["none", "cue"], pairs=[("cue", "none")], draws=500, tune=500, seed=1)
+    out = fit_success(y, ["none", "cue"], pairs=[("cue", "none")], draws=1000, tune=1000, seed=1)
     assert out["diagnostics"]["converged"], out["diagnostics"]
     truth = true_population(beta, ss, sj)
     for name, p in zip(("none", "cue"), truth):
