@@ -139,8 +139,6 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     the sign test's counts and ``exact_p``, ``agree`` whether a significant exact test points
     the posterior's way), ``"diagnostics"`` and ``"model"`` (what was fitted).
     """
-    import pymc as pm
-
     y = check_outcomes(y, conditions)
     names = [str(c) for c in conditions]
     pairs = list(itertools.permutations(names, 2)) if pairs is None else [(str(a), str(b)) for a, b in pairs]
@@ -152,6 +150,8 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     for name, v in (("draws", draws), ("tune", tune), ("chains", chains)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise CuebenchError(f"{name}: expected a positive whole number, got {v!r}")
+    import pymc as pm
+
     with build_model(y):
         idata = pm.sample(draws=int(draws), tune=int(tune), chains=int(chains), cores=1, random_seed=int(seed),
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
@@ -174,4 +174,4 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     return out
 
 
-__all__ = ["fit_success", "sign_test", "check_outcomes", "build_model", "population_draws", "diagnostics"]
+__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "population_draws", "sign_test"]
