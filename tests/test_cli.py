@@ -13,7 +13,7 @@ def run_cli(*args):
 def test_help_and_version():
     r = run_cli("--help")
     assert r.returncode == 0
-    for cmd in ("demos", "cues", "evaluate", "speech", "train-speech"):
+    for cmd in ("demos", "cues", "evaluate", "experiment", "speech", "train-speech"):
         assert cmd in r.stdout
     r = run_cli("--version")
     assert r.returncode == 0 and r.stdout.startswith("cuebench ")
