@@ -70,7 +70,14 @@ def test_stacking_episode_succeeds(world, scripted):
     assert out.final_cylinder[2] - W.CYL_HEIGHT / 2 == pytest.approx(out.final_cube[2] + W.CUBE_SIZE / 2, abs=0.003)
     assert np.linalg.norm(out.final_cylinder[:2] - s.cube[:2]) < 0.01
     assert out.cylinder_tilt < 2.0 and out.tracking_error < np.radians(3)
-    assert out.sim_time > plan["t"][-1] + W.SETTLE - 0.05 and out.stopped == ""
+    # The episode ended once the stack was at rest and the arm clear, before the trajectory's end.
+    assert out.stopped == "at rest" and out.sim_time < plan["t"][-1]
+    # Simulated to the end without the shortcuts, the stack ends where it came to rest.
+    ref = world.run_episode(plan["joints"], plan["gripper"], 0.01, s, reference=True)
+    assert ref.success and ref.stopped == "" and ref.sim_time > plan["t"][-1] + W.SETTLE - 0.05
+    np.testing.assert_allclose(out.final_cylinder, ref.final_cylinder, atol=1e-4)
+    np.testing.assert_allclose(out.final_cube, ref.final_cube, atol=1e-4)
+    assert abs(out.grasp_error - ref.grasp_error) < 1e-5 and abs(out.drop_error - ref.drop_error) < 1e-5
 
 
 def test_grasp_fails_when_hand_is_not_at_cylinder(world, scripted):

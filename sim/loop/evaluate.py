@@ -12,7 +12,9 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import signal
+import threading
 import time
 
 import numpy as np
@@ -41,12 +43,23 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
     return float(min(p, max(0.0, ci.low))), float(max(p, min(1.0, ci.high)))
 
 
+#: One world per process and thread (forked workers and Dask's worker threads each make their own).
+_WORLDS: dict = {}
+
+
+def _world() -> StackingWorld:
+    key = (os.getpid(), threading.get_ident())
+    if key not in _WORLDS:
+        _WORLDS[key] = StackingWorld()
+    return _WORLDS[key]
+
+
 def run_episode(model, situation, kwargs: dict) -> dict:
-    """One reproduction in a fresh world; the JSON-ready outcome with its situation."""
-    # A fresh PyBullet client per episode (~20 ms): the contact solver warm-starts from past
-    # episodes, so a reused world would make outcomes depend on what ran before.
-    with StackingWorld() as world:
-        r = reproduce(model, situation, world, **kwargs)
+    """One reproduction; the JSON-ready outcome with its situation."""
+    # The world rebuilds its scene (resetSimulation) before every episode after its first, so an
+    # episode's outcome does not depend on what ran before (tested equal to a fresh client's, to
+    # the bit) and the client's start-up (~15 ms) is paid once per worker.
+    r = reproduce(model, situation, _world(), **kwargs)
     d = r.as_dict()
     d.update(cylinder=situation.cylinder.tolist(), cube=situation.cube.tolist(),
              cylinder_yaw=situation.cylinder_yaw, cube_yaw=situation.cube_yaw)

@@ -37,7 +37,7 @@ from cuebench.sim.robot.hoap3 import (
     POSITION_GAIN,
     VELOCITY,
 )
-from cuebench.sim.robot.kinematics import JOINT_NAMES, check_joint_trajectory
+from cuebench.sim.robot.kinematics import JOINT_NAMES, arm_frames, check_joint_trajectory
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -53,7 +53,8 @@ from cuebench.sim.world.situations import (
 
 __all__ = [
     "Outcome", "CYL_MASS", "CUBE_MASS", "FRICTION", "ROLLING_FRICTION", "TIMESTEP", "GRASP_FORCE",
-    "SETTLE", "StackingWorld", "FINGER_OPEN", "FINGER_CLOSED",
+    "SETTLE", "REST_SPEED", "REST_SPIN", "REST_TIME", "ARM_CLEARANCE", "StackingWorld", "FINGER_OPEN",
+    "FINGER_CLOSED",
 ]
 
 FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
@@ -103,6 +104,17 @@ ROLLING_FRICTION = 1e-3
 TIMESTEP = 1.0 / 240.0
 GRASP_FORCE = 20.0        # N, the grasp constraint's maxForce
 SETTLE = 1.5              # s after the trajectory before the success check
+# Ending an episode at rest (StackingWorld.run_episode): after the release, both objects slower than
+# REST_SPEED and turning slower than REST_SPIN (rim speed under 1 mm/s) at every check (each REST_EVERY
+# steps) for REST_TIME, and the arm either holding its last command with every joint slower than
+# REST_SPIN, or, now and along the rest of its commanded path, at least ARM_CLEARANCE from the object
+# centres: the arm's collision shapes lie within 0.013 m of its shoulder-elbow and elbow-hand
+# segments, each object within 0.035 m of its centre, plus 0.012 m for tracking lag.
+REST_SPEED = 1e-3         # m/s, a tenth of the success check's speed limit
+REST_SPIN = 0.05          # rad/s
+REST_TIME = 0.25          # s
+REST_EVERY = 4            # physics steps between rest checks
+ARM_CLEARANCE = 0.06      # m
 
 
 
@@ -272,7 +284,7 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -297,12 +309,43 @@ class StackingWorld:
             The final poses, ``tracking_error`` and ``sim_time`` are then those at the miss. Ignored
             when rendering (the animation shows the whole motion). False simulates every episode
             to the end.
+        reference : bool
+            Simulate without the two shortcuts below (every body awake at every step; after the
+            release, the trajectory and the settling to the end): the episode as first written, kept
+            for comparisons. By default (False) the cylinder and the cube sleep while they rest
+            untouched (Bullet's deactivation: not simulated; woken for good at the grasp, at the
+            release, or the step anything moves them), and after the release the episode ends once
+            both objects have been at rest for ``REST_TIME`` while the rest of the commanded arm path
+            passes at least ``ARM_CLEARANCE`` from them (``stopped="at rest"``; the final poses are
+            those at that moment, ``tracking_error`` covers the trajectory up to it). Rendering
+            simulates to the end either way.
 
         Returns
         -------
         Outcome
         """
         t_wall = time.perf_counter()
+        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle)
+        every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
+        ep = _Episode(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
+        images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
+        out = self._check()
+        if ep.stopped == "missed the grasp":  # the cylinder was never lifted: the stacking check cannot pass
+            out["success"] = False
+        out.update(grasped=ep.grasped, grasp_error=ep.grasp_error, drop_error=ep.drop_error,
+                   sim_time=ep.n_done * self.timestep, tracking_error=ep.track_err, stopped=ep.stopped)
+        frames = self._write_frames(images, frames_dir) if frames_dir else []
+        if gif:
+            frames.append(self._write_gif(images, gif, frame_every))
+        self._release()
+        return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
+
+    def _commands(self, q, gripper, dt, situation, settle):
+        """Check an episode's commands, reset the scene and resample them at the physics rate.
+
+        Returns the joint targets (n_all, 4), the gripper closed flags (n_all,) and the number of
+        steps of the trajectory proper (the rest holds its last command while settling).
+        """
         q = check_joint_trajectory(q, "q")
         n = q.shape[0]
         if n < 2:
@@ -314,13 +357,9 @@ class StackingWorld:
         speed = np.abs(np.diff(q, axis=0)).max() / dt
         if speed > VELOCITY:
             raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
-        if situation is not None or self.situation is None:
-            if situation is None:
-                raise CuebenchError("situation: the world has no situation; pass one")
-            self.reset(situation, q[0])
-        else:
-            self.reset(self.situation, q[0])
-        p, c = self.p, dict(physicsClientId=self.cid)
+        if situation is None and self.situation is None:
+            raise CuebenchError("situation: the world has no situation; pass one")
+        self.reset(self.situation if situation is None else situation, q[0])
         self._dirty = True
         T = (n - 1) * dt
         n_run = int(np.ceil(T / self.timestep)) + 1
@@ -328,52 +367,15 @@ class StackingWorld:
         ts = np.minimum(np.arange(n_all) * self.timestep, T)
         src = np.arange(n) * dt
         Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
-        # No velocity feed-forward: a recorded trajectory's sample-to-sample jitter would reach the servos as
-        # velocity spikes and shake the held cylinder (measured: a cylinder left rolling on its rim on the cube).
-        Gc = np.interp(ts, src, g) >= 0.5
-        finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
-        forces, zero_v = [EFFORT] * 4, [0.0] * 4
-        frames, images = [], []
-        every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        grasp_error, drop_error, grasped, closed, track_err = np.nan, np.nan, False, False, 0.0
-        stop_on_miss = stop_on_miss and not every
-        stopped, n_done = "", n_all
-        for i in range(n_all):
-            p.setJointMotorControlArray(self.robot, self.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
-                                        targetVelocities=zero_v, forces=forces, positionGains=[POSITION_GAIN] * 4,
-                                        velocityGains=[1.0] * 4, **c)
-            if Gc[i] != closed:
-                closed = bool(Gc[i])
-                p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(finger[i]), force=0.5, **c)
-                if closed and self._grasp is None and np.isnan(grasp_error):
-                    grasp_error = self._try_grasp()
-                    grasped = grasped or self._grasp is not None
-                    if stop_on_miss and not grasped:
-                        stopped, n_done = "missed the grasp", i
-                        break
-                elif not closed and self._grasp is not None:
-                    cp = np.array(p.getBasePositionAndOrientation(self.cylinder, **c)[0])
-                    bp = np.array(p.getBasePositionAndOrientation(self.cube, **c)[0])
-                    drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
-                    self._release()
-            if self._grasp is not None:
-                self._update_grasp()
-            p.stepSimulation(**c)
-            if i % 8 == 0 and i < n_run:
-                track_err = max(track_err, float(np.abs(self.joint_positions() - Qc[i]).max()))
-            if every and i % every == 0:
-                images.append(self.render(size))
-        out = self._check()
-        if stopped:  # the cylinder was never lifted: the stacking check cannot pass
-            out["success"] = False
-        out.update(grasped=grasped, grasp_error=grasp_error, drop_error=drop_error, sim_time=n_done * self.timestep,
-                   tracking_error=track_err, stopped=stopped)
-        if frames_dir:
-            frames = self._write_frames(images, frames_dir)
-        if gif:
-            frames.append(self._write_gif(images, gif, frame_every))
-        self._release()
-        return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
+        return Qc, np.interp(ts, src, g) >= 0.5, n_run
+
+    def _set_sleeping(self, body, asleep: bool) -> None:
+        # Sleeping is enabled only to put a resting body to sleep; a woken body never falls asleep
+        # again (Bullet would freeze a slowly sliding body after 2 s under 0.2 m/s).
+        p = self.p
+        state = (p.ACTIVATION_STATE_ENABLE_SLEEPING | p.ACTIVATION_STATE_SLEEP if asleep
+                 else p.ACTIVATION_STATE_WAKE_UP | p.ACTIVATION_STATE_DISABLE_SLEEPING)
+        p.changeDynamics(body, -1, activationState=state, physicsClientId=self.cid)
 
     def _check(self) -> dict:
         p, c = self.p, dict(physicsClientId=self.cid)
@@ -449,3 +451,141 @@ class StackingWorld:
             self.close()
         except Exception:  # interpreter shutdown
             pass
+
+
+def _moving(lin, ang) -> bool:
+    """Whether a body's velocity (lin, ang: 3-tuples) exceeds REST_SPEED or REST_SPIN."""
+    return (lin[0] * lin[0] + lin[1] * lin[1] + lin[2] * lin[2] >= REST_SPEED * REST_SPEED
+            or ang[0] * ang[0] + ang[1] * ang[1] + ang[2] * ang[2] >= REST_SPIN * REST_SPIN)
+
+
+def _segment_distance(point, a, b) -> np.ndarray:
+    """Distance from ``point`` (3,) to the segments ``a``-``b`` (rows of (m, 3); ``a`` may be one (3,))."""
+    ab = b - a
+    t = np.clip(((point - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(a + t[:, None] * ab - point, axis=-1)
+
+
+class _Episode:
+    """The physics loop of one episode and its running record (:meth:`StackingWorld.run_episode`)."""
+
+    def __init__(self, world: StackingWorld, Qc, Gc, n_run: int, *, shortcuts: bool, stop_at_rest: bool):
+        self.w, self.Qc, self.Gc, self.n_run = world, Qc, Gc, n_run
+        self.shortcuts, self.stop_at_rest = shortcuts, stop_at_rest
+        self.grasp_error = self.drop_error = np.nan
+        self.grasped, self.track_err, self.stopped, self.n_done = False, 0.0, "", len(Qc)
+        self.asleep: list = []
+        self.released = None      # step of the release
+        self.rest_since = None    # first step of the current run of at-rest checks after the release
+        self._path = None         # commanded elbow and hand positions from the release on
+
+    def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        """Run the steps; returns the rendered images (every ``every`` steps, none if 0)."""
+        w, p, Qc = self.w, self.w.p, self.Qc
+        c = dict(physicsClientId=w.cid)
+        targets = Qc.tolist()
+        # The motors keep their targets: a command equal to the previous one need not be sent again.
+        send = np.ones(len(Qc), bool)
+        if self.shortcuts:
+            send[1:] = np.any(np.diff(Qc, axis=0) != 0, axis=1)
+            self.asleep = [w.cylinder, w.cube]
+            for body in self.asleep:
+                w._set_sleeping(body, True)
+        motor = dict(targetVelocities=[0.0] * 4, forces=[EFFORT] * 4, positionGains=[POSITION_GAIN] * 4,
+                     velocityGains=[1.0] * 4, **c)
+        closed, images = False, []
+        for i in range(len(Qc)):
+            if send[i]:
+                p.setJointMotorControlArray(w.robot, w.arm, p.POSITION_CONTROL, targetPositions=targets[i], **motor)
+            if self.Gc[i] != closed:
+                closed = bool(self.Gc[i])
+                if self._gripper(i, closed) and stop_on_miss:
+                    self.stopped, self.n_done = "missed the grasp", i
+                    break
+            if w._grasp is not None:
+                w._update_grasp()
+            p.stepSimulation(**c)
+            if self.asleep and i >= 1:  # step 0 is simulated before the sleep takes hold
+                self._wake_moved()
+            if i % 8 == 0 and i < self.n_run:
+                self.track_err = max(self.track_err, float(np.abs(w.joint_positions() - Qc[i]).max()))
+            if every and i % every == 0:
+                images.append(w.render(size))
+            if self.released is not None and self.stop_at_rest and i % REST_EVERY == 0 and self._at_rest(i):
+                self.stopped, self.n_done = "at rest", i + 1
+                break
+        return images
+
+    def _gripper(self, i: int, closed: bool) -> bool:
+        """Move the finger; try the grasp at the first closing, release at an opening. True if the grasp missed."""
+        w, p = self.w, self.w.p
+        c = dict(physicsClientId=w.cid)
+        p.setJointMotorControl2(w.robot, w.finger, p.POSITION_CONTROL, float(FINGER_CLOSED if closed else FINGER_OPEN),
+                                force=0.5, **c)
+        if closed and w._grasp is None and np.isnan(self.grasp_error):
+            self.grasp_error = w._try_grasp()
+            self.grasped = self.grasped or w._grasp is not None
+            if self.grasped and w.cylinder in self.asleep:
+                self._wake(w.cylinder)
+            return not self.grasped
+        if not closed and w._grasp is not None:
+            cp = np.array(p.getBasePositionAndOrientation(w.cylinder, **c)[0])
+            bp = np.array(p.getBasePositionAndOrientation(w.cube, **c)[0])
+            self.drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
+            w._release()
+            self.released = i
+            for body in list(self.asleep):
+                self._wake(body)
+        return False
+
+    def _wake(self, body) -> None:
+        self.w._set_sleeping(body, False)
+        self.asleep.remove(body)
+
+    def _wake_moved(self) -> None:
+        # A sleeping body is solved whenever a moving body's bounding box overlaps its own (one
+        # island), and freezes again once they part: a body pushed faster than the rest speeds
+        # stays awake from then on, so it can slide or fall on as it would have.
+        p, cid = self.w.p, self.w.cid
+        for body in list(self.asleep):
+            lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
+            if _moving(lin, ang):
+                self._wake(body)
+
+    def _at_rest(self, i: int) -> bool:
+        """Both objects at rest for REST_TIME, and the arm either at rest holding its last command or
+        passing clear of them for the rest of its path: nothing can move them any more."""
+        w, p = self.w, self.w.p
+        for body in (w.cylinder, w.cube):
+            lin, ang = p.getBaseVelocity(body, physicsClientId=w.cid)
+            if _moving(lin, ang):
+                self.rest_since = None
+                return False
+        if self.rest_since is None:
+            self.rest_since = i
+        if (i - self.rest_since) * w.timestep < REST_TIME:
+            return False
+        if i >= self.n_run:
+            speeds = [s[1] for s in p.getJointStates(w.robot, w.arm, physicsClientId=w.cid)]
+            if max(abs(v) for v in speeds) < REST_SPIN:
+                return True
+        return self._arm_clear(i)
+
+    def _arm_clear(self, i: int) -> bool:
+        """Whether the arm keeps ARM_CLEARANCE from both object centres, at its measured pose now and
+        along its commanded path from step ``i`` to the end. Only the upper arm can touch the
+        released cylinder (the hand, finger and forearm never collide with it); anything can touch
+        the cube."""
+        w = self.w
+        if self._path is None:
+            f = arm_frames(self.Qc[self.released:self.n_run])
+            self._path = f["shoulder"], f["elbow"], f["hand"]
+        shoulder, elbow, hand = self._path
+        k = min(i - self.released, len(elbow) - 1)
+        now = arm_frames(w.joint_positions()[None])
+        elbow, hand = np.vstack([now["elbow"], elbow[k:]]), np.vstack([now["hand"], hand[k:]])
+        pos = {b: np.array(w.p.getBasePositionAndOrientation(b, physicsClientId=w.cid)[0]) for b in (w.cylinder, w.cube)}
+        if _segment_distance(pos[w.cylinder], shoulder, elbow).min() < ARM_CLEARANCE:
+            return False
+        return min(_segment_distance(pos[w.cube], shoulder, elbow).min(),
+                   _segment_distance(pos[w.cube], elbow, hand).min()) >= ARM_CLEARANCE
