@@ -24,7 +24,8 @@ from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, REAL_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
 
-BUILDERS: tuple[Derived, ...] = (REAL_CORPUS, LOSO, CALIBRATION, REAL_DETECTOR, DETECTOR, SHAPE_PRIOR, CUE_PRIOR)
+# Order is build order in the report: the calibrations first (they unblock the longest studies, 05 and 06).
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION, REAL_DETECTOR)
 
 
 @dataclass
