@@ -39,9 +39,9 @@ TUNING_CELL = {"teacher": "naive", "n_demos": 5}
 #: so the largest alpha tried; the rule picks the highest pooled success, the smallest alpha on ties.
 #: Success was still rising at the edge of the grid (alpha < 1 is required).
 TUNED_ALPHA = 0.95
-#: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 3 --situations 6 --models d,b``
-#: (the same 18 paired episodes): pooled success (d) 0.67, (b) 0.11. Models (a) and (c), which need a
-#: NUTS fit per session, were not in that run. Ties go to the cheaper model (d, b, c, a).
+#: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 3 --situations 6`` (run as
+#: ``--models d,b`` and ``--models a,c``; the same 18 paired episodes): pooled success (d) 0.67,
+#: (b) 0.11, (a) 0.17, (c) 0.17. Ties go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
