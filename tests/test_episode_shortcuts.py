@@ -65,7 +65,7 @@ def test_reused_world_equals_fresh_client(scripted, reference):
     # A world rebuilds its scene before each episode after its first, so an episode's outcome
     # does not depend on the episodes before it: equal, to the bit, to a fresh client's.
     s, plan = scripted
-    other = W.Situation.on_table([0.12, -0.08], [0.17, 0.02], 1.0, -0.4)
+    other = new_situations(1, 5)[0]
     with W.StackingWorld() as fresh:
         a = fresh.run_episode(plan["joints"], plan["gripper"], 0.01, s, reference=reference)
     with W.StackingWorld() as used:
