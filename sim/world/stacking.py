@@ -14,7 +14,10 @@ Modelling choices: the hand, finger and forearm never collide with the
 cylinder (they wrap it in a grasp, which the constraint stands for); the
 servos get position targets without velocity feed-forward; rolling friction
 1e-3; the scene is rebuilt before each episode after the first, so an
-episode's outcome depends only on its situation and commands.
+episode's outcome depends only on its situation and commands. Objects resting
+untouched sleep, and an episode ends once the released objects are at rest
+and the arm clear of them (``run_episode``; ``reference=True`` simulates every
+body at every step to the end).
 
 Frame: robot base (waist), x forward, y left, z up (m). Object positions are
 their centres resting on the table.
@@ -69,7 +72,8 @@ class Outcome:
     final_cylinder, final_cube : positions (3,); cylinder_tilt (deg); cylinder_speed (m/s).
     checks : the individual success conditions. tracking_error : largest joint deviation from the
     command during the trajectory (rad). wall_time (s), sim_time (s), frames (paths written).
-    stopped : why the episode ended before the trajectory and settling were simulated ("" if it did not).
+    stopped : why the episode ended before the trajectory and settling were simulated ("" if it did not):
+    "missed the grasp", or "at rest" (after the release, both objects at rest and the arm clear of them).
     """
 
     success: bool
