@@ -134,7 +134,7 @@ def test_ctrl_c_then_kill_9_then_a_rerun(evaluations, tmp_path):
     env = _env(CUEBENCH_RUN_CACHE=cache)
     argv = [*EVALUATE, "--jobs", "2", "--json", str(out)]
     # Ctrl-C while the forked workers reproduce
-    rc, stdout, stderr = signal_mid_run(start(argv, env, hook=("cuebench.sim.loop.evaluate", "_run_one")),
+    rc, stdout, stderr = signal_mid_run(start(argv, env, hook=("cuebench.sim.loop.evaluate", "run_episode")),
                                         signal.SIGINT)
     assert (rc, stderr, stdout.replace("mid-run\n", "")) == (130, "cuebench: interrupted\n", "")
     assert not out.exists()
