@@ -37,6 +37,14 @@ from cuebench.sim.paths import processed_dir
 _PACKAGE = Path(__file__).resolve().parents[1]
 
 
+class RefusedBuild(CuebenchError):
+    """A build that ran and produced something not fit for use (a calibration that did not converge).
+
+    :func:`ensure` records it beside the file, keyed by the inputs, and raises it again for the same
+    inputs without rebuilding; changed inputs or ``force`` build again.
+    """
+
+
 def file_digest(path) -> str:
     """sha256 of one file's bytes."""
     h = hashlib.sha256()
@@ -122,6 +130,17 @@ def stale_reason(d: Derived, path: Path | None = None, key: dict | None = None) 
     return None
 
 
+def _recorded_refusal(d: Derived, path: Path, key: dict) -> str | None:
+    """The refusal recorded for exactly these inputs, if any."""
+    try:
+        rec = json.loads(d.key_path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    if isinstance(rec, dict) and rec.get("sha256") == key["sha256"] and rec.get("refused"):
+        return str(rec["refused"])
+    return None
+
+
 def ensure(d: Derived, path=None, force: bool = False, say=None) -> Path:
     """``d``'s file, built first if missing, stale or unreadable (or ``force``); its path."""
     say = say or (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -130,10 +149,16 @@ def ensure(d: Derived, path=None, force: bool = False, say=None) -> Path:
     why = "forced" if force else stale_reason(d, path, key)
     if why is None:
         return path
+    refused = None if force else _recorded_refusal(d, path, key)
+    if refused:
+        raise RefusedBuild(f"{refused} (recorded for these inputs; rebuild with --force to retry)")
     say(f"data: {d.name}: building ({why})")
     try:
         d.build(path)
         d.check(path)
+    except RefusedBuild as exc:
+        write_json({**key, "refused": str(exc)}, d.key_path(path))
+        raise
     except CuebenchError as exc:
         raise CuebenchError(f"cannot build {d.name} ({path}): {exc}") from None
     except Exception as exc:

@@ -57,14 +57,14 @@ def test_convergence_gate_refits_then_refuses(monkeypatch):
     assert bp.convergence_problem({"rhat_max": float("nan"), "divergences": 0})      # NaN is not converged
     tried = []
 
-    def fit(tune, acc):
-        tried.append((tune, acc))
+    def fit(draws, tune, acc):
+        tried.append((draws, tune, acc))
         return {"rhat_max": 1.0, "divergences": 0 if len(tried) == 2 else 3}
 
     assert bp._gated("toy", fit, lambda d: d) == {"rhat_max": 1.0, "divergences": 0}
     assert tried == list(bp.CALIBRATION_ATTEMPTS)                 # refitted with the second settings
     with pytest.raises(CuebenchError, match="did not converge .*3 divergences.* refusing"):
-        bp._gated("toy", lambda tune, acc: {"rhat_max": 1.0, "divergences": 3}, lambda d: d)
+        bp._gated("toy", lambda draws, tune, acc: {"rhat_max": 1.0, "divergences": 3}, lambda d: d)
 
 
 def test_stored_calibration_that_failed_the_gate_is_refused():

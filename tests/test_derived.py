@@ -115,3 +115,30 @@ def test_cli_rebuilds_a_truncated_detector_and_errors_cleanly_when_it_cannot(dat
     assert bad.returncode == 2
     lines = bad.stderr.strip().splitlines()
     assert lines[-1].startswith("cuebench: error: cannot build speech_detector") and "Traceback" not in bad.stderr
+
+
+def test_a_refused_build_is_recorded_and_not_refitted(data_root):
+    """A build refused for its result (a calibration that did not converge) is refused again for the same
+    inputs without building; new inputs or force build again."""
+    from cuebench.sim.derived import RefusedBuild
+
+    calls = []
+
+    def build(path):
+        calls.append(1)
+        raise RefusedBuild("toy: did not converge")
+
+    params = {"x": 1}
+    d = Derived("toy", "toy.json", build=build, inputs=lambda: dict(params), check=lambda p: None)
+    for _ in range(2):
+        with pytest.raises(RefusedBuild, match="did not converge"):
+            ensure(d, say=lambda m: None)
+    assert len(calls) == 1 and not d.path.exists()
+    with pytest.raises(RefusedBuild, match="recorded for these inputs"):
+        ensure(d, say=lambda m: None)
+    with pytest.raises(RefusedBuild):
+        ensure(d, force=True, say=lambda m: None)
+    params["x"] = 2
+    with pytest.raises(RefusedBuild):
+        ensure(d, say=lambda m: None)
+    assert len(calls) == 3

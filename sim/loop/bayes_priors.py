@@ -33,7 +33,7 @@ from cuebench.models.bayes_shape import (
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import cue_traces, joint_cue
 from cuebench.models.skill import SkillModel, frame_data
-from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.derived import Derived, RefusedBuild, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import session_demos
 
@@ -67,7 +67,8 @@ def _progress(msg: str) -> None:
 
 
 #: NUTS settings tried in turn for a calibration: the default, then longer tuning and smaller steps.
-CALIBRATION_ATTEMPTS = ((1000, 0.99), (3000, 0.995))
+#: (draws, tune, target_accept): R-hat of these fits sits near 1.01, and more draws are what lowers it.
+CALIBRATION_ATTEMPTS = ((1000, 1000, 0.99), (2000, 1000, 0.995))
 
 
 def convergence_problem(diag: dict) -> str | None:
@@ -81,16 +82,20 @@ def convergence_problem(diag: dict) -> str | None:
 
 
 def _gated(name: str, fit, diagnostics_of):
-    """``fit(tune, target_accept)`` with each of :data:`CALIBRATION_ATTEMPTS` until it converges; else refuse."""
-    for k, (tune, acc) in enumerate(CALIBRATION_ATTEMPTS, 1):
-        _progress(f"{name}: NUTS over the sessions (tune {tune}, target_accept {acc})")
-        result = fit(tune, acc)
+    """``fit(draws, tune, target_accept)`` with each of :data:`CALIBRATION_ATTEMPTS` until it converges; else refuse.
+
+    The refusal is a :class:`cuebench.sim.derived.RefusedBuild`: recorded beside the file, so the same inputs
+    are not refitted on every use (``--force`` retries).
+    """
+    for k, (draws, tune, acc) in enumerate(CALIBRATION_ATTEMPTS, 1):
+        _progress(f"{name}: NUTS over the sessions ({draws} draws after {tune}, target_accept {acc})")
+        result = fit(draws, tune, acc)
         why = convergence_problem(diagnostics_of(result))
         if why is None:
             return result
         _progress(f"{name}: not converged ({why})" + ("; refitting" if k < len(CALIBRATION_ATTEMPTS) else ""))
-    raise CuebenchError(f"{name}: the calibration did not converge ({why}) after {len(CALIBRATION_ATTEMPTS)} "
-                        "attempts; refusing to use it")
+    raise RefusedBuild(f"{name}: the calibration did not converge ({why}) after {len(CALIBRATION_ATTEMPTS)} "
+                       "attempts; refusing to use it")
 
 
 def _check_stride(stride):
@@ -116,7 +121,7 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
         x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
         sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
         _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    cal = _gated("cue_prior", lambda tune, acc: calibrate(sessions, seed=0, tune=tune, target_accept=acc,
+    cal = _gated("cue_prior", lambda draws, tune, acc: calibrate(sessions, seed=0, draws=draws, tune=tune, target_accept=acc,
                                                           source=f"expert sessions {list(seeds)}"),
                  lambda c: c.prior.extra["diagnostics"])
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
@@ -131,8 +136,8 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
         model = learn(ds, random_state=int(s))
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
         _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    prior, idata, _ = _gated("shape_prior", lambda tune, acc: calibrate_shape(sessions, seed=0, tune=tune,
-                                                                              target_accept=acc),
+    prior, idata, _ = _gated("shape_prior", lambda draws, tune, acc: calibrate_shape(
+        sessions, seed=0, draws=draws, tune=tune, target_accept=acc),
                              lambda res: res[2])
     save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
 
