@@ -422,8 +422,11 @@ class SpeechDetector:
         path = Path(path)
         if not path.is_file():
             raise CuebenchError(f"{path}: no such detector file")
+        with open(path, "rb") as fh:   # numpy would call any other file "pickled data"
+            if fh.read(4) != b"PK\x03\x04":
+                raise CuebenchError(f"{path}: not a speech detector file (not an NPZ archive)")
         try:
-            with np.load(path, allow_pickle=False) as z:
+            with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:   # closed even if not a zip
                 arrays = {k: z[k] for k in ("startprob", "transmat", "means", "covars", "meta")}
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise CuebenchError(f"{path}: not a speech detector file ({exc})") from None

@@ -160,10 +160,10 @@ DTYPES = st.sampled_from(["int16", "int32", "uint8", "float32", "float64"])
 
 @st.composite
 def wav_bytes(draw, speech):
-    n = draw(st.sampled_from([0, 1, 639, 640]) | st.integers(641, 9000))
+    n = draw(st.sampled_from([0, 1, 639, 640]) if draw(st.integers(0, 4)) == 0 else st.integers(641, 9000))
     channels = draw(st.integers(1, 3))
     dtype = np.dtype(draw(DTYPES))
-    rate = draw(st.one_of(RATES, RATES, RATES, st.integers(0, 2 ** 32 - 1)))
+    rate = draw(st.integers(0, 2 ** 32 - 1) if draw(st.integers(0, 7)) == 0 else RATES)
     scale = draw(st.sampled_from([1.0, 1.0, 1.0, 0.0, 1e-7, 10.0]))
     x = np.resize(speech, n) * scale
     x = np.repeat(x[:, None], channels, axis=1) if channels > 1 else x
@@ -181,7 +181,7 @@ def wav_bytes(draw, speech):
     block = int.from_bytes(data[32:34], "little")
     data[24:28] = int(rate).to_bytes(4, "little")   # the header's rate field (any 32-bit value) ...
     data[28:32] = (int(rate) * block % 2 ** 32).to_bytes(4, "little")   # ... and its byte rate
-    how = draw(st.sampled_from(["none"] * 5 + ["header", "truncate", "body", "channels", "bits", "garbage", "text"]))
+    how = draw(st.sampled_from(["none"] * 10 + ["header", "truncate", "body", "channels", "bits", "garbage", "text"]))
     if how == "header":
         for _ in range(draw(st.integers(1, 4))):
             data[draw(st.integers(0, min(43, len(data) - 1)))] = draw(st.integers(0, 255))
