@@ -464,7 +464,7 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     monkeypatch.setattr(build_data, "BUILDERS", fake)
     log, lock, active = [], threading.Lock(), {"data": 0, "max_data": 0}
 
-    def fake_build(name, extra_env=None):
+    def fake_build(name, extra_env=None, stopper=None):
         with lock:
             active["data"] += 1
             active["max_data"] = max(active["max_data"], active["data"])
@@ -475,7 +475,7 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
             log.append(("end", name))
         return {"name": name, "status": "built", "message": f"data: {name}: built", "wall_s": 0.05}
 
-    def fake_study(path, out, timeout=900, progress=None, extra_env=None):
+    def fake_study(path, out, timeout=900, progress=None, extra_env=None, stopper=None):
         with lock:
             log.append(("start", path.stem))
         assert extra_env and "CUEBENCH_RUN_CACHE" in extra_env

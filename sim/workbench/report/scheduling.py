@@ -140,7 +140,8 @@ def _stop_all(pool, running, stopper: Stopper) -> None:
 
     pool.shutdown(wait=False, cancel_futures=True)
     stopper.stop()
-    _, late = wait(running, timeout=STOP_GRACE_S)
+    # a future cancelled before it started never counts as done for wait(): leave those out
+    _, late = wait([f for f in running if not f.cancelled()], timeout=STOP_GRACE_S)
     if late:
         stopper.stop(signal.SIGKILL)
         wait(late)
