@@ -1,14 +1,7 @@
-"""Reproduction of a learned skill in a new situation (Sec. II-B, Figs. 2-3).
+"""The HOAP-3 servos' rate limit: joint trajectories slowed to what the servos can follow.
 
-From a demonstration set: encode, in each object's frame, (time, hand position
-relative to the object) with a GMM (K by BIC), and the robot channels (time,
-gripper command, elbow elevation) with another; generalize with GMR; for a new
-situation map each frame to the world, fuse by the product of Gaussians, take
-the gripper command and the elbow elevation from their GMR, solve IK (the
-paper's geometric method with the elevation, or the Jacobian/Lagrange method
-weighting hand targets by the inverse of the fused covariance) and execute in
-PyBullet. Priors on the covariances: ``"none"``, ``"alpha"`` (Eq. 3) or
-``"scale"``/``"bayes"`` (a Bayesian model's posterior covariance scale).
+Used by reproduction (:mod:`cuebench.sim.loop.reproduce`) and by the teacher's
+kinesthetic guidance (:mod:`cuebench.sim.teacher.demonstrator`).
 """
 from __future__ import annotations
 

@@ -1,11 +1,10 @@
-"""Evaluation of the teaching loop: success in situations the robot never saw.
+"""Seeded teacher sessions: the seed streams of a session, its demonstrations, and new test situations.
 
-A session is: a simulated teacher gives N demonstrations (optionally annotated
-with gaze and speech cues), the robot learns the skill and reproduces it in M
-new situations drawn from the same seed. Everything derives from one seed
-through :class:`numpy.random.SeedSequence`, so a seed gives the same numbers.
-Situations run in parallel with joblib (locally) or on a Dask cluster
-(``scheduler=ADDRESS``, joblib's dask backend); results are identical.
+A session is a simulated teacher giving N demonstrations (annotated with the
+gaze and speech cues the robot perceives) from one seed; :func:`seeds` splits
+that seed into independent streams (teacher, situations, model, ...), so every
+condition that shares a session sees the same demonstrations and test
+situations. Used by evaluation, experiments, teaching curves and calibrations.
 """
 from __future__ import annotations
 

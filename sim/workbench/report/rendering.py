@@ -1,39 +1,10 @@
-"""Generate the studies report: execute every notebook, one HTML page per study.
+"""The report's pages: study pages (nbconvert lab template, self-contained), TeX, the index and the summary.
 
-``python -m cuebench.sim.workbench.report --out reports [--only 01 03]``
-
-Each study is a jupytext percent-format script ``notebooks/NN_name.py``. For
-each one this module
-
-1. converts it with jupytext and executes it with nbclient in a fresh kernel
-   of this virtualenv (the ``python3`` kernel spec, whose ``python`` is this
-   interpreter). The kernel's **working directory is the notebooks directory**,
-   as in Jupyter Lab (``make lab``); notebooks build input paths from
-   :data:`cuebench.sim.workbench.studies.ROOT` so they do not depend on it. The kernel sees
-   ``CUEBENCH_REPORT_DIR`` (the ``--out`` directory), ``CUEBENCH_STUDY``
-   (``NN_name``), the inline matplotlib backend and ``PYTHONHASHSEED=0``;
-2. exports ``<out>/studies/NN_name.html`` with nbconvert's ``lab`` template,
-   figures embedded as data URIs and no script, font or style loaded from
-   elsewhere (require.js, MathJax and mermaid references are removed; TeX in
-   markdown, ``$...$`` and ``$$...$$``, is drawn by matplotlib's mathtext as
-   embedded SVG, see :func:`render_math`);
-3. reads the headline numbers, seeds and verdict the notebook recorded through
-   :mod:`cuebench.sim.workbench.studies` (``<out>/studies/NN_name.json``);
-4. saves the executed notebook, outputs included, as ``<out>/studies/NN_name.ipynb``
-   (the page links it, the JSON and the log), and fails the study when a code
-   cell wrote to stderr without a ``# stderr: expected (why)`` comment.
-
-Then it writes ``<out>/index.html`` (per study its question, verdict, key figure
-and key numbers; links to every study page, the summary table of headline
-numbers, run metadata: package versions, seeds, wall time per study, machine,
-git commit), ``<out>/run.json`` (the same metadata as
-data) and ``<out>/summary.md`` (the headline table in Markdown). All files are written atomically.
-
-A failing study does not stop the others. Its page shows the notebook up to
-the failing cell with the error; the full traceback and the kernel's own
-output go to ``<out>/logs/NN_name.log``. The command then prints one line
-naming the failed studies and exits with status 1. Bad arguments print one
-line and exit 2.
+TeX in markdown (``$...$``, ``$$...$$``) is drawn by matplotlib's mathtext as
+embedded SVG, so pages need no MathJax and no network. The index is the front
+page: per study its question, computed verdict, key figure and key numbers,
+then the headline table and the run metadata. The whole report is described in
+:mod:`cuebench.sim.workbench.report.scheduling`.
 """
 from __future__ import annotations
 
