@@ -84,7 +84,7 @@ def test_non_editable_install_imports_and_finds_its_data(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     py = venv / "bin" / "python"
-    res = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", str(ROOT)],
+    res = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(ROOT)],
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     deps = sysconfig.get_paths()["purelib"]          # this environment's dependencies, without its cuebench link
