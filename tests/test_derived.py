@@ -108,7 +108,8 @@ def test_cli_rebuilds_a_truncated_detector_and_errors_cleanly_when_it_cannot(dat
     again = _speech([str(wav)], env)
     assert again.returncode == 0, again.stderr
     assert "data: speech_detector: building (unreadable" in again.stderr
-    assert np.load(npz, allow_pickle=False)                  # a whole NPZ again
+    with np.load(npz, allow_pickle=False) as z:              # a whole NPZ again
+        assert len(z.files) > 0
     npz.write_bytes(b"PK\x03\x04 truncated")
     shutil.rmtree(data_root / "raw" / "speech" / "train")  # nothing to rebuild from
     bad = _speech([str(wav)], env)

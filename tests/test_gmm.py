@@ -125,10 +125,19 @@ def test_skill_model_fits_the_same_with_the_memo(monkeypatch):
     from cuebench.models.skill import SkillModel
 
     monkeypatch.setattr(M, "_FITS", OrderedDict())
-    assert SkillModel(gmm_fit=M.memo_fit).gmm_fit is M.memo_fit
-    g = GMM(range(2, 4), random_state=0)
-    X = np.vstack(trajectories(2, seed=6))
-    np.testing.assert_array_equal(M.memo_fit(g, X).means_, GMM(range(2, 4), random_state=0).fit(X).means_)
+    monkeypatch.delenv(M.RUN_CACHE_ENV, raising=False)
+    from cuebench.sim.teacher.sessions import session_demos
+
+    ds = session_demos("expert", 3, 5, cues=False)
+    plain = SkillModel(k_range=range(2, 5)).fit(ds)
+    memo = SkillModel(k_range=range(2, 5), gmm_fit=M.memo_fit).fit(ds)
+    again = SkillModel(k_range=range(2, 5), gmm_fit=M.memo_fit).fit(ds)    # every fit a memo hit
+    assert len(M._FITS) == len(plain.frame_gmms_) + 1
+    for m in (memo, again):
+        for o in plain.objects_:
+            np.testing.assert_array_equal(m.frame_gmms_[o].means_, plain.frame_gmms_[o].means_)
+            np.testing.assert_array_equal(m.frame_gmms_[o].covariances_, plain.frame_gmms_[o].covariances_)
+        np.testing.assert_array_equal(m.local()[1], plain.local()[1])
 
 
 @pytest.mark.parametrize("X,kr,msg", [
