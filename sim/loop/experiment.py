@@ -23,6 +23,7 @@ import xarray as xr
 from cuebench.models import __version__
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
+from cuebench.models.success import fit_success
 from cuebench.sim.loop.bayes_priors import (
     MODELS,
     covariance_scale,
@@ -231,3 +232,12 @@ def contrast_pairs(names) -> list[tuple[str, str]]:
     if not pairs:
         pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
     return pairs
+
+
+def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
+    """The SUMMARY.json content: the Bayesian analysis of the outcomes plus what was run."""
+    names = [str(c) for c in ds["condition"].values]
+    out = fit_success(ds["success"].values, names, pairs=contrast_pairs(names), draws=draws, tune=draws, seed=seed)
+    out["design"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in ds.attrs.items()}
+    out["design"].update(sessions=[int(s) for s in ds["session"].values], situations=int(ds.sizes["situation"]))
+    return out

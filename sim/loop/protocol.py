@@ -22,7 +22,7 @@ import numpy as np
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
 from cuebench.sim.loop.bayes_priors import MODELS
-from cuebench.sim.loop.experiment import Condition, run_experiment
+from cuebench.sim.loop.experiment import Condition, run_experiment, session_seeds
 
 #: Teacher sessions used for all tuning (never reported).
 DEVELOPMENT_SEEDS = tuple(range(1001, 1009))
@@ -71,6 +71,20 @@ def parse_conditions(text: str, alpha: float = 0.5) -> list[Condition]:
     if len(set(names)) != len(names):
         raise CuebenchError(f"conditions: each name once, got {','.join(names)}")
     return [condition(n, alpha) for n in names]
+
+
+def run_protocol_experiment(teacher: str, n_demos: int, conditions, n_sessions: int, n_situations: int,
+                            base_seed: int = EVALUATION_BASE_SEED, alpha: float = 0.5, **kwargs):
+    """:func:`run_experiment` over sessions ``0..n_sessions-1`` of ``base_seed``, with the protocol in its attrs.
+
+    ``conditions``: :class:`Condition` objects or a comma-separated string of names (:func:`parse_conditions`).
+    """
+    if isinstance(conditions, str):
+        conditions = parse_conditions(conditions, alpha)
+    ds = run_experiment(teacher, n_demos, conditions, session_seeds(base_seed, n_sessions), n_situations, **kwargs)
+    ds.attrs.update(alpha=float(alpha), alpha_tuned=float(TUNED_ALPHA), bayes_default=DEFAULT_BAYES_MODEL,
+                    base_seed=int(base_seed))
+    return ds
 
 
 def _rates(ds) -> dict:

@@ -55,33 +55,19 @@ def check_args(args):
     return conditions, seed
 
 
-def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
-    """The SUMMARY.json content: the Bayesian analysis of the outcomes plus what was run."""
-    from cuebench.models.success import fit_success
-    from cuebench.sim.loop.experiment import contrast_pairs
-
-    names = [str(c) for c in ds["condition"].values]
-    out = fit_success(ds["success"].values, names, pairs=contrast_pairs(names), draws=draws, tune=draws, seed=seed)
-    out["design"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in ds.attrs.items()}
-    out["design"].update(sessions=[int(s) for s in ds["session"].values], situations=int(ds.sizes["situation"]))
-    return out
-
-
 def run(args) -> int:
     from cuebench.models.io import write_json, write_netcdf
-    from cuebench.sim.loop.experiment import run_experiment, session_seeds
-    from cuebench.sim.loop.protocol import DEFAULT_BAYES_MODEL, TUNED_ALPHA
+    from cuebench.sim.loop.experiment import summarize
+    from cuebench.sim.loop.protocol import run_protocol_experiment
 
     conditions, seed = check_args(args)
     progress = not args.no_progress
     if progress:
         print(f"experiment: {args.sessions} sessions x {args.situations} situations x {len(conditions)} "
               f"conditions = {args.sessions * args.situations * len(conditions)} episodes", file=sys.stderr)
-    ds = run_experiment(args.teacher, args.demos, conditions, session_seeds(seed, args.sessions), args.situations,
-                        cues=not args.no_cues, jobs=args.jobs, scheduler=args.scheduler,
-                        progress=progress)
-    ds.attrs.update(alpha=float(args.alpha), alpha_tuned=float(TUNED_ALPHA), bayes_default=DEFAULT_BAYES_MODEL,
-                    base_seed=int(seed))
+    ds = run_protocol_experiment(args.teacher, args.demos, conditions, args.sessions, args.situations, seed,
+                                 alpha=args.alpha, cues=not args.no_cues, jobs=args.jobs,
+                                 scheduler=args.scheduler, progress=progress)
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
     write_netcdf(ds, args.out)
     if summary is not None:
