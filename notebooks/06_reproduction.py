@@ -11,152 +11,95 @@
 # ---
 
 # %% [markdown]
-# # Reproduction in new situations: success rates, learning curves, scaffolding (Figs. 2-4)
+# # Reproduction in new situations: success over teacher sessions (Figs. 2-4)
 #
 # **Question.** How often does the robot stack the cylinder on the cube in situations it never
-# saw, depending on the teacher (expert: objects moved progressively; naive: near-identical
-# situations), the number of demonstrations, and the priors on the covariances (none; the paper's
-# alpha rule, Eq. 3; the Bayesian cue model (d) of study 05, which learns the cue-tightness
-# relation from expert sessions)? Does incremental teaching improve success
-# demonstration by demonstration (Fig. 2), and does kinesthetic scaffolding with fading support
-# rescue a poorly taught skill (Sec. II-C, Fig. 4)?
+# saw, depending on the teacher (expert: demonstrations spread over the table; naive: near-copies
+# of one situation) and the priors on the covariances (none; the paper's alpha rule, Eq. 3; the
+# Bayesian cue model of study 05)? And how much of that is the teacher's session rather than the
+# method?
 #
-# **Protocol.** For each cell the teacher gives N demonstrations from one seed; the robot learns
-# (GMM with K by BIC, GMR with the paper's covariance, product of the two object frames, geometric
-# IK with the demonstrated elbow elevation) and is tested in new situations sampled over the
-# reachable table from an independent stream of the same seed. Success is the physical check in
-# PyBullet (cylinder resting upright on the cube after 1.5 s). 95% Wilson intervals.
+# **Protocol.** `cuebench experiment` on evaluation sessions (`cuebench.sim.loop.population_experiments`,
+# built once into `data/processed/` by the report): each session is an independent simulated teacher
+# (seed derived from the evaluation base seed and the session index, disjoint from the development
+# sessions the tuned constants come from); within a session every condition learns from the same
+# demonstrations (GMM with K by BIC, GMR with the paper's covariance, product of the two object frames,
+# geometric IK) and is tested in the same new situations (paired). Success is the physical check in
+# PyBullet. Population success in a new session and every contrast come from the hierarchical logistic
+# model of `models/success.py` (condition effects, a session effect and a situation-within-session
+# effect shared by the conditions), with 94% HDIs; the exact sign test over sessions is shown beside it.
+#
+# **Rule for the conclusions (fixed before the data, `sim/workbench/population_view.py`).** A condition
+# "succeeds more often" than another when the 94% HDI of the population difference lies above 0, "less
+# often" when below, and is "not told apart" otherwise; an unconverged success model gives no conclusion,
+# and a significant sign test pointing the other way is shown as a disagreement.
+#
+# Learning curves and kinesthetic scaffolding over sessions are in study 09.
 
 # %%
-# needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~505 s on 2 cores beside another study (the report starts long studies first)
+# needs: experiment_naive experiment_expert  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~20 s on 2 cores beside another study (the report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
-import pandas as pd
-from cuebench.sim.loop.evaluate import evaluate
-from cuebench.sim.loop.teaching import learning_curve, scaffolding
-from cuebench.sim.workbench import plots, studies
+from cuebench.sim.loop import population_experiments
+from cuebench.sim.workbench import population_view as pv
+from cuebench.sim.workbench import studies
 from IPython.display import display
 
 studies.start("06_reproduction")
-SEED = studies.seed(0, name="sessions")
-M = 30          # test situations per cell (cuebench evaluate --situations 100 for tighter intervals)
-JOBS = 2
+SEED = studies.seed(0, name="animation session")
+runs = {name: population_experiments.load(name) for name in ("naive", "expert")}
+for name, (ds, summary) in runs.items():
+    d = summary["diagnostics"]
+    print(f"{name}: {ds.attrs['teacher']} teacher, {ds.attrs['demos']} demos, {ds.sizes['session']} sessions x "
+          f"{ds.sizes['situation']} situations; success model R-hat max {d['r_hat_max']:.3f}, bulk ESS min "
+          f"{d['ess_bulk_min']:.0f}, divergences {d['divergences']}, converged: {d['converged']}")
 
 # %% [markdown]
-# ## Success-rate table
+# ## Success by condition: pooled, per session, and in a new session
 
 # %%
-cells = [("expert", 3, "none"), ("expert", 6, "none"), ("expert", 6, "alpha"),
-         ("naive", 5, "none"), ("naive", 5, "alpha"), ("naive", 5, "bayes")]
+for name, (ds, summary) in runs.items():
+    print(f"{name} teacher")
+    display(pv.population_table(summary).round(3))
+    display(pv.contrast_table(summary).round(3))
+
+fig, axes = plt.subplots(1, 2, figsize=(13, 4.6), gridspec_kw={"width_ratios": [3, 1.2]}, sharey=True)
+for ax, (name, (ds, summary)) in zip(axes, runs.items()):
+    pv.plot_paired_sessions(ax, summary, title=f"{name} teacher, {ds.attrs['demos']} demos: "
+                                               f"{ds.sizes['session']} sessions x {ds.sizes['situation']} situations")
+axes[0].legend(fontsize=8, loc="upper left")
+axes[1].set_ylabel("")
+plt.tight_layout()
+plt.show()
+
+for name, (ds, summary) in runs.items():
+    for cond, c in summary["conditions"].items():
+        key = f"{name}{ds.attrs['demos']}_{cond.replace('-', '_')}"
+        studies.headline(f"success_{key}", c["population"]["mean"], fmt=".2f", ci=c["population"]["hdi94"],
+                         description=f"{name} teacher, {ds.attrs['demos']} demos, {cond}: population success in a new "
+                                     f"session (94% HDI; {ds.sizes['session']} sessions x {ds.sizes['situation']})")
+converged = {name: int(bool(s["diagnostics"]["converged"])) for name, (_, s) in runs.items()}
+studies.headline("success_model_converged", int(all(converged.values())), fmt="d",
+                 description="1 when the success model converged for both experiments (R-hat, ESS, divergences)")
+
+# %% [markdown]
+# ## Where the failures are: grasp and drop errors
+# Median errors over the episodes that reached each stage (the grasp is attempted once, so a missed
+# grasp ends the episode).
+
+# %%
+import pandas as pd  # noqa: E402
+
 rows = []
-for teacher, n, priors in cells:
-    r = evaluate(teacher, n, priors, M, SEED, jobs=JOBS)
-    rows.append({"teacher": teacher, "demos": n, "priors": priors, "success": r["success_rate"],
-                 "ci95 low": r["ci95"][0], "ci95 high": r["ci95"][1],
-                 "median grasp error (mm)": 1e3 * np.nanmedian([np.nan if o["grasp_error"] is None else o["grasp_error"]
-                                                              for o in r["outcomes"]]),
-                 "episode (s)": r["timings"]["per_episode_s"]})
-    studies.headline(f"success_{teacher}{n}_{priors}", r["success_rate"], fmt=".2f", ci=r["ci95"],
-                     description=f"{teacher} teacher, {n} demos, priors={priors}, {M} new situations")
-table = pd.DataFrame(rows)
-display(table.round(3))
-
-fig, ax = plt.subplots(figsize=(8, 3.8))
-labels = [f"{r['teacher']} {r['demos']}\n{r['priors']}" for r in rows]
-plots.plot_rates(ax, labels, table["success"].values, table[["ci95 low", "ci95 high"]].values)
-ax.set_title(f"stacking success in {M} new situations (95% Wilson intervals)")
-plt.tight_layout()
-plt.show()
-
-# %% [markdown]
-# ## Learning curves: incremental teaching (Fig. 2)
-# After each demonstration the model is updated incrementally (generative method with K re-chosen
-# by BIC; no demonstration is kept) and tested in the same fresh situations.
-
-# %%
-N_MAX, M_CURVE = 6, 10
-curves = {}
-for teacher in ("expert", "naive"):
-    for priors in ("none", "alpha"):
-        curves[(teacher, priors)] = learning_curve(teacher, N_MAX, priors, M_CURVE, SEED, jobs=JOBS)
-fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
-for ax, teacher in zip(axes, ("expert", "naive")):
-    for priors, ls in (("none", "-o"), ("alpha", "--s")):
-        c = curves[(teacher, priors)]
-        n = [r["demos"] for r in c]
-        s = np.array([r["success_rate"] for r in c])
-        lo = np.array([r["ci95"][0] for r in c])
-        hi = np.array([r["ci95"][1] for r in c])
-        ax.plot(n, s, ls, label=f"priors: {priors}")
-        ax.fill_between(n, lo, hi, alpha=0.15)
-    ax.set_xlabel("demonstrations")
-    ax.set_title(f"{teacher} teacher ({M_CURVE} new situations)")
-    ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-axes[0].set_ylabel("success rate")
-axes[0].legend()
-plt.tight_layout()
-plt.show()
-curve_table = pd.DataFrame([{"teacher": k[0], "priors": k[1], **{f"n={r['demos']}": r["success_rate"] for r in c}}
-                            for k, c in curves.items()])
-display(curve_table.round(2))
-for (teacher, priors), c in curves.items():
-    studies.headline(f"curve_{teacher}_{priors}_n{N_MAX}", c[-1]["success_rate"], fmt=".2f", ci=c[-1]["ci95"],
-                     description=f"learning curve end: {teacher}, priors={priors}, {N_MAX} demos, {M_CURVE} situations")
-
-# %% [markdown]
-# ## Kinesthetic scaffolding (Sec. II-C)
-# The naive teacher first gives 3 observational demonstrations. Then, attempt after attempt, the
-# robot reproduces in 4 training situations; where it fails the teacher holds a subset of its
-# joints and steers the hand along their own path with them (the robot drives the others), the
-# encoders record the motion, and the model is updated incrementally if the corrected attempt
-# stacked and the hand stayed within the grasp tolerance (20 mm, mean) of the teacher's own path.
-# The scaffold fades: all four joints, then three, two, one, none. Three sessions (seeds), each
-# tested after every attempt in the same 10 new situations; rates are pooled over the sessions.
-
-# %%
-from cuebench.sim.loop.evaluate import wilson  # noqa: E402
-
-SCAF_SEEDS = (SEED, SEED + 1, SEED + 2)
-scaf = {s: scaffolding("naive", 3, s, n_train=4, n_test=10, jobs=JOBS) for s in SCAF_SEEDS}
-scaf_rows = []
-for a in range(len(scaf[SEED])):
-    rs = [scaf[s][a] for s in SCAF_SEEDS]
-    k, n = sum(r["successes"] for r in rs), sum(r["situations"] for r in rs)
-    errs = [r["correction_hand_error_mm"] for r in rs if r["correction_hand_error_mm"] is not None]
-    scaf_rows.append({"attempt": a, "joints held": rs[0]["joints_corrected"],
-                      "failures corrected": sum(r["corrections"] for r in rs),
-                      "corrections learned": sum(r["learned"] for r in rs),
-                      "mean hand deviation (mm)": np.mean(errs) if errs else np.nan,
-                      **{f"seed {s}": r["success_rate"] for s, r in zip(SCAF_SEEDS, rs)},
-                      "test success (pooled)": k / n, "ci95": tuple(round(x, 2) for x in wilson(k, n)),
-                      "k": k, "n": n})
-scaf_table = pd.DataFrame(scaf_rows)
-display(scaf_table.drop(columns=["k", "n"]).round(2))
-fig, ax = plt.subplots(figsize=(8, 3.8))
-a = scaf_table["attempt"].values
-pooled = scaf_table["test success (pooled)"].values
-ci = np.array([wilson(r["k"], r["n"]) for r in scaf_rows])
-for s in SCAF_SEEDS:
-    ax.plot(a, scaf_table[f"seed {s}"], ".-", lw=0.8, alpha=0.5, label=f"session seed {s}")
-ax.errorbar(a, pooled, yerr=np.abs(ci.T - pooled), fmt="o-", color="k", capsize=3, lw=2,
-            label=f"pooled ({scaf_rows[0]['n']} test episodes per attempt)")
-ax.set_xticks(a, ["observed only"] + [f"{i}: joints {r['joints held']}" for i, r in enumerate(scaf_rows[1:], 1)],
-              rotation=20, fontsize=8)
-ax.set_ylabel("test success")
-ax.set_ylim(-0.02, 1.02)
-ax.legend(fontsize=8)
-ax.set_title("kinesthetic scaffolding: success over attempts as the support fades")
-plt.tight_layout()
-plt.show()
-last = scaf_rows[-1]
-studies.headline("scaffold_before", pooled[0], fmt=".2f", ci=list(ci[0]),
-                 description=f"naive, 3 observed demos, before scaffolding ({scaf_rows[0]['n']} episodes, 3 sessions)")
-studies.headline("scaffold_after", pooled[-1], fmt=".2f", ci=list(ci[-1]),
-                 description="after the faded scaffold (robot alone at the last attempt)")
-studies.headline("scaffold_learned", int(scaf_table["corrections learned"].sum()), fmt="d",
-                 description=f"corrections learned of {int(scaf_table['failures corrected'].sum())} made (3 sessions)")
+for name, (ds, _) in runs.items():
+    for cond in ds["condition"].values:
+        e = ds.sel(condition=cond)
+        rows.append({"teacher": name, "condition": str(cond), "success": float(e["success"].mean()),
+                     "median grasp error (mm)": 1e3 * float(e["grasp_error"].median(skipna=True)),
+                     "episodes with a grasp error > 20 mm": float((e["grasp_error"] > 0.02).mean()),
+                     "median drop error (mm)": 1e3 * float(e["drop_error"].median(skipna=True))})
+display(pd.DataFrame(rows).round(3))
 
 # %% [markdown]
 # ## One reproduction, animated
@@ -177,35 +120,24 @@ print("success:", res.success, "| grasp error (mm):", round(1e3 * res.grasp_erro
 studies.embed_image(gif, alt="reproduction of the stacking skill in a new situation")
 
 # %% [markdown]
-# **Conclusion.** The table and curves are the paper's claims made measurable: an expert's few
-# demonstrations in varied situations generalize; a naive teacher's near-identical ones do not,
-# and the social priors help them (the Bayesian model (d) far more than the alpha rule).
-# Scaffolding adds demonstrations in the robot's own body where it fails. In the last measured run
-# (3 sessions, 30 test episodes per attempt) pooled success went from 0.23 with the observed
-# demonstrations alone to 0.83 after the first, fully held attempt and stayed at 0.80 with the
-# robot acting alone at the end; corrections with 3 or 2 joints held were learned when they kept the
-# hand near the teacher's path (8-20 mm), and with one joint held none could (40 mm), so they were
-# not learned. Two choices make the gain hold (`sim/teaching.py`): the teacher steers the hand with
-# the joints held instead of copying their own joint angles, and a correction is learned only if it
-# stacked within the grasp tolerance of the teacher's path; without them the same protocol lost the
-# gain as the support faded (0.47 -> 0.00, one session). Interval widths at M = 30 are about
-# +-15 points: for decisions use `cuebench evaluate --situations 100` (closing numbers of the
-# evaluation are in the README).
+# **Conclusion.** Computed from the experiments above with the rule stated at the top (the sentences
+# below are built from the numbers; nothing here is typed).
 
 # %%
-# The success-rate figure of the first section is the key figure (redrawn: `fig` is the scaffold's now).
-key_fig, key_ax = plt.subplots(figsize=(8, 3.8))
-plots.plot_rates(key_ax, labels, table["success"].values, table[["ci95 low", "ci95 high"]].values)
-key_ax.set_title(f"stacking success in {M} new situations (95% Wilson intervals)")
-key_fig.tight_layout()
-plt.close(key_fig)
-rate = {(r["teacher"], r["demos"], r["priors"]): r["success"] for r in rows}
+naive_s, expert_s = runs["naive"][1], runs["expert"][1]
+lines = [pv.sentence(naive_s, "bayes", "none", "naive: the Bayesian priors", "no priors"),
+         pv.sentence(naive_s, "alpha", "none", "naive: Eq. 3 at alpha 0.5", "no priors"),
+         pv.sentence(naive_s, "bayes", "alpha-tuned", "naive: the Bayesian priors", "Eq. 3 at the tuned alpha"),
+         pv.sentence(naive_s, "bayes-placebo", "none", "naive: the placebo (cues rolled in time)", "no priors"),
+         pv.sentence(expert_s, "alpha", "none", "expert: Eq. 3 at alpha 0.5", "no priors")]
+for ln in lines:
+    print("-", ln)
+pop = {name: {c: v["population"]["mean"] for c, v in s["conditions"].items()} for name, (_, s) in runs.items()}
 studies.verdict(
-    question="Does the skill generalize to new situations, by teacher and priors, and does scaffolding help?",
-    sentence=(f"In {M} new situations the expert's 6 demonstrations succeed at {rate[('expert', 6, 'none')]:.2f}, "
-              f"the naive teacher's 5 at {rate[('naive', 5, 'none')]:.2f} without priors, "
-              f"{rate[('naive', 5, 'alpha')]:.2f} with Eq. 3 and {rate[('naive', 5, 'bayes')]:.2f} with the "
-              f"Bayesian priors; kinesthetic scaffolding takes the naive robot from {pooled[0]:.2f} to "
-              f"{pooled[-1]:.2f}."),
-    key_figure=key_fig,
-    key_numbers=["success_expert6_none", "success_naive5_none", "success_naive5_bayes", "scaffold_after"])
+    question="In new situations and a new teacher session, how often does the skill succeed, by teacher and priors?",
+    sentence=(f"Over {runs['naive'][0].sizes['session']} evaluation sessions a new naive session succeeds at "
+              f"{pop['naive']['none']:.2f} without priors, {pop['naive']['alpha']:.2f} with Eq. 3 and "
+              f"{pop['naive']['bayes']:.2f} with the Bayesian priors, an expert session at {pop['expert']['none']:.2f}; "
+              f"the Bayesian priors against none: {pv.finding(pv.contrast(naive_s, 'bayes', 'none'), naive_s['diagnostics']['converged'])}."),
+    key_figure=fig,
+    key_numbers=["success_expert6_none", "success_naive5_none", "success_naive5_alpha", "success_naive5_bayes"])

@@ -1,8 +1,8 @@
 """Build the derived data under ``processed/``: ``python -m cuebench.sim.workbench.build_data [NAME ...]``.
 
 :data:`BUILDERS` lists every derivative (:class:`cuebench.sim.derived.Derived`):
-the real-voice speech corpus, its leave-one-speaker-out evaluation, the real-voice speech detector and its calibration, the default speech detector and the two cross-session calibrations of the
-Bayesian cue models. A file that is present, readable and keyed by the
+the real-voice speech corpus, its leave-one-speaker-out evaluation, the real-voice speech detector and its calibration, the default speech detector, the two cross-session calibrations of the
+Bayesian cue models and the report's population experiments. A file that is present, readable and keyed by the
 current inputs is left alone, so a second run is instant; a missing, stale
 (its inputs changed) or unreadable one is rebuilt with one line saying why;
 ``--force`` rebuilds. ``--list`` shows each file and its state.
@@ -20,12 +20,15 @@ from dataclasses import dataclass
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
+from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT
 from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, REAL_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
 
-# Order is build order in the report: the calibrations first (they unblock the longest studies, 05 and 06).
-BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION, REAL_DETECTOR)
+# Order is build order in the report: what the population experiments need, the experiments (they unblock
+# studies 04-06), then the calibration of model (c) (study 05) and the speech evaluation (study 03).
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, CUE_PRIOR, REAL_CORPUS,
+                                 LOSO, CALIBRATION, REAL_DETECTOR)
 
 
 @dataclass

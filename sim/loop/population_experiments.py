@@ -1,0 +1,126 @@
+"""The report's population experiments: paired ``cuebench experiment`` runs on evaluation sessions.
+
+Studies 04-06 report population numbers from two designs (:data:`DESIGNS`), run on
+sessions derived from :data:`cuebench.sim.loop.protocol.EVALUATION_BASE_SEED` (never
+the development sessions the constants were tuned on):
+
+- ``naive``: the naive teacher, 5 demonstrations, the conditions ``none, alpha,
+  alpha-tuned, bayes, bayes-point, bayes-placebo``, 20 sessions x 20 new situations;
+- ``expert``: the expert teacher, 6 demonstrations, ``none, alpha``, 20 sessions x 20.
+
+Each is derived data (:class:`cuebench.sim.derived.Derived`): the outcomes as NetCDF
+(``experiment_<name>.nc``, :func:`cuebench.sim.loop.experiment.to_dataset`) and the
+hierarchical success analysis as JSON beside it (``experiment_<name>.json``,
+:func:`cuebench.sim.loop.experiment.summarize`), keyed by the design, the tuned
+constants, model (d)'s shape prior, the speech detector and the source of every
+module an episode runs through. A study reads them with :func:`load`; the report
+builds them once, before the studies that declare ``# needs: experiment_naive``.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import xarray as xr
+from cuebench.models.errors import CuebenchError
+from cuebench.models.io import write_json, write_netcdf
+from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR
+from cuebench.sim.loop.experiment import summarize
+from cuebench.sim.loop.protocol import (
+    DEFAULT_BAYES_MODEL,
+    EVALUATION_BASE_SEED,
+    TUNED_ALPHA,
+    run_protocol_experiment,
+)
+from cuebench.sim.teacher.detector import DETECTOR
+
+#: The designs the report runs (issue-level minimums: >= 20 sessions x >= 20 situations).
+DESIGNS = {
+    "naive": {"teacher": "naive", "n_demos": 5, "n_sessions": 20, "n_situations": 20,
+              "conditions": "none,alpha,alpha-tuned,bayes,bayes-point,bayes-placebo", "alpha": 0.5,
+              "base_seed": EVALUATION_BASE_SEED},
+    "expert": {"teacher": "expert", "n_demos": 6, "n_sessions": 20, "n_situations": 20,
+               "conditions": "none,alpha", "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED},
+}
+#: Everything an episode or a session's preparation runs through.
+CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
+#: Worker processes of a build (the report runs one data build at a time beside one study).
+JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
+#: Posterior draws per chain of the success model.
+DRAWS = 1000
+
+
+def _key_of(d: Derived) -> str:
+    return d.key()["sha256"]
+
+
+def _inputs(name: str) -> dict:
+    return {"design": DESIGNS[name], "tuned_alpha": TUNED_ALPHA, "bayes_default": DEFAULT_BAYES_MODEL,
+            "shape_prior": _key_of(SHAPE_PRIOR), "speech_detector": _key_of(DETECTOR), "draws": DRAWS,
+            "code_sha256": source_digest(CODE)}
+
+
+def summary_path(path: Path) -> Path:
+    return Path(path).with_suffix(".json")
+
+
+def _jobs() -> int:
+    text = os.environ.get(JOBS_ENV, "2")
+    try:
+        jobs = int(text)
+    except ValueError:
+        raise CuebenchError(f"{JOBS_ENV}: expected a whole number of worker processes, got {text!r}") from None
+    if jobs < 1:
+        raise CuebenchError(f"{JOBS_ENV}: must be >= 1, got {jobs}")
+    return jobs
+
+
+def run_design(name: str, jobs: int = 1, progress: bool = False) -> xr.Dataset:
+    """Run one of :data:`DESIGNS` (the outcomes; nothing written)."""
+    if name not in DESIGNS:
+        raise CuebenchError(f"unknown experiment design {name!r}; known: {', '.join(DESIGNS)}")
+    d = DESIGNS[name]
+    return run_protocol_experiment(d["teacher"], d["n_demos"], d["conditions"], d["n_sessions"], d["n_situations"],
+                                   d["base_seed"], alpha=d["alpha"], jobs=jobs, progress=progress)
+
+
+def _builder(name: str):
+    def build(path: Path) -> None:
+        ds = run_design(name, jobs=_jobs(), progress=True)
+        summary = summarize(ds, draws=DRAWS, seed=DESIGNS[name]["base_seed"] % (2 ** 31))
+        write_json(summary, summary_path(path))   # the summary first: the NetCDF's presence marks completion
+        write_netcdf(ds, path)
+    return build
+
+
+def _check(path: Path) -> None:
+    with xr.open_dataset(path) as ds:
+        if "success" not in ds or ds["success"].ndim != 3:
+            raise CuebenchError(f"{path}: not an experiment file (no 3-d 'success')")
+    json.loads(summary_path(path).read_text())["conditions"]
+
+
+def _derived(name: str) -> Derived:
+    d = DESIGNS[name]
+    return Derived(f"experiment_{name}", f"experiment_{name}.nc", build=_builder(name),
+                   inputs=lambda: _inputs(name), check=_check, companions=(f"experiment_{name}.json",),
+                   description=f"{d['teacher']} teacher, {d['n_demos']} demos, {d['conditions']}: "
+                               f"{d['n_sessions']} evaluation sessions x {d['n_situations']} situations")
+
+
+NAIVE_EXPERIMENT = _derived("naive")
+EXPERT_EXPERIMENT = _derived("expert")
+EXPERIMENTS = {"naive": NAIVE_EXPERIMENT, "expert": EXPERT_EXPERIMENT}
+
+
+def load(name: str) -> tuple[xr.Dataset, dict]:
+    """One design's outcomes and summary (built first when missing or stale)."""
+    if name not in EXPERIMENTS:
+        raise CuebenchError(f"unknown experiment design {name!r}; known: {', '.join(EXPERIMENTS)}")
+    path = ensure(EXPERIMENTS[name])
+    with xr.open_dataset(path) as ds:
+        out = ds.load()
+    return out, json.loads(summary_path(path).read_text())
+
