@@ -21,7 +21,7 @@ import json
 import numpy as np
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
-from cuebench.sim.loop.bayes_priors import MODELS
+from cuebench.sim.loop.bayes_priors import MODELS, ensure_calibration, ensure_shape_prior
 from cuebench.sim.loop.experiment import Condition, run_experiment, session_seeds
 
 #: Teacher sessions used for all tuning (never reported).
@@ -33,15 +33,16 @@ ALPHA_GRID = tuple(round(a, 2) for a in np.arange(0.0, 1.0, 0.05))
 #: The tuning cell: the one the workbench's question is about (a naive teacher, few demonstrations).
 TUNING_CELL = {"teacher": "naive", "n_demos": 5}
 
-#: Chosen by ``python -m cuebench.sim.loop.protocol --only alpha --sessions 3 --situations 6
-#: --grid 0,0.25,0.5,0.75,0.9,0.95`` (development sessions 1001-1003, naive teacher, 5 demonstrations,
-#: 18 paired episodes per alpha): pooled success 0.11, 0.17, 0.17, 0.22, 0.44, 0.61 at those alphas,
-#: so the largest alpha tried; the rule picks the highest pooled success, the smallest alpha on ties.
-#: Success was still rising at the edge of the grid (alpha < 1 is required).
-TUNED_ALPHA = 0.95
-#: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 3 --situations 6`` (run as
-#: ``--models d,b`` and ``--models a,c``; the same 18 paired episodes): pooled success (d) 0.67,
-#: (b) 0.11, (a) 0.17, (c) 0.17. Ties go to the cheaper model (d, b, c, a).
+#: Chosen by ``python -m cuebench.sim.loop.protocol --only alpha --sessions 8 --situations 10
+#: --grid 0,0.25,0.5,0.6,0.7,0.75,0.8,0.85,0.9,0.95`` (development sessions 1001-1008, naive teacher,
+#: 5 demonstrations, 80 paired episodes per alpha): pooled success 0.11, 0.13, 0.14, 0.15, 0.16, 0.19,
+#: 0.19, 0.18, 0.19, 0.19 at those alphas. The rule picks the highest pooled success and the smallest
+#: alpha on ties: 0.75 (0.8, 0.9 and 0.95 tie with it; success is flat above 0.75).
+TUNED_ALPHA = 0.75
+#: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 8 --situations 10
+#: --models d,b,a,c`` (the same 80 paired episodes): pooled success (d) 0.44, (b) 0.10, (a) 0.13; (c) was
+#: not a candidate because its calibration is refused (it does not converge, see bayes_priors). Ties
+#: would go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
@@ -109,14 +110,37 @@ def tune_alpha(n_sessions: int = 4, n_situations: int = 10, grid=ALPHA_GRID, job
             "situations": int(n_situations)}
 
 
+def usable_models(models=MODELS) -> tuple[list, dict]:
+    """The models that can reproduce now, and why the others cannot (a refused calibration)."""
+    usable, refused = [], {}
+    for m in models:
+        try:
+            if m == "c":
+                ensure_calibration()
+            elif m == "d":
+                ensure_shape_prior()
+        except CuebenchError as exc:   # RefusedBuild included: not converged, so not a candidate
+            refused[m] = str(exc).splitlines()[0]
+            continue
+        usable.append(m)
+    return usable, refused
+
+
 def choose_bayes_model(n_sessions: int = 4, n_situations: int = 10, models=MODELS, jobs: int = 1, progress=False):
-    """The Bayesian model with the highest pooled success on development sessions (paired)."""
+    """The Bayesian model with the highest pooled success on development sessions (paired).
+
+    A model whose cross-session calibration is refused (not converged) is no candidate; the
+    result names it under ``"refused"``.
+    """
+    models, refused = usable_models(models)
+    if not models:
+        raise CuebenchError(f"no Bayesian model can reproduce: {refused}")
     conds = [Condition(f"bayes-{m}", "bayes", bayes_model=m) for m in models]
     ds = run_experiment(TUNING_CELL["teacher"], TUNING_CELL["n_demos"], conds, DEVELOPMENT_SEEDS[:n_sessions],
                         n_situations, jobs=jobs, progress=progress)
     rates = _rates(ds)
     best = _best(rates, [f"bayes-{m}" for m in _COST_ORDER if m in models])
-    return {"model": best[-1], "rates": rates, "sessions": list(DEVELOPMENT_SEEDS[:n_sessions]),
+    return {"model": best[-1], "rates": rates, "refused": refused, "sessions": list(DEVELOPMENT_SEEDS[:n_sessions]),
             "situations": int(n_situations)}
 
 
