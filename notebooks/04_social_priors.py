@@ -28,14 +28,13 @@
 # the alpha rule at the paper's $\alpha = 0.5$.
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
+# needs: speech_detector experiment_naive  (derived data in data/processed this study reads; the report builds it first)
 # runtime: ~17 s on 2 cores beside another study (the report starts long studies first)
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models.fusion import apply_alpha
 from cuebench.models.skill import frame_data
-from cuebench.sim.loop.evaluate import evaluate
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import session_demos
 from cuebench.sim.workbench import plots, skillplots, studies
@@ -145,33 +144,56 @@ plt.tight_layout()
 plt.show()
 
 # %% [markdown]
-# ## Does it generalize? 30 new situations, without and with priors
+# ## Does it generalize? A new naive session, without and with Eq. 3
+# Population success over the evaluation sessions of the report's naive experiment (study 06 shows all
+# its conditions): each session's 5 demonstrations and new situations are shared by the conditions
+# (paired). `alpha-tuned` is Eq. 3 at the alpha chosen on development sessions
+# (`cuebench.sim.loop.protocol.TUNED_ALPHA`), never on these. Rule (before the data): Eq. 3 "helps" when
+# the 94% HDI of its population difference from no priors lies above 0 (`population_view.finding`).
 
 # %%
-res = {p: evaluate("naive", 5, p, 30, SEED, alpha=ALPHA, jobs=2) for p in ("none", "alpha")}
-summary = pd.DataFrame([{"priors": p, "success": r["success_rate"], "ci95 low": r["ci95"][0],
-                         "ci95 high": r["ci95"][1]} for p, r in res.items()]).set_index("priors")
-display(summary.round(3))
-for p, r in res.items():
-    studies.headline(f"naive5_success_{p}", r["success_rate"], fmt=".2f", ci=r["ci95"],
-                     description=f"naive teacher, 5 demos, priors={p}: success in 30 new situations")
+from cuebench.sim.loop import population_experiments  # noqa: E402
+from cuebench.sim.workbench import population_view as pv  # noqa: E402
+
+exp, exp_summary = population_experiments.load("naive")
+pop_table = pv.population_table(exp_summary).loc[["none", "alpha", "alpha-tuned"]]
+display(pop_table.round(3))
+display(pv.contrast_table(exp_summary).loc[["alpha - none", "alpha-tuned - none"]].round(3))
+fig_pop, ax = plt.subplots(figsize=(7, 4))
+pv.plot_paired_sessions(ax, exp_summary, ["none", "alpha", "alpha-tuned"],
+                        title=f"naive, 5 demos: {exp.sizes['session']} sessions x {exp.sizes['situation']} situations")
+ax.legend(fontsize=8)
+plt.tight_layout()
+plt.show()
+TUNED = float(exp.attrs["alpha_tuned"])
+for cond in ("none", "alpha", "alpha-tuned"):
+    c = exp_summary["conditions"][cond]
+    studies.headline(f"naive5_success_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
+                     ci=c["population"]["hdi94"],
+                     description=f"naive teacher, 5 demos, {cond}: population success in a new session "
+                                 f"({exp.sizes['session']} evaluation sessions x {exp.sizes['situation']})")
+conv = bool(exp_summary["diagnostics"]["converged"])
+found = {c: pv.finding(pv.contrast(exp_summary, c, "none"), conv) for c in ("alpha", "alpha-tuned")}
+print("-", pv.sentence(exp_summary, "alpha", "none", f"Eq. 3 at alpha {ALPHA}", "no priors"))
+print("-", pv.sentence(exp_summary, "alpha-tuned", "none", f"Eq. 3 at the tuned alpha {TUNED}", "no priors"))
 
 # %% [markdown]
-# **Conclusion.** With near-identical situations the statistics alone leave both frames equally
-# constrained (small dynamic range of the envelope, compared with the expert's). The joint
-# spotlight of gaze and speech picks out the grasp for the cylinder and the release for the cube,
-# and Eq. 3 thins those envelopes — but at $\alpha = 0.5$ by at most $\sqrt{1-\alpha} \approx 0.71$
-# in sd (a factor 2 in variance), which bounds how strongly the fused controller can be pulled to
-# the right object. Study 05 asks whether a Bayesian treatment can do better, and study 07 varies
-# $\alpha$.
+# **Conclusion.** With near-identical situations the statistics alone leave both frames about equally
+# constrained (the small dynamic range of the envelope, compared with the expert's). The joint
+# spotlight of gaze and speech picks out the grasp for the cylinder and the release for the cube, and
+# Eq. 3 thins those envelopes, at $\alpha = 0.5$ by at most $\sqrt{1-\alpha} \approx 0.71$ in sd. Whether
+# that makes a new naive session generalize is the population contrast above, stated by the rule in
+# the verdict below. Study 05 asks whether a Bayesian treatment does better, study 07 varies $\alpha$.
 
 # %%
 studies.verdict(
-    question="Do gaze and speech priors (Eq. 3, alpha = 0.5) make a naive teacher's 5 demonstrations generalize?",
-    sentence=(f"Eq. 3 thins the cylinder envelope at the grasp by x{thin_grasp:.2f} and the cube envelope at the "
-              f"release by x{thin_drop:.2f} (floor {np.sqrt(1 - ALPHA):.2f}); in 30 new situations the success "
-              f"rate goes from {res['none']['success_rate']:.2f} without priors to "
-              f"{res['alpha']['success_rate']:.2f} with them."),
-    key_figure=fig,
-    key_numbers=["naive5_success_none", "naive5_success_alpha", "thinning_cylinder_at_grasp",
-                 "thinning_cube_at_release"])
+    question="Do gaze and speech priors (Eq. 3) make a naive teacher's 5 demonstrations generalize to new situations?",
+    sentence=(f"Eq. 3 at alpha {ALPHA} thins the cylinder envelope at the grasp by x{thin_grasp:.2f} and the cube "
+              f"envelope at the release by x{thin_drop:.2f} (floor {np.sqrt(1 - ALPHA):.2f}); over "
+              f"{exp.sizes['session']} new naive sessions success is {exp_summary['conditions']['none']['population']['mean']:.2f} "
+              f"without priors, {exp_summary['conditions']['alpha']['population']['mean']:.2f} with Eq. 3 "
+              f"({found['alpha']} vs none) and {exp_summary['conditions']['alpha-tuned']['population']['mean']:.2f} at the "
+              f"tuned alpha {TUNED} ({found['alpha-tuned']} vs none)."),
+    key_figure=fig_pop,
+    key_numbers=["naive5_success_none", "naive5_success_alpha", "naive5_success_alpha_tuned",
+                 "thinning_cylinder_at_grasp"])

@@ -42,7 +42,7 @@
 # ($\ge 400$) and divergences (0).
 
 # %%
-# needs: speech_detector shape_prior cue_prior  (derived data in data/processed this study reads; the report builds it first)
+# needs: speech_detector shape_prior cue_prior experiment_naive  (derived data in data/processed this study reads; the report builds it first)
 # runtime: ~310 s on 2 cores beside another study (the report starts long studies first)
 import time
 
@@ -250,10 +250,12 @@ for r in rows:
                          description=f"naive session, LODO lpd, {r['model']}")
 
 # %% [markdown]
-# ## In simulation: success in new situations
-# The naive teacher's 5 demonstrations, the reproduction of study 06 (product of the two frames,
-# geometric IK, PyBullet physical check), and the covariances scaled by each model's posterior
-# mean factor; the same 30 new situations for every row.
+# ## In simulation, one session: every model's success in new situations
+# **One session (seed 0), labelled as such.** Models (a)-(c) need a NUTS fit per session, so they are
+# compared here on the naive teacher's 5 demonstrations of this study only; the reproduction of study 06
+# (product of the two frames, geometric IK, PyBullet) with the covariances scaled by each model's
+# posterior factor, the same 30 new situations for every row. 95% Wilson intervals cover the test
+# situations, not the variation between sessions (the population section below does).
 
 # %%
 cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b")] + \
@@ -264,45 +266,77 @@ for priors, which in cells:
     label = priors if which is None else f"bayes ({which})"
     succ.append({"priors": label, "success": r["success_rate"], "ci95 low": r["ci95"][0],
                  "ci95 high": r["ci95"][1], "learning incl. priors (s)": r["timings"]["learning_s"]})
-    studies.headline(f"naive5_success_{label.replace(' ', '_').replace('(', '').replace(')', '')}",
+    studies.headline(f"one_session_success_{label.replace(' ', '_').replace('(', '').replace(')', '')}",
                      r["success_rate"], fmt=".2f", ci=r["ci95"],
-                     description=f"naive teacher, 5 demos, priors={label}: success in {M} new situations")
+                     description=f"ONE naive session (seed {SEED}), 5 demos, priors={label}: success in {M} new "
+                                 "situations (Wilson 95%)")
 succ = pd.DataFrame(succ).set_index("priors")
 display(succ.round(3))
-fig, ax = plt.subplots(figsize=(8, 3.6))
-plots.plot_rates(ax, list(succ.index), succ["success"].values, succ[["ci95 low", "ci95 high"]].values,
-                 reference=0.8, reference_label="goal 0.8")
-ax.set_title(f"naive teacher, 5 demonstrations: success in {M} new situations")
+
+# %% [markdown]
+# ## Over sessions: the default model and its controls
+# The report's naive experiment (`cuebench.sim.loop.population_experiments`, 20 evaluation sessions x 20
+# new situations, paired; study 06 shows all conditions). `bayes` is the default model
+# (`DEFAULT_BAYES_MODEL`, chosen on development sessions); `bayes-point` uses its cue-strength relation at
+# the posterior mean without posterior uncertainty (does being Bayesian matter, or only the learned
+# strength?); `bayes-placebo` gives it each demonstration's cue traces rolled in time by half the duration
+# (same cue statistics, wrong timing: if the gain comes from the cues it should do what `none` does);
+# `alpha-tuned` is Eq. 3 at the alpha chosen on development sessions (does (d) learn the cue strength, or
+# just shrink harder than alpha 0.5?). Rule (before the data): a contrast is a finding when its 94% HDI
+# excludes 0 (`population_view.finding`).
+
+# %%
+from cuebench.sim.loop import population_experiments  # noqa: E402
+from cuebench.sim.workbench import population_view as pv  # noqa: E402
+
+exp, exp_summary = population_experiments.load("naive")
+DEFAULT = exp.attrs["bayes_default"]
+shown = ["none", "alpha-tuned", "bayes", "bayes-point", "bayes-placebo"]
+display(pv.population_table(exp_summary).loc[shown].round(3))
+display(pv.contrast_table(exp_summary).round(3))
+fig, ax = plt.subplots(figsize=(8.5, 4.2))
+pv.plot_paired_sessions(ax, exp_summary, shown, title=f"naive, 5 demos, bayes = model ({DEFAULT}): "
+                        f"{exp.sizes['session']} sessions x {exp.sizes['situation']} situations")
+ax.legend(fontsize=8)
 plt.tight_layout()
 plt.show()
+conv = bool(exp_summary["diagnostics"]["converged"])
+contrasts = {f"{a}-{b}": pv.finding(pv.contrast(exp_summary, a, b), conv)
+             for a, b in (("bayes", "none"), ("bayes", "alpha-tuned"), ("bayes", "bayes-point"),
+                          ("bayes", "bayes-placebo"), ("bayes-placebo", "none"))}
+for a, b in (("bayes", "none"), ("bayes", "alpha-tuned"), ("bayes", "bayes-point"), ("bayes-placebo", "none")):
+    print("-", pv.sentence(exp_summary, a, b))
+for cond in shown:
+    c = exp_summary["conditions"][cond]
+    studies.headline(f"naive5_success_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
+                     ci=c["population"]["hdi94"], description=f"naive, 5 demos, {cond}: population success in a "
+                     f"new session ({exp.sizes['session']} evaluation sessions x {exp.sizes['situation']})")
+for key in ("bayes-none", "bayes-alpha-tuned"):
+    a, b = key.split("-", 1)
+    c = pv.contrast(exp_summary, a, b)
+    studies.headline(f"contrast_{key.replace('-', '_')}", c["mean"], fmt="+.2f", ci=c["hdi94"],
+                     description=f"population success difference {a} - {b} (94% HDI)")
 
 # %% [markdown]
 # **Conclusion.** Within the naive session the cues carry almost no information *beyond* the
-# statistics: models (a) and *alpha estimated* fit residuals against a GMR covariance that was
-# itself fitted to those residuals, so their cue effect is near zero (b and alpha above), and they
-# generalize no better than the plain GMR. What model (a) does learn is a recalibration of the
-# envelope (intercept and smooth term): the paper's GMR covariance is too narrow for held-out
-# paths (2-sd coverage well below the nominal 0.954), so (a) wins the held-out lpd in both splits.
-# Its posterior predictive check on the overall width fails (p near 0): given the scale, time
-# steps are treated as independent while residuals are smooth in time, so whole-path densities are
-# over-confident (documented in `models/bayes.py`). What the naive session lacks is the
-# cross-situational statistics themselves; model (d) learns from expert sessions how much thinner
-# the envelope is where the joint cue is on, a much stronger effect than Eq. 3's cap at
-# $\alpha = 0.5$ ($\tfrac12\log(1-\alpha) \approx -0.35$ at a full cue), and transfers it with its
-# uncertainty. Sharper cue-driven envelopes do not score better on held-out demonstrations that
-# all look alike (the lpd), but they make the fused controller follow the right object in new
-# situations (the success rates), which is the task. The tables are the measured numbers for this
-# seed; `cuebench evaluate --priors bayes --situations 100` tightens the intervals.
+# statistics: models (a) and *alpha estimated* fit residuals against a GMR covariance that was itself
+# fitted to those residuals, so their cue effect is near zero (b and alpha above). What model (a) does
+# learn is a recalibration of the envelope (intercept and smooth term), which is why it can win the
+# held-out lpd. Its posterior predictive check on the overall width fails: given the scale, time steps
+# are treated as independent while residuals are smooth in time (documented in `models/bayes.py`). Model
+# (d) learns from expert sessions how much thinner the envelope is where the joint cue is on, and
+# transfers that with its uncertainty. Whether that helps a new naive session, whether it is more than
+# shrinking harder (alpha-tuned) and more than its point estimate, and whether the gain needs the cues'
+# timing (placebo), is decided by the rule on the contrasts above; the verdict states it.
 
 # %%
 studies.verdict(
-    question="How strongly do gaze and speech indicate constraints, and can a model that learns the strength "
-             "make 5 naive demonstrations generalize?",
-    sentence=(f"Within the naive session the cue adds little (alpha {alpha_d.mean():.2f}, model (a) b "
-              f"{b_a.mean():.2f}); learned across expert sessions, model (d)'s cue coefficient is "
-              f"{shape_prior.summary['b_new_mean']:.2f} against Eq. 3's cap of {0.5 * np.log(0.5):.2f}, and success "
-              f"in {M} new situations is {succ.loc['none', 'success']:.2f} without priors, "
-              f"{succ.loc['alpha', 'success']:.2f} with Eq. 3 and {succ.loc['bayes (d)', 'success']:.2f} with "
-              f"model (d); best held-out lpd: {best['model']}."),
+    question="Does a model that learns the cue strength across expert sessions make 5 naive demonstrations "
+             "generalize, beyond shrinking harder?",
+    sentence=(f"Within one naive session the cue adds little (alpha {alpha_d.mean():.2f}, model (a) b "
+              f"{b_a.mean():.2f}); model ({DEFAULT}) learned b_new {shape_prior.summary['b_new_mean']:.2f} across "
+              f"expert sessions; over {exp.sizes['session']} new naive sessions bayes vs none: {contrasts['bayes-none']}, "
+              f"vs alpha-tuned: {contrasts['bayes-alpha-tuned']}, vs its point estimate: {contrasts['bayes-bayes-point']}, "
+              f"placebo vs none: {contrasts['bayes-placebo-none']}; best held-out lpd: {best['model']}."),
     key_figure=fig,
-    key_numbers=["naive5_success_none", "naive5_success_alpha", "naive5_success_bayes_d", "model_d_b_new"])
+    key_numbers=["naive5_success_none", "naive5_success_bayes", "contrast_bayes_none", "contrast_bayes_alpha_tuned"])
