@@ -124,9 +124,9 @@ thin_grasp = table.loc["cylinder", "sd at grasp, alpha (mm)"] / table.loc["cylin
 thin_drop = table.loc["cube", "sd at release, alpha (mm)"] / table.loc["cube", "sd at release, none (mm)"]
 print(f"cylinder envelope at the grasp x {thin_grasp:.3f}, cube envelope at the release x {thin_drop:.3f} "
       f"(the alpha rule's floor is sqrt(1 - alpha) = {np.sqrt(1 - ALPHA):.3f})")
-studies.headline("thinning_cylinder_at_grasp", thin_grasp, fmt=".3f",
+studies.headline("thinning_cylinder_at_grasp", thin_grasp, fmt=".3f", scope="one session",
                  description="cylinder-frame envelope sd with/without Eq. 3 at the grasp (naive, 5 demos)")
-studies.headline("thinning_cube_at_release", thin_drop, fmt=".3f",
+studies.headline("thinning_cube_at_release", thin_drop, fmt=".3f", scope="one session",
                  description="cube-frame envelope sd with/without Eq. 3 at the release (naive, 5 demos)")
 
 fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -169,7 +169,7 @@ TUNED = float(exp.attrs["alpha_tuned"])
 for cond in ("none", "alpha", "alpha-tuned"):
     c = exp_summary["conditions"][cond]
     studies.headline(f"naive5_success_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
-                     ci=c["population"]["hdi94"],
+                     ci=c["population"]["hdi94"], scope=f"{exp.sizes['session']} evaluation sessions",
                      description=f"naive teacher, 5 demos, {cond}: population success in a new session "
                                  f"({exp.sizes['session']} evaluation sessions x {exp.sizes['situation']})")
 conv = bool(exp_summary["diagnostics"]["converged"])

@@ -267,7 +267,7 @@ for priors, which in cells:
     succ.append({"priors": label, "success": r["success_rate"], "ci95 low": r["ci95"][0],
                  "ci95 high": r["ci95"][1], "learning incl. priors (s)": r["timings"]["learning_s"]})
     studies.headline(f"one_session_success_{label.replace(' ', '_').replace('(', '').replace(')', '')}",
-                     r["success_rate"], fmt=".2f", ci=r["ci95"],
+                     r["success_rate"], fmt=".2f", ci=r["ci95"], scope="one session",
                      description=f"ONE naive session (seed {SEED}), 5 demos, priors={label}: success in {M} new "
                                  "situations (Wilson 95%)")
 succ = pd.DataFrame(succ).set_index("priors")
@@ -309,12 +309,14 @@ for a, b in (("bayes", "none"), ("bayes", "alpha-tuned"), ("bayes", "bayes-point
 for cond in shown:
     c = exp_summary["conditions"][cond]
     studies.headline(f"naive5_success_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
-                     ci=c["population"]["hdi94"], description=f"naive, 5 demos, {cond}: population success in a "
+                     ci=c["population"]["hdi94"], scope=f"{exp.sizes['session']} evaluation sessions",
+                     description=f"naive, 5 demos, {cond}: population success in a "
                      f"new session ({exp.sizes['session']} evaluation sessions x {exp.sizes['situation']})")
 for key in ("bayes-none", "bayes-alpha-tuned"):
     a, b = key.split("-", 1)
     c = pv.contrast(exp_summary, a, b)
     studies.headline(f"contrast_{key.replace('-', '_')}", c["mean"], fmt="+.2f", ci=c["hdi94"],
+                     scope=f"{exp.sizes['session']} evaluation sessions",
                      description=f"population success difference {a} - {b} (94% HDI)")
 
 # %% [markdown]

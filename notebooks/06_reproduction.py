@@ -77,6 +77,7 @@ for name, (ds, summary) in runs.items():
     for cond, c in summary["conditions"].items():
         key = f"{name}{ds.attrs['demos']}_{cond.replace('-', '_')}"
         studies.headline(f"success_{key}", c["population"]["mean"], fmt=".2f", ci=c["population"]["hdi94"],
+                         scope=f"{ds.sizes['session']} evaluation sessions",
                          description=f"{name} teacher, {ds.attrs['demos']} demos, {cond}: population success in a new "
                                      f"session (94% HDI; {ds.sizes['session']} sessions x {ds.sizes['situation']})")
 converged = {name: int(bool(s["diagnostics"]["converged"])) for name, (_, s) in runs.items()}
