@@ -589,7 +589,8 @@ class SpeechDetector:
         """A fresh :class:`StreamingDetector` using these models."""
         return StreamingDetector(self, sr=sr, **kwargs)
 
-    def attention(self, audio, sr, return_features: bool = False, reference: SpeakerReference | None = None):
+    def attention(self, audio, sr, return_features: bool = False, reference: SpeakerReference | None = None,
+                  running: tuple | None = None):
         """p^S every 10 ms for a whole recording (the streaming detector fed in one chunk).
 
         Parameters
@@ -599,6 +600,10 @@ class SpeechDetector:
         reference : SpeakerReference, optional
             The speaker's enrolment baseline (speaker-normalised detectors; without
             one they estimate it causally from the recording).
+        running : tuple, optional
+            A running speaker estimate to continue from (:attr:`StreamingDetector.running_state`, or
+            :func:`running_state_of` the speaker's earlier speech): the recording is heard by a listener
+            who already knows the speaker.
         return_features : bool
             Also return the frame :class:`Features` and the normalised
             observations (m, 2) the HMMs saw (NaN pitch where unvoiced).
@@ -611,13 +616,25 @@ class SpeechDetector:
         observations : ndarray of shape (m, 2), optional
         """
         audio, sr = as_audio(audio, sr)
-        det = self.stream(sr, reference=reference)
+        det = self.stream(sr, reference=reference, running=running)
         det.push(audio)
         det.flush()
         t, p = det.times, det.p
         if return_features:
             return t, p, det.features, det.observations
         return t, p
+
+
+def running_state_of(features) -> tuple:
+    """The running speaker estimate after hearing some utterances (a list of :class:`Features`):
+    ``(count, sums, sums of squares)`` of their voiced (semitone, dB) frames, what
+    :attr:`StreamingDetector.running_state` holds after streaming them one after another."""
+    feats = list(features)
+    if not all(isinstance(f, Features) for f in feats):
+        raise CuebenchError("running_state_of: need a list of Features")
+    x = [np.column_stack([12 * np.log2(f.f0[f.voiced]), f.energy[f.voiced]]) for f in feats]
+    x = np.concatenate(x) if x else np.zeros((0, 2))
+    return int(x.shape[0]), x.sum(0), (x ** 2).sum(0)
 
 
 def _max_last(x):

@@ -43,7 +43,7 @@ from cuebench.models import gaze, prosody
 from cuebench.sim.teacher import detector, pitch_signals, speech_eval
 from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE
 from cuebench.sim.teacher.demonstrator import Teacher
-from cuebench.sim.teacher.voice import manifest, narrate
+from cuebench.sim.teacher.voice import listened_state, manifest, narrate
 from cuebench.sim.workbench import plots, studies
 from cuebench.sim.world.situations import TABLE_Z
 from IPython.display import Markdown, display
@@ -62,14 +62,16 @@ ev = rec.events
 det = detector.default_detector()
 audio, sr, segments = narrate(ev["this"], ev["there"], rec.t[-1], rng=np.random.default_rng(NARRATION_SEED),
                               return_segments=True)
-t, pS, feats, obs = det.attention(audio, sr, return_features=True)
+# the robot has heard this teacher's neutral sentences before (as the teaching loop hears the narration)
+t, pS, feats, obs = det.attention(audio, sr, return_features=True, running=listened_state(None, det.method))
 origin, axes = gaze.table_plane(TABLE_Z)
 objects = np.stack([rec.objects[k][0] for k in NAMES])
 pG = gaze.saliency(rec.traces["head_position"], rec.traces["head_direction"], DEFAULT_HALF_ANGLE, origin, axes,
                    objects)
 print(f"narration: {audio.size / sr:.2f} s at {sr} Hz, {len(t)} steps of 10 ms, {feats.voiced.mean():.0%} voiced; "
       f'"this" at {ev["this"]:.2f} s (grasp {ev["grasp"]:.2f} s), "there" at {ev["there"]:.2f} s '
-      f"(release {ev['release']:.2f} s); detector: pitch '{det.method}', W = {det.window} s")
+      f"(release {ev['release']:.2f} s); default detector: pitch '{det.method}', normalisation '{det.norm}', "
+      f"calibration a={det.calibration[0]:.4f}, b={det.calibration[1]:+.2f}, W = {det.window} s")
 
 # %% [markdown]
 # ## Fig. 7 for one narrated demonstration
@@ -308,19 +310,24 @@ for method in detectors:
 # - **speaker+cal** (the improved detector): HMMs on speaker z-scores, the enrolment as the held-out
 #   speaker's reference, calibrated, the pitch tracker chosen per fold on the other speakers;
 # - **running+cal**: the same HMMs without an enrolment, the speaker's baseline estimated causally from
-#   everything heard so far (what `cuebench speech` and the default detector do).
+#   everything heard so far (the default detector, `data/processed/speech_detector.npz`, is these HMMs
+#   trained on every speaker and calibrated this way; the teaching loop's narration is heard so).
 #
 # Utterance score: the 90th percentile of the frames' $p^S$ (as a user reading `--csv` would); hits and false
 # alarms at 0.5; frame false alarms: neutral voiced windows with $p^S > 0.5$. A second score, the mean
 # $p^S$ over voiced windows, is shown beside it: it was added after the first run showed the 90th
-# percentile of calibrated windows firing on neutral speech, so it was not chosen blind.
+# percentile of calibrated windows firing on neutral speech, so it was not chosen blind. A third, **decision**,
+# is the utterance's own probability of being a bid: a Platt fit of the 90th-percentile window LLR on the
+# *other* speakers' out-of-fold utterances, so its 0.5 threshold is tuned without the held-out speaker
+# (added, like the mean, after seeing the false alarms of the first two).
 
 # %%
 loso = speech_eval.loso_results()
 DETS = ("baseline", "utterance+cal", "speaker+cal", "running+cal")
+SCORES = (("q90", "rows"), ("mean", "rows_mean"), ("decision", "rows_decision"))
 rows = []
 for d in DETS:
-    for stat, key in (("q90", "rows"), ("mean", "rows_mean")):
+    for stat, key in SCORES:
         for spk, r in loso["detectors"][d][key].items():
             rows.append({"detector": d, "score": stat, "speaker": spk, "AUC": r["auc"], "hits": r["hits"],
                          "false alarms": r["false_alarms"], "frame FA": r["frame_false_alarms"],
@@ -342,7 +349,7 @@ display(trackers.style.format("{:.3f}").set_caption("pitch trackers, all folds (
 choice_counts = pd.Series(loso["tracker_choice"]).value_counts()
 print("tracker chosen per held-out speaker (on the other speakers):", loso["tracker_choice"])
 print(f"most often chosen: {choice_counts.index[0]} ({choice_counts.iloc[0]} of {choice_counts.sum()} folds); "
-      f"the real-voice detector (data/processed/speech_detector_real.npz) uses '{detector.METHOD}'")
+      f"the default detector (data/processed/speech_detector.npz) uses '{detector.METHOD}'")
 cal = pd.DataFrame({d: {s: f"a={c[0]:.4f}, b={c[1]:+.2f}" for s, c in loso["detectors"][d]["calibration"].items()}
                     for d in DETS[1:]})
 display(cal.style.set_caption("Platt calibration fitted for each held-out speaker (on the others)"))
@@ -388,16 +395,18 @@ def goal_check(d, key):
             "hits": (p["hits"], p["hits"] >= goals["hits"]), "worst speaker": min(spk, key=spk.get)}
 
 
-checks = {(d, k): goal_check(d, k) for d in DETS for k in ("rows", "rows_mean")}
+checks = {(d, k): goal_check(d, k) for d in DETS for _, k in SCORES}
 for d in DETS:
-    for k, stat in (("rows", "q90"), ("rows_mean", "mean")):
+    for stat, k in SCORES:
         p = loso["detectors"][d][k]["pooled"]
         studies.headline(f"loso_auc_{d.replace('+', '_')}_{stat}", p["auc"], ".3f",
                          description=f"pooled leave-one-speaker-out AUC on real voices, {d}, utterance score {stat}")
         studies.headline(f"loso_fa_{d.replace('+', '_')}_{stat}", p["false_alarms"], ".0%",
                          description=f"false alarms (neutral utterances above 0.5), {d}, utterance score {stat}")
 studies.headline("loso_ece_speaker_cal", loso["detectors"]["speaker+cal"]["reliability"]["ece"], ".3f",
-                 description="expected calibration error of p^S on held-out speakers, improved detector");
+                 description="expected calibration error of p^S on held-out speakers, improved detector (enrolment)")
+studies.headline("loso_ece_running_cal", loso["detectors"]["running+cal"]["reliability"]["ece"], ".3f",
+                 description="expected calibration error of p^S on held-out speakers, default detector (running)");
 
 # %% [markdown]
 # ## The streaming detector is the forward procedure
@@ -459,6 +468,15 @@ def loso_text():
     out += ("- With the mean over voiced windows (chosen after seeing the first run): "
             + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_mean')])} ({missed(checks[(d, 'rows_mean')])})"
                         for d in DETS) + ".\n")
+    out += ("- With the utterance decision calibrated on the other speakers (chosen after seeing the first run): "
+            + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_decision')])} ({missed(checks[(d, 'rows_decision')])})"
+                        for d in DETS) + ".\n")
+    c = checks[("running+cal", "rows_decision")]
+    gaps = [f"{k} {c[k][0]:.3f} vs goal {goal}" for k, goal in
+            (("pooled AUC", goals["pooled_auc"]), ("worst speaker AUC", goals["min_speaker_auc"]),
+             ("false alarms", goals["false_alarms"]), ("hits", goals["hits"])) if not c[k][1]]
+    out += ("- The default detector (running+cal) with the utterance decision: "
+            + ("every goal met" if not gaps else "gap: " + "; ".join(gaps)) + ".\n")
     fixed = loso["per_method_pooled"]
     out += ("- For reference, one tracker in every fold (a choice that would use the test speakers, so not the "
             "result): pooled AUC of speaker+cal with the 90th-percentile score "

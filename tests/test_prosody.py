@@ -233,21 +233,22 @@ def test_detector_parameter_checks(toy_detector):
 
 # ------------------------------------------------------------------ training on the corpus, held-out AUC
 
-def test_default_detector_trains_saves_and_reloads(tmp_path):
+def test_paper_detector_trains_saves_and_reloads(tmp_path):
     path = tmp_path / "sub" / "det.npz"
-    det = detector.default_detector(path)
+    det = detector.paper_detector(path)
     assert path.is_file() and not [p for p in path.parent.iterdir() if p.name.startswith(".")]
-    again = detector.default_detector(path)  # loaded, not retrained
+    assert det.norm == "utterance" and det.calibration == (1.0, 0.0)   # the paper's structure, Eq. 2
+    again = detector.paper_detector(path)  # loaded, not retrained
     np.testing.assert_array_equal(again.means, det.means)
-    retrained = SpeechDetector.load(detector.ensure_default_detector(tmp_path / "b.npz"))
+    retrained = SpeechDetector.load(detector.ensure_paper_detector(tmp_path / "b.npz"))
     np.testing.assert_allclose(retrained.means, det.means)  # fixed random_state: same models
 
 
-def test_real_voice_detector_trains_saves_and_reloads(tmp_path):
+def test_default_detector_is_the_real_voice_one_and_reloads(tmp_path):
     from cuebench.sim.teacher import real_corpus
-    shared = detector.real_detector()
+    shared = detector.default_detector()
     path = tmp_path / "sub" / "real.npz"
-    det = detector.real_detector(path)               # trained again beside the shared one
+    det = detector.default_detector(path)            # trained again beside the shared one
     assert path.is_file() and not [p for p in path.parent.iterdir() if p.name.startswith(".")]
     np.testing.assert_allclose(det.means, shared.means)  # fixed random_state: same models
     assert det.norm == "speaker" and det.calibration == shared.calibration and det.calibration != (1.0, 0.0)

@@ -122,11 +122,11 @@ def test_speech_bad_model_file(tmp_path, narration, capsys):
     assert "not a speech detector" in capsys.readouterr().err
 
 
-def test_enrolment_with_the_real_voice_detector(tmp_path):
+def test_enrolment_with_the_default_detector(tmp_path):
     """--enrol: neutral recordings of the speaker as the baseline; the attentional twin then scores
     above its neutral version for every tested pair."""
     from cuebench.sim.teacher import detector, real_corpus
-    model = detector.ensure_real_detector()
+    model = detector.ensure_default_detector()
     files = [f for f in real_corpus.manifest()["files"] if f["speaker"] == "carlo"]
     enrol = [f["path"] for f in files if f["label"] == "neutral"][:2]
     q90 = {}

@@ -69,3 +69,24 @@ def test_speakers_without_test_utterances_are_refused(small):
     few = [it for it in items if it.speaker != "allison" or it.order < speech_eval.ENROL]
     with pytest.raises(CuebenchError, match="allison"):
         speech_eval.check_items(few)
+
+
+def test_utterance_decision_is_fitted_on_the_other_speakers_only(small):
+    """rows_decision: each held-out speaker's utterance probabilities come from a Platt fit of the
+    90th-percentile window LLR on the other speakers' utterances; changing the held-out speaker's own
+    tracks leaves the map unchanged, and within a speaker the AUC equals that of the 90th percentile."""
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    tr = tracks["running"]
+    res = speech_eval.assemble({s: tr for s in SPEAKERS}, True, by_key, SPEAKERS)
+    for s in SPEAKERS:
+        others = [k for k in tr if by_key[k].speaker != s]
+        a, b = prosody.fit_calibration(np.array([speech_eval.llr_score(tr[k]) for k in others]),
+                                       np.array([by_key[k].attentional for k in others]))
+        for k in (k for k in tr if by_key[k].speaker == s):
+            want = 1.0 / (1.0 + np.exp(-(a * speech_eval.llr_score(tr[k]) + b)))
+            assert res["scores_decision"][k] == pytest.approx(want)
+        assert res["rows_decision"][s]["auc"] == pytest.approx(res["rows"][s]["auc"])
+    dec = res["scores_decision"]
+    neu = [k for k in dec if not by_key[k].attentional]
+    assert res["rows_decision"]["pooled"]["false_alarms"] == pytest.approx(np.mean([dec[k] > 0.5 for k in neu]))

@@ -155,3 +155,26 @@ def test_detector_file_keeps_normalisation_and_calibration(tmp_path, toy):
         toy.with_calibration((-1.0, 0.0))
     with pytest.raises(CuebenchError, match="SpeakerReference"):
         det.score(Features(np.zeros(3), np.full(3, 100.0), np.zeros(3), np.ones(3, bool)))
+
+
+def test_running_state_of_earlier_speech_equals_the_streamed_state(toy):
+    """running_state_of(utterances) is the state a stream ends in after hearing them one after another,
+    so a listener primed with it scores the next utterance exactly as one that streamed them all."""
+    rng = np.random.default_rng(4)
+    det = SpeechDetector(toy.startprob, toy.transmat, toy.means, toy.covars, norm="speaker", prior_scale=(2.0, 4.0))
+    utts = [_frames(rng, n) for n in (80, 120)]
+    feats = [Features(np.arange(f.size) * 0.01, f, e, f > 0) for f, e in utts]
+    state = None
+    for f, e in utts:
+        s = det.stream(running=state)
+        s.push_features(f, e)
+        state = s.running_state
+    got = prosody.running_state_of(feats)
+    assert got[0] == state[0]
+    np.testing.assert_allclose(got[1], state[1], rtol=1e-12)
+    np.testing.assert_allclose(got[2], state[2], rtol=1e-12)
+    f0, e = _frames(rng, 60)
+    a, b = det.stream(running=state), det.stream(running=got)
+    np.testing.assert_allclose(a.push_features(f0, e)[1], b.push_features(f0, e)[1], atol=1e-12)
+    with pytest.raises(CuebenchError, match="list of Features"):
+        prosody.running_state_of([np.zeros(3)])

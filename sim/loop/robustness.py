@@ -73,6 +73,7 @@ class NoisyProsodyDetector:
         self.rng = np.random.default_rng(rng)
         self.window = detector.window
         self.method = detector.method
+        self.norm = detector.norm
 
     def corrupt(self, f0) -> np.ndarray:
         """The f0 track (Hz, 0 = unvoiced) with jitter and octave errors on its voiced frames."""
@@ -86,10 +87,11 @@ class NoisyProsodyDetector:
         f0[v] *= 2.0 ** (semis / 12.0)
         return f0
 
-    def attention(self, audio, sr, return_features: bool = False):
-        """p^S every 10 ms (see :meth:`cuebench.models.prosody.SpeechDetector.attention`) from the corrupted pitch."""
+    def attention(self, audio, sr, return_features: bool = False, running=None):
+        """p^S every 10 ms (see :meth:`cuebench.models.prosody.SpeechDetector.attention`) from the corrupted pitch
+        (``running``: the speaker estimate the listener starts from, as there)."""
         _, _, feats, _ = self.detector.attention(audio, sr, return_features=True)
-        s = self.detector.stream()
+        s = self.detector.stream(running=running)
         s.push_features(self.corrupt(feats.f0), feats.energy, feats.times)
         if return_features:
             return s.times, s.p, s.features, s.observations

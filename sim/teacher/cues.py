@@ -32,7 +32,12 @@ and "there" (the set's ``this_time`` / ``there_time`` when present, as
 onto the demo's own clock (``t_own = t_rescaled * duration / set_duration``); the detector
 (``cuebench.sim.teacher.detector.default_detector()`` unless given) turns the audio into
 ``p^S`` every 10 ms, which is put onto the set's rescaled axis by
-:func:`cuebench.models.fusion.resample_cues_to`.
+:func:`cuebench.models.fusion.resample_cues_to`. A speaker-normalised detector
+(``norm="speaker"``, the default one) hears the synthesized narration as a robot that has
+listened to this teacher before: its running speaker estimate starts from the narration
+voice's neutral corpus sentences (:func:`cuebench.sim.teacher.voice.listened_state`), not
+from the narration's first frame (a 1-10 s narration alone is too short a baseline: its
+stressed words would raise the estimate they are compared with).
 
 Error models for robustness studies
 -----------------------------------
@@ -58,6 +63,7 @@ from cuebench.models.data import object_names, validate_demo_set
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import resample_cues_to
 from cuebench.sim.teacher.detector import default_detector
+from cuebench.sim.teacher.voice import listened_state
 from cuebench.sim.teacher.voice import narrate as voice_narrate
 
 DEFAULT_HALF_ANGLE = float(np.deg2rad(5.0))
@@ -159,6 +165,15 @@ def recorded_speech_trace(ds: xr.Dataset, demo: int, detector) -> np.ndarray:
     return np.interp(own, np.asarray(times) + float(ds["audio_offset"].values[demo]), p, left=0.0, right=0.0)
 
 
+def _narration_listener(detector, narrate, voice) -> dict:
+    """Keyword arguments of ``detector.attention`` for the synthesized narration: the running speaker
+    estimate of a listener who knows the narration voice, for a speaker-normalised detector hearing
+    :func:`cuebench.sim.teacher.voice.narrate` (another narrator's voice is unknown: nothing)."""
+    if getattr(detector, "norm", None) != "speaker" or narrate is not voice_narrate:
+        return {}
+    return {"running": listened_state(voice, detector.method)}
+
+
 def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, narrate=None, seed=0,
                   use_audio: bool = True):
     """Speech attention of every demonstration on the set's axis, ``(demo, time)``.
@@ -190,6 +205,7 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
         if name not in ds:
             raise CuebenchError(f"demonstration set: missing variable '{name}' needed for the narration")
     seeds = np.random.SeedSequence([int(seed), 1]).spawn(ds.sizes["demo"])
+    heard = _narration_listener(detector, narrate, voice)
     out = np.empty((ds.sizes["demo"], ds.sizes["time"]))
     for k in range(ds.sizes["demo"]):
         if recorded[k]:
@@ -201,7 +217,7 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
         release = float(ds[say_there].values[k]) * scale
         try:
             audio, sr = narrate(grasp, release, dur, voice=voice, rng=np.random.default_rng(seeds[k]), **kwargs)
-            times, p = detector.attention(audio, sr)
+            times, p = detector.attention(audio, sr, **heard)
         except CuebenchError as exc:
             raise CuebenchError(f"demo {k}: {exc}") from None
         out[k] = resample_cues_to(ds, times, p, k)

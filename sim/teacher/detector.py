@@ -1,35 +1,35 @@
-"""Speech detectors as derived data: the default (Table III on the espeak corpus) and the real-voice one.
+"""Speech detectors as derived data: the default (real voices, speaker-normalised, calibrated) and the paper's.
 
 ``speech_detector.npz`` (:data:`DETECTOR`, the default used by ``cuebench
-speech``, the cue annotation and the teaching loop) is Table III trained on
-``raw/speech/train`` by :func:`cuebench.models.prosody.train_detector`: the
-paper's structure, per-utterance normalisation, Eq. 2 uncalibrated.
-
-``speech_detector_real.npz`` (:data:`REAL_DETECTOR`, ``cuebench speech --model
-data/processed/speech_detector_real.npz``) holds the same two 3-state HMMs
-trained on every speaker of the real-voice corpus
-(:mod:`cuebench.sim.teacher.real_corpus`, both classes) plus the espeak-ng
-training corpus, with
+speech``, ``cuebench cues``, the cue annotation and the teaching loop) holds
+the two 3-state HMMs of Table III trained on every speaker of the real-voice
+corpus (:mod:`cuebench.sim.teacher.real_corpus`, both classes) plus the
+espeak-ng training corpus, with
 
 * speaker normalisation (``norm="speaker"``): each training speaker's frames
   as z-scores against its neutral utterances; a recording analysed without an
   enrolment is normalised by the causal running estimate of its speaker's
-  baseline (:meth:`cuebench.models.prosody.StreamingDetector.normalise`);
+  baseline (:meth:`cuebench.models.prosody.StreamingDetector.normalise`),
+  which a listener who has heard the speaker before continues
+  (``attention(..., running=...)``; the narration of the teaching loop is
+  heard that way, :func:`cuebench.sim.teacher.voice.listened_state`);
 * the calibration ``(a, b)`` of the window log-likelihood ratio, a Platt fit
-  on the out-of-fold windows of a leave-one-speaker-out run in which every
-  test utterance is a fresh recording with that running estimate
-  (:func:`cold_start_tracks`; :data:`CALIBRATION`, ``speech_calibration.json``);
+  on the out-of-fold windows of a leave-one-speaker-out run in which each
+  held-out speaker is heard with that running estimate carried over its
+  speech so far (:func:`primed_tracks`; :data:`CALIBRATION`,
+  ``speech_calibration.json``);
 * the pitch tracker :data:`METHOD`, the one study 03's leave-one-speaker-out
   comparison of the three trackers chooses most often.
 
-It is not (yet) the default: calibrated, its ``p^S`` on the espeak narration
-of a demonstration is no longer saturated at 0 and 1, which changes the
-speech cue of the teaching loop (studies 06 and 07) and needs those studies
-re-run before the switch.
+``speech_detector_paper.npz`` (:data:`PAPER_DETECTOR`, ``cuebench speech
+--model data/processed/speech_detector_paper.npz``) is the paper-structure
+baseline: Table III trained on ``raw/speech/train`` by
+:func:`cuebench.models.prosody.train_detector`, per-utterance normalisation,
+Eq. 2 uncalibrated (the baseline row of study 03).
 
 All files are keyed by their inputs (:mod:`cuebench.sim.derived`): the corpora
 (the real corpus by its selection, parameters and code), the training
-parameters and the prosody code; the real-voice detector file records the key
+parameters and the prosody code; the default detector file records the key
 of the corpus it was trained on (``manifest_sha256`` in its metadata).
 """
 from __future__ import annotations
@@ -63,29 +63,27 @@ def _items_and_features():
     return items, speech_eval.extract_all(items, METHOD)
 
 
-def cold_start_tracks(items, feats) -> dict:
-    """Out-of-fold LLR tracks of every evaluation speaker's test utterances, each analysed as a fresh
-    recording (running speaker estimate from its own first frame: how ``cuebench speech FILE`` and the
-    narration of a demonstration are analysed)."""
+def primed_tracks(items, feats) -> dict:
+    """Out-of-fold LLR tracks of every evaluation speaker's test utterances, heard with the running
+    speaker estimate carried over that speaker's speech so far (its enrolment utterances, then its test
+    utterances in corpus order): how the narration of a demonstration is heard by a robot that has
+    listened to this teacher, and the ``running`` variant of :func:`cuebench.sim.teacher.speech_eval.loso_tracks`."""
     tracks = {}
     for s in sorted({it.speaker for it in items if it.role == "evaluation"}):
         trn = [it for it in items if it.speaker != s]
         det = speech_eval.train(trn, feats, "speaker", METHOD, speech_eval.references(trn, feats))
-        for it in items:
-            if it.speaker == s and it.order >= speech_eval.ENROL:
-                llr, count, _ = speech_eval.frame_llr(det, feats[it.key])
-                tracks[it.key] = (llr, count)
+        tracks.update(speech_eval.test_speaker(det, items, feats, s, running=True))
     return tracks
 
 
 def _build_calibration(path: Path) -> None:
     items, feats = _items_and_features()
-    tracks = cold_start_tracks(items, feats)
+    tracks = primed_tracks(items, feats)
     by_key = {it.key: it for it in items}
     a, b = prosody.fit_calibration(*speech_eval.window_data(tracks, by_key, sorted(tracks)))
     write_json({"method": METHOD, "calibration": [a, b], "n_utterances": len(tracks),
-                "source": "Platt fit on out-of-fold windows, leave-one-speaker-out, each utterance a fresh "
-                          "recording (running speaker estimate from its first frame)"}, path)
+                "source": "Platt fit on out-of-fold windows, leave-one-speaker-out, each held-out speaker "
+                          "heard with the running speaker estimate carried over its speech so far"}, path)
 
 
 def _check_calibration(path: Path) -> None:
@@ -112,45 +110,10 @@ def _build(path: Path) -> None:
                                    speakers=sorted({it.speaker for it in items}))
 
 
-REAL_DETECTOR = Derived("speech_detector_real", "speech_detector_real.npz", build=_build, inputs=_inputs,
-                        check=lambda p: SpeechDetector.load(p),
-                        description="speech detector on real voices (Table III HMMs, speaker-normalised, "
-                                    "calibrated) trained on the real-voice corpus and raw/speech")
-
-
-def ensure_real_detector(path=None, force: bool = False) -> Path:
-    """Build the real-voice detector if missing, stale or unreadable; its path."""
-    return ensure(REAL_DETECTOR, path, force=force)
-
-
-def real_detector(path=None) -> SpeechDetector:
-    """The real-voice detector (built first when needed)."""
-    return SpeechDetector.load(ensure_real_detector(path))
-
-
-# ----------------------------------------------------------------------------- the default (espeak corpus)
-
-DEFAULT_METHOD = "ac"
-
-
-def _default_inputs() -> dict:
-    corpus = raw_dir("speech")
-    return {"manifest_sha256": file_digest(corpus / "manifest.json"), "method": DEFAULT_METHOD,
-            "random_state": RANDOM_STATE,
-            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "sim/teacher/detector.py"])}
-
-
-def _default_build(path: Path) -> None:
-    corpus = raw_dir("speech")
-    det = prosody.train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral",
-                                 method=DEFAULT_METHOD, random_state=RANDOM_STATE)
-    det.save(path)
-
-
-DETECTOR = Derived("speech_detector", "speech_detector.npz", build=_default_build, inputs=_default_inputs,
+DETECTOR = Derived("speech_detector", "speech_detector.npz", build=_build, inputs=_inputs,
                    check=lambda p: SpeechDetector.load(p),
-                   description="Table III speech detector (HMMs of attentional / neutral pitch and energy) "
-                               "trained on raw/speech")
+                   description="default speech detector (Table III HMMs, speaker-normalised, calibrated) "
+                               "trained on the real-voice corpus and raw/speech")
 
 
 def ensure_default_detector(path=None, force: bool = False) -> Path:
@@ -161,3 +124,38 @@ def ensure_default_detector(path=None, force: bool = False) -> Path:
 def default_detector(path=None) -> SpeechDetector:
     """The default detector (built first when needed)."""
     return SpeechDetector.load(ensure_default_detector(path))
+
+
+# ----------------------------------------------------------------------------- the paper-structure baseline
+
+PAPER_METHOD = "ac"
+
+
+def _paper_inputs() -> dict:
+    corpus = raw_dir("speech")
+    return {"manifest_sha256": file_digest(corpus / "manifest.json"), "method": PAPER_METHOD,
+            "random_state": RANDOM_STATE,
+            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "sim/teacher/detector.py"])}
+
+
+def _paper_build(path: Path) -> None:
+    corpus = raw_dir("speech")
+    det = prosody.train_detector(corpus / "train" / "attentional", corpus / "train" / "neutral",
+                                 method=PAPER_METHOD, random_state=RANDOM_STATE)
+    det.save(path)
+
+
+PAPER_DETECTOR = Derived("speech_detector_paper", "speech_detector_paper.npz", build=_paper_build,
+                         inputs=_paper_inputs, check=lambda p: SpeechDetector.load(p),
+                         description="paper-structure speech detector (Table III HMMs of attentional / neutral "
+                                     "pitch and energy, per-utterance normalisation, Eq. 2) trained on raw/speech")
+
+
+def ensure_paper_detector(path=None, force: bool = False) -> Path:
+    """Build the paper-structure detector if missing, stale or unreadable; its path."""
+    return ensure(PAPER_DETECTOR, path, force=force)
+
+
+def paper_detector(path=None) -> SpeechDetector:
+    """The paper-structure detector (built first when needed)."""
+    return SpeechDetector.load(ensure_paper_detector(path))

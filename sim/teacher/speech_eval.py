@@ -24,7 +24,12 @@ the mean ``p^S`` over the voiced windows (the expected fraction of
 attentional windows once ``p^S`` is a probability), is reported beside it
 (``rows_mean``); it was added after the first run showed the 90th percentile
 of calibrated windows firing on neutral speech, so it is not a choice made
-blind to the evaluation speakers.
+blind to the evaluation speakers. A third (``rows_decision``) answers the
+false alarms that both leave: the utterance's own probability of being a bid,
+a Platt fit of the 90th-percentile window LLR (:func:`llr_score`) on the
+*other* speakers' out-of-fold utterances, so that 0.5 is a decision threshold
+tuned without the held-out speaker (the AUC within a speaker is that of the
+90th-percentile score).
 
 Detectors compared
 ------------------
@@ -229,6 +234,26 @@ def metrics(keys, scores: dict, frame_p: dict, by_key: dict) -> dict:
             "frame_false_alarms": float(np.mean(neutral_frames > 0.5))}
 
 
+def llr_score(track, min_voiced: int = 3) -> float:
+    """The 90th-percentile utterance score on the LLR scale (silent windows -inf; no voiced window: -inf)."""
+    llr, count = track
+    return float(np.quantile(np.where(count >= min_voiced, llr, -np.inf), QUANTILE, method="higher"))
+
+
+def decision_scores(tracks: dict, by_key: dict, speaker: str) -> dict[str, float]:
+    """Utterance probabilities of ``speaker``'s test utterances: a Platt fit of :func:`llr_score` on the
+    other speakers' utterances in ``tracks`` (never the held-out speaker's)."""
+    others = [k for k in tracks if by_key[k].speaker != speaker]
+    x = np.array([llr_score(tracks[k]) for k in others])
+    ok = np.isfinite(x)
+    a, b = prosody.fit_calibration(x[ok], np.array([by_key[k].attentional for k in others])[ok])
+    out = {}
+    for k in (k for k in tracks if by_key[k].speaker == speaker):
+        z = llr_score(tracks[k])
+        out[k] = float(1.0 / (1.0 + np.exp(-(a * z + b)))) if np.isfinite(z) else 0.0
+    return out
+
+
 def llr_auc(tracks, keys, by_key, min_voiced: int = 3) -> float:
     """AUC of the utterance score computed on the LLR scale (silent windows -inf): the AUC every
     positive-slope calibration of the 90th-percentile score has, free of the ties that Eq. 2's
@@ -246,7 +271,7 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
     choice is made by the caller); with ``calibrated``, speaker ``s``'s Platt fit uses the windows
     of the other speakers' tracks.
     """
-    rows, rows_mean, scores, scores_mean, frame_p, cals = {}, {}, {}, {}, {}, {}
+    rows, rows_mean, rows_dec, scores, scores_mean, scores_dec, frame_p, cals = {}, {}, {}, {}, {}, {}, {}, {}
     for s in speakers:
         tr = variant_tracks[s]
         mine = [k for k in tr if by_key[k].speaker == s]
@@ -260,15 +285,18 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
             frame_p[k] = probabilities(llr, count, cal)[count >= 3]
             scores_mean[k] = float(frame_p[k].mean()) if frame_p[k].size else 0.0
         scores.update(utterance_scores({k: tr[k] for k in mine}, cal))
+        scores_dec.update(decision_scores(tr, by_key, s))
         rows[s] = metrics(mine, scores, frame_p, by_key)
         rows_mean[s] = metrics(mine, scores_mean, frame_p, by_key)
+        rows_dec[s] = metrics(mine, scores_dec, frame_p, by_key)
     rows["pooled"] = metrics(sorted(scores), scores, frame_p, by_key)
     rows_mean["pooled"] = metrics(sorted(scores), scores_mean, frame_p, by_key)
+    rows_dec["pooled"] = metrics(sorted(scores), scores_dec, frame_p, by_key)
     keys = sorted(frame_p)
     rel = prosody.reliability(np.concatenate([frame_p[k] for k in keys]),
                               np.concatenate([np.full(frame_p[k].size, by_key[k].attentional) for k in keys]))
-    return {"rows": rows, "rows_mean": rows_mean, "calibration": cals, "scores": scores,
-            "scores_mean": scores_mean, "reliability": {k: np.asarray(v).tolist() for k, v in rel.items()}}
+    return {"rows": rows, "rows_mean": rows_mean, "rows_decision": rows_dec, "calibration": cals,
+            "scores": scores, "scores_mean": scores_mean, "scores_decision": scores_dec, "reliability": {k: np.asarray(v).tolist() for k, v in rel.items()}}
 
 
 def choose_tracker(tracks_by_method: dict, by_key: dict, speakers) -> dict[str, str]:

@@ -25,7 +25,9 @@ Narration
 committed word pieces on a recording of the demonstration's duration, with
 the centre of the stressed words at the grasp and release times (Fig. 7's
 first row), a little timing and level jitter and a faint noise floor from
-the caller's generator.
+the caller's generator. :func:`listened_state` is what a listener knows of a
+narration voice after hearing its neutral corpus sentences: the running
+speaker estimate a speaker-normalised detector hears the narration with.
 """
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ from pathlib import Path
 import numpy as np
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path, write_json
-from cuebench.models.prosody import read_wav
+from cuebench.models.prosody import extract, read_wav, running_state_of
 from cuebench.sim.paths import raw_dir
 
 SR = 16000
@@ -299,6 +301,41 @@ def narrate(grasp_t: float, release_t: float, duration: float, voice: str | None
     segments.sort(key=lambda d: d["start"])
     audio = out.astype(np.float32)
     return (audio, SR, segments) if return_segments else (audio, SR)
+
+
+@lru_cache(maxsize=16)
+def _listened_state(voice: str, method: str, root: str) -> tuple:
+    m = manifest(Path(root))
+    files = [u["file"] for u in m["utterances"] if u["voice"] == voice and u["label"] == "neutral"]
+    if not files:
+        raise CuebenchError(f"no neutral corpus sentences of voice {voice!r} to listen to")
+    return running_state_of([extract(*read_wav(Path(root) / f), method=method) for f in files])
+
+
+def listened_state(voice: str | None = None, method: str = "ac", root: Path = CORPUS) -> tuple:
+    """Running speaker estimate after hearing the neutral corpus sentences of a narration voice.
+
+    A robot taught by this teacher has heard them speak before the demonstrations (the neutral
+    sentences of ``raw/speech`` in that voice: 5 for the training voices, 3 for the held-out one);
+    pass the result as ``running`` to :meth:`cuebench.models.prosody.SpeechDetector.attention`.
+
+    Parameters
+    ----------
+    voice : str, optional
+        One of :data:`NARRATION_VOICES` (default the first, as :func:`narrate`).
+    method : {"ac", "shs", "shr"}
+        Pitch tracker of the detector that listens.
+
+    Returns
+    -------
+    tuple
+        ``(count, sums, sums of squares)`` of the voiced (semitone, dB) frames.
+    """
+    voice = NARRATION_VOICES[0] if voice is None else voice
+    if voice not in NARRATION_VOICES:
+        raise CuebenchError(f"unknown narration voice {voice!r} (have {', '.join(NARRATION_VOICES)})")
+    nv, s1, s2 = _listened_state(voice, str(method), str(root))
+    return nv, s1.copy(), s2.copy()
 
 
 def manifest(root: Path = CORPUS) -> dict:

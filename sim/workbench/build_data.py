@@ -20,12 +20,12 @@ from dataclasses import dataclass
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
-from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, REAL_DETECTOR
+from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
 
 # Order is build order in the report: the calibrations first (they unblock the longest studies, 05 and 06).
-BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION, REAL_DETECTOR)
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION, PAPER_DETECTOR)
 
 
 @dataclass

@@ -2,17 +2,22 @@
 
 * Streaming detector: p^S at every 10 ms step from the last W = 0.5 s, fed in
   100 ms chunks (what a sound card delivers) and in one chunk, on the features
-  of a 20 s narration. Peer: hmmlearn ``GaussianHMM.score`` of both models on
-  each window (the direct way to run Table III's online phase), over the same
-  steps in the same run. The real-time factor is audio seconds / our seconds.
-* The same worst case from raw frames (pitch Hz, energy dB) through the
-  real-voice detector's speaker normalisation (causal running estimate) and calibration.
+  of a 20 s narration, for the default detector (speaker-normalised,
+  calibrated). Peer: hmmlearn ``GaussianHMM.score`` of both models on each
+  window (the direct way to run Table III's online phase), over the same steps
+  in the same run. The real-time factor is audio seconds / our seconds.
+* The worst case (every frame voiced) for the default detector from raw frames
+  (pitch Hz, energy dB: speaker normalisation by the causal running estimate,
+  calibration) and for the paper-structure detector (per-utterance running
+  mean, Eq. 2), side by side with the peer in one run; each note carries the
+  machine's load average when it was measured (the machine is shared).
 * End to end from audio (pitch + intensity on a trailing buffer + HMMs), no peer.
 * Pitch extraction on 10 s of speech per method; Sun's SHR (ours, vectorized
   over frames) against Praat's subharmonic summation, its closest relative.
 """
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -27,6 +32,10 @@ def _best(fn, repeat=3):
         fn()
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def _load() -> str:
+    return "load avg " + " ".join(f"{x:.1f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
 
 
 def run() -> list[dict]:
@@ -69,43 +78,42 @@ def run() -> list[dict]:
                 name=f"speech: streaming p^S, {label} ({secs:.0f} s of features)", ours_s=t_ours,
                 peer="hmmlearn score per window (2 models)", peer_s=t_peer, ratio=t_peer / t_ours,
                 goal="real-time factor >= 1000x",
-                note=f"RTF {secs / t_ours:.0f}x (peer {secs / t_peer:.0f}x), {n} steps, W = {det.window} s"))
+                note=f"RTF {secs / t_ours:.0f}x (peer {secs / t_peer:.0f}x), {n} steps, W = {det.window} s; {_load()}"))
 
         # worst case: every frame voiced (no masked frame to skip), same number of steps
         all_v = np.ones(n, dtype=bool)
         obs_v = np.where(np.isnan(obs), 0.0, obs)
-
-        def ours_voiced():
-            s = det.stream()
-            for i in range(0, n, 10):
-                s.push_observations(obs_v[i:i + 10], all_v[i:i + 10])
+        f0_v = np.where(feats.f0 > 0, feats.f0, 120.0)
+        paper = detector.paper_detector()
 
         def peer_voiced():
             for t in range(n):
                 o = obs_v[max(0, t - B + 1): t + 1]
                 expit(ma.score(o) - mn.score(o))
-        t_o, t_p = _best(ours_voiced, repeat=5), _best(peer_voiced, repeat=2)
-        rows.append(dict(
-            name=f"speech: streaming p^S, 100 ms chunks, every frame voiced ({secs:.0f} s)", ours_s=t_o,
-            peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
-            goal="real-time factor >= 1000x", note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case"))
 
-        # worst case through the speaker normalisation (running estimate) and calibration of the
-        # real-voice detector: raw frames in
-        real = detector.real_detector()
-        f0_v = np.where(feats.f0 > 0, feats.f0, 120.0)
+        def from_frames(d):
+            def go():
+                s = d.stream()
+                for i in range(0, n, 10):
+                    s.push_features(f0_v[i:i + 10], feats.energy[i:i + 10])
+            return go
 
-        def ours_features_voiced():
-            s = real.stream()
+        def from_obs():
+            s = det.stream()
             for i in range(0, n, 10):
-                s.push_features(f0_v[i:i + 10], feats.energy[i:i + 10])
-        t_f = _best(ours_features_voiced, repeat=5)
-        rows.append(dict(
-            name=f"speech: streaming p^S from raw frames (real-voice detector, normalisation '{real.norm}', "
-                 f"calibrated), 100 ms chunks, "
-                 f"every frame voiced ({secs:.0f} s)", ours_s=t_f, peer="hmmlearn score per window (2 models)",
-            peer_s=t_p, ratio=t_p / t_f, goal="real-time factor >= 1000x",
-            note=f"RTF {secs / t_f:.0f}x (peer {secs / t_p:.0f}x), worst case"))
+                s.push_observations(obs_v[i:i + 10], all_v[i:i + 10])
+        t_p = _best(peer_voiced, repeat=2)
+        for label, fn in ((f"default detector (normalisation '{det.norm}', calibrated), HMMs only", from_obs),
+                          (f"default detector (normalisation '{det.norm}', calibrated) from raw frames",
+                           from_frames(det)),
+                          (f"paper-structure detector (normalisation '{paper.norm}', Eq. 2) from raw frames",
+                           from_frames(paper))):
+            t_o = _best(fn, repeat=5)
+            rows.append(dict(
+                name=f"speech: streaming p^S, {label}, 100 ms chunks, every frame voiced ({secs:.0f} s)",
+                ours_s=t_o, peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
+                goal="real-time factor >= 1000x",
+                note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case; {_load()}"))
 
         def end_to_end():
             s = det.stream()
