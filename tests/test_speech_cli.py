@@ -139,7 +139,9 @@ def test_enrolment_with_the_default_detector(tmp_path):
 
 
 def test_enrolment_needs_a_speaker_normalised_detector(tmp_path, narration, capsys):
+    from cuebench.sim.teacher import detector
     path, _ = narration
-    assert main(["speech", str(path), "--enrol", str(path)]) == 2
+    paper = detector.ensure_paper_detector()          # per-utterance normalisation
+    assert main(["speech", str(path), "--model", str(paper), "--enrol", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cuebench: error:") and "speaker-normalised" in err and len(err.strip().splitlines()) == 1

@@ -18,12 +18,13 @@ HELP = "speech attention p^S (Table III, Eq. 2) of a WAV file: CSV and Fig. 7 pl
 def configure(parser) -> None:
     parser.add_argument("wav", type=Path, metavar="FILE.wav", help="recording to analyse")
     parser.add_argument("--model", type=Path, default=None, metavar="FILE",
-                        help="detector from train-speech (default: data/processed/speech_detector.npz, "
-                             "trained from data/raw/speech when missing)")
+                        help="detector file (default: data/processed/speech_detector.npz, the real-voice "
+                             "detector, built when missing; data/processed/speech_detector_paper.npz is the "
+                             "paper-structure one; train-speech writes others)")
     parser.add_argument("--enrol", type=Path, nargs="+", default=None, metavar="NEUTRAL.wav",
                         help="neutral recordings of the same speaker, the baseline of a speaker-normalised "
-                             "detector (e.g. --model data/processed/speech_detector_real.npz); without it such a "
-                             "detector estimates the baseline from the recording itself as it goes")
+                             "detector (the default one); without it the baseline is estimated from the recording "
+                             "itself as it goes")
     parser.add_argument("--csv", type=Path, default=None, metavar="OUT.csv",
                         help="write time, f0, energy, p_attention every 10 ms")
     parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
@@ -44,8 +45,8 @@ def run(args) -> int:
         from cuebench.models.errors import CuebenchError
         from cuebench.models.prosody import SpeakerReference, wav_features
         if det.norm != "speaker":
-            raise CuebenchError("--enrol needs a speaker-normalised detector (--model "
-                                "data/processed/speech_detector_real.npz); this one normalises per utterance")
+            raise CuebenchError("--enrol needs a speaker-normalised detector (the default one, without "
+                                "--model); this one normalises per utterance")
         reference = SpeakerReference.from_features(wav_features(args.enrol, det.method))
     t, p, feats, _ = det.attention(audio, sr, return_features=True, reference=reference)
     if args.csv:
