@@ -117,3 +117,22 @@ def test_narrate_bad_voice_and_stress():
 def test_events_near_the_start_are_cut_not_crashing():
     a, sr, seg = voice.narrate(0.05, 0.4, 1.0, return_segments=True)
     assert a.shape == (16000,) and seg[0]["start"] == 0.0
+
+
+def test_listened_state_is_the_voice_neutral_sentences_streamed():
+    """listened_state(voice) is what a stream holds after hearing that voice's neutral corpus sentences."""
+    m = voice.manifest()
+    files = [CORPUS / u["file"] for u in m["utterances"] if u["voice"] == "en-gb+m3" and u["label"] == "neutral"]
+    assert len(files) == 3
+    det = detector.default_detector()
+    state = None
+    for f in files:
+        s = det.stream(running=state)
+        s.push_features(*(lambda ft: (ft.f0, ft.energy))(prosody.extract(*prosody.read_wav(f), method=det.method)))
+        state = s.running_state
+    got = voice.listened_state("en-gb+m3", det.method)
+    assert got[0] == state[0]
+    np.testing.assert_allclose(got[1], state[1], rtol=1e-12)
+    np.testing.assert_allclose(got[2], state[2], rtol=1e-12)
+    with pytest.raises(CuebenchError, match="narration voice"):
+        voice.listened_state("klingon")
