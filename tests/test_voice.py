@@ -11,6 +11,8 @@ from cuebench.sim.teacher import detector, voice
 from scipy.io import wavfile
 
 CORPUS = voice.CORPUS
+ON_OFF_GAP = 0.3            # p^S near a stressed word minus near the same word unstressed
+NEUTRAL_ABOVE_HALF = 0.5    # fraction of the unstressed narration's voiced windows allowed above 0.5
 
 
 def test_manifest_matches_files_and_formats():
@@ -77,22 +79,39 @@ def test_stressed_words_sit_on_the_events(stress, expected):
     assert all(a["end"] <= b["start"] + 1e-9 for a, b in zip(seg, seg[1:]))
 
 
-def test_detector_hears_the_stress_where_it_is():
-    det = detector.default_detector()
-    grasp, release, dur = 2.5, 6.0, 8.0
+def _near_event(det, stress, t_event, grasp=2.5, release=6.0, dur=8.0, **heard):
+    audio, sr = voice.narrate(grasp, release, dur, rng=np.random.default_rng(7), stress=stress)
+    t, p = det.attention(audio, sr, **heard)
+    near = (t > t_event - 0.15) & (t < t_event + 0.3)
+    return p[near].mean(), p
 
-    def p_near(stress, t_event):
-        audio, sr = voice.narrate(grasp, release, dur, rng=np.random.default_rng(7), stress=stress)
-        t, p = det.attention(audio, sr)
-        near = (t > t_event - 0.15) & (t < t_event + 0.3)
-        return p[near].mean(), p
 
-    for event in (grasp, release):
-        on, p = p_near("correct", event)
-        off, p_none = p_near("none", event)
+def test_paper_detector_hears_the_stress_where_it_is():
+    """The paper-structure detector (Eq. 2, uncalibrated) saturates: ~1 at the stress, ~0 elsewhere."""
+    det = detector.paper_detector()
+    for event in (2.5, 6.0):
+        on, p = _near_event(det, "correct", event)
+        off, p_none = _near_event(det, "none", event)
         assert on > 0.8 and off < 0.2
     assert p[:100].max() == 0.0           # leading silence: no bid
     assert p_none.max() < 0.5             # unstressed narration stays neutral
+
+
+def test_default_detector_hears_the_stress_where_it_is():
+    """The default (calibrated, speaker-normalised) detector, heard as the teaching loop hears the narration
+    (running estimate primed with the voice's neutral sentences): p^S is high at the stressed words, clearly
+    lower at the same place when nothing is stressed, and the unstressed narration's voiced windows are
+    mostly below 0.5. (Its p^S is a calibrated probability, not saturated at 0 and 1 like Eq. 2's: the
+    bounds below state that property, not the old detector's extremes.)"""
+    det = detector.default_detector()
+    heard = {"running": voice.listened_state(None, det.method)}
+    for event in (2.5, 6.0):
+        on, p = _near_event(det, "correct", event, **heard)
+        off, p_none = _near_event(det, "none", event, **heard)
+        assert on > 0.8 and off < on - ON_OFF_GAP
+    assert p[:100].max() == 0.0           # leading silence: no bid
+    voiced = p_none > 0                   # p^S = 0 only in windows without voice
+    assert np.mean(p_none[voiced] > 0.5) < NEUTRAL_ABOVE_HALF
 
 
 @pytest.mark.parametrize("args,msg", [
