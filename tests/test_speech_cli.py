@@ -34,7 +34,9 @@ def test_speech_csv_and_plot(tmp_path, narration, capsys):
     t, f0, e, p = table.T
     np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-6)
     assert ((p >= 0) & (p <= 1)).all() and (f0 >= 0).all()
-    assert p[(t > 1.7) & (t < 2.1)].mean() > 0.8 and p[t < 1.0].max() < 0.1
+    # high at THIS (1.8 s); nothing before the first voiced frame (the leading silence is no bid; the first
+    # words of a fresh recording, heard without any baseline of the speaker, are not held to 0 any more)
+    assert p[(t > 1.7) & (t < 2.1)].mean() > 0.8 and p[t < t[f0 > 0][0]].max() == 0.0
     assert (tmp_path / "o.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "max p_attention" in capsys.readouterr().out
     assert sorted(x.name for x in tmp_path.iterdir()) == ["o.csv", "o.png"]  # no temporaries left
