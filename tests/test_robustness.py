@@ -14,7 +14,7 @@ from cuebench.sim.loop.robustness import (
     with_window,
 )
 from cuebench.sim.teacher.detector import default_detector
-from cuebench.sim.teacher.voice import narrate
+from cuebench.sim.teacher.voice import listened_state, narrate
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +32,12 @@ def test_without_noise_equals_the_detector(det, audio):
     t2, p2 = NoisyProsodyDetector(det, rng=0).attention(*audio)
     np.testing.assert_array_equal(t, t2)
     np.testing.assert_allclose(p2, p, rtol=0, atol=1e-12)
+    # heard by a listener who knows the voice (as the teaching loop hears the narration): the same again
+    heard = listened_state(None, det.method)
+    _, p3 = det.attention(*audio, running=heard)
+    noisy = NoisyProsodyDetector(det, rng=0)
+    assert noisy.norm == det.norm
+    np.testing.assert_allclose(noisy.attention(*audio, running=heard)[1], p3, rtol=0, atol=1e-12)
 
 
 def test_corrupt_keeps_unvoiced_frames_and_makes_octave_errors(det):
