@@ -34,7 +34,9 @@ def test_speech_csv_and_plot(tmp_path, narration, capsys):
     t, f0, e, p = table.T
     np.testing.assert_allclose(np.diff(t), 0.01, atol=1e-6)
     assert ((p >= 0) & (p <= 1)).all() and (f0 >= 0).all()
-    assert p[(t > 1.7) & (t < 2.1)].mean() > 0.8 and p[t < 1.0].max() < 0.1
+    # high at THIS (1.8 s); nothing before the first voiced frame (the leading silence is no bid; the first
+    # words of a fresh recording, heard without any baseline of the speaker, are not held to 0 any more)
+    assert p[(t > 1.7) & (t < 2.1)].mean() > 0.8 and p[t < t[f0 > 0][0]].max() == 0.0
     assert (tmp_path / "o.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "max p_attention" in capsys.readouterr().out
     assert sorted(x.name for x in tmp_path.iterdir()) == ["o.csv", "o.png"]  # no temporaries left
@@ -122,11 +124,11 @@ def test_speech_bad_model_file(tmp_path, narration, capsys):
     assert "not a speech detector" in capsys.readouterr().err
 
 
-def test_enrolment_with_the_real_voice_detector(tmp_path):
+def test_enrolment_with_the_default_detector(tmp_path):
     """--enrol: neutral recordings of the speaker as the baseline; the attentional twin then scores
     above its neutral version for every tested pair."""
     from cuebench.sim.teacher import detector, real_corpus
-    model = detector.ensure_real_detector()
+    model = detector.ensure_default_detector()
     files = [f for f in real_corpus.manifest()["files"] if f["speaker"] == "carlo"]
     enrol = [f["path"] for f in files if f["label"] == "neutral"][:2]
     q90 = {}
@@ -139,7 +141,9 @@ def test_enrolment_with_the_real_voice_detector(tmp_path):
 
 
 def test_enrolment_needs_a_speaker_normalised_detector(tmp_path, narration, capsys):
+    from cuebench.sim.teacher import detector
     path, _ = narration
-    assert main(["speech", str(path), "--enrol", str(path)]) == 2
+    paper = detector.ensure_paper_detector()          # per-utterance normalisation
+    assert main(["speech", str(path), "--model", str(paper), "--enrol", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cuebench: error:") and "speaker-normalised" in err and len(err.strip().splitlines()) == 1

@@ -21,14 +21,15 @@ from cuebench.models.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
 from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT
-from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, REAL_DETECTOR
+from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
 
-# Order is build order in the report: what the population experiments need, the experiments (they unblock
-# studies 04-06), then the calibration of model (c) (study 05) and the speech evaluation (study 03).
+# Order is build order in the report: what the population experiments need (the default detector builds the
+# real-voice corpus and its calibration on the way), the experiments (they unblock studies 04-06), then the
+# calibration of model (c) (study 05) and the speech evaluation (study 03).
 BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, CUE_PRIOR, REAL_CORPUS,
-                                 LOSO, CALIBRATION, REAL_DETECTOR)
+                                 LOSO, CALIBRATION, PAPER_DETECTOR)
 
 
 @dataclass
