@@ -112,11 +112,16 @@ out = dict(zip(tasks, results))
 print(f"{len(tasks)} tasks in {run_s:.0f} s")
 
 
+FIT_S = []
+
+
 def fit(y, names, pairs):
     """fit_success, refitted once with more tuning if it fails its checks (never used silently)."""
+    t = time.perf_counter()
     r = fit_success(y, names, pairs=pairs, seed=0)
     if not r["diagnostics"]["converged"]:
         r = fit_success(y, names, pairs=pairs, seed=0, tune=3000, target_accept=0.99)
+    FIT_S.append(time.perf_counter() - t)
     d = r["diagnostics"]
     print(f"R-hat max {d['r_hat_max']:.3f}, bulk ESS min {d['ess_bulk_min']:.0f}, divergences {d['divergences']}, "
           f"converged: {d['converged']}")
@@ -241,6 +246,8 @@ studies.headline("scaffold_minus_control", last["mean"], fmt="+.2f", ci=last["hd
 studies.headline("scaffold_learned", int(scaf_table["corrections learned (= control demos)"].sum()), fmt="d",
                  scope=SCOPE, description=f"corrections learned of {int(scaf_table['corrections made'].sum())} made")
 studies.headline("teaching_runtime", run_s, fmt=".0f", unit="s", description=f"runs of this study on {JOBS} workers")
+studies.headline("teaching_fit_time", sum(FIT_S), fmt=".0f", unit="s",
+                 description=f"{len(FIT_S)} fits of the success model (NUTS)")
 
 # %% [markdown]
 # **Conclusion** (sentences built from the numbers above by the rules stated at the top).
