@@ -74,7 +74,12 @@ import pandas as pd
 from cuebench.models.success import fit_success
 from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED
-from cuebench.sim.loop.teaching import DEFAULT_SCHEDULE, conclude, learning_curves, scaffolding_with_control
+from cuebench.sim.loop.teaching import (
+    DEFAULT_SCHEDULE,
+    conclude,
+    learning_curves,
+    scaffolding_with_control,
+)
 from cuebench.sim.workbench import studies
 from IPython.display import display
 from joblib import Parallel, delayed
@@ -198,7 +203,7 @@ scaf_fit = fit(y, names, pairs)
 sc = {(c["a"], c["b"]): c for c in scaf_fit["contrasts"]}
 pop = {n: scaf_fit["conditions"][n]["population"] for n in names}
 rows = []
-for a in range(0, A + 1):
+for a in range(A + 1):
     s_rows = [r[a] for r in arms["scaffold"]]
     errs = [r["correction_hand_error_mm"] for r in s_rows if r["correction_hand_error_mm"] is not None]
     rows.append({"attempt": a, "joints held": None if a == 0 else list(SCHEDULE[a - 1]),

@@ -87,7 +87,7 @@ def update(model: SkillModel, ds: xr.Dataset, method: str = "generative-bic") ->
 
 
 def _success(model, sits, priors, alpha, jobs):
-    rows = run_situations(model, sits, dict(priors=priors, alpha=alpha), jobs=jobs)
+    rows = run_situations(model, sits, {"priors": priors, "alpha": alpha}, jobs=jobs)
     outcomes = [int(bool(r["success"])) for r in rows]
     k = sum(outcomes)
     lo, hi = wilson(k, len(rows))
