@@ -63,7 +63,7 @@
 # sessions did not differ. `CUEBENCH_SMALL=1` runs a smoke-test scale (2 sessions, 2 situations).
 
 # %%
-# needs: none  (reads no derived data: no cue model, no Bayesian priors)
+# needs: speech_detector  (the cue annotation of the alpha curves; no Bayesian priors)
 # runtime: ~240 s on 2 cores (measured at small scale, extrapolated)
 import os
 import time
