@@ -56,10 +56,12 @@
 # test situations, the robot's model or anything only the simulator knows, so the study reports it one
 # way.
 #
-# **Scale and budget.** S = 5 sessions and M = 6 test situations per session: each episode costs about
-# 0.2-0.7 s and each incremental update a BIC sweep of several seconds, and the report's 15-minute budget
-# leaves this study about 4 minutes on 2 cores. Six situations x five sessions give 30 paired episodes per
-# point; the session-level intervals are wide, and the study says so rather than pooling episodes as if
+# **Scale and budget.** S = 5 sessions (the least the question allows) and M = 6 test situations
+# per session. Every point of a curve costs a BIC sweep per frame (the incremental update) plus M
+# episodes per prior, and every learned correction a sweep too; the report's 15-minute budget leaves
+# this study about 4 minutes on 2 cores, and the run time is recorded below (`teaching_runtime`,
+# `teaching_fit_time`). Six situations x five sessions give 30 paired episodes per point; the
+# session-level intervals are wide, and the study says so rather than pooling episodes as if
 # sessions did not differ. `CUEBENCH_SMALL=1` runs a smoke-test scale (2 sessions, 2 situations).
 
 # %%
