@@ -210,6 +210,7 @@ for a in range(A + 1):
     errs = [r["correction_hand_error_mm"] for r in s_rows if r["correction_hand_error_mm"] is not None]
     rows.append({"attempt": a, "joints held": None if a == 0 else list(SCHEDULE[a - 1]),
                  "corrections made": sum(r["corrections"] for r in s_rows),
+                 "failures the teacher cannot show": sum(r["not_correctable"] for r in s_rows),
                  "corrections learned (= control demos)": sum(r["learned"] for r in s_rows),
                  "control demos": sum(r["demos_added"] for r in (x[a] for x in arms["control"])),
                  "mean hand deviation (mm)": round(float(np.mean(errs)), 1) if errs else None,

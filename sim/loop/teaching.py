@@ -174,16 +174,18 @@ def _scaffold_run(teacher, n_demos, seed, schedule, n_train, n_test, method, gui
     rng = np.random.default_rng(s["situations"] + 1)
     tests = new_situations(n_test, seed)
     rows = [{"attempt": 0, "joints_corrected": None, "corrections": 0, "learned": 0, "train_successes": None,
+             "not_correctable": 0,
              "correction_hand_error_mm": None, "learned_in": [], **_success(model, tests, "none", 0.5, jobs)}]
     learned_sits = [[]]
     for a, joints in enumerate(schedule, start=1):
         train = sample_situations(int(n_train), rng)
-        corrections, learned_in, train_ok, errs = _scaffold_attempt(model, tutor, train, joints, guide, learn_from,
-                                                                    max_deviation, method)
+        corrections, learned_in, train_ok, errs, skipped = _scaffold_attempt(model, tutor, train, joints, guide,
+                                                                             learn_from, max_deviation, method)
         # nothing learned: the model is the last attempt's, and so is its (deterministic) test result
         score = _success(model, tests, "none", 0.5, jobs) if learned_in else {k: rows[-1][k] for k in _SCORE_KEYS}
         rows.append({"attempt": a, "joints_corrected": list(joints), "corrections": corrections,
                      "learned": len(learned_in), "train_successes": train_ok, "learned_in": learned_in,
+                     "not_correctable": skipped,
                      "correction_hand_error_mm": 1e3 * float(np.mean(errs)) if errs else None, **score})
         learned_sits.append([train[i] for i in learned_in])
     return rows, learned_sits
@@ -207,7 +209,8 @@ def scaffolding(teacher: str = "naive", n_demos: int = 3, seed: int = 0, *, sche
     three sessions; module docstring). After each attempt, success is measured on ``n_test`` fixed
     test situations. Returns one row per attempt (attempt 0 = before any scaffolding) with
     ``corrections`` (failures the teacher corrected), ``learned`` (corrections added to the model),
-    ``learned_in`` (their indices among the attempt's training situations), the test ``outcomes``
+    ``learned_in`` (their indices among the attempt's training situations), ``not_correctable``
+    (failures in situations the teacher cannot demonstrate, left uncorrected), the test ``outcomes``
     (0/1 per test situation) and the mean hand error of the corrected motion against the
     teacher's own hand path (``correction_hand_error_mm``).
     """
@@ -251,12 +254,14 @@ def _situation_json(sit) -> dict:
 
 
 def _scaffold_attempt(model, tutor, train, joints, guide, learn_from, max_deviation, method):
-    """One scaffolding attempt over the training situations: (corrections, learned indices, stacked, hand errors).
+    """One attempt over the training situations: (corrections, learned indices, stacked, hand errors, skipped).
 
     Each failure is corrected by the teacher holding ``joints``; a correction is learned (the model is
-    updated in place) when ``learn_from="all"``, or when :func:`accept_correction` keeps it.
+    updated in place) when ``learn_from="all"``, or when :func:`accept_correction` keeps it. A failure
+    in a situation the teacher cannot demonstrate within the arm's joint ranges is not corrected
+    (``skipped``).
     """
-    corrections, learned_in, train_ok, errs = 0, [], 0, []
+    corrections, learned_in, train_ok, errs, skipped = 0, [], 0, [], 0
     for i, sit in enumerate(train):
         p = plan(model, sit)
         with StackingWorld() as world:
@@ -266,7 +271,11 @@ def _scaffold_attempt(model, tutor, train, joints, guide, learn_from, max_deviat
             continue
         # the teacher's own motion, for the hand error of the correction (same rng state, then restored)
         state = tutor.rng.bit_generator.state
-        own = tutor.kinesthetic(sit, p.q, p.dt, joints=(0, 1, 2, 3), gripper=None)
+        try:
+            own = tutor.kinesthetic(sit, p.q, p.dt, joints=(0, 1, 2, 3), gripper=None)
+        except CuebenchError:   # a situation the teacher cannot show within the arm's ranges: not corrected
+            skipped += 1
+            continue
         tutor.rng.bit_generator.state = state
         rec = tutor.kinesthetic(sit, p.q, p.dt, joints=joints, gripper=None, guide=guide)
         errs.append(hand_deviation(rec.hand, own.hand))
@@ -281,7 +290,7 @@ def _scaffold_attempt(model, tutor, train, joints, guide, learn_from, max_deviat
         one = build_demo_set([rec], n_steps=model.times_.size, duration=float(model.times_[-1]))
         update(model, one, method)
         learned_in.append(i)
-    return corrections, learned_in, train_ok, errs
+    return corrections, learned_in, train_ok, errs, skipped
 
 
 #: What :func:`conclude` can return.
