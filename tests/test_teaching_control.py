@@ -99,3 +99,14 @@ def test_conclusion_follows_the_interval():
         conclude({"mean": 0.2}, ok)
     with pytest.raises(CuebenchError, match="lo <= hi"):
         conclude({"hdi94": [0.3, 0.1]}, ok)
+
+
+def test_failures_the_teacher_cannot_show_are_left_uncorrected(monkeypatch):
+    def cannot(self, *a, **kw):
+        raise CuebenchError("teacher: could not plan a demonstration within the arm's joint ranges")
+
+    monkeypatch.setattr(Teacher, "kinesthetic", cannot)
+    out = scaffolding_with_control("naive", 2, 5, schedule=((0, 1, 2, 3),), n_train=1, n_test=1)
+    r = out["scaffold"][1]
+    assert r["corrections"] == r["learned"] == 0 and r["not_correctable"] == 1 - r["train_successes"]
+    assert out["control"][1]["demos_added"] == 0 and out["control"][1]["outcomes"] == out["control"][0]["outcomes"]
