@@ -66,7 +66,7 @@
 
 # %%
 # needs: speech_detector  (the cue annotation of the alpha curves; no Bayesian priors)
-# runtime: ~240 s on 2 cores (measured at small scale, extrapolated)
+# runtime: ~290 s on 2 cores (543 s CPU measured at full scale on a loaded machine; fits serial)
 import os
 import time
 
@@ -258,7 +258,11 @@ studies.headline("teaching_fit_time", sum(FIT_S), fmt=".0f", unit="s",
                  description=f"{len(FIT_S)} fits of the success model (NUTS)")
 
 # %% [markdown]
-# **Conclusion** (sentences built from the numbers above by the rules stated at the top).
+# **Conclusion** (sentences built from the numbers above by the rules stated at the top). Where the
+# scaffold's advantage first appears matters: at attempt 1 both arms learn the teacher's own motion
+# (all four joints held), recorded exactly through the encoders or through the orientation sensors,
+# so an advantage that is already there says "motion recorded in the robot's own joints helps", not
+# "the fading support helps".
 
 # %%
 fits_ok = {t: curve_fits[t]["diagnostics"]["converged"] for t in TEACHERS} | {"scaffold": scaf_fit["diagnostics"]
@@ -280,6 +284,15 @@ lines += [f"- Eq. 3 priors at {N_MAX} demos, {t}: {SAY[v]} "
           f"({interval(contrasts[(t, f'alpha n={N_MAX}', f'none n={N_MAX}')])})." for t, v in prior.items()]
 lines.append(f"- Kinesthetic corrections {CORR[corr]}: at the last attempt scaffold {interval(pop[f'scaffold {A}'])}, "
              f"control {interval(pop[f'control {A}'])}, difference {interval(last)}.")
+# where the scaffold's advantage first shows: at attempt 1 both arms learn the teacher's own motion, read
+# through the encoders (scaffold) or the orientation sensors (control), so a gap born there is one of
+# how the motion is recorded, not of the fading support
+first = next((a for a in range(1, A + 1)
+              if conclude(sc[(f"scaffold {a}", f"control {a}")], scaf_fit["diagnostics"]) == "better"), None)
+if first is not None:
+    lines.append(f"- The scaffold's advantage first shows at attempt {first}"
+                 + (" (all four joints held: the teacher's own motion on both arms, recorded by the encoders "
+                    "against the orientation sensors)." if first == 1 else "."))
 print("\n".join(lines))
 print("fits converged:", fits_ok)
 
