@@ -75,7 +75,7 @@ def test_point_factor_is_the_relation_at_the_posterior_mean():
 def test_every_condition_sees_the_same_demonstrations_and_situations(monkeypatch, naive2):
     seen, asked = [], []
 
-    def fake_demos(teacher, n_demos, seed, cues=True):   # one real session, stood in for each seed
+    def fake_demos(teacher, n_demos, seed, cues=True, **teacher_settings):   # one real session for each seed
         asked.append((teacher, n_demos, seed, cues))
         return naive2
 

@@ -15,6 +15,7 @@ which order they ran.
 """
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 
@@ -31,7 +32,10 @@ from cuebench.sim.loop.bayes_priors import (
 )
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
+from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
+from cuebench.sim.world.situations import YAW_LEVER
 
 PRIORS = ("none", "alpha", "bayes")
 
@@ -104,16 +108,62 @@ def _condition_plan(cond: Condition, ds, model, seed: int, priors_by_model: dict
 
 
 def prepare_session(seed: int, teacher: str, n_demos: int, conditions, n_situations: int, cues: bool = True,
-                    priors_by_model: dict | None = None):
-    """One session: its test situations and, per condition, the learned model and reproduction kwargs."""
-    ds = session_demos(teacher, n_demos, seed, cues=cues)
+                    priors_by_model: dict | None = None, *, spread: float | None = None, cue_reliability=None):
+    """One session: its test situations, per condition the learned model and reproduction kwargs, and what
+    the teacher showed (:func:`demonstrated`)."""
+    ds = session_demos(teacher, n_demos, seed, cues=cues, spread=spread, cue_reliability=cue_reliability)
     model = learn(ds, random_state=seeds(seed)["model"] % (2 ** 31))
     plans = [_condition_plan(c, ds, model, seed, priors_by_model or {}) for c in conditions]
-    return new_situations(n_situations, seed), plans
+    return new_situations(n_situations, seed), plans, demonstrated(ds)
 
 
-def check_design(teacher, n_demos, conditions, n_sessions, n_situations, cues: bool = True):
+#: The cue reliability of a session recorded per session (a demonstration set's ``cue_*`` attrs).
+CUE_FIELDS = tuple(CueReliability().as_dict())
+
+
+def demonstrated(ds: xr.Dataset) -> dict:
+    """The demonstrated situations of a demonstration set as the robot saw them, and its cue reliability."""
+    out = {"cylinder": ds["position_cylinder"].values.astype(float), "cube": ds["position_cube"].values.astype(float),
+           "cylinder_yaw": ds["yaw_cylinder"].values.astype(float), "cube_yaw": ds["yaw_cube"].values.astype(float)}
+    out.update({f"cue_{k}": float(ds.attrs.get(f"cue_{k}", np.nan)) for k in CUE_FIELDS})
+    return out
+
+
+def check_teacher(teacher, spread=None, cue_reliability=None):
+    """Clear errors for a teacher setting that cannot run (the checks of :class:`Teacher`, before any work)."""
+    if teacher not in PROFILES:
+        raise CuebenchError(f"teacher: expected one of {', '.join(PROFILES)}, got {teacher!r}")
+    t = Teacher(teacher, seed=0, spread=spread, cue_reliability=cue_reliability)
+    return t.spread, (None if cue_reliability is None else t.cue_reliability)
+
+
+def novelty(ds: xr.Dataset) -> xr.DataArray:
+    """Distance (m) of each test situation from the nearest demonstrated one of its session (session, situation).
+
+    The distance of :func:`cuebench.sim.world.situations.nearest_distance`: Euclidean over the
+    cylinder's x, y, the cube's x, y and ``YAW_LEVER`` times the cube's yaw, computed from the
+    experiment's file (``cylinder``, ``cube``, ``cube_yaw`` and their ``demo_`` counterparts).
+    """
+    need = ("cylinder", "cube", "cube_yaw", "demo_cylinder", "demo_cube", "demo_cube_yaw")
+    missing = [v for v in need if v not in ds]
+    if missing:
+        raise CuebenchError(f"novelty: the experiment carries no {', '.join(missing)} (written before the "
+                            "demonstrated situations were stored?)")
+
+    def features(cyl, cube, yaw):
+        return np.concatenate([cyl[..., :2], cube[..., :2], YAW_LEVER * yaw[..., None]], axis=-1)
+
+    test = features(ds["cylinder"].values, ds["cube"].values, ds["cube_yaw"].values)              # (S, M, 5)
+    demo = features(ds["demo_cylinder"].values, ds["demo_cube"].values, ds["demo_cube_yaw"].values)  # (S, N, 5)
+    d = np.linalg.norm(test[:, :, None, :] - demo[:, None, :, :], axis=-1).min(axis=2)
+    return xr.DataArray(d, dims=("session", "situation"), coords={"session": ds["session"].values},
+                        attrs={"units": "m", "description": "distance from the nearest demonstrated situation"})
+
+
+def check_design(teacher, n_demos, conditions, n_sessions, n_situations, cues: bool = True, *,
+                 spread=None, cue_reliability=None):
     """Clear errors for a design that cannot run; returns the conditions as a list."""
+    check_teacher(teacher, spread, cue_reliability)
     conditions = list(conditions)
     if not conditions or not all(isinstance(c, Condition) for c in conditions):
         raise CuebenchError("conditions: expected at least one Condition")
@@ -145,55 +195,82 @@ def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
     from tqdm.auto import tqdm
 
     if scheduler is None and jobs == 1:
-        it = (f(*a) for f, a, _ in tasks)
+        it = (f(*a, **k) for f, a, k in tasks)
     else:
         it = Parallel(n_jobs=-1 if scheduler else jobs, return_as="generator")(tasks)
     return list(tqdm(it, total=n, disable=not progress, desc=desc, leave=False))
 
 
 def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
-                   cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False) -> xr.Dataset:
+                   cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False,
+                   spread: float | None = None, cue_reliability=None) -> xr.Dataset:
     """Run every condition in every session on the same situations; the outcomes as a Dataset.
 
     Parameters
     ----------
-    teacher : "expert" or "naive"
+    teacher : a profile of :data:`cuebench.sim.teacher.demonstrator.PROFILES`
     n_demos : demonstrations per session (>= 2)
     conditions : sequence of :class:`Condition`
     session_seed_list : the sessions' seeds (>= 2), e.g. :func:`session_seeds`
     n_situations : test situations per session (>= 1), shared by the conditions
     cues : annotate the demonstrations with cue traces (conditions other than none need them)
     jobs, scheduler : joblib workers, or a Dask scheduler address (same results)
+    spread : near-copies of one situation with this spread (m) whatever the profile (None: the profile's)
+    cue_reliability : None (drawn per session from the profile's population), a number in [0, 1]
+        (gaze and stress probabilities, no jitter) or a :class:`CueReliability`
     """
     from joblib import delayed
 
     sess = [int(s) for s in session_seed_list]
     for s in sess:
         seeds(s)
-    conditions = check_design(teacher, n_demos, conditions, len(sess), n_situations, cues)
+    conditions = check_design(teacher, n_demos, conditions, len(sess), n_situations, cues, spread=spread,
+                              cue_reliability=cue_reliability)
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
     t0 = time.perf_counter()
     shared = _shared_priors(conditions)
     with backend(scheduler):
-        prep = _parallel([delayed(prepare_session)(s, teacher, n_demos, conditions, n_situations, cues, shared)
+        prep = _parallel([delayed(prepare_session)(s, teacher, n_demos, conditions, n_situations, cues, shared,
+                                                   spread=spread, cue_reliability=cue_reliability)
                           for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
         t_prep = time.perf_counter()
         tasks = [delayed(run_episode)(model, sit, kw)
-                 for sits, plans in prep for model, kw in plans for sit in sits]
+                 for sits, plans, _ in prep for model, kw in plans for sit in sits]
         rows = _parallel(tasks, len(tasks), int(jobs), scheduler, progress, "episodes")
     C, S, M = len(conditions), len(sess), int(n_situations)
     rows = np.array(rows, dtype=object).reshape(S, C, M).transpose(1, 0, 2)
     ds = to_dataset(rows, [c.name for c in conditions], sess, [p[0] for p in prep])
+    ds = with_demonstrated(ds, [p[2] for p in prep])
+    rel = check_cue_reliability(cue_reliability)
     ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__,
+                    spread=-1.0 if spread is None else float(spread),
+                    cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
+                    cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),
                     conditions_json=_conditions_json(conditions), preparation_s=t_prep - t0,
                     episodes_s=time.perf_counter() - t_prep)
     return ds
 
 
-def _conditions_json(conditions) -> str:
-    import json
+def _plain(rel: CueReliability) -> bool:
+    """Whether ``rel`` is the one-number setting ``r`` (both probabilities ``r``, no jitter)."""
+    return rel == CueReliability(gaze=rel.gaze, stress=rel.gaze)
 
+
+def with_demonstrated(ds: xr.Dataset, shown) -> xr.Dataset:
+    """``ds`` with each session's demonstrated situations (session, demo, ...) and cue reliability (session,)."""
+    out = ds.copy()
+    for k, dims, units in (("cylinder", ("session", "demo", "space"), "m"), ("cube", ("session", "demo", "space"), "m"),
+                           ("cylinder_yaw", ("session", "demo"), "rad"), ("cube_yaw", ("session", "demo"), "rad")):
+        out[f"demo_{k}"] = (dims, np.stack([d[k] for d in shown]),
+                            {"units": units, "description": "demonstrated situation, as the robot saw it"})
+    for k in CUE_FIELDS:
+        out[f"cue_{k}"] = ("session", np.array([d[f"cue_{k}"] for d in shown], float),
+                           {"description": f"the session's cue reliability: {k}"})
+    return out.assign_coords(demo=np.arange(out.sizes["demo"]))
+
+
+def _conditions_json(conditions) -> str:
     return json.dumps([c.__dict__ for c in conditions])
 
 

@@ -11,7 +11,13 @@ HELP = "compare conditions over many teacher sessions (paired: same demonstratio
 
 
 def configure(p):
-    p.add_argument("--teacher", choices=("expert", "naive"), default="naive")
+    p.add_argument("--teacher", default="naive", help="teacher profile: expert, naive, graded, different (default naive)")
+    p.add_argument("--spread", type=float, default=None,
+                   help="near-copies of one situation: standard deviation (m) of each object's x and y across a "
+                        "session's demonstrations, yaws spread/0.1 rad (default: the profile's situations)")
+    p.add_argument("--cue-reliability", type=float, default=None,
+                   help="probability that the glance and the stress before each event mark the right object and "
+                        "time, no jitter; 1 scripted, 0 chance (default: drawn per session from the profile)")
     p.add_argument("--demos", type=int, default=5, help="demonstrations per session (>= 2)")
     p.add_argument("--conditions", default="none,alpha,bayes",
                    help="comma-separated: none, alpha, alpha-tuned, bayes, bayes-a..bayes-d, bayes-point, "
@@ -51,8 +57,23 @@ def check_args(args):
         raise CuebenchError(f"--draws: need at least 100, got {args.draws}")
     if args.json is not None and len(conditions) < 2:
         raise CuebenchError("--json: the analysis compares conditions; name at least two")
+    teacher_settings(args)
     check_design(args.teacher, args.demos, conditions, args.sessions, args.situations, cues=not args.no_cues)
     return conditions, seed
+
+
+def teacher_settings(args):
+    """``--teacher``, ``--spread`` and ``--cue-reliability`` checked; their errors named by option."""
+    from cuebench.sim.loop.experiment import check_teacher
+
+    try:
+        return check_teacher(args.teacher, args.spread, args.cue_reliability)
+    except CuebenchError as exc:
+        msg = str(exc)
+        for key, opt in (("teacher", "--teacher"), ("spread", "--spread"), ("cue", "--cue-reliability")):
+            if msg.startswith(key):
+                raise CuebenchError(f"{opt}: {msg}") from None
+        raise
 
 
 def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
@@ -79,7 +100,7 @@ def run(args) -> int:
               f"conditions = {args.sessions * args.situations * len(conditions)} episodes", file=sys.stderr)
     ds = run_experiment(args.teacher, args.demos, conditions, session_seeds(seed, args.sessions), args.situations,
                         cues=not args.no_cues, jobs=args.jobs, scheduler=args.scheduler,
-                        progress=progress)
+                        progress=progress, spread=args.spread, cue_reliability=args.cue_reliability)
     ds.attrs.update(alpha=float(args.alpha), alpha_tuned=float(TUNED_ALPHA), bayes_default=DEFAULT_BAYES_MODEL,
                     base_seed=int(seed))
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
