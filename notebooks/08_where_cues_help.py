@@ -1,0 +1,273 @@
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # Where cues help: teacher spread, cue reliability and novelty
+#
+# **Question.** The paper's naive users gave demonstrations "too similar or too different"; the
+# social cues (gaze, speech) are meant to tell the robot which object matters when the
+# cross-situational statistics cannot. Over a population of teachers: at which spread of the
+# demonstrated situations do the cues raise success in new situations, does that hold for the
+# inconsistent (`different`) and the incremental (`graded`) teacher, and does the cue strength
+# that model (d) learned from expert sessions still help when the new teacher's cues are less
+# reliable than the experts' -- or hurt, when the cues are no better than chance?
+#
+# **Protocol.** `cuebench experiment` (paired: within a session `none`, `alpha` (Eq. 3, alpha 0.5)
+# and `bayes` (model (d)) learn from the same 5 demonstrations and are tested in the same new
+# situations) on evaluation sessions. Two curves, each on sessions of its own base seed:
+#
+# * **spread**: near-copies of one random situation with x, y spread S (yaws S / 0.1 m rad) for
+#   S = 2, 5, 10, 20, 40 mm, then the `expert` preset (a space-filling design over the reachable
+#   table: broad coverage) and the `different` and `graded` presets. Cues drawn per session from
+#   each profile's population (naive population for the near-copies).
+# * **cue reliability**: the naive preset (near-copies 3 mm apart) with the probability R that the
+#   glance and the stress before each event mark the right object and time set to R = 0 (chance),
+#   0.5, 0.8, 1 (scripted), no timing jitter. The motion and the situations of a session are the
+#   same whatever R (the cues have a stream of their own), so the points are paired.
+#
+# **Novelty** of a test situation: its distance from the nearest demonstrated situation of its
+# session (cylinder x, y; cube x, y; 0.1 m times the cube yaw), computed from the experiment's
+# file (`cuebench.sim.loop.experiment.novelty`), binned, pooled over all runs above.
+#
+# **Analysis.** One hierarchical success model (`cuebench.models.success.fit_success`) per curve
+# with one condition per (point, method): every point of a curve runs on the same session seeds
+# and hence the same test situations, so the session and situation effects are shared by all
+# points, and a point's three methods share its demonstrations. Population success in a new
+# session with 94% HDIs; R-hat, ESS and divergences are reported, and an unconverged fit gives no
+# verdict. The novelty bins pool episodes of different runs, which is not the paired grid the
+# model needs; their 94% intervals come from a bootstrap over sessions within each run.
+#
+# **Rule, fixed before the data** (`cuebench.sim.workbench.where_cues.cue_effect`): cues *help* at
+# a point when the 94% HDI of p(method) - p(none) lies above 0, *hurt* when it lies below 0, and
+# are *unclear* otherwise. The band where cues matter is the set of spreads where `bayes` helps.
+# Model (d)'s expert-learned cue strength "still helps" at reliability R when `bayes` helps there,
+# and "hurts" when `bayes` hurts.
+#
+# **Scale and cost.** 12 points x 10 sessions x 4 situations x 3 methods = 1440 episodes and 120
+# session preparations. On an idle machine a session's preparation (5 demonstrations, cue
+# annotation, learning, model (d)'s factors) costs about 1.5 s and an episode about 0.15 s, so
+# about 180 + 220 s of work, 200 s on 2 workers, plus two fits of about 20 s each: within the
+# study's ~300 s. Four situations per session rather than more because sessions, not situations,
+# are the population unit (the teacher varies between sessions), and 10 sessions is the least
+# the protocol allows per point. `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1
+# situation (to check that it runs; its numbers mean nothing).
+
+# %%
+# needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
+# runtime: ~300 s on 2 cores (estimated from a scaled-down run on a shared machine)
+import os
+import time
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
+from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
+from cuebench.sim.teacher.demonstrator import NAIVE_SPREAD
+from cuebench.sim.workbench import studies
+from cuebench.sim.workbench.where_cues import band, fit_curve, novelty_table
+from IPython.display import display
+
+studies.start("08_where_cues_help")
+SMOKE = os.environ.get("CUEBENCH_STUDY08_SMOKE", "") not in ("", "0")
+N_SESSIONS, M, N_DEMOS, JOBS, DRAWS = (2, 1, 5, 2, 300) if SMOKE else (10, 4, 5, 2, 1000)
+METHODS = ("none", "alpha", "bayes")
+CONDITIONS = parse_conditions(",".join(METHODS), alpha=0.5)
+# Offsets from the evaluation base seed, one per curve, so these sessions are not those of the
+# main naive/expert experiments (which use EVALUATION_BASE_SEED itself) nor each other's.
+SPREAD_SEED = studies.seed(EVALUATION_BASE_SEED + 801, name="spread curve base seed")
+RELIABILITY_SEED = studies.seed(EVALUATION_BASE_SEED + 802, name="reliability curve base seed")
+for base in (SPREAD_SEED, RELIABILITY_SEED):
+    assert not set(session_seeds(base, N_SESSIONS)) & set(DEVELOPMENT_SEEDS)
+    assert not set(session_seeds(base, N_SESSIONS)) & set(session_seeds(EVALUATION_BASE_SEED, 200))
+
+SPREADS_MM = (2, 5, 10, 20, 40)
+SPREAD_POINTS = {f"{s} mm": dict(teacher="naive", spread=s / 1000) for s in SPREADS_MM}
+SPREAD_POINTS.update({"expert": dict(teacher="expert"), "different": dict(teacher="different"),
+                      "graded": dict(teacher="graded")})
+RELIABILITIES = (0.0, 0.5, 0.8, 1.0)
+RELIABILITY_POINTS = {f"R={r:g}": dict(teacher="naive", cue_reliability=r) for r in RELIABILITIES}
+print(f"{N_SESSIONS} sessions x {M} situations x {len(METHODS)} methods per point; naive near-copies "
+      f"{1e3 * NAIVE_SPREAD:g} mm apart in the reliability curve")
+
+# %% [markdown]
+# ## The runs
+
+# %%
+def run_curve(points, base):
+    runs, cost = {}, []
+    for label, kw in points.items():
+        ds = run_experiment(kw["teacher"], N_DEMOS, CONDITIONS, session_seeds(base, N_SESSIONS), M, jobs=JOBS,
+                            spread=kw.get("spread"), cue_reliability=kw.get("cue_reliability"))
+        runs[label] = ds
+        cost.append({"point": label, "preparation (s)": ds.attrs["preparation_s"],
+                     "episodes (s)": ds.attrs["episodes_s"]})
+    return runs, pd.DataFrame(cost)
+
+
+t0 = time.perf_counter()
+spread_runs, spread_cost = run_curve(SPREAD_POINTS, SPREAD_SEED)
+reliability_runs, reliability_cost = run_curve(RELIABILITY_POINTS, RELIABILITY_SEED)
+t_runs = time.perf_counter() - t0
+cost = pd.concat([spread_cost, reliability_cost], ignore_index=True)
+n_prep = len(cost) * N_SESSIONS
+n_episodes = len(cost) * N_SESSIONS * M * len(METHODS)
+prep_per_session = JOBS * cost["preparation (s)"].sum() / n_prep
+per_episode = JOBS * cost["episodes (s)"].sum() / n_episodes
+print(f"runs: {t_runs:.0f} s wall for {n_prep} session preparations and {n_episodes} episodes on {JOBS} workers; "
+      f"per session preparation {prep_per_session:.2f} worker-s, per episode {per_episode:.3f} worker-s")
+studies.headline("preparation_per_session", prep_per_session, fmt=".2f", unit="s",
+                 description=f"wall time x {JOBS} workers per session preparation (demos, cues, learning)")
+studies.headline("time_per_episode", per_episode, fmt=".3f", unit="s",
+                 description=f"wall time x {JOBS} workers per episode")
+
+# %% [markdown]
+# ## Fits (one per curve)
+
+# %%
+t0 = time.perf_counter()
+fits = {"spread": fit_curve(spread_runs, METHODS, draws=DRAWS, seed=SPREAD_SEED),
+        "reliability": fit_curve(reliability_runs, METHODS, draws=DRAWS, seed=RELIABILITY_SEED)}
+t_fits = time.perf_counter() - t0
+diag = pd.DataFrame({k: f["diagnostics"] for k, f in fits.items()}).T
+print(f"fits: {t_fits:.0f} s")
+display(diag)
+for k, f in fits.items():
+    if not f["diagnostics"]["converged"]:
+        print(f"the {k} curve's fit did NOT converge (R-hat, ESS or divergences): its verdicts read 'unconverged'")
+
+# %% [markdown]
+# ## Success against the teacher's spread
+
+# %%
+def curve_plot(ax, rates, order, title):
+    x = np.arange(len(order))
+    for i, m in enumerate(METHODS):
+        r = rates[rates["method"] == m].set_index("point").loc[order]
+        ax.errorbar(x + (i - 1) * 0.12, r["mean"], yerr=[r["mean"] - r["low"], r["high"] - r["mean"]], fmt="o-",
+                    capsize=3, label=m)
+    ax.set_xticks(x, order, rotation=30)
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("population success (94% HDI)")
+    ax.set_title(title)
+    ax.legend()
+
+
+spread_order = list(SPREAD_POINTS)
+fig_spread, ax = plt.subplots(figsize=(8.5, 4))
+curve_plot(ax, fits["spread"]["rates"], spread_order,
+           f"success against the teacher's spread ({N_SESSIONS} sessions x {M} situations per point)")
+plt.tight_layout()
+studies.savefig(fig_spread, "spread")
+plt.show()
+display(fits["spread"]["rates"].round(3))
+display(fits["spread"]["contrasts"].round(3))
+
+# %% [markdown]
+# ## Success against the cue reliability (naive near-copies)
+
+# %%
+reliability_order = list(RELIABILITY_POINTS)
+fig_rel, ax = plt.subplots(figsize=(6.5, 4))
+curve_plot(ax, fits["reliability"]["rates"], reliability_order,
+           "success against cue reliability R (0 = chance, 1 = scripted)")
+plt.tight_layout()
+studies.savefig(fig_rel, "reliability")
+plt.show()
+display(fits["reliability"]["rates"].round(3))
+display(fits["reliability"]["contrasts"].round(3))
+
+# %% [markdown]
+# ## Success against novelty (pooled over every run above)
+
+# %%
+rows = []
+for curve, runs in (("spread", spread_runs), ("reliability", reliability_runs)):
+    for label, ds in runs.items():
+        nov = novelty(ds)
+        for m in METHODS:
+            ok = ds["success"].sel(condition=m)
+            for k, s in enumerate(ds["session"].values):
+                for j in range(ds.sizes["situation"]):
+                    rows.append({"run": f"{curve}:{label}", "session": int(s), "method": m,
+                                 "novelty": float(nov.values[k, j]), "success": int(ok.values[k, j])})
+pooled = pd.DataFrame(rows)
+NOVELTY_EDGES = (0.0, 0.02, 0.04, 0.06, 0.09, np.inf)
+nov_table = novelty_table(pooled, NOVELTY_EDGES, seed=SPREAD_SEED)
+display(nov_table.round(3))
+fig_nov, ax = plt.subplots(figsize=(6.5, 4))
+bins = list(dict.fromkeys(nov_table["bin"]))
+for i, m in enumerate(METHODS):
+    r = nov_table[nov_table["method"] == m].set_index("bin").reindex(bins)
+    ax.errorbar(np.arange(len(bins)) + (i - 1) * 0.1, r["rate"], yerr=[r["rate"] - r["low"], r["high"] - r["rate"]],
+                fmt="o-", capsize=3, label=m)
+ax.set_xticks(np.arange(len(bins)), bins)
+ax.set_xlabel("distance of the test situation from the nearest demonstrated one")
+ax.set_ylabel("success (94% session bootstrap)")
+ax.set_ylim(0, 1)
+ax.legend()
+plt.tight_layout()
+studies.savefig(fig_nov, "novelty")
+plt.show()
+
+# %% [markdown]
+# ## Conclusions (computed with the rule stated above)
+
+# %%
+sc, rc = fits["spread"]["contrasts"], fits["reliability"]["contrasts"]
+
+
+def effects(contrasts, order, method):
+    return contrasts[contrasts["method"] == method].set_index("point").loc[order]
+
+
+bayes_spread = effects(sc, spread_order, "bayes")
+alpha_spread = effects(sc, spread_order, "alpha")
+bayes_rel = effects(rc, reliability_order, "bayes")
+helps_at = band(spread_order, bayes_spread["effect"])
+hurts_at = band(spread_order, bayes_spread["effect"], "hurts")
+alpha_helps_at = band(spread_order, alpha_spread["effect"])
+rel_helps = band(reliability_order, bayes_rel["effect"])
+rel_hurts = band(reliability_order, bayes_rel["effect"], "hurts")
+display(pd.DataFrame({"bayes - none": bayes_spread["effect"], "alpha - none": alpha_spread["effect"]}))
+display(pd.DataFrame({"bayes - none": bayes_rel["effect"]}))
+
+rates = fits["spread"]["rates"].set_index(["point", "method"])
+for p, m in (("2 mm", "none"), ("2 mm", "bayes"), ("expert", "none"), ("expert", "bayes")):
+    r = rates.loc[(p, m)]
+    studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"population success, teacher {p}, {m}")
+for p in ("2 mm", "different"):
+    r = bayes_spread.loc[p]
+    studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), teacher {p}")
+for p in ("R=0", "R=1"):
+    r = bayes_rel.loc[p]
+    studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), naive near-copies, {p}")
+
+
+def listed(points):
+    return ", ".join(points) if points else "none of the points"
+
+
+sentence = (f"Model (d)'s cues help (94% HDI of bayes - none above 0) at {listed(helps_at)} "
+            f"and hurt at {listed(hurts_at)}; Eq. 3 helps at {listed(alpha_helps_at)}. "
+            f"With the naive near-copies, (d)'s expert-learned cue strength helps at {listed(rel_helps)} "
+            f"and hurts at {listed(rel_hurts)} (bayes - none at R=0: {bayes_rel.loc['R=0', 'mean']:+.2f}).")
+if not all(f["diagnostics"]["converged"] for f in fits.values()):
+    sentence = "A fit did not converge, so no verdict is drawn for its curve. " + sentence
+print(sentence)
+studies.verdict(
+    question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
+    sentence=sentence, key_figure="spread",
+    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_different", "bayes_minus_none_R0", "success_expert_bayes"])

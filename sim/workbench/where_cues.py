@@ -1,0 +1,129 @@
+"""Where cues help (study 08): curves of paired experiments, their fit, and the rule that reads them.
+
+A *curve* is a set of :func:`cuebench.sim.loop.experiment.run_experiment` datasets, one per
+point (a teacher spread, a cue reliability), run on the same session seeds and with the same
+conditions. Within a session every point is tested in the same situations (they come from the
+session seed alone), so a curve is one paired design: :func:`fit_curve` fits the hierarchical
+success model (:func:`cuebench.models.success.fit_success`) once per curve, with one condition
+per (point, method) and the session and situation effects shared by all of them.
+
+The rule (:func:`cue_effect`), fixed before any data: cues *help* at a point when the 94% HDI
+of the population success difference ``p(method) - p(none)`` lies above 0, *hurt* when it lies
+below 0, and are *unclear* otherwise; a fit that failed R-hat, ESS or divergences gives
+*unconverged* and no verdict.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from cuebench.models.errors import CuebenchError
+
+EFFECTS = ("helps", "hurts", "unclear", "unconverged")
+
+
+def cue_effect(hdi, converged: bool) -> str:
+    """The verdict of one contrast ``method - none`` from its 94% HDI ``(low, high)`` (module docstring)."""
+    lo, hi = (float(v) for v in hdi)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+        raise CuebenchError(f"hdi: expected finite (low, high) with low <= high, got {hdi}")
+    if not converged:
+        return "unconverged"
+    if lo > 0:
+        return "helps"
+    if hi < 0:
+        return "hurts"
+    return "unclear"
+
+
+def band(points, effects, which: str = "helps") -> list:
+    """The points whose verdict is ``which``, in curve order."""
+    points, effects = list(points), list(effects)
+    if len(points) != len(effects):
+        raise CuebenchError(f"band: {len(points)} points but {len(effects)} verdicts")
+    if which not in EFFECTS:
+        raise CuebenchError(f"band: which must be one of {EFFECTS}, got {which!r}")
+    return [p for p, e in zip(points, effects) if e == which]
+
+
+def curve_outcomes(runs: dict, methods) -> tuple[np.ndarray, list[str]]:
+    """Outcomes (point x method, session, situation) of a curve and their names ``"point|method"``."""
+    if len(runs) < 1:
+        raise CuebenchError("curve: need at least one run")
+    first = next(iter(runs.values()))
+    ys, names = [], []
+    for point, ds in runs.items():
+        if list(ds["session"].values) != list(first["session"].values) or ds.sizes["situation"] != first.sizes["situation"]:
+            raise CuebenchError(f"curve: point {point!r} was run on other sessions or situations than the first")
+        for m in methods:
+            if m not in ds["condition"].values:
+                raise CuebenchError(f"curve: point {point!r} has no condition {m!r}")
+            ys.append(ds["success"].sel(condition=m).values)
+            names.append(f"{point}|{m}")
+    return np.stack(ys), names
+
+
+def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000, seed: int = 0) -> dict:
+    """One hierarchical fit per curve; rows per (point, method) and per contrast against ``none``.
+
+    Refits once with twice the draws when the first fit fails its diagnostics; the returned
+    ``diagnostics`` are those of the fit used, and an unconverged fit's contrasts read ``unconverged``.
+    """
+    from cuebench.models.success import fit_success
+
+    y, names = curve_outcomes(runs, methods)
+    others = [m for m in methods if m != "none"]
+    pairs = [(f"{p}|{m}", f"{p}|none") for p in runs for m in others]
+    fit = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed)
+    if not fit["diagnostics"]["converged"]:
+        fit = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed + 1)
+    ok = bool(fit["diagnostics"]["converged"])
+    rates = pd.DataFrame([{"point": n.split("|")[0], "method": n.split("|")[1], "rate": c["success_rate"],
+                           "mean": c["population"]["mean"], "low": c["population"]["hdi94"][0],
+                           "high": c["population"]["hdi94"][1]} for n, c in fit["conditions"].items()])
+    contrasts = pd.DataFrame([{"point": r["a"].split("|")[0], "method": r["a"].split("|")[1], "mean": r["mean"],
+                               "low": r["hdi94"][0], "high": r["hdi94"][1], "p_better": r["p_a_better"],
+                               "sign_p": r["exact_p"], "effect": cue_effect(r["hdi94"], ok)}
+                              for r in fit["contrasts"]])
+    return {"rates": rates, "contrasts": contrasts, "diagnostics": fit["diagnostics"]}
+
+
+def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """Success per novelty bin and method, with 94% intervals from a bootstrap over sessions.
+
+    ``pooled`` has one row per episode: ``run``, ``session``, ``method``, ``novelty`` (m), ``success``.
+    Sessions (the unit that is independent) are resampled within each run; a bin's rate is
+    the mean success of its episodes in the resample.
+    """
+    need = {"run", "session", "method", "novelty", "success"}
+    if not need <= set(pooled.columns):
+        raise CuebenchError(f"novelty table: need columns {sorted(need)}, got {sorted(pooled.columns)}")
+    edges = np.asarray(edges, float)
+    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0):
+        raise CuebenchError(f"novelty bins: need increasing edges, got {edges}")
+    df = pooled.assign(bin=np.digitize(pooled["novelty"].values, edges[1:-1]))
+    units = df[["run", "session"]].drop_duplicates().reset_index(drop=True)
+    runs = units.groupby("run").indices
+    rng = np.random.default_rng(seed)
+    key = pd.MultiIndex.from_frame(df[["run", "session"]])
+    unit_of = units.set_index(["run", "session"]).assign(u=np.arange(len(units)))["u"].reindex(key).values
+    cells = df.groupby(["method", "bin"]).indices
+    boot = {c: [] for c in cells}
+    for _ in range(int(n_boot)):
+        weight = np.zeros(len(units))
+        for idx in runs.values():
+            np.add.at(weight, rng.choice(idx, size=idx.size), 1.0)
+        w = weight[unit_of]
+        for c, rows in cells.items():
+            tw = w[rows].sum()
+            boot[c].append(np.nan if tw == 0 else float(np.dot(w[rows], df["success"].values[rows]) / tw))
+    out = []
+    for (m, b), rows in cells.items():
+        draws = np.asarray(boot[(m, b)])
+        draws = draws[np.isfinite(draws)]
+        out.append({"method": m, "bin": f"{1e3 * edges[b]:.0f}-{1e3 * edges[b + 1]:.0f} mm", "low_edge": edges[b],
+                    "episodes": rows.size, "rate": float(df["success"].values[rows].mean()),
+                    "low": float(np.quantile(draws, 0.03)), "high": float(np.quantile(draws, 0.97))})
+    return pd.DataFrame(out).sort_values(["low_edge", "method"]).reset_index(drop=True)
+
+
+__all__ = ["EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table"]
