@@ -1,0 +1,68 @@
+"""Study 08's rule and tables: the verdict flips with the numbers, curves are checked, the bootstrap brackets the rate."""
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+from cuebench.models.errors import CuebenchError
+from cuebench.sim.workbench import where_cues as wc
+
+
+@pytest.mark.parametrize("hdi,converged,want", [
+    ((0.05, 0.40), True, "helps"),
+    ((-0.40, -0.01), True, "hurts"),
+    ((-0.05, 0.30), True, "unclear"),
+    ((0.0, 0.30), True, "unclear"),        # touching 0 does not exclude it
+    ((0.05, 0.40), False, "unconverged"),  # an unconverged fit is never read
+])
+def test_cue_effect_follows_the_hdi(hdi, converged, want):
+    assert wc.cue_effect(hdi, converged) == want
+
+
+def test_band_lists_the_points_with_that_verdict_and_flips_with_other_numbers():
+    points = ["2 mm", "10 mm", "expert"]
+    first = [wc.cue_effect(h, True) for h in ((0.1, 0.5), (0.02, 0.3), (-0.1, 0.1))]
+    other = [wc.cue_effect(h, True) for h in ((-0.2, 0.1), (-0.3, -0.05), (0.01, 0.2))]
+    assert wc.band(points, first) == ["2 mm", "10 mm"] and wc.band(points, first, "hurts") == []
+    assert wc.band(points, other) == ["expert"] and wc.band(points, other, "hurts") == ["10 mm"]
+    with pytest.raises(CuebenchError, match="verdicts"):
+        wc.band(points, first[:2])
+    with pytest.raises(CuebenchError, match="which"):
+        wc.band(points, first, "maybe")
+    with pytest.raises(CuebenchError, match="hdi"):
+        wc.cue_effect((0.3, 0.1), True)
+
+
+def _run(success, sessions=(1, 2)):
+    """A stand-in experiment dataset with outcomes (condition, session, situation)."""
+    success = np.asarray(success, np.int8)
+    return xr.Dataset({"success": (("condition", "session", "situation"), success)},
+                      coords={"condition": ["none", "bayes"][:success.shape[0]], "session": list(sessions),
+                              "situation": np.arange(success.shape[2])})
+
+
+def test_curve_outcomes_stack_points_and_refuse_unpaired_runs():
+    a, b = _run([[[0, 1]] * 2, [[1, 1]] * 2]), _run([[[0, 0]] * 2, [[1, 0]] * 2])
+    y, names = wc.curve_outcomes({"p": a, "q": b}, ("none", "bayes"))
+    assert names == ["p|none", "p|bayes", "q|none", "q|bayes"] and y.shape == (4, 2, 2)
+    np.testing.assert_array_equal(y[3], b["success"].sel(condition="bayes").values)
+    with pytest.raises(CuebenchError, match="other sessions"):
+        wc.curve_outcomes({"p": a, "q": _run([[[0, 0]] * 2, [[1, 0]] * 2], sessions=(1, 3))}, ("none",))
+    with pytest.raises(CuebenchError, match="no condition 'alpha'"):
+        wc.curve_outcomes({"p": a}, ("none", "alpha"))
+
+
+def test_novelty_table_rates_and_bootstrap_bracket_them():
+    rng = np.random.default_rng(0)
+    n = 400
+    nov = rng.uniform(0, 0.1, n)
+    df = pd.DataFrame({"run": rng.integers(0, 3, n), "session": rng.integers(0, 8, n), "method": "none",
+                       "novelty": nov, "success": (nov < 0.05).astype(int)})   # success only when near
+    t = wc.novelty_table(df, (0.0, 0.05, np.inf), n_boot=200)
+    near, far = t.iloc[0], t.iloc[1]
+    assert near["rate"] == 1.0 and far["rate"] == 0.0 and near["episodes"] + far["episodes"] == n
+    assert near["episodes"] == int(np.sum(nov < 0.05))
+    assert (t["low"] <= t["rate"]).all() and (t["rate"] <= t["high"]).all()
+    with pytest.raises(CuebenchError, match="columns"):
+        wc.novelty_table(df.drop(columns="run"), (0.0, 1.0))
+    with pytest.raises(CuebenchError, match="increasing"):
+        wc.novelty_table(df, (0.05, 0.0))
