@@ -26,8 +26,9 @@
 # situations) on evaluation sessions. Two curves, each on sessions of its own base seed:
 #
 # * **spread**: near-copies of one random situation with x, y spread S (yaws S / 0.1 m rad) for
-#   S = 2, 5, 10, 20, 40 mm, then the `expert` preset (a space-filling design over the reachable
-#   table: broad coverage) and the `different` and `graded` presets. Cues drawn per session from
+#   S = 2, 5, 10, 20, 50 mm (asked; the reachable annulus shrinks 20 and 50 mm to about 16 and
+#   30 mm), then the `expert` preset (a space-filling design over the reachable table: broad
+#   coverage) and the `different` and `graded` presets. Cues drawn per session from
 #   each profile's population (naive population for the near-copies).
 # * **cue reliability**: the naive preset (near-copies 3 mm apart) with the probability R that the
 #   glance and the stress before each event mark the right object and time set to R = 0 (chance),
@@ -90,7 +91,7 @@ for base in (SPREAD_SEED, RELIABILITY_SEED):
     assert not set(session_seeds(base, N_SESSIONS)) & set(DEVELOPMENT_SEEDS)
     assert not set(session_seeds(base, N_SESSIONS)) & set(session_seeds(EVALUATION_BASE_SEED, 200))
 
-SPREADS_MM = (2, 5, 10, 20, 40)
+SPREADS_MM = (2, 5, 10, 20, 50)
 SPREAD_POINTS = {f"{s} mm": dict(teacher="naive", spread=s / 1000) for s in SPREADS_MM}
 SPREAD_POINTS.update({"expert": dict(teacher="expert"), "different": dict(teacher="different"),
                       "graded": dict(teacher="graded")})

@@ -66,3 +66,20 @@ def test_novelty_table_rates_and_bootstrap_bracket_them():
         wc.novelty_table(df.drop(columns="run"), (0.0, 1.0))
     with pytest.raises(CuebenchError, match="increasing"):
         wc.novelty_table(df, (0.05, 0.0))
+
+
+def test_fit_curve_recovers_a_known_effect_and_its_absence():
+    rng = np.random.default_rng(3)
+    shape = (10, 4)   # sessions x situations, as in the study
+    helped = _run([rng.random(shape) < 0.15, rng.random(shape) < 0.9], sessions=range(10))
+    same = _run([rng.random(shape) < 0.5, rng.random(shape) < 0.5], sessions=range(10))
+    fit = wc.fit_curve({"helped": helped, "same": same}, ("none", "bayes"), draws=1000, seed=1)
+    assert fit["diagnostics"]["converged"], fit["diagnostics"]
+    c = fit["contrasts"].set_index("point")
+    assert list(c["method"]) == ["bayes", "bayes"]
+    assert c.loc["helped", "effect"] == "helps" and c.loc["same", "effect"] == "unclear"
+    r = fit["rates"].set_index(["point", "method"])
+    for p, ds in (("helped", helped), ("same", same)):
+        for m in ("none", "bayes"):
+            assert r.loc[(p, m), "rate"] == float(ds["success"].sel(condition=m).mean())
+            assert r.loc[(p, m), "low"] <= r.loc[(p, m), "mean"] <= r.loc[(p, m), "high"]
