@@ -111,7 +111,8 @@ def run_curve(points, base):
                             spread=kw.get("spread"), cue_reliability=kw.get("cue_reliability"))
         runs[label] = ds
         cost.append({"point": label, "preparation (s)": ds.attrs["preparation_s"],
-                     "episodes (s)": ds.attrs["episodes_s"]})
+                     "episodes (s)": ds.attrs["episodes_s"], "preparation CPU (s)": ds.attrs["preparation_cpu_s"],
+                     "episodes CPU (s)": ds.attrs["episodes_cpu_s"]})
     return runs, pd.DataFrame(cost)
 
 
@@ -122,14 +123,14 @@ t_runs = time.perf_counter() - t0
 cost = pd.concat([spread_cost, reliability_cost], ignore_index=True)
 n_prep = len(cost) * N_SESSIONS
 n_episodes = len(cost) * N_SESSIONS * M * len(METHODS)
-prep_per_session = JOBS * cost["preparation (s)"].sum() / n_prep
-per_episode = JOBS * cost["episodes (s)"].sum() / n_episodes
+prep_cpu = cost["preparation CPU (s)"].sum() / n_prep
+episode_cpu = cost["episodes CPU (s)"].sum() / n_episodes
 print(f"runs: {t_runs:.0f} s wall for {n_prep} session preparations and {n_episodes} episodes on {JOBS} workers; "
-      f"per session preparation {prep_per_session:.2f} worker-s, per episode {per_episode:.3f} worker-s")
-studies.headline("preparation_per_session", prep_per_session, fmt=".2f", unit="s",
-                 description=f"wall time x {JOBS} workers per session preparation (demos, cues, learning)")
-studies.headline("time_per_episode", per_episode, fmt=".3f", unit="s",
-                 description=f"wall time x {JOBS} workers per episode")
+      f"CPU per session preparation {prep_cpu:.2f} s, per episode {episode_cpu:.3f} s")
+display(cost.round(2))
+_ = studies.headline("preparation_cpu_per_session", prep_cpu, fmt=".2f", unit="s",
+                     description="CPU time per session preparation (demonstrations, cues, learning, (d)'s factors)")
+_ = studies.headline("cpu_per_episode", episode_cpu, fmt=".3f", unit="s", description="CPU time per episode")
 
 # %% [markdown]
 # ## Fits (one per curve)
@@ -202,7 +203,7 @@ for curve, runs in (("spread", spread_runs), ("reliability", reliability_runs)):
                     rows.append({"run": f"{curve}:{label}", "session": int(s), "method": m,
                                  "novelty": float(nov.values[k, j]), "success": int(ok.values[k, j])})
 pooled = pd.DataFrame(rows)
-NOVELTY_EDGES = (0.0, 0.02, 0.04, 0.06, 0.09, np.inf)
+NOVELTY_EDGES = (0.0, 0.04, 0.07, 0.10, 0.14, np.inf)
 nov_table = novelty_table(pooled, NOVELTY_EDGES, seed=SPREAD_SEED)
 display(nov_table.round(3))
 fig_nov, ax = plt.subplots(figsize=(6.5, 4))
@@ -245,30 +246,33 @@ display(pd.DataFrame({"bayes - none": bayes_rel["effect"]}))
 rates = fits["spread"]["rates"].set_index(["point", "method"])
 for p, m in (("2 mm", "none"), ("2 mm", "bayes"), ("expert", "none"), ("expert", "bayes")):
     r = rates.loc[(p, m)]
-    studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
+    _ = studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"population success, teacher {p}, {m}")
 for p in ("2 mm", "different"):
     r = bayes_spread.loc[p]
-    studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+    _ = studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), teacher {p}")
 for p in ("R=0", "R=1"):
     r = bayes_rel.loc[p]
-    studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+    _ = studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), naive near-copies, {p}")
 
 
 def listed(points):
-    return ", ".join(points) if points else "none of the points"
+    return ", ".join(points) if points else "no point"
 
 
-sentence = (f"Model (d)'s cues help (94% HDI of bayes - none above 0) at {listed(helps_at)} "
-            f"and hurt at {listed(hurts_at)}; Eq. 3 helps at {listed(alpha_helps_at)}. "
-            f"With the naive near-copies, (d)'s expert-learned cue strength helps at {listed(rel_helps)} "
-            f"and hurts at {listed(rel_hurts)} (bayes - none at R=0: {bayes_rel.loc['R=0', 'mean']:+.2f}).")
-if not all(f["diagnostics"]["converged"] for f in fits.values()):
-    sentence = "A fit did not converge, so no verdict is drawn for its curve. " + sentence
+d2, dx, d0, d1 = bayes_spread.loc["2 mm"], bayes_spread.loc["expert"], bayes_rel.loc["R=0"], bayes_rel.loc["R=1"]
+sentence = (f"bayes - none is {d2['mean']:+.2f} [{d2['low']:+.2f}, {d2['high']:+.2f}] at 2 mm and "
+            f"{dx['mean']:+.2f} for the expert; by the HDI rule (d)'s cues help at {listed(helps_at)}, "
+            f"hurt at {listed(hurts_at)}; Eq. 3 helps at {listed(alpha_helps_at)}. On naive near-copies (d)'s "
+            f"expert-learned cue strength helps at {listed(rel_helps)}, hurts at {listed(rel_hurts)} "
+            f"({d0['mean']:+.2f} at R=0, {d1['mean']:+.2f} at R=1).")
+unconverged = [k for k, f in fits.items() if not f["diagnostics"]["converged"]]
+if unconverged:
+    sentence = f"The {' and '.join(unconverged)} fit did not converge: no verdict there. " + sentence
 print(sentence)
-studies.verdict(
+_ = studies.verdict(
     question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
     sentence=sentence, key_figure="spread",
     key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_different", "bayes_minus_none_R0", "success_expert_bayes"])

@@ -192,13 +192,16 @@ def _shared_priors(conditions) -> dict:
 
 def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
     from joblib import Parallel
-    from tqdm.auto import tqdm
 
     if scheduler is None and jobs == 1:
         it = (f(*a, **k) for f, a, k in tasks)
     else:
         it = Parallel(n_jobs=-1 if scheduler else jobs, return_as="generator")(tasks)
-    return list(tqdm(it, total=n, disable=not progress, desc=desc, leave=False))
+    if not progress:   # tqdm.auto warns on import in a notebook kernel without ipywidgets
+        return list(it)
+    from tqdm.auto import tqdm
+
+    return list(tqdm(it, total=n, desc=desc, leave=False))
 
 
 def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
@@ -231,13 +234,15 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     t0 = time.perf_counter()
     shared = _shared_priors(conditions)
     with backend(scheduler):
-        prep = _parallel([delayed(prepare_session)(s, teacher, n_demos, conditions, n_situations, cues, shared,
-                                                   spread=spread, cue_reliability=cue_reliability)
-                          for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
+        timed = _parallel([delayed(_cpu_timed)(prepare_session, s, teacher, n_demos, conditions, n_situations,
+                                               cues, shared, spread=spread, cue_reliability=cue_reliability)
+                           for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
+        prep, prep_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
         t_prep = time.perf_counter()
-        tasks = [delayed(run_episode)(model, sit, kw)
+        tasks = [delayed(_cpu_timed)(run_episode, model, sit, kw)
                  for sits, plans, _ in prep for model, kw in plans for sit in sits]
-        rows = _parallel(tasks, len(tasks), int(jobs), scheduler, progress, "episodes")
+        timed = _parallel(tasks, len(tasks), int(jobs), scheduler, progress, "episodes")
+        rows, episodes_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
     C, S, M = len(conditions), len(sess), int(n_situations)
     rows = np.array(rows, dtype=object).reshape(S, C, M).transpose(1, 0, 2)
     ds = to_dataset(rows, [c.name for c in conditions], sess, [p[0] for p in prep])
@@ -248,7 +253,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
                     cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
                     cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),
                     conditions_json=_conditions_json(conditions), preparation_s=t_prep - t0,
-                    episodes_s=time.perf_counter() - t_prep)
+                    episodes_s=time.perf_counter() - t_prep, preparation_cpu_s=prep_cpu, episodes_cpu_s=episodes_cpu)
     return ds
 
 
@@ -268,6 +273,14 @@ def with_demonstrated(ds: xr.Dataset, shown) -> xr.Dataset:
         out[f"cue_{k}"] = ("session", np.array([d[f"cue_{k}"] for d in shown], float),
                            {"description": f"the session's cue reliability: {k}"})
     return out.assign_coords(demo=np.arange(out.sizes["demo"]))
+
+
+def _cpu_timed(f, *args, **kwargs):
+    """``(f(*args, **kwargs), CPU seconds of this process spent in it)``: a cost that a busy machine inflates less
+    than wall time (recorded as the attrs ``preparation_cpu_s`` and ``episodes_cpu_s``)."""
+    c0 = time.process_time()
+    out = f(*args, **kwargs)
+    return out, time.process_time() - c0
 
 
 def _conditions_json(conditions) -> str:
