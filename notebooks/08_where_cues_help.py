@@ -71,6 +71,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.io import write_netcdf
 from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
 from cuebench.sim.teacher.demonstrator import NAIVE_SPREAD
@@ -104,11 +105,13 @@ print(f"{N_SESSIONS} sessions x {M} situations x {len(METHODS)} methods per poin
 # ## The runs
 
 # %%
-def run_curve(points, base):
+def run_curve(curve, points, base):
+    """One experiment per point; each kept as NetCDF beside the figures (novelty is computed from the files)."""
     runs, cost = {}, []
     for label, kw in points.items():
         ds = run_experiment(kw["teacher"], N_DEMOS, CONDITIONS, session_seeds(base, N_SESSIONS), M, jobs=JOBS,
                             spread=kw.get("spread"), cue_reliability=kw.get("cue_reliability"))
+        write_netcdf(ds, studies.figure_dir() / f"{curve}_{label.replace(' ', '').replace('=', '')}.nc")
         runs[label] = ds
         cost.append({"point": label, "preparation (s)": ds.attrs["preparation_s"],
                      "episodes (s)": ds.attrs["episodes_s"], "preparation CPU (s)": ds.attrs["preparation_cpu_s"],
@@ -117,8 +120,8 @@ def run_curve(points, base):
 
 
 t0 = time.perf_counter()
-spread_runs, spread_cost = run_curve(SPREAD_POINTS, SPREAD_SEED)
-reliability_runs, reliability_cost = run_curve(RELIABILITY_POINTS, RELIABILITY_SEED)
+spread_runs, spread_cost = run_curve("spread", SPREAD_POINTS, SPREAD_SEED)
+reliability_runs, reliability_cost = run_curve("reliability", RELIABILITY_POINTS, RELIABILITY_SEED)
 t_runs = time.perf_counter() - t0
 cost = pd.concat([spread_cost, reliability_cost], ignore_index=True)
 n_prep = len(cost) * N_SESSIONS
