@@ -54,6 +54,7 @@ def test_profile_population_is_drawn_per_session_and_recorded(monkeypatch):
     seeds = exp.session_seeds(32, 2)
     ds = exp.run_experiment("different", 2, NONE, seeds, 1)
     assert ds.attrs["spread"] == -1.0 and ds.attrs["cue_reliability"] == -1.0
+    assert ds.attrs["preparation_cpu_s"] > 0 and ds.attrs["episodes_cpu_s"] >= 0
     for k, s in enumerate(seeds):
         attrs = session_demos("different", 2, s, cues=False).attrs
         assert ds["cue_gaze"].values[k] == attrs["cue_gaze"] and ds["cue_stress"].values[k] == attrs["cue_stress"]
