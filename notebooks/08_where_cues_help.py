@@ -54,17 +54,19 @@
 # and "hurts" when `bayes` hurts.
 #
 # **Scale and cost.** 12 points x 10 sessions x 4 situations x 3 methods = 1440 episodes and 120
-# session preparations. On an idle machine a session's preparation (5 demonstrations, cue
-# annotation, learning, model (d)'s factors) costs about 1.5 s and an episode about 0.15 s, so
-# about 180 + 220 s of work, 200 s on 2 workers, plus two fits of about 20 s each: within the
-# study's ~300 s. Four situations per session rather than more because sessions, not situations,
-# are the population unit (the teacher varies between sessions), and 10 sessions is the least
-# the protocol allows per point. `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1
-# situation (to check that it runs; its numbers mean nothing).
+# session preparations (5 demonstrations, cue annotation, learning, model (d)'s factors). When
+# the design was chosen, a full run on a busy shared machine measured 3.0-3.3 CPU s per session
+# preparation and 0.20-0.23 CPU s per episode (the cost cell below prints this run's own): about
+# 700 CPU s, some 350 s on 2 idle workers if CPU time did not shrink off a busy machine, less if it
+# does (idle episodes of the naive teacher have cost about 0.12 s), plus two fits. Four situations
+# per session rather than more because sessions, not situations, are the population unit (the
+# teacher varies between sessions), and 10 sessions is the least the protocol allows per point;
+# `M = 3` is the first thing to cut if the report runs over. `CUEBENCH_STUDY08_SMOKE=1` shrinks
+# the study to 2 sessions x 1 situation (to check that it runs; its numbers mean nothing).
 
 # %%
 # needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~300 s on 2 cores (estimated from a scaled-down run on a shared machine)
+# runtime: ~350-400 s on 2 idle cores (estimated from CPU time of a full run on a busy machine)
 import os
 import time
 
@@ -130,6 +132,7 @@ prep_cpu = cost["preparation CPU (s)"].sum() / n_prep
 episode_cpu = cost["episodes CPU (s)"].sum() / n_episodes
 print(f"runs: {t_runs:.0f} s wall for {n_prep} session preparations and {n_episodes} episodes on {JOBS} workers; "
       f"CPU per session preparation {prep_cpu:.2f} s, per episode {episode_cpu:.3f} s")
+print(f"CPU-bound estimate of the runs on {JOBS} idle cores: {(prep_cpu * n_prep + episode_cpu * n_episodes) / JOBS:.0f} s")
 display(cost.round(2))
 _ = studies.headline("preparation_cpu_per_session", prep_cpu, fmt=".2f", unit="s",
                      description="CPU time per session preparation (demonstrations, cues, learning, (d)'s factors)")
