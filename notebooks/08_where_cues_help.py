@@ -58,7 +58,8 @@
 # the design was chosen, a full run on a busy shared machine measured 3.0-3.3 CPU s per session
 # preparation and 0.20-0.23 CPU s per episode (the cost cell below prints this run's own): about
 # 700 CPU s, some 350 s on 2 idle workers if CPU time did not shrink off a busy machine, less if it
-# does (idle episodes of the naive teacher have cost about 0.12 s), plus two fits. Four situations
+# does (the README's episode-cost section estimates 0.12 s per episode on a quiet machine), plus
+# two fits. Four situations
 # per session rather than more because sessions, not situations, are the population unit (the
 # teacher varies between sessions), and 10 sessions is the least the protocol allows per point;
 # `M = 3` is the first thing to cut if the report runs over. `CUEBENCH_STUDY08_SMOKE=1` shrinks
