@@ -67,7 +67,7 @@
 
 # %%
 # needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~350-400 s on 2 idle cores (estimated from CPU time of a full run on a busy machine)
+# runtime: ~380 s on 2 idle cores (estimated from the CPU time of a full run on a busy machine)
 import os
 import time
 
