@@ -26,10 +26,12 @@
 # situations) on evaluation sessions. Two curves, each on sessions of its own base seed:
 #
 # * **spread**: near-copies of one random situation with x, y spread S (yaws S / 0.1 m rad) for
-#   S = 2, 5, 10, 20, 50 mm (asked; the reachable annulus shrinks 20 and 50 mm to about 16 and
-#   30 mm), then the `expert` preset (a space-filling design over the reachable table: broad
+#   S = 2, 5, 10, 20, 30 mm (asked; the reachable annulus shrinks 20 and 30 mm to about 16 and
+#   21 mm), then the `expert` preset (a space-filling design over the reachable table: broad
 #   coverage) and the `different` and `graded` presets. Cues drawn per session from
-#   each profile's population (naive population for the near-copies).
+#   each profile's population (naive population for the near-copies). Not 50 mm: in one of
+#   these 10 sessions the teacher could not plan a demonstration of a 50 mm near-copy within
+#   the arm's joint ranges (`CuebenchError` from the teacher), so the curve stops at 30 mm.
 # * **cue reliability**: the naive preset (near-copies 3 mm apart) with the probability R that the
 #   glance and the stress before each event mark the right object and time set to R = 0 (chance),
 #   0.5, 0.8, 1 (scripted), no timing jitter. The motion and the situations of a session are the
@@ -95,7 +97,7 @@ for base in (SPREAD_SEED, RELIABILITY_SEED):
     assert not set(session_seeds(base, N_SESSIONS)) & set(DEVELOPMENT_SEEDS)
     assert not set(session_seeds(base, N_SESSIONS)) & set(session_seeds(EVALUATION_BASE_SEED, 200))
 
-SPREADS_MM = (2, 5, 10, 20, 50)
+SPREADS_MM = (2, 5, 10, 20, 30)
 SPREAD_POINTS = {f"{s} mm": dict(teacher="naive", spread=s / 1000) for s in SPREADS_MM}
 SPREAD_POINTS.update({"expert": dict(teacher="expert"), "different": dict(teacher="different"),
                       "graded": dict(teacher="graded")})
