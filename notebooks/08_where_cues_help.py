@@ -76,6 +76,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_netcdf
 from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
@@ -114,8 +115,12 @@ def run_curve(curve, points, base):
     """One experiment per point; each kept as NetCDF beside the figures (novelty is computed from the files)."""
     runs, cost = {}, []
     for label, kw in points.items():
-        ds = run_experiment(kw["teacher"], N_DEMOS, CONDITIONS, session_seeds(base, N_SESSIONS), M, jobs=JOBS,
-                            spread=kw.get("spread"), cue_reliability=kw.get("cue_reliability"))
+        try:
+            ds = run_experiment(kw["teacher"], N_DEMOS, CONDITIONS, session_seeds(base, N_SESSIONS), M, jobs=JOBS,
+                                spread=kw.get("spread"), cue_reliability=kw.get("cue_reliability"))
+        except CuebenchError as exc:   # a teacher that cannot demonstrate some session: said, not hidden
+            not_run[f"{curve}: {label}"] = str(exc)
+            continue
         write_netcdf(ds, studies.figure_dir() / f"{curve}_{label.replace(' ', '').replace('=', '')}.nc")
         runs[label] = ds
         cost.append({"point": label, "preparation (s)": ds.attrs["preparation_s"],
@@ -124,10 +129,15 @@ def run_curve(curve, points, base):
     return runs, pd.DataFrame(cost)
 
 
+not_run = {}
 t0 = time.perf_counter()
 spread_runs, spread_cost = run_curve("spread", SPREAD_POINTS, SPREAD_SEED)
 reliability_runs, reliability_cost = run_curve("reliability", RELIABILITY_POINTS, RELIABILITY_SEED)
 t_runs = time.perf_counter() - t0
+for point, why in not_run.items():
+    print(f"NOT RUN {point}: {why}")
+spread_order = [p for p in SPREAD_POINTS if p in spread_runs]
+reliability_order = [p for p in RELIABILITY_POINTS if p in reliability_runs]
 cost = pd.concat([spread_cost, reliability_cost], ignore_index=True)
 n_prep = len(cost) * N_SESSIONS
 n_episodes = len(cost) * N_SESSIONS * M * len(METHODS)
@@ -173,7 +183,6 @@ def curve_plot(ax, rates, order, title):
     ax.legend()
 
 
-spread_order = list(SPREAD_POINTS)
 fig_spread, ax = plt.subplots(figsize=(8.5, 4))
 curve_plot(ax, fits["spread"]["rates"], spread_order,
            f"success against the teacher's spread ({N_SESSIONS} sessions x {M} situations per point)")
@@ -187,7 +196,6 @@ display(fits["spread"]["contrasts"].round(3))
 # ## Success against the cue reliability (naive near-copies)
 
 # %%
-reliability_order = list(RELIABILITY_POINTS)
 fig_rel, ax = plt.subplots(figsize=(6.5, 4))
 curve_plot(ax, fits["reliability"]["rates"], reliability_order,
            "success against cue reliability R (0 = chance, 1 = scripted)")
@@ -254,14 +262,20 @@ display(pd.DataFrame({"bayes - none": bayes_rel["effect"]}))
 
 rates = fits["spread"]["rates"].set_index(["point", "method"])
 for p, m in (("2 mm", "none"), ("2 mm", "bayes"), ("expert", "none"), ("expert", "bayes")):
+    if p not in spread_order:
+        continue
     r = rates.loc[(p, m)]
     _ = studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"population success, teacher {p}, {m}")
 for p in ("2 mm", "different"):
+    if p not in spread_order:
+        continue
     r = bayes_spread.loc[p]
     _ = studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), teacher {p}")
 for p in ("R=0", "R=1"):
+    if p not in reliability_order:
+        continue
     r = bayes_rel.loc[p]
     _ = studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
                      scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), naive near-copies, {p}")
@@ -278,10 +292,13 @@ sentence = (f"bayes - none is {d2['mean']:+.2f} [{d2['low']:+.2f}, {d2['high']:+
             f"expert-learned cue strength helps at {listed(rel_helps)}, hurts at {listed(rel_hurts)} "
             f"({d0['mean']:+.2f} at R=0, {d1['mean']:+.2f} at R=1).")
 unconverged = [k for k, f in fits.items() if not f["diagnostics"]["converged"]]
+if not_run:
+    sentence = f"Not run (teacher could not demonstrate): {', '.join(not_run)}. " + sentence
 if unconverged:
     sentence = f"The {' and '.join(unconverged)} fit did not converge: no verdict there. " + sentence
 print(sentence)
 _ = studies.verdict(
     question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
     sentence=sentence, key_figure="spread",
-    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_different", "bayes_minus_none_R0", "success_expert_bayes"])
+    key_numbers=[k for k in ("bayes_minus_none_2mm", "bayes_minus_none_different", "bayes_minus_none_R0",
+                             "success_expert_bayes") if k in studies.load_results()["headlines"]])

@@ -137,7 +137,7 @@ def test_end_to_end_and_dask_equals_local(tmp_path, capsys):
     assert main(["experiment", "--conditions", "none,alpha", "--demos", "3", "--sessions", "2", "--situations", "2",
                  "--seed", "11", "--draws", "200", "--out", str(out), "--json", str(summ), "--no-progress"]) == 0
     ds = xr.open_dataset(out)
-    assert dict(ds.sizes) == {"condition": 2, "session": 2, "situation": 2, "space": 3}
+    assert dict(ds.sizes) == {"condition": 2, "session": 2, "situation": 2, "space": 3, "demo": 3}
     assert list(ds["session"].values) == exp.session_seeds(11, 2)
     assert ds.attrs["teacher"] == "naive" and ds.attrs["demos"] == 3 and ds.attrs["base_seed"] == 11
     reached = np.isfinite(ds["drop_error"].values)
