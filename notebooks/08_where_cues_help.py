@@ -57,9 +57,10 @@
 #
 # **Scale and cost.** 12 points x 10 sessions x 4 situations x 3 methods = 1440 episodes and 120
 # session preparations (5 demonstrations, cue annotation, learning, model (d)'s factors). When
-# the design was chosen, a full run on a busy shared machine measured 3.0-3.3 CPU s per session
-# preparation and 0.20-0.23 CPU s per episode (the cost cell below prints this run's own): about
-# 700 CPU s, some 350 s on 2 idle workers if CPU time did not shrink off a busy machine, less if it
+# the design was chosen, a full run on a busy shared machine measured 2.8-3.7 CPU s per session
+# preparation (0.6 s where the GMM fits were already cached) and 0.19-0.36 CPU s per episode
+# (more where episodes succeed and run to the end; the cost cell below prints this run's own):
+# about 650 CPU s, some 330 s on 2 idle workers if CPU time did not shrink off a busy machine, less if it
 # does (the README's episode-cost section estimates 0.12 s per episode on a quiet machine), plus
 # two fits. Four situations
 # per session rather than more because sessions, not situations, are the population unit (the
