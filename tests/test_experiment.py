@@ -75,7 +75,7 @@ def test_point_factor_is_the_relation_at_the_posterior_mean():
 def test_every_condition_sees_the_same_demonstrations_and_situations(monkeypatch, naive2):
     seen, asked = [], []
 
-    def fake_demos(teacher, n_demos, seed, cues=True):   # one real session, stood in for each seed
+    def fake_demos(teacher, n_demos, seed, cues=True, **teacher_settings):   # one real session for each seed
         asked.append((teacher, n_demos, seed, cues))
         return naive2
 
@@ -137,7 +137,7 @@ def test_end_to_end_and_dask_equals_local(tmp_path, capsys):
     assert main(["experiment", "--conditions", "none,alpha", "--demos", "3", "--sessions", "2", "--situations", "2",
                  "--seed", "11", "--draws", "200", "--out", str(out), "--json", str(summ), "--no-progress"]) == 0
     ds = xr.open_dataset(out)
-    assert dict(ds.sizes) == {"condition": 2, "session": 2, "situation": 2, "space": 3}
+    assert dict(ds.sizes) == {"condition": 2, "session": 2, "situation": 2, "space": 3, "demo": 3}
     assert list(ds["session"].values) == exp.session_seeds(11, 2)
     assert ds.attrs["teacher"] == "naive" and ds.attrs["demos"] == 3 and ds.attrs["base_seed"] == 11
     reached = np.isfinite(ds["drop_error"].values)
