@@ -161,14 +161,21 @@ class StackingWorld:
         self.p = p
         self.timestep = float(timestep)
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
-        self._build()
+        self._build(rigid_objects=True)
         self.situation = None
         if situation is not None:
             self.reset(situation)
 
-    def _build(self):
+    def _build(self, rigid_objects: bool):
         p = self.p
         c = dict(physicsClientId=self.cid)
+        # Rigid objects: the table, the floor and the cube are Bullet rigid bodies (maximal
+        # coordinates, its rigid-body solver); otherwise one-link multibodies like the robot, whose
+        # contacts the Featherstone solver handles at about three times the cost (measured: 170 ->
+        # 80 us a step with both objects resting awake, 140 -> 50 us asleep). The cylinder stays a
+        # multibody: the grasp constraint (a multibody fixed constraint) holds a rigid body looser.
+        self.rigid_objects = bool(rigid_objects)
+        m = dict(useMaximalCoordinates=self.rigid_objects, **c)
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
@@ -184,10 +191,10 @@ class StackingWorld:
         self.table = p.createMultiBody(
             0, p.createCollisionShape(p.GEOM_BOX, halfExtents=tbl_half, **c),
             p.createVisualShape(p.GEOM_BOX, halfExtents=tbl_half, rgbaColor=[0.55, 0.4, 0.28, 1], **c),
-            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **c)
+            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **m)
         floor_half = [2, 2, 0.05]
         self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=floor_half, **c),
-                                       basePosition=[0, 0, -0.6], **c)
+                                       basePosition=[0, 0, -0.6], **m)
         self.cylinder = p.createMultiBody(
             CYL_MASS, p.createCollisionShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, height=CYL_HEIGHT, **c),
             p.createVisualShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, length=CYL_HEIGHT, rgbaColor=[0.85, 0.1, 0.1, 1], **c),
@@ -196,7 +203,7 @@ class StackingWorld:
         self.cube = p.createMultiBody(
             CUBE_MASS, p.createCollisionShape(p.GEOM_BOX, halfExtents=[h, h, h], **c),
             p.createVisualShape(p.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.95, 0.8, 0.1, 1], **c),
-            basePosition=[0.15, -0.2, cube_z()], **c)
+            basePosition=[0.15, -0.2, cube_z()], **m)
         for body in (self.table, self.cylinder, self.cube):
             p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
                              spinningFriction=ROLLING_FRICTION, **c)
@@ -209,19 +216,23 @@ class StackingWorld:
         self._dirty = False
 
     # -- episode ---------------------------------------------------------------------------------
-    def reset(self, situation: Situation, q0=None) -> None:
-        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
+    def reset(self, situation: Situation, q0=None, *, rigid_objects: bool = True) -> None:
+        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose).
+
+        ``rigid_objects``: the table, floor, cylinder and cube as Bullet rigid bodies (default) or,
+        False, as one-link multibodies (the earlier world; see :meth:`run_episode`).
+        """
         p, c = self.p, dict(physicsClientId=self.cid)
         # Overlapping objects, or objects off the reachable table area, are errors; any layout that
         # leaves the task possible is allowed (a learner may be tested on unusual situations).
         check_situation(situation, min_distance=NO_OVERLAP)
         self._release()
-        if self._dirty:
+        if self._dirty or self.rigid_objects != bool(rigid_objects):
             # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState
             # does not clear (measured: 5e-5 m differences in outcome), so an episode's result would depend
             # on the episodes before it. Rebuilding costs about 30 ms.
             p.resetSimulation(**c)
-            self._build()
+            self._build(rigid_objects)
         self.situation = situation
         q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
         for j, v in zip(self.arm, q0):
@@ -288,7 +299,7 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True, reference: bool = False) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False, rigid_objects: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -329,7 +340,7 @@ class StackingWorld:
         Outcome
         """
         t_wall = time.perf_counter()
-        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle)
+        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects)
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
         ep = _Episode(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
         images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
@@ -344,7 +355,7 @@ class StackingWorld:
         self._release()
         return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
 
-    def _commands(self, q, gripper, dt, situation, settle):
+    def _commands(self, q, gripper, dt, situation, settle, rigid_objects=True):
         """Check an episode's commands, reset the scene and resample them at the physics rate.
 
         Returns the joint targets (n_all, 4), the gripper closed flags (n_all,) and the number of
@@ -363,7 +374,7 @@ class StackingWorld:
             raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
         if situation is None and self.situation is None:
             raise CuebenchError("situation: the world has no situation; pass one")
-        self.reset(self.situation if situation is None else situation, q[0])
+        self.reset(self.situation if situation is None else situation, q[0], rigid_objects=rigid_objects)
         self._dirty = True
         T = (n - 1) * dt
         n_run = int(np.ceil(T / self.timestep)) + 1
