@@ -179,6 +179,9 @@ class StackingWorld:
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
+        import os  # TEMP experiment
+        if rigid_objects and os.environ.get("XITERS"):
+            p.setPhysicsEngineParameter(numSolverIterations=int(os.environ["XITERS"]), **c)
         self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
         info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
         jidx = {i[1].decode(): i[0] for i in info}
@@ -299,7 +302,7 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True, reference: bool = False, rigid_objects: bool = True) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -340,9 +343,10 @@ class StackingWorld:
         Outcome
         """
         t_wall = time.perf_counter()
-        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects)
+        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects=fast)
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        ep = _Episode(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
+        kind = _FastEpisode if fast else _Episode
+        ep = kind(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
         images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
         out = self._check()
         if ep.stopped == "missed the grasp":  # the cylinder was never lifted: the stacking check cannot pass
@@ -355,7 +359,7 @@ class StackingWorld:
         self._release()
         return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
 
-    def _commands(self, q, gripper, dt, situation, settle, rigid_objects=True):
+    def _commands(self, q, gripper, dt, situation, settle, *, rigid_objects: bool):
         """Check an episode's commands, reset the scene and resample them at the physics rate.
 
         Returns the joint targets (n_all, 4), the gripper closed flags (n_all,) and the number of
@@ -604,3 +608,64 @@ class _Episode:
             return False
         return min(_segment_distance(pos[w.cube], shoulder, elbow).min(),
                    _segment_distance(pos[w.cube], elbow, hand).min()) >= ARM_CLEARANCE
+
+
+class _FastEpisode(_Episode):
+    """:class:`_Episode` with fewer calls into PyBullet per step (``run_episode(fast=True)``).
+
+    The same steps and commands; what differs: the sleeping objects' velocities are polled every
+    ``REST_EVERY`` steps instead of every step (a body moved by the arm is solved by Bullet from
+    the first step anyway; the poll only decides when it may no longer fall asleep), and the grasp
+    constraint's child frame is updated with one transform call inlined in the loop.
+    """
+
+    def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        w, p, Qc = self.w, self.w.p, self.Qc
+        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        targets, gc = Qc.tolist(), self.Gc.tolist()
+        changed = np.ones(len(Qc), bool)
+        changed[1:] = np.any(np.diff(Qc, axis=0) != 0, axis=1)
+        send = changed.tolist() if self.shortcuts else [True] * len(Qc)
+        if self.shortcuts:
+            self.asleep = [w.cylinder, w.cube]
+            for body in self.asleep:
+                w._set_sleeping(body, True)
+        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
+        mult, change = p.multiplyTransforms, p.changeConstraint
+        mode, zero, forces = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4
+        kp, kd = [POSITION_GAIN] * 4, [1.0] * 4
+        origin, closed, images, grasp = [0.0, 0.0, 0.0], False, [], None
+        stop_at_rest, n_run = self.stop_at_rest, self.n_run
+        for i in range(len(targets)):
+            if send[i]:
+                control(robot, arm, mode, targetPositions=targets[i], targetVelocities=zero, forces=forces,
+                        positionGains=kp, velocityGains=kd, physicsClientId=cid)
+            if gc[i] != closed:
+                closed = gc[i]
+                if self._gripper(i, closed) and stop_on_miss:
+                    self.stopped, self.n_done = "missed the grasp", i
+                    break
+                grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
+            if grasp is not None:
+                # Child frame T_cyl^-1 T_hand with T_cyl = (hand + R_hand r_local, q_up): position
+                # -R_up^-1 R_hand r_local, orientation q_up^-1 q_hand.
+                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
+                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
+                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
+                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                       physicsClientId=cid)
+            step(physicsClientId=cid)
+            if self.asleep and i % REST_EVERY == 0 and i >= 1:
+                self._wake_moved()
+            if i % 8 == 0 and i < n_run:
+                self.track_err = max(self.track_err, float(np.abs(w.joint_positions() - Qc[i]).max()))
+            if every and i % every == 0:
+                images.append(w.render(size))
+            if self.released is not None and stop_at_rest and i % REST_EVERY == 0 and self._at_rest(i):
+                self.stopped, self.n_done = "at rest", i + 1
+                break
+        return images
+
+
+def _conjugate(q) -> tuple:
+    return (-q[0], -q[1], -q[2], q[3])

@@ -1,4 +1,4 @@
-"""Benchmarks of the teaching loop: one reproduction episode (today's against the first version, in
+"""Benchmarks of the teaching loop: one reproduction episode (today's against the previous one, in
 the same run), a 100-situation evaluation."""
 from __future__ import annotations
 
@@ -7,69 +7,13 @@ import time
 import numpy as np
 
 
-def first_episode(world, q, gripper, dt, situation, settle=None):
-    """The episode as first written (kept here only, for this benchmark): a fresh PyBullet client per
-    episode, every body awake at every step, the motor command sent every step, the trajectory and
-    the settling simulated to the end. Returns (success, grasped, grasp_error, drop_error)."""
-    from cuebench.sim.robot.hoap3 import EFFORT, POSITION_GAIN
-    from cuebench.sim.world.stacking import FINGER_CLOSED, FINGER_OPEN, SETTLE
-
-    settle = SETTLE if settle is None else settle
-    world.reset(situation, q[0])
-    p, c = world.p, dict(physicsClientId=world.cid)
-    world._dirty = True
-    n = q.shape[0]
-    T = (n - 1) * dt
-    n_run = int(np.ceil(T / world.timestep)) + 1
-    n_all = n_run + int(np.ceil(settle / world.timestep))
-    ts = np.minimum(np.arange(n_all) * world.timestep, T)
-    src = np.arange(n) * dt
-    Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
-    Gc = np.interp(ts, src, gripper) >= 0.5
-    finger = np.where(Gc, FINGER_CLOSED, FINGER_OPEN)
-    forces, zero_v = [EFFORT] * 4, [0.0] * 4
-    grasp_error, drop_error, grasped, closed, track_err, stopped = np.nan, np.nan, False, False, 0.0, ""
-    for i in range(n_all):
-        p.setJointMotorControlArray(world.robot, world.arm, p.POSITION_CONTROL, targetPositions=Qc[i],
-                                    targetVelocities=zero_v, forces=forces, positionGains=[POSITION_GAIN] * 4,
-                                    velocityGains=[1.0] * 4, **c)
-        if Gc[i] != closed:
-            closed = bool(Gc[i])
-            p.setJointMotorControl2(world.robot, world.finger, p.POSITION_CONTROL, float(finger[i]), force=0.5, **c)
-            if closed and world._grasp is None and np.isnan(grasp_error):
-                grasp_error = world._try_grasp()
-                grasped = grasped or world._grasp is not None
-                if not grasped:
-                    stopped = "missed the grasp"
-                    break
-            elif not closed and world._grasp is not None:
-                cp = np.array(p.getBasePositionAndOrientation(world.cylinder, **c)[0])
-                bp = np.array(p.getBasePositionAndOrientation(world.cube, **c)[0])
-                drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
-                world._release()
-        if world._grasp is not None:
-            world._update_grasp()
-        p.stepSimulation(**c)
-        if i % 8 == 0 and i < n_run:
-            track_err = max(track_err, float(np.abs(world.joint_positions() - Qc[i]).max()))
-    success = world._check()["success"] and not stopped
-    world._release()
-    return bool(success), grasped, grasp_error, drop_error
-
-
-def _first_reproduction(model, situation):
-    """Today's reproduction with the first episode: plan, a fresh client, the full simulation."""
-    from cuebench.sim.loop.reproduce import plan
-    from cuebench.sim.world.stacking import StackingWorld
-
-    pl = plan(model, situation)
-    with StackingWorld() as world:
-        return first_episode(world, pl.q, pl.gripper, pl.dt, situation)
-
-
 def episode_rows(n_situations: int = 100, seed: int = 11) -> list[dict]:
-    """Old and new episode, interleaved per situation (alternating which runs first), for an expert's
-    and a naive teacher's model: wall-time medians, their ratio, and the outcome agreement."""
+    """The previous episode (``fast=False``: multibody table, floor and cube, the velocity poll and
+    grasp update of every step) and today's, interleaved per situation (alternating which runs
+    first), for an expert's and a naive teacher's model: wall-time and CPU-time medians, their
+    ratio, the outcome agreement and the load average."""
+    import os
+
     from cuebench.sim.loop.evaluate import run_episode
     from cuebench.sim.loop.reproduce import learn
     from cuebench.sim.teacher.sessions import new_situations, session_demos
@@ -79,30 +23,36 @@ def episode_rows(n_situations: int = 100, seed: int = 11) -> list[dict]:
     for teacher, n in (("expert", 6), ("naive", 5)):
         model = learn(session_demos(teacher, n, 0, cues=False))
         run_episode(model, sits[0], {})          # this process's world exists before the timing
-        t_old, t_new, same, diff_ge, diff_de, ok_old, ok_new = [], [], 0, [], [], 0, 0
+        wall = {"old": [], "new": []}
+        cpu = {"old": [], "new": []}
+        same, diff_ge, diff_de, ok_old, ok_new = 0, [], [], 0, 0
+        load0 = os.getloadavg()[0]
         for k, s in enumerate(sits):
+            res = {}
             for which in (("old", "new") if k % 2 == 0 else ("new", "old")):
-                t0 = time.perf_counter()
-                if which == "old":
-                    old = _first_reproduction(model, s)
-                    t_old.append(time.perf_counter() - t0)
-                else:
-                    new = run_episode(model, s, {})
-                    t_new.append(time.perf_counter() - t0)
-            same += old[0] == new["success"]
-            ok_old, ok_new = ok_old + old[0], ok_new + new["success"]
-            if np.isfinite(old[2]) and new["grasp_error"] is not None:
-                diff_ge.append(abs(old[2] - new["grasp_error"]))
-            if np.isfinite(old[3]) and new["drop_error"] is not None:
-                diff_de.append(abs(old[3] - new["drop_error"]))
-        mo, mn = float(np.median(t_old)), float(np.median(t_new))
+                t0, c0 = time.perf_counter(), time.process_time()
+                res[which] = run_episode(model, s, {"fast": which == "new"})
+                wall[which].append(time.perf_counter() - t0)
+                cpu[which].append(time.process_time() - c0)
+            old, new = res["old"], res["new"]
+            same += old["success"] == new["success"]
+            ok_old, ok_new = ok_old + old["success"], ok_new + new["success"]
+            if old["grasp_error"] is not None and new["grasp_error"] is not None:
+                diff_ge.append(abs(old["grasp_error"] - new["grasp_error"]))
+            if old["drop_error"] is not None and new["drop_error"] is not None:
+                diff_de.append(abs(old["drop_error"] - new["drop_error"]))
+        load = (load0 + os.getloadavg()[0]) / 2
+        mo, mn = float(np.median(wall["old"])), float(np.median(wall["new"]))
+        co, cn = float(np.median(cpu["old"])), float(np.median(cpu["new"]))
         rows.append(dict(
             name=f"one reproduction ({teacher} model, {n} demos): plan + PyBullet episode, median of {n_situations}",
-            ours_s=mn, peer="first version: fresh client, full simulation", peer_s=mo, ratio=mo / mn,
+            ours_s=mn, peer="previous episode (fast=False)", peer_s=mo, ratio=mo / mn,
             goal="<= 0.1 s median; success identical on >= 99%",
-            note=(f"success identical in {same}/{n_situations} (stacked: first {ok_old}, now {ok_new}); "
-                  f"|grasp error diff| max {max(diff_ge, default=0):.1e} m, "
-                  f"|drop error diff| max {max(diff_de, default=0):.1e} m; interleaved, wall time")))
+            note=(f"success identical in {same}/{n_situations} (stacked: previous {ok_old}, now {ok_new}); "
+                  f"|grasp error diff| max {max(diff_ge, default=0):.1e} m, |drop error diff| median "
+                  f"{np.median(diff_de) if diff_de else 0:.1e} m, max {max(diff_de, default=0):.1e} m; "
+                  f"interleaved, wall time; CPU-time medians {co:.3f} s and {cn:.3f} s ({co / cn:.2f}x); "
+                  f"1-min load average {load:.1f} on {os.cpu_count()} cores")))
     return rows
 
 
