@@ -3,7 +3,8 @@
 By default resting objects sleep until something moves them and an episode ends once, after the
 release, both objects are at rest and the arm cannot reach them (``stopped="at rest"``);
 ``reference=True`` simulates every body at every step to the end. On a fixed set of new situations,
-from an expert's and a naive teacher's learned models, the two must agree.
+from an expert's and a naive teacher's learned models, the two must agree; so must today's
+episode and the previous one (``fast=False``).
 """
 import numpy as np
 import pytest
@@ -17,16 +18,23 @@ N_SITUATIONS = 100
 
 
 @pytest.fixture(scope="module")
-def paired():
-    """(full simulation, with shortcuts) outcome pairs: 100 situations x (expert, naive) models."""
+def runs():
+    """Outcomes of 100 situations x (expert, naive) models: the full simulation, today's episode,
+    and the previous episode (``fast=False``: multibody table, floor and cube, per-step polling)."""
     sits = new_situations(N_SITUATIONS, 11)
-    pairs = []
+    out = {"full": [], "fast": [], "previous": []}
     for teacher, n in (("expert", 6), ("naive", 5)):
         model = learn(session_demos(teacher, n, 0, cues=False))
-        full = run_situations(model, sits, {"reference": True}, jobs=2)
-        fast = run_situations(model, sits, {}, jobs=2)
-        pairs += list(zip(full, fast))
-    return pairs
+        out["full"] += run_situations(model, sits, {"reference": True}, jobs=2)
+        out["fast"] += run_situations(model, sits, {}, jobs=2)
+        out["previous"] += run_situations(model, sits, {"fast": False}, jobs=2)
+    return out
+
+
+@pytest.fixture(scope="module")
+def paired(runs):
+    """(full simulation, with shortcuts) outcome pairs."""
+    return list(zip(runs["full"], runs["fast"]))
 
 
 def _close(a, b, tol) -> bool:
@@ -60,20 +68,43 @@ def scripted():
     return s, Teacher("expert", seed=3, sensor_noise=0).plan(s)
 
 
-@pytest.mark.parametrize("reference", [True, False])
-def test_reused_world_equals_fresh_client(scripted, reference):
-    # A world rebuilds its scene before each episode after its first, so an episode's outcome
-    # does not depend on the episodes before it: equal, to the bit, to a fresh client's.
+@pytest.mark.parametrize("reference, fast", [(True, True), (False, True), (False, False)])
+def test_reused_world_equals_fresh_client(scripted, reference, fast):
+    # A world rebuilds its objects (fast) or its scene before each episode after its first, so an
+    # episode's outcome does not depend on the episodes before it: equal, to the bit, to a fresh
+    # client's, also after two episodes of either kind.
     s, plan = scripted
-    other = new_situations(1, 5)[0]
+    others = new_situations(2, 5)
+    run = dict(reference=reference, fast=fast)
     with W.StackingWorld() as fresh:
-        a = fresh.run_episode(plan["joints"], plan["gripper"], 0.01, s, reference=reference)
+        a = fresh.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run)
     with W.StackingWorld() as used:
-        used.run_episode(plan["joints"], plan["gripper"], 0.01, other, reference=reference)
-        b = used.run_episode(plan["joints"], plan["gripper"], 0.01, s, reference=reference)
+        assert used.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run).grasped
+        used.run_episode(plan["joints"], plan["gripper"], 0.01, others[0], fast=not fast)
+        used.run_episode(plan["joints"], plan["gripper"], 0.01, others[1], **run)
+        b = used.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run)
     for f in ("final_cylinder", "final_cube", "grasp_error", "drop_error", "cylinder_speed", "tracking_error",
               "sim_time"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert a.success == b.success and a.stopped == b.stopped
 
 
+
+
+@pytest.mark.slow
+def test_previous_episode_same_outcomes(runs):
+    # Rigid-body table, floor and cube and less polling change the physics slightly: success must
+    # agree with the previous episode on >= 99% of the 200 pairs, grasps everywhere, grasp errors
+    # to 0.1 mm (the arm's path to the grasp is unchanged) and drop errors to 1 mm on 95% of pairs.
+    pairs = list(zip(runs["previous"], runs["fast"]))
+    same = sum(a["success"] == b["success"] for a, b in pairs)
+    assert same >= 0.99 * len(pairs), f"success differs in {len(pairs) - same} of {len(pairs)}"
+    assert sum(a["success"] for a, _ in pairs) >= 50 and {a["failure"] for a, _ in pairs} >= {"", "missed the grasp"}
+    drops = []
+    for a, b in pairs:
+        assert a["grasped"] == b["grasped"]
+        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
+        assert (a["drop_error"] is None) == (b["drop_error"] is None)
+        if a["drop_error"] is not None:
+            drops.append(abs(a["drop_error"] - b["drop_error"]))
+    assert np.mean(np.array(drops) < 1e-3) >= 0.95

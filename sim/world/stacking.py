@@ -179,9 +179,6 @@ class StackingWorld:
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
-        import os  # TEMP experiment
-        if rigid_objects and os.environ.get("XITERS"):
-            p.setPhysicsEngineParameter(numSolverIterations=int(os.environ["XITERS"]), **c)
         self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
         info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
         jidx = {i[1].decode(): i[0] for i in info}
@@ -190,6 +187,14 @@ class StackingWorld:
         self.finger = jidx[FINGER_JOINT]
         self.hand = lidx[HAND_LINK]
         self.links = list(lidx.values())
+        for link in self.links:
+            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
+        self._build_objects(m)
+
+    def _build_objects(self, m: dict) -> None:
+        """The table, floor, cylinder and cube (created after the robot, in this order)."""
+        p = self.p
+        c = dict(physicsClientId=self.cid)
         tbl_half = [0.2, 0.3, 0.01]
         self.table = p.createMultiBody(
             0, p.createCollisionShape(p.GEOM_BOX, halfExtents=tbl_half, **c),
@@ -210,8 +215,6 @@ class StackingWorld:
         for body in (self.table, self.cylinder, self.cube):
             p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
                              spinningFriction=ROLLING_FRICTION, **c)
-        for link in self.links:
-            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
         # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
         for link in (self.hand, self.finger, self.arm[3]):
             p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
@@ -222,15 +225,23 @@ class StackingWorld:
     def reset(self, situation: Situation, q0=None, *, rigid_objects: bool = True) -> None:
         """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose).
 
-        ``rigid_objects``: the table, floor, cylinder and cube as Bullet rigid bodies (default) or,
-        False, as one-link multibodies (the earlier world; see :meth:`run_episode`).
+        ``rigid_objects``: the table, floor and cube as Bullet rigid bodies (default) or, False, as
+        one-link multibodies (the previous world; see :meth:`run_episode`).
         """
         p, c = self.p, dict(physicsClientId=self.cid)
         # Overlapping objects, or objects off the reachable table area, are errors; any layout that
         # leaves the task possible is allowed (a learner may be tested on unusual situations).
         check_situation(situation, min_distance=NO_OVERLAP)
         self._release()
-        if self._dirty or self.rigid_objects != bool(rigid_objects):
+        if self._dirty and self.rigid_objects and rigid_objects:
+            # Rebuild the objects after an episode (the robot's joint states are reset below): their
+            # contact manifolds go with them, the robot keeps none of its own (no self-collision),
+            # and new bodies come after the robot in the same order, so an episode's outcome equals
+            # a fresh client's to the bit (tested) without reloading the URDF (~10 ms).
+            for body in (self.cube, self.cylinder, self.floor, self.table):
+                p.removeBody(body, **c)
+            self._build_objects(dict(useMaximalCoordinates=True, **c))
+        elif self._dirty or self.rigid_objects != bool(rigid_objects):
             # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState
             # does not clear (measured: 5e-5 m differences in outcome), so an episode's result would depend
             # on the episodes before it. Rebuilding costs about 30 ms.
