@@ -642,7 +642,7 @@ class _FastEpisode(_Episode):
             for body in self.asleep:
                 w._set_sleeping(body, True)
         control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
-        mult, change = p.multiplyTransforms, p.changeConstraint
+        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
         mode, zero, forces = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4
         kp, kd = [POSITION_GAIN] * 4, [1.0] * 4
         origin, closed, images, grasp = [0.0, 0.0, 0.0], False, [], None
@@ -669,7 +669,8 @@ class _FastEpisode(_Episode):
             if self.asleep and i % REST_EVERY == 0 and i >= 1:
                 self._wake_moved()
             if i % 8 == 0 and i < n_run:
-                self.track_err = max(self.track_err, float(np.abs(w.joint_positions() - Qc[i]).max()))
+                now, target = joint_states(robot, arm, physicsClientId=cid), targets[i]
+                self.track_err = max(self.track_err, *(abs(s[0] - v) for s, v in zip(now, target)))
             if every and i % every == 0:
                 images.append(w.render(size))
             if self.released is not None and stop_at_rest and i % REST_EVERY == 0 and self._at_rest(i):
