@@ -14,7 +14,9 @@ Modelling choices: the hand, finger and forearm never collide with the
 cylinder (they wrap it in a grasp, which the constraint stands for); the
 servos get position targets without velocity feed-forward; rolling friction
 1e-3; the scene is rebuilt before each episode after the first, so an
-episode's outcome depends only on its situation and commands. Objects resting
+episode's outcome depends only on its situation and commands; the table, floor
+and cube are Bullet rigid bodies (its rigid-body solver), the cylinder a
+multibody like the robot (``fast=False``: all multibodies). Objects resting
 untouched sleep, and an episode ends once the released objects are at rest
 and the arm clear of them (``run_episode``; ``reference=True`` simulates every
 body at every step to the end).
@@ -348,6 +350,11 @@ class StackingWorld:
             passes at least ``ARM_CLEARANCE`` from them (``stopped="at rest"``; the final poses are
             those at that moment, ``tracking_error`` covers the trajectory up to it). Rendering
             simulates to the end either way.
+        fast : bool
+            The table, the floor and the cube as Bullet rigid bodies, only the objects rebuilt
+            between episodes, sleeping objects polled every ``REST_EVERY`` steps (default). False
+            is the previous episode (multibody objects, the scene rebuilt, a poll every step),
+            kept for comparisons: success agrees on >= 99% of a fixed set of situations (tested).
 
         Returns
         -------
