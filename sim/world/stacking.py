@@ -14,7 +14,9 @@ Modelling choices: the hand, finger and forearm never collide with the
 cylinder (they wrap it in a grasp, which the constraint stands for); the
 servos get position targets without velocity feed-forward; rolling friction
 1e-3; the scene is rebuilt before each episode after the first, so an
-episode's outcome depends only on its situation and commands. Objects resting
+episode's outcome depends only on its situation and commands; the table, floor
+and cube are Bullet rigid bodies (its rigid-body solver), the cylinder a
+multibody like the robot (``fast=False``: all multibodies). Objects resting
 untouched sleep, and an episode ends once the released objects are at rest
 and the arm clear of them (``run_episode``; ``reference=True`` simulates every
 body at every step to the end).
@@ -161,14 +163,21 @@ class StackingWorld:
         self.p = p
         self.timestep = float(timestep)
         self.cid = p.connect(p.GUI if gui else p.DIRECT)
-        self._build()
+        self._build(rigid_objects=True)
         self.situation = None
         if situation is not None:
             self.reset(situation)
 
-    def _build(self):
+    def _build(self, rigid_objects: bool):
         p = self.p
         c = dict(physicsClientId=self.cid)
+        # Rigid objects: the table, the floor and the cube are Bullet rigid bodies (maximal
+        # coordinates, its rigid-body solver); otherwise one-link multibodies like the robot, whose
+        # contacts the Featherstone solver handles at about three times the cost (measured: 170 ->
+        # 80 us a step with both objects resting awake, 140 -> 50 us asleep). The cylinder stays a
+        # multibody: the grasp constraint (a multibody fixed constraint) holds a rigid body looser.
+        self.rigid_objects = bool(rigid_objects)
+        m = dict(useMaximalCoordinates=self.rigid_objects, **c)
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
@@ -180,14 +189,22 @@ class StackingWorld:
         self.finger = jidx[FINGER_JOINT]
         self.hand = lidx[HAND_LINK]
         self.links = list(lidx.values())
+        for link in self.links:
+            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
+        self._build_objects(m)
+
+    def _build_objects(self, m: dict) -> None:
+        """The table, floor, cylinder and cube (created after the robot, in this order)."""
+        p = self.p
+        c = dict(physicsClientId=self.cid)
         tbl_half = [0.2, 0.3, 0.01]
         self.table = p.createMultiBody(
             0, p.createCollisionShape(p.GEOM_BOX, halfExtents=tbl_half, **c),
             p.createVisualShape(p.GEOM_BOX, halfExtents=tbl_half, rgbaColor=[0.55, 0.4, 0.28, 1], **c),
-            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **c)
+            basePosition=[0.22, -0.05, TABLE_Z - tbl_half[2]], **m)
         floor_half = [2, 2, 0.05]
         self.floor = p.createMultiBody(0, p.createCollisionShape(p.GEOM_BOX, halfExtents=floor_half, **c),
-                                       basePosition=[0, 0, -0.6], **c)
+                                       basePosition=[0, 0, -0.6], **m)
         self.cylinder = p.createMultiBody(
             CYL_MASS, p.createCollisionShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, height=CYL_HEIGHT, **c),
             p.createVisualShape(p.GEOM_CYLINDER, radius=CYL_RADIUS, length=CYL_HEIGHT, rgbaColor=[0.85, 0.1, 0.1, 1], **c),
@@ -196,12 +213,10 @@ class StackingWorld:
         self.cube = p.createMultiBody(
             CUBE_MASS, p.createCollisionShape(p.GEOM_BOX, halfExtents=[h, h, h], **c),
             p.createVisualShape(p.GEOM_BOX, halfExtents=[h, h, h], rgbaColor=[0.95, 0.8, 0.1, 1], **c),
-            basePosition=[0.15, -0.2, cube_z()], **c)
+            basePosition=[0.15, -0.2, cube_z()], **m)
         for body in (self.table, self.cylinder, self.cube):
             p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
                              spinningFriction=ROLLING_FRICTION, **c)
-        for link in self.links:
-            p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
         # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
         for link in (self.hand, self.finger, self.arm[3]):
             p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
@@ -209,19 +224,31 @@ class StackingWorld:
         self._dirty = False
 
     # -- episode ---------------------------------------------------------------------------------
-    def reset(self, situation: Situation, q0=None) -> None:
-        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
+    def reset(self, situation: Situation, q0=None, *, rigid_objects: bool = True) -> None:
+        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose).
+
+        ``rigid_objects``: the table, floor and cube as Bullet rigid bodies (default) or, False, as
+        one-link multibodies (the previous world; see :meth:`run_episode`).
+        """
         p, c = self.p, dict(physicsClientId=self.cid)
         # Overlapping objects, or objects off the reachable table area, are errors; any layout that
         # leaves the task possible is allowed (a learner may be tested on unusual situations).
         check_situation(situation, min_distance=NO_OVERLAP)
         self._release()
-        if self._dirty:
+        if self._dirty and self.rigid_objects and rigid_objects:
+            # Rebuild the objects after an episode (the robot's joint states are reset below): their
+            # contact manifolds go with them, the robot keeps none of its own (no self-collision),
+            # and new bodies come after the robot in the same order, so an episode's outcome equals
+            # a fresh client's to the bit (tested) without reloading the URDF (~10 ms).
+            for body in (self.cube, self.cylinder, self.floor, self.table):
+                p.removeBody(body, **c)
+            self._build_objects(dict(useMaximalCoordinates=True, **c))
+        elif self._dirty or self.rigid_objects != bool(rigid_objects):
             # Rebuild the scene after an episode: PyBullet keeps solver and contact state that restoreState
             # does not clear (measured: 5e-5 m differences in outcome), so an episode's result would depend
             # on the episodes before it. Rebuilding costs about 30 ms.
             p.resetSimulation(**c)
-            self._build()
+            self._build(rigid_objects)
         self.situation = situation
         q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
         for j, v in zip(self.arm, q0):
@@ -288,7 +315,7 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True, reference: bool = False) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -323,15 +350,21 @@ class StackingWorld:
             passes at least ``ARM_CLEARANCE`` from them (``stopped="at rest"``; the final poses are
             those at that moment, ``tracking_error`` covers the trajectory up to it). Rendering
             simulates to the end either way.
+        fast : bool
+            The table, the floor and the cube as Bullet rigid bodies, only the objects rebuilt
+            between episodes, sleeping objects polled every ``REST_EVERY`` steps (default). False
+            is the previous episode (multibody objects, the scene rebuilt, a poll every step),
+            kept for comparisons: success agrees on >= 99% of a fixed set of situations (tested).
 
         Returns
         -------
         Outcome
         """
         t_wall = time.perf_counter()
-        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle)
+        Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects=fast)
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        ep = _Episode(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
+        kind = _FastEpisode if fast else _Episode
+        ep = kind(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
         images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
         out = self._check()
         if ep.stopped == "missed the grasp":  # the cylinder was never lifted: the stacking check cannot pass
@@ -344,7 +377,7 @@ class StackingWorld:
         self._release()
         return Outcome(**out, frames=frames, wall_time=time.perf_counter() - t_wall)
 
-    def _commands(self, q, gripper, dt, situation, settle):
+    def _commands(self, q, gripper, dt, situation, settle, *, rigid_objects: bool):
         """Check an episode's commands, reset the scene and resample them at the physics rate.
 
         Returns the joint targets (n_all, 4), the gripper closed flags (n_all,) and the number of
@@ -363,7 +396,7 @@ class StackingWorld:
             raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
         if situation is None and self.situation is None:
             raise CuebenchError("situation: the world has no situation; pass one")
-        self.reset(self.situation if situation is None else situation, q[0])
+        self.reset(self.situation if situation is None else situation, q[0], rigid_objects=rigid_objects)
         self._dirty = True
         T = (n - 1) * dt
         n_run = int(np.ceil(T / self.timestep)) + 1
@@ -593,3 +626,65 @@ class _Episode:
             return False
         return min(_segment_distance(pos[w.cube], shoulder, elbow).min(),
                    _segment_distance(pos[w.cube], elbow, hand).min()) >= ARM_CLEARANCE
+
+
+class _FastEpisode(_Episode):
+    """:class:`_Episode` with fewer calls into PyBullet per step (``run_episode(fast=True)``).
+
+    The same steps and commands; what differs: the sleeping objects' velocities are polled every
+    ``REST_EVERY`` steps instead of every step (a body moved by the arm is solved by Bullet from
+    the first step anyway; the poll only decides when it may no longer fall asleep), and the grasp
+    constraint's child frame is updated with one transform call inlined in the loop.
+    """
+
+    def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        w, p, Qc = self.w, self.w.p, self.Qc
+        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        targets, gc = Qc.tolist(), self.Gc.tolist()
+        changed = np.ones(len(Qc), bool)
+        changed[1:] = np.any(np.diff(Qc, axis=0) != 0, axis=1)
+        send = changed.tolist() if self.shortcuts else [True] * len(Qc)
+        if self.shortcuts:
+            self.asleep = [w.cylinder, w.cube]
+            for body in self.asleep:
+                w._set_sleeping(body, True)
+        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
+        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
+        mode, zero, forces = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4
+        kp, kd = [POSITION_GAIN] * 4, [1.0] * 4
+        origin, closed, images, grasp = [0.0, 0.0, 0.0], False, [], None
+        stop_at_rest, n_run = self.stop_at_rest, self.n_run
+        for i in range(len(targets)):
+            if send[i]:
+                control(robot, arm, mode, targetPositions=targets[i], targetVelocities=zero, forces=forces,
+                        positionGains=kp, velocityGains=kd, physicsClientId=cid)
+            if gc[i] != closed:
+                closed = gc[i]
+                if self._gripper(i, closed) and stop_on_miss:
+                    self.stopped, self.n_done = "missed the grasp", i
+                    break
+                grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
+            if grasp is not None:
+                # Child frame T_cyl^-1 T_hand with T_cyl = (hand + R_hand r_local, q_up): position
+                # -R_up^-1 R_hand r_local, orientation q_up^-1 q_hand.
+                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
+                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
+                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
+                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                       physicsClientId=cid)
+            step(physicsClientId=cid)
+            if self.asleep and i % REST_EVERY == 0 and i >= 1:
+                self._wake_moved()
+            if i % 8 == 0 and i < n_run:
+                now, target = joint_states(robot, arm, physicsClientId=cid), targets[i]
+                self.track_err = max(self.track_err, *(abs(s[0] - v) for s, v in zip(now, target)))
+            if every and i % every == 0:
+                images.append(w.render(size))
+            if self.released is not None and stop_at_rest and i % REST_EVERY == 0 and self._at_rest(i):
+                self.stopped, self.n_done = "at rest", i + 1
+                break
+        return images
+
+
+def _conjugate(q) -> tuple:
+    return (-q[0], -q[1], -q[2], q[3])
