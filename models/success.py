@@ -121,6 +121,26 @@ def _interval(draws) -> dict:
     return {"mean": float(np.mean(draws)), "hdi94": [float(lo), float(hi)]}
 
 
+def hdi_rule(hdi, converged) -> str:
+    """The conclusion rule of every study, fixed before the data: where a difference's 94% HDI lies.
+
+    ``"above"`` when the HDI ``(low, high)`` of a population difference lies above 0, ``"below"``
+    when it lies below, ``"contains 0"`` otherwise, and ``"not converged"`` whatever the numbers
+    when the fit failed its checks (R-hat, ESS, divergences): an unconverged fit never concludes.
+    """
+    try:
+        lo, hi = (float(v) for v in hdi)
+    except (TypeError, ValueError):
+        raise CuebenchError(f"hdi: expected (low, high), got {hdi!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
+        raise CuebenchError(f"hdi: expected finite (low, high) with lo <= hi, got {hdi!r}")
+    if not isinstance(converged, (bool, np.bool_)):
+        raise CuebenchError(f"converged: must be True or False, got {converged!r}")
+    if not converged:
+        return "not converged"
+    return "above" if lo > 0 else "below" if hi < 0 else "contains 0"
+
+
 def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, chains: int = 4,
                 seed: int = 0, target_accept: float = 0.9, sampler: str = "nutpie") -> dict:
     """Fit the model to outcomes ``y`` (condition, session, situation); JSON-ready summary.
@@ -174,4 +194,4 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     return out
 
 
-__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "population_draws", "sign_test"]
+__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "sign_test"]

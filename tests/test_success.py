@@ -111,3 +111,20 @@ def test_bad_arguments_fail_before_sampling():
         fit_success(y, ["a", "b"], sampler="metropolis")
     with pytest.raises(CuebenchError, match="draws"):
         fit_success(y, ["a", "b"], draws=0)
+
+
+@pytest.mark.parametrize("hdi, converged, expected", [
+    ((0.01, 0.3), True, "above"), ((-0.3, -0.01), True, "below"), ((-0.1, 0.2), True, "contains 0"),
+    ((0.01, 0.3), False, "not converged"), ((0.0, 0.3), True, "contains 0"),
+])
+def test_hdi_rule_reads_where_the_interval_lies(hdi, converged, expected):
+    from cuebench.models.success import hdi_rule
+    assert hdi_rule(hdi, converged) == expected
+
+
+@pytest.mark.parametrize("hdi, converged", [((0.3, 0.1), True), ((np.nan, 0.1), True), ("ab", True),
+                                            ((0.1, 0.2), "yes")])
+def test_hdi_rule_bad_input(hdi, converged):
+    from cuebench.models.success import hdi_rule
+    with pytest.raises(CuebenchError):
+        hdi_rule(hdi, converged)

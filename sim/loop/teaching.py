@@ -41,6 +41,7 @@ import numpy as np
 import xarray as xr
 from cuebench.models.data import build_demo_set, select_demos
 from cuebench.models.errors import CuebenchError
+from cuebench.models.success import hdi_rule
 from cuebench.models.skill import SkillModel
 from cuebench.sim.loop.evaluate import run_situations, wilson
 from cuebench.sim.loop.reproduce import CHANNELS, execute, plan, with_elevation
@@ -306,15 +307,12 @@ def conclude(contrast: dict, diagnostics: dict) -> str:
     yields a conclusion.
     """
     try:
-        lo, hi = (float(x) for x in contrast["hdi94"])
-        ok = diagnostics["converged"]
-    except (KeyError, TypeError, ValueError):
+        hdi, ok = contrast["hdi94"], diagnostics["converged"]
+    except (KeyError, TypeError):
         raise CuebenchError("conclude: expected a contrast with 'hdi94' [lo, hi] and diagnostics with 'converged'") \
             from None
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo > hi:
-        raise CuebenchError(f"conclude: hdi94 must be finite with lo <= hi, got {[lo, hi]}")
-    if not isinstance(ok, (bool, np.bool_)):
-        raise CuebenchError(f"conclude: diagnostics['converged'] must be True or False, got {ok!r}")
-    if not ok:
-        return "not converged"
-    return "better" if lo > 0 else "worse" if hi < 0 else "undetermined"
+    try:
+        where = hdi_rule(hdi, ok)
+    except CuebenchError as exc:
+        raise CuebenchError(f"conclude: {exc}") from None
+    return {"above": "better", "below": "worse", "contains 0": "undetermined", "not converged": "not converged"}[where]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from cuebench.models.errors import CuebenchError
+from cuebench.models.success import hdi_rule
 
 FINDINGS = ("better", "worse", "not distinguished", "no conclusion", "disagree")
 _PHRASE = {"better": "succeeds more often than", "worse": "succeeds less often than",
@@ -44,17 +45,13 @@ def contrast(summary: dict, a: str, b: str) -> dict:
 
 def finding(c: dict, converged: bool) -> str:
     """The rule of the module docstring applied to one contrast."""
-    lo, hi = c["hdi94"]
-    if not converged:
+    where = hdi_rule(c["hdi94"], bool(converged))
+    if where == "not converged":
         return "no conclusion"
     sign_says = np.sign(c["sessions_a_better"] - c["sessions_b_better"])
     if c["exact_p"] < 0.05 and sign_says != np.sign(c["mean"]):
         return "disagree"
-    if lo > 0:
-        return "better"
-    if hi < 0:
-        return "worse"
-    return "not distinguished"
+    return {"above": "better", "below": "worse", "contains 0": "not distinguished"}[where]
 
 
 def sentence(summary: dict, a: str, b: str, label_a: str | None = None, label_b: str | None = None) -> str:

@@ -17,22 +17,17 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from cuebench.models.errors import CuebenchError
+from cuebench.models.success import hdi_rule
 
 EFFECTS = ("helps", "hurts", "unclear", "unconverged")
 
 
+_WORDS = {"above": "helps", "below": "hurts", "contains 0": "unclear", "not converged": "unconverged"}
+
+
 def cue_effect(hdi, converged: bool) -> str:
     """The verdict of one contrast ``method - none`` from its 94% HDI ``(low, high)`` (module docstring)."""
-    lo, hi = (float(v) for v in hdi)
-    if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-        raise CuebenchError(f"hdi: expected finite (low, high) with low <= high, got {hdi}")
-    if not converged:
-        return "unconverged"
-    if lo > 0:
-        return "helps"
-    if hi < 0:
-        return "hurts"
-    return "unclear"
+    return _WORDS[hdi_rule(hdi, bool(converged))]
 
 
 def band(points, effects, which: str = "helps") -> list:
