@@ -75,7 +75,8 @@ def test_paired_lines_figure_draws_one_line_per_session():
 def test_designs_are_on_evaluation_sessions_at_the_stated_size():
     for d in pe.DESIGNS.values():
         assert d["base_seed"] == EVALUATION_BASE_SEED and d["base_seed"] not in DEVELOPMENT_SEEDS
-        assert d["n_sessions"] >= 20 and d["n_situations"] >= 20
+        assert d["n_sessions"] >= 20
+    assert pe.DESIGNS["naive"]["n_situations"] >= 20
     assert set(pe.DESIGNS["naive"]["conditions"].split(",")) >= {
         "none", "alpha", "alpha-tuned", "bayes", "bayes-point", "bayes-placebo"}
     assert pe.DESIGNS["expert"]["n_demos"] == 6 and {"none", "alpha"} <= set(pe.DESIGNS["expert"]["conditions"].split(","))

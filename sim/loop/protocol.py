@@ -35,10 +35,10 @@ TUNING_CELL = {"teacher": "naive", "n_demos": 5}
 
 #: Chosen by ``python -m cuebench.sim.loop.protocol --only alpha --sessions 8 --situations 10
 #: --grid 0,0.25,0.5,0.6,0.7,0.75,0.8,0.85,0.9,0.95`` (development sessions 1001-1008, naive teacher,
-#: 5 demonstrations, 80 paired episodes per alpha): pooled success 0.11, 0.13, 0.14, 0.15, 0.16, 0.19,
-#: 0.19, 0.18, 0.19, 0.19 at those alphas. The rule picks the highest pooled success and the smallest
-#: alpha on ties: 0.75 (0.8, 0.9 and 0.95 tie with it; success is flat above 0.75).
-TUNED_ALPHA = 0.75
+#: 5 demonstrations, 80 paired episodes per alpha, the real-voice speech detector): pooled success 0.11,
+#: 0.11, 0.11, 0.14, 0.15, 0.15, 0.16, 0.18, 0.19, 0.16 at those alphas. The rule picks the highest pooled
+#: success (the smallest alpha on ties): 0.9.
+TUNED_ALPHA = 0.9
 #: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 8 --situations 10
 #: --models d,b,a,c`` (the same 80 paired episodes): pooled success (d) 0.44, (b) 0.10, (a) 0.13; (c) was
 #: not a candidate because its calibration is refused (it does not converge, see bayes_priors). Ties
