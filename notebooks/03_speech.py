@@ -531,5 +531,5 @@ studies.verdict(
               f"{checks[('baseline', 'rows')]['pooled AUC'][0]:.3f}, "
               f"{checks[('baseline', 'rows')]['hits'][0]:.0%}, {checks[('baseline', 'rows')]['false alarms'][0]:.0%})."),
     key_figure="fig7_speech_gaze",
-    key_numbers=["pS_max_this", "pS_max_there", "pS_mean_elsewhere", f"heldout_auc_{best_auc}",
-                 "loso_auc_running_cal_decision", "loso_fa_running_cal_decision", "loso_auc_baseline_q90"])
+    key_numbers=["pS_max_this", "loso_auc_running_cal_decision", "loso_fa_running_cal_decision",
+                 "loso_auc_baseline_q90"])

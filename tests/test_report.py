@@ -214,7 +214,8 @@ def test_study_needs(tmp_path):
         report.study_needs(p)
     # the shipped studies declare what they read
     nb = studies.ROOT / "notebooks"
-    assert report.study_needs(nb / "05_bayes.py") == {"speech_detector", "shape_prior", "cue_prior"}
+    assert report.study_needs(nb / "05_bayes.py") == {"speech_detector", "shape_prior", "cue_prior", "experiment_naive"}
+    assert report.study_needs(nb / "06_reproduction.py") == {"experiment_naive", "experiment_expert"}
     assert report.study_needs(nb / "01_encoding.py") == set()
     with pytest.raises(CuebenchError, match="workers"):
         report.build_report(tmp_path / "r", nb, workers=0)
@@ -491,6 +492,7 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     fake = tuple(Derived(n, f"nonexistent/{n}.json", build=never, inputs=dict, check=never)
                  for n in ("shape_prior", "cue_prior"))
     monkeypatch.setattr(build_data, "BUILDERS", fake)
+    monkeypatch.setattr(scheduling, "BUILDERS", fake)   # the scheduler holds its own binding; real data may exist
     log, lock, active = [], threading.Lock(), {"data": 0, "max_data": 0}
 
     def fake_build(name, extra_env=None, stopper=None):

@@ -40,9 +40,9 @@ TUNING_CELL = {"teacher": "naive", "n_demos": 5}
 #: success (the smallest alpha on ties): 0.9.
 TUNED_ALPHA = 0.9
 #: Chosen by ``python -m cuebench.sim.loop.protocol --only bayes --sessions 8 --situations 10
-#: --models d,b,a,c`` (the same 80 paired episodes): pooled success (d) 0.44, (b) 0.10, (a) 0.13; (c) was
-#: not a candidate because its calibration is refused (it does not converge, see bayes_priors). Ties
-#: would go to the cheaper model (d, b, c, a).
+#: --models d,b,a,c`` (the same 80 paired episodes, the real-voice detector): pooled success (d) 0.46,
+#: (b) 0.11, (a) 0.13, (c) 0.13 (its calibration converged at the second attempt in that run; a model
+#: whose calibration is refused is no candidate). Ties would go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
