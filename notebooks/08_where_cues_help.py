@@ -301,5 +301,4 @@ print(sentence)
 _ = studies.verdict(
     question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
     sentence=sentence, key_figure="spread",
-    key_numbers=[k for k in ("bayes_minus_none_2mm", "bayes_minus_none_different", "bayes_minus_none_R0",
-                             "success_expert_bayes") if k in studies.load_results()["headlines"]])
+    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_R0", "bayes_minus_none_R1", "success_expert_bayes"])
