@@ -120,3 +120,26 @@ def test_a_built_experiment_is_the_experiment_and_is_keyed(tmp_path, monkeypatch
     with xr.open_dataset(pe.EXPERT_EXPERIMENT.path) as kept:   # the failed rebuild left the old file whole
         assert kept.sizes["situation"] == 1
     json.loads(pe.summary_path(pe.EXPERT_EXPERIMENT.path).read_text())
+
+
+def test_an_unconverged_summary_is_refitted_once_with_more_draws(monkeypatch):
+    from cuebench.sim.loop import experiment
+
+    calls = []
+
+    def fake_fit(y, names, pairs=None, draws=1000, tune=1000, seed=0, target_accept=0.9):
+        calls.append((draws, tune, target_accept))
+        ok = len(calls) > 1 and draws >= 200
+        return {"conditions": {}, "contrasts": [], "diagnostics": {"converged": ok, "r_hat_max": 1.0 if ok else 1.02}}
+
+    ds = xr.Dataset({"success": (("condition", "session", "situation"), np.ones((2, 2, 1), np.int8))},
+                    coords={"condition": ["none", "alpha"], "session": [1, 2], "situation": [0]})
+    monkeypatch.setattr(experiment, "fit_success", fake_fit)
+    out = experiment.summarize(ds, draws=100)
+    assert calls == [(100, 100, 0.9), (200, 200, 0.95)]
+    assert out["diagnostics"]["converged"] and [a["converged"] for a in out["diagnostics"]["attempts"]] == [False, True]
+    calls.clear()
+    monkeypatch.setattr(experiment, "fit_success", lambda *a, **k: {**fake_fit(*a, **k), "diagnostics": {
+        "converged": False, "r_hat_max": 1.02}})
+    out = experiment.summarize(ds, draws=100)
+    assert len(calls) == 2 and out["diagnostics"]["converged"] is False   # a second failure is reported, not hidden

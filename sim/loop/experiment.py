@@ -325,9 +325,21 @@ def contrast_pairs(names) -> list[tuple[str, str]]:
 
 
 def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
-    """The SUMMARY.json content: the Bayesian analysis of the outcomes plus what was run."""
+    """The SUMMARY.json content: the Bayesian analysis of the outcomes plus what was run.
+
+    A fit that fails its checks (R-hat, bulk ESS, divergences) is refitted once with twice the
+    draws and tuning and a higher target acceptance; ``diagnostics["attempts"]`` lists both, and a
+    second failure stays ``"converged": false`` (never a silent number).
+    """
     names = [str(c) for c in ds["condition"].values]
-    out = fit_success(ds["success"].values, names, pairs=contrast_pairs(names), draws=draws, tune=draws, seed=seed)
+    y, pairs = ds["success"].values, contrast_pairs(names)
+    out = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed)
+    attempts = [{"draws": int(draws), "tune": int(draws), "target_accept": 0.9, **out["diagnostics"]}]
+    if not out["diagnostics"]["converged"]:
+        out = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed, target_accept=0.95)
+        attempts.append({"draws": 2 * int(draws), "tune": 2 * int(draws), "target_accept": 0.95,
+                         **out["diagnostics"]})
+    out["diagnostics"]["attempts"] = attempts
     out["design"] = {k: (v.item() if hasattr(v, "item") else v) for k, v in ds.attrs.items()}
     out["design"].update(sessions=[int(s) for s in ds["session"].values], situations=int(ds.sizes["situation"]))
     return out
