@@ -521,13 +521,10 @@ display(Markdown(
 studies.verdict(
     question="Does the speech prior p^S (Eq. 2) light up at the stressed words and stay low elsewhere?",
     sentence=(f"Max p^S is {max_this:.2f} near THIS and {max_there:.2f} near THERE, mean {pS[far].mean():.3f} "
-              f"farther than 0.75 s from them; on held-out voices and phrases the best pitch tracker "
-              f"({best_auc}) separates attentional from neutral utterances with AUC {auc[best_auc]:.3f}. "
-              f"On real voices held out one speaker at a time the default detector (running estimate, utterance "
-              f"decision calibrated on the other speakers) reaches pooled AUC "
-              f"{checks[('running+cal', 'rows_decision')]['pooled AUC'][0]:.3f}, hits "
+              f"farther than 0.75 s from them. Real voices, one speaker held out at a time: the default detector "
+              f"reaches pooled AUC {checks[('running+cal', 'rows_decision')]['pooled AUC'][0]:.3f}, hits "
               f"{checks[('running+cal', 'rows_decision')]['hits'][0]:.0%}, false alarms "
-              f"{checks[('running+cal', 'rows_decision')]['false alarms'][0]:.0%} (the paper-structure baseline: "
+              f"{checks[('running+cal', 'rows_decision')]['false alarms'][0]:.0%} (paper-structure baseline "
               f"{checks[('baseline', 'rows')]['pooled AUC'][0]:.3f}, "
               f"{checks[('baseline', 'rows')]['hits'][0]:.0%}, {checks[('baseline', 'rows')]['false alarms'][0]:.0%})."),
     key_figure="fig7_speech_gaze",
