@@ -233,3 +233,36 @@ def test_cue_reliability_leaves_situations_and_motion_paired(situation):
         np.testing.assert_array_equal(pa["hand"], pb["hand"])
         assert pa["events"]["grasp"] == pb["events"]["grasp"]
         assert not np.array_equal(pa["gaze_point"], pb["gaze_point"])
+
+
+def test_a_situation_the_teacher_cannot_show_is_moved_a_little():
+    """A chosen situation the arm cannot demonstrate is replaced by a nearby one; the others stay as chosen."""
+    from cuebench.sim.teacher.demonstrator import Teacher
+    from cuebench.sim.teacher.sessions import seeds, session_demos
+
+    seed = 4006531922          # a graded session whose 4th situation the teacher cannot plan
+    chosen = Teacher("graded", seed=seeds(seed)["teacher"]).situations(5)
+    ds = session_demos("graded", 5, seed, cues=False)
+    moved = np.linalg.norm(ds["position_cylinder"].values[:, :2] - np.array([s.cylinder[:2] for s in chosen]), axis=1)
+    assert np.all(moved[[0, 1, 2, 4]] < 0.005) and 0.005 < moved[3] < 0.08
+
+
+def test_given_situations_are_demonstrated_as_given(monkeypatch):
+    from cuebench.sim.teacher import demonstrator as dm
+
+    real, calls = dm.Teacher.plan, []
+
+    def fails_first(self, situation, *a, **k):
+        calls.append(situation)
+        if len(calls) == 1:
+            raise dm.UnplannableSituation("teacher: could not plan")
+        return real(self, situation, *a, **k)
+
+    monkeypatch.setattr(dm.Teacher, "plan", fails_first)
+    t = dm.Teacher("different", seed=3)
+    sits = t.situations(2)
+    with pytest.raises(dm.UnplannableSituation):
+        dm.Teacher("different", seed=3).demo_set(2, situations=sits)
+    calls.clear()
+    ds = dm.Teacher("different", seed=3).demo_set(2)
+    assert ds.sizes["demo"] == 2 and calls[1] is not calls[0] and calls[1] != calls[0]

@@ -140,6 +140,15 @@ def _seg(p0, p1, s, bulge=None):
     return out
 
 
+class UnplannableSituation(CuebenchError):
+    """The teacher finds no motion within the arm's joint ranges for a situation."""
+
+
+#: A teacher who cannot demonstrate a situation it chose moves the objects a little and tries again:
+#: up to this many times, each time within this spread (m) of the situation it could not show.
+REPLAN_TRIES, REPLAN_SPREAD = 5, 0.02
+
+
 class Teacher:
     """A simulated human teacher of the stacking skill.
 
@@ -284,7 +293,8 @@ class Teacher:
             out = self._try_plan(situation, rate, rng)
             if out is not None:
                 return out
-        raise CuebenchError("teacher: could not plan a demonstration within the arm's joint ranges for this situation")
+        raise UnplannableSituation("teacher: could not plan a demonstration within the arm's joint ranges for "
+                                   "this situation")
 
     def _try_plan(self, s: Situation, rate, rng):
         st = self.style
@@ -593,15 +603,31 @@ class Teacher:
                          events=ev, traces=traces)
 
     # -- sets ----------------------------------------------------------------------------------------
+    def _demonstrate_chosen(self, situation: Situation) -> Recording:
+        """:meth:`demonstrate` a situation the teacher chose; one it cannot show is replaced by a nearby one.
+
+        A person setting up their own demonstration moves the objects a little when the arm cannot do it
+        (up to :data:`REPLAN_TRIES` times within :data:`REPLAN_SPREAD` m); the rng is only drawn on such a
+        failure, so every session whose situations can all be shown is unchanged. Situations the caller
+        gives are demonstrated as given (an error if impossible).
+        """
+        for _ in range(REPLAN_TRIES):
+            try:
+                return self.demonstrate(situation)
+            except UnplannableSituation:
+                situation = sample_situations(1, self.rng, center=situation, spread=REPLAN_SPREAD)[0]
+        return self.demonstrate(situation)
+
     def demo_set(self, n: int, situations=None, n_steps: int = 200, duration: float = 8.0) -> xr.Dataset:
         """``n`` observational demonstrations as a :func:`cuebench.models.data.build_demo_set` Dataset.
 
         Adds ``this_time`` and ``there_time`` (demo,) on the rescaled axis, and attrs naming the teacher.
         """
-        sits = self.situations(n) if situations is None else list(situations)
+        chosen = situations is None
+        sits = self.situations(n) if chosen else list(situations)
         if len(sits) != int(n):
             raise CuebenchError(f"situations: got {len(sits)} for n = {n}")
-        recs = [self.demonstrate(s) for s in sits]
+        recs = [self._demonstrate_chosen(s) if chosen else self.demonstrate(s) for s in sits]
         ds = build_demo_set(recs, n_steps=n_steps, duration=duration, attrs=dict(
             teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
