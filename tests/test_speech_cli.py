@@ -144,6 +144,7 @@ def test_enrolment_needs_a_speaker_normalised_detector(tmp_path, narration, caps
     from cuebench.sim.teacher import detector
     path, _ = narration
     paper = detector.ensure_paper_detector()          # per-utterance normalisation
+    capsys.readouterr()                               # its build line, on a fresh machine
     assert main(["speech", str(path), "--model", str(paper), "--enrol", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("cuebench: error:") and "speaker-normalised" in err and len(err.strip().splitlines()) == 1
