@@ -153,7 +153,8 @@ def test_end_to_end_and_dask_equals_local(tmp_path, capsys):
     (con,) = s["contrasts"]
     assert (con["a"], con["b"]) == ("alpha", "none") and set(con) >= {"mean", "hdi94", "p_a_better", "exact_p",
                                                                        "sessions_a_better", "sessions_b_better"}
-    assert set(s["diagnostics"]) == {"r_hat_max", "ess_bulk_min", "divergences", "converged"}
+    assert set(s["diagnostics"]) >= {"r_hat_max", "ess_bulk_min", "divergences", "converged"}
+    assert [a["converged"] for a in s["diagnostics"]["attempts"]][-1] == s["diagnostics"]["converged"]
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         remote = exp.run_experiment("naive", 3, TWO, exp.session_seeds(11, 2), 2, scheduler=cluster.scheduler_address)
