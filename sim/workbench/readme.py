@@ -59,7 +59,8 @@ def results_block(report_dir) -> str:
     lines = [START, "",
              f"From the report of commit `{str(meta.get('git_commit', '?'))[:12]}`, generated "
              f"{meta.get('generated', '?')} on {meta.get('machine', {}).get('cpu', 'this machine')} "
-             f"({meta.get('total_wall_s', '?')} s). Each number says whether it comes from one teacher session "
+             f"(the last report command took {meta.get('total_wall_s', '?')} s; a run with --only reruns some studies "
+             "and keeps the others' last results). Each number says whether it comes from one teacher session "
              "or from a population of sessions; numbers without a scope come from the study's single session "
              "(see its page).", "",
              "| study | verdict (computed by the study) | key numbers |", "|---|---|---|"]
