@@ -18,6 +18,23 @@ a condition's typical success between 5% and 95% without piling mass at 0 or 1
 differ by several log-odds while shrinking towards no difference. The effects
 are non-centred because few sessions put the posterior near ``sigma -> 0``.
 
+**How it is sampled.** Written as above, the likelihood sees only ``beta_c + u_s``:
+moving every ``beta_c`` up and every ``u_s`` down by the same amount changes nothing
+but the priors, and NUTS mixes slowly along that ridge (R-hat 1.012 on a
+20-session experiment at 2000 draws). The sampler therefore runs the same model
+in identified coordinates. Split the session effects into their mean and the rest,
+``u_s = ubar + w_s``: ``w`` is ``ZeroSumNormal(sigma_session)`` (covariance
+``sigma^2 (I - J/S)``, exactly the law of ``u - mean(u)`` for iid ``u``) and
+independent of ``ubar ~ Normal(0, sigma^2 / S)``. The sampled condition levels are
+``gamma_c = beta_c + ubar``, whose prior is ``MvNormal(0, 1.5^2 I + (sigma^2/S) J)``;
+the likelihood is ``logit p = gamma_c + w_s + v_sj``. Given ``gamma`` and
+``sigma``, ``ubar`` is not informed by the data, so it is drawn after sampling
+from its conditional prior (:func:`split_levels`),
+``ubar | gamma ~ Normal(a sum(gamma) / (b + a C), a b / (b + a C))`` with
+``a = sigma^2 / S``, ``b = 1.5^2``, and ``beta_c = gamma_c - ubar``. The posterior
+of ``(beta, u, v, sigmas)`` is that of the model as written (tested against the
+direct parametrisation).
+
 The population success of condition ``c`` in a new session averages over a
 new session and situation, ``p_c = E[logistic(beta_c + u + v)]`` with
 ``u + v ~ Normal(0, sqrt(sigma_session^2 + sigma_situation^2))``, computed per
@@ -43,7 +60,8 @@ from .errors import CuebenchError
 R_HAT_MAX = 1.01
 ESS_BULK_MIN = 400
 HDI_PROB = 0.94
-FREE = ("beta", "sigma_session", "sigma_situation", "z_session", "z_situation")
+BETA_SD = 1.5
+FREE = ("gamma", "sigma_session", "sigma_situation", "w_session", "z_situation")
 _GH_X, _GH_W = np.polynomial.hermite.hermgauss(40)
 
 
@@ -77,21 +95,53 @@ def sign_test(y_a, y_b) -> dict:
 
 
 def build_model(y):
-    """The PyMC model of the module docstring for outcomes ``y`` (condition, session, situation)."""
+    """The PyMC model of the module docstring for outcomes ``y`` (condition, session, situation), in the
+    identified coordinates the sampler runs in (``gamma``, ``w_session``; see "How it is sampled")."""
     import pymc as pm
+    import pytensor.tensor as pt
 
     C, S, M = y.shape
     c, s, j = (a.ravel() for a in np.indices(y.shape))
     coords = {"condition": np.arange(C), "session": np.arange(S), "situation": np.arange(M)}
     with pm.Model(coords=coords) as model:
-        beta = pm.Normal("beta", 0.0, 1.5, dims="condition")
         sigma_s = pm.HalfNormal("sigma_session", 1.5)
         sigma_j = pm.HalfNormal("sigma_situation", 1.5)
-        z_s = pm.Normal("z_session", 0.0, 1.0, dims="session")
+        cov = BETA_SD ** 2 * pt.eye(C) + sigma_s ** 2 / S * pt.ones((C, C))
+        gamma = pm.MvNormal("gamma", mu=pt.zeros(C), cov=cov, dims="condition")
+        w_s = pm.ZeroSumNormal("w_session", sigma=1.0, dims="session")
         z_j = pm.Normal("z_situation", 0.0, 1.0, dims=("session", "situation"))
-        eta = beta[c] + sigma_s * z_s[s] + sigma_j * z_j[s, j]
+        eta = gamma[c] + sigma_s * w_s[s] + sigma_j * z_j[s, j]
         pm.Bernoulli("y", logit_p=eta, observed=y.ravel())
     return model
+
+
+def ubar_conditional(gamma, sigma_session, n_sessions: int):
+    """Mean and sd of the session effects' mean ``ubar`` given the sampled levels ``gamma`` (draw, condition)
+    and ``sigma_session`` (draw,): its conditional prior, which the data do not inform (module docstring)."""
+    gamma = np.asarray(gamma, float)
+    a = np.asarray(sigma_session, float) ** 2 / int(n_sessions)
+    b, C = BETA_SD ** 2, gamma.shape[1]
+    return a * gamma.sum(axis=1) / (b + a * C), np.sqrt(a * b / (b + a * C))
+
+
+def split_levels(gamma, sigma_session, n_sessions: int, seed: int = 0):
+    """``(beta, ubar)`` per draw: ``ubar`` drawn from :func:`ubar_conditional`, ``beta = gamma - ubar``."""
+    mean, sd = ubar_conditional(gamma, sigma_session, n_sessions)
+    ubar = mean + sd * np.random.default_rng(seed).standard_normal(mean.shape)
+    return np.asarray(gamma, float) - ubar[:, None], ubar
+
+
+def with_direct_effects(idata, n_sessions: int, seed: int = 0):
+    """Add the model's own parameters to a posterior sampled in identified coordinates: ``beta``
+    (condition effects) and ``u_session`` (session effects ``ubar + sigma_session * w``)."""
+    post = idata.posterior
+    ch, dr, C = post["gamma"].shape
+    beta, ubar = split_levels(post["gamma"].values.reshape(-1, C), post["sigma_session"].values.ravel(),
+                              n_sessions, seed)
+    u = ubar.reshape(ch, dr)[..., None] + post["sigma_session"].values[..., None] * post["w_session"].values
+    post["beta"] = (("chain", "draw", "condition"), beta.reshape(ch, dr, C))
+    post["u_session"] = (("chain", "draw", "session"), u)
+    return idata
 
 
 def diagnostics(idata) -> dict:
@@ -176,9 +226,10 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
         idata = pm.sample(draws=int(draws), tune=int(tune), chains=int(chains), cores=1, random_seed=int(seed),
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
                           nuts_sampler=sampler)
+    idata = with_direct_effects(idata, y.shape[1], seed)
     pop = population_draws(idata.posterior)
     out = {"conditions": {}, "contrasts": [], "diagnostics": diagnostics(idata),
-           "model": {"formula": "logit p = beta_c + u_s + v_sj", "draws": int(draws), "tune": int(tune),
+           "model": {"formula": "logit p = beta_c + u_s + v_sj", "sampled_as": "gamma_c + w_s + v_sj (w sums to 0)", "draws": int(draws), "tune": int(tune),
                      "chains": int(chains), "seed": int(seed), "hdi_prob": HDI_PROB}}
     for i, n in enumerate(names):
         out["conditions"][n] = {"success_rate": float(y[i].mean()),
@@ -194,4 +245,5 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     return out
 
 
-__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "sign_test"]
+__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "sign_test",
+           "split_levels", "ubar_conditional", "with_direct_effects"]

@@ -7,8 +7,10 @@ from cuebench.models.success import (
     check_outcomes,
     diagnostics,
     fit_success,
+    BETA_SD,
     population_draws,
     sign_test,
+    ubar_conditional,
 )
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -31,7 +33,7 @@ def true_population(beta, sigma_s, sigma_j, n=400_000):
 def test_recovers_known_effects():
     beta, ss, sj = np.array([-1.0, 1.2]), 0.5, 0.6
     y = simulate(beta, ss, sj, S=12, M=8, seed=3)
-    out = fit_success(y, ["none", "cue"], pairs=[("cue", "none")], draws=1000, tune=1000, seed=1)
+    out = fit_success(y, ["none", "cue"], pairs=[("cue", "none")], draws=2000, tune=1000, seed=1)
     assert out["diagnostics"]["converged"], out["diagnostics"]
     truth = true_population(beta, ss, sj)
     for name, p in zip(("none", "cue"), truth):
@@ -55,6 +57,47 @@ def test_population_is_the_integral_over_new_sessions():
     np.testing.assert_allclose(got, want, atol=2e-3)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 7), st.integers(2, 40), st.floats(0.05, 4.0), st.integers(0, 2 ** 31))
+def test_ubar_conditional_is_gaussian_conditioning(C, S, sigma, seed):
+    # Joint prior of (ubar, gamma = beta + ubar): conditioned by generic linear algebra, not the closed form.
+    gamma = np.random.default_rng(seed).normal(0, 2, (1, C))
+    a, b = sigma ** 2 / S, BETA_SD ** 2
+    cov_g = b * np.eye(C) + a * np.ones((C, C))
+    k = np.linalg.solve(cov_g, a * np.ones(C))
+    mean, sd = ubar_conditional(gamma, [sigma], S)
+    np.testing.assert_allclose(mean, gamma @ k, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sd, np.sqrt(a - a * np.ones(C) @ k), rtol=1e-9)
+
+
+def direct_model(y):
+    """The model as written in the module docstring (beta_c + sigma_s z_s + sigma_j z_sj), sampled directly."""
+    import pymc as pm
+
+    C, S, M = y.shape
+    c, s, j = (a.ravel() for a in np.indices(y.shape))
+    with pm.Model(coords={"condition": np.arange(C)}) as model:
+        beta = pm.Normal("beta", 0.0, BETA_SD, dims="condition")
+        sigma_s, sigma_j = pm.HalfNormal("sigma_session", 1.5), pm.HalfNormal("sigma_situation", 1.5)
+        z_s, z_j = pm.Normal("z_session", 0, 1, shape=S), pm.Normal("z_situation", 0, 1, shape=(S, M))
+        pm.Bernoulli("y", logit_p=beta[c] + sigma_s * z_s[s] + sigma_j * z_j[s, j], observed=y.ravel())
+    return model
+
+
+def test_identified_coordinates_give_the_direct_models_posterior():
+    import pymc as pm
+
+    y = simulate(np.array([-0.5, 0.7]), 0.8, 0.5, S=8, M=5, seed=11)
+    ours = fit_success(y, ["a", "b"], pairs=[("b", "a")], draws=500, tune=500, seed=2)
+    with direct_model(y):
+        idata = pm.sample(500, tune=500, chains=4, cores=1, random_seed=3, target_accept=0.95,
+                          progressbar=False, compute_convergence_checks=False, nuts_sampler="nutpie")
+    pop = population_draws(idata.posterior)
+    for i, n in enumerate(("a", "b")):   # posterior means agree within a few Monte Carlo errors
+        assert abs(ours["conditions"][n]["population"]["mean"] - pop[:, i].mean()) < 0.02, n
+    assert abs(ours["contrasts"][0]["mean"] - (pop[:, 1] - pop[:, 0]).mean()) < 0.02
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.integers(2, 12), st.integers(1, 6), st.integers(0, 2 ** 31))
 def test_sign_test_is_scipy_binomtest(S, M, seed):
@@ -72,7 +115,7 @@ def fake_idata(shift, diverging):
     rng = np.random.default_rng(0)
     post = {name: rng.normal(0, 1, (4, 500)) + shift * np.arange(4)[:, None]
             for name in ("sigma_session", "sigma_situation")}
-    post.update(beta=rng.normal(0, 1, (4, 500, 2)), z_session=rng.normal(0, 1, (4, 500, 3)),
+    post.update(gamma=rng.normal(0, 1, (4, 500, 2)), w_session=rng.normal(0, 1, (4, 500, 3)),
                 z_situation=rng.normal(0, 1, (4, 500, 3, 2)))
     return az.from_dict(posterior=post, sample_stats={"diverging": diverging})
 
