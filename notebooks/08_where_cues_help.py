@@ -83,7 +83,7 @@ from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
 from cuebench.sim.teacher.demonstrator import NAIVE_SPREAD
 from cuebench.sim.workbench import studies
-from cuebench.sim.workbench.where_cues import band, fit_curve, novelty_table
+from cuebench.sim.workbench.where_cues import band, fit_curve, novelty_table, pooled_novelty
 from IPython.display import display
 
 studies.start("08_where_cues_help")
@@ -210,17 +210,7 @@ display(fits["reliability"]["contrasts"].round(3))
 # ## Success against novelty (pooled over every run above)
 
 # %%
-rows = []
-for curve, runs in (("spread", spread_runs), ("reliability", reliability_runs)):
-    for label, ds in runs.items():
-        nov = novelty(ds)
-        for m in METHODS:
-            ok = ds["success"].sel(condition=m)
-            for k, s in enumerate(ds["session"].values):
-                for j in range(ds.sizes["situation"]):
-                    rows.append({"run": f"{curve}:{label}", "session": int(s), "method": m,
-                                 "novelty": float(nov.values[k, j]), "success": int(ok.values[k, j])})
-pooled = pd.DataFrame(rows)
+pooled = pooled_novelty({"spread": spread_runs, "reliability": reliability_runs}, METHODS)
 NOVELTY_EDGES = (0.0, 0.04, 0.07, 0.10, 0.14, np.inf)
 nov_table = novelty_table(pooled, NOVELTY_EDGES, seed=SPREAD_SEED)
 display(nov_table.round(3))
@@ -261,25 +251,27 @@ rel_hurts = band(reliability_order, bayes_rel["effect"], "hurts")
 display(pd.DataFrame({"bayes - none": bayes_spread["effect"], "alpha - none": alpha_spread["effect"]}))
 display(pd.DataFrame({"bayes - none": bayes_rel["effect"]}))
 
-rates = fits["spread"]["rates"].set_index(["point", "method"])
-for p, m in (("2 mm", "none"), ("2 mm", "bayes"), ("expert", "none"), ("expert", "bayes")):
-    if p not in spread_order:
-        continue
-    r = rates.loc[(p, m)]
-    _ = studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
-                     scope=f"{N_SESSIONS} sessions", description=f"population success, teacher {p}, {m}")
-for p in ("2 mm", "different"):
-    if p not in spread_order:
-        continue
-    r = bayes_spread.loc[p]
-    _ = studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
-                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), teacher {p}")
-for p in ("R=0", "R=1"):
-    if p not in reliability_order:
-        continue
-    r = bayes_rel.loc[p]
-    _ = studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
-                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), naive near-copies, {p}")
+def record(table, points, key, fmt, description):
+    """A headline per point of ``table`` (indexed by point, columns mean/low/high) that was run."""
+    for p in points:
+        if p in table.index:
+            r = table.loc[p]
+            studies.headline(key(p), r["mean"], fmt=fmt, ci=(r["low"], r["high"]), scope=f"{N_SESSIONS} sessions",
+                             description=description(p))
+
+
+def tag(p):
+    return p.replace(" ", "").replace("=", "")
+
+
+rates = fits["spread"]["rates"]
+for m in ("none", "bayes"):
+    record(rates[rates["method"] == m].set_index("point"), ("2 mm", "expert"), lambda p, m=m: f"success_{tag(p)}_{m}",
+           ".2f", lambda p, m=m: f"population success, teacher {p}, {m}")
+record(bayes_spread, ("2 mm", "different"), lambda p: f"bayes_minus_none_{tag(p)}", "+.2f",
+       lambda p: f"p(bayes) - p(none), teacher {p}")
+record(bayes_rel, ("R=0", "R=1"), lambda p: f"bayes_minus_none_{tag(p)}", "+.2f",
+       lambda p: f"p(bayes) - p(none), naive near-copies, {p}")
 
 
 def listed(points):

@@ -51,6 +51,35 @@ def test_curve_outcomes_stack_points_and_refuse_unpaired_runs():
         wc.curve_outcomes({"p": a}, ("none", "alpha"))
 
 
+def _with_situations(ds, seed):
+    """Test and demonstrated situations of the stand-in run (what ``novelty`` reads)."""
+    rng = np.random.default_rng(seed)
+    S, M, N = ds.sizes["session"], ds.sizes["situation"], 3
+    return ds.assign(cylinder=(("session", "situation", "space"), rng.normal(0, 0.1, (S, M, 3))),
+                     cube=(("session", "situation", "space"), rng.normal(0, 0.1, (S, M, 3))),
+                     cube_yaw=(("session", "situation"), rng.normal(0, 0.3, (S, M))),
+                     demo_cylinder=(("session", "demo", "space"), rng.normal(0, 0.1, (S, N, 3))),
+                     demo_cube=(("session", "demo", "space"), rng.normal(0, 0.1, (S, N, 3))),
+                     demo_cube_yaw=(("session", "demo"), rng.normal(0, 0.3, (S, N))))
+
+
+def test_pooled_novelty_has_one_row_per_episode_with_its_run_novelty_and_outcome():
+    from cuebench.sim.loop.experiment import novelty
+
+    a = _with_situations(_run([[[0, 1, 1]] * 2, [[1, 1, 0]] * 2], sessions=(7, 9)), 0)
+    b = _with_situations(_run([[[1, 0, 0]] * 2, [[0, 1, 1]] * 2], sessions=(7, 9)), 1)
+    df = wc.pooled_novelty({"spread": {"2 mm": a}, "reliability": {"R=1": b}}, ("none", "bayes"))
+    assert len(df) == 2 * 2 * 2 * 3
+    for run, ds in (("spread:2 mm", a), ("reliability:R=1", b)):
+        for m in ("none", "bayes"):
+            got = df[(df["run"] == run) & (df["method"] == m)]
+            np.testing.assert_array_equal(got["novelty"].values, novelty(ds).values.ravel())
+            np.testing.assert_array_equal(got["success"].values, ds["success"].sel(condition=m).values.ravel())
+            assert got["session"].tolist() == [7, 7, 7, 9, 9, 9]
+    with pytest.raises(CuebenchError, match="no runs"):
+        wc.pooled_novelty({}, ("none",))
+
+
 def test_novelty_table_rates_and_bootstrap_bracket_them():
     rng = np.random.default_rng(0)
     n = 400

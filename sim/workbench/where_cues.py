@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 from cuebench.models.errors import CuebenchError
 from cuebench.models.success import hdi_rule
+from cuebench.sim.loop.experiment import novelty
 
 EFFECTS = ("helps", "hurts", "unclear", "unconverged")
 
@@ -82,6 +83,23 @@ def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000,
     return {"rates": rates, "contrasts": contrasts, "diagnostics": fit["diagnostics"]}
 
 
+def pooled_novelty(curves: dict, methods) -> pd.DataFrame:
+    """One row per episode of every run (``run``, ``session``, ``method``, ``novelty``, ``success``), the
+    input of :func:`novelty_table`; ``curves`` maps a curve name to its runs (point label -> experiment)."""
+    frames = []
+    for curve, runs in curves.items():
+        for label, ds in runs.items():
+            nov = novelty(ds).values                                       # (session, situation)
+            sessions = np.broadcast_to(ds["session"].values[:, None], nov.shape)
+            for m in methods:
+                frames.append(pd.DataFrame({"run": f"{curve}:{label}", "session": sessions.ravel().astype(int),
+                                            "method": m, "novelty": nov.ravel(),
+                                            "success": ds["success"].sel(condition=m).values.ravel().astype(int)}))
+    if not frames:
+        raise CuebenchError("pooled novelty: no runs")
+    return pd.concat(frames, ignore_index=True)
+
+
 def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
     """Success per novelty bin and method, with 94% intervals from a bootstrap over sessions.
 
@@ -121,4 +139,4 @@ def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0
     return pd.DataFrame(out).sort_values(["low_edge", "method"]).reset_index(drop=True)
 
 
-__all__ = ["EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table"]
+__all__ = ["EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table", "pooled_novelty"]
