@@ -81,6 +81,7 @@ from scipy.special import expit
 from .checks import as_float_array, check_probability
 from .errors import CuebenchError
 from .io import write_npz
+from . import window_forward
 
 SR = 16000                 # analysis rate (Hz); other rates are resampled
 STEP = 0.010               # frame step (s)
@@ -637,47 +638,12 @@ def running_state_of(features) -> tuple:
     return int(x.shape[0]), x.sum(0), (x ** 2).sum(0)
 
 
-def _max_last(x):
-    """Max over a short last axis by pairwise maxima (cheaper than a reduction call on tiny arrays)."""
-    m = x[..., 0]
-    for i in range(1, x.shape[-1]):
-        m = np.maximum(m, x[..., i])
-    return m
-
-
-def _pmm(X, sx, Y, sy):
-    """Product of log-scaled matrices: (X e^sx)(Y e^sy) = P e^s with P renormalised to sum 1."""
-    P = X @ Y
-    n = np.maximum(P.sum(axis=(-2, -1)), 1e-300)  # a zero sum only if every path underflowed
-    return P / n[..., None, None], sx + sy + np.log(n)
-
-
-def _scan(E, s, reverse: bool = False, sequential: bool = False):
-    """Inclusive prefix (or suffix) products of log-scaled matrices along axis 1.
-
-    E : (nb, S, ..., K1, K1) with log scales s : (nb, S, ...). Returns (P, sp)
-    with P[:, p] e^sp[:, p] = M[:, 0] ... M[:, p] (or M[:, p] ... M[:, S-1] when
-    ``reverse``). ``sequential`` loops over the S positions (vectorized over the
-    nb blocks; least work), otherwise Hillis-Steele doubling (log2 S steps;
-    fewest calls for a single block).
-    """
-    P, sp = E.copy(), s.copy()
-    S = E.shape[1]
-    if sequential:
-        for p in (range(S - 2, -1, -1) if reverse else range(1, S)):
-            if reverse:
-                P[:, p], sp[:, p] = _pmm(P[:, p], sp[:, p], P[:, p + 1], sp[:, p + 1])
-            else:
-                P[:, p], sp[:, p] = _pmm(P[:, p - 1], sp[:, p - 1], P[:, p], sp[:, p])
-        return P, sp
-    d = 1
-    while d < S:
-        if reverse:
-            P[:, : S - d], sp[:, : S - d] = _pmm(P[:, : S - d], sp[:, : S - d], P[:, d:], sp[:, d:])
-        else:
-            P[:, d:], sp[:, d:] = _pmm(P[:, : S - d], sp[:, : S - d], P[:, d:], sp[:, d:])
-        d *= 2
-    return P, sp
+def _frames(x, name: str) -> np.ndarray:
+    """A chunk of frame values as a contiguous float64 (c,) array; finiteness is checked by the compiled
+    kernel, so an array already of that kind costs no Python-level pass (the streaming hot path)."""
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.ndim == 1 and x.flags.c_contiguous:
+        return x
+    return np.ascontiguousarray(as_float_array(x, name, ndim=1))
 
 
 class StreamingDetector:
@@ -725,33 +691,40 @@ class StreamingDetector:
         self.B = max(1, int(round(detector.window / STEP)))  # frames per window (and per block)
         self.context = int(context * SR)
         self.lookahead = int(lookahead)
-        k1 = detector.n_states + 1
-        self._ident = np.broadcast_to(np.eye(k1), (2, k1, k1)).copy()
+        k, k1 = detector.n_states, detector.n_states + 1
         self._A_aug = np.zeros((2, k1, k1))       # row 0: the start state (pi); rows 1..K: A
         self._A_aug[:, 0, 1:] = detector.startprob
         self._A_aug[:, 1:, 1:] = detector.transmat
-        self._final = np.r_[0.0, np.ones(k1 - 1)]  # end in any real state (not the start state)
+        # row 0: scoring settings; then per model and state: mean, Cholesky factor (L00, L10, L11), log det
+        L = detector._chol.reshape(2 * k, 2, 2)
+        self._model = np.zeros((1 + 2 * k, 6))
+        self._model[0, :4] = detector.min_voiced, detector.silent_p, *detector.calibration
+        self._model[1:] = np.column_stack([detector.means.reshape(2 * k, 2), L[:, 0, 0], L[:, 1, 0], L[:, 1, 1],
+                                           detector._logdet.reshape(2 * k)])
+        self._reference = np.zeros(0) if reference is None else reference.as_array()
+        self._prior = np.r_[PRIOR_FRAMES * np.square(detector.prior_scale), PRIOR_FRAMES]
         # audio buffer
         self._audio = np.zeros(0)
         self._audio_start = 0            # sample index of _audio[0]
         self._n_samples = 0
         self._next_frame = 0             # next grid frame to extract
         # running normalisation: count, sums and sums of squares of the voiced (semitone, dB) frames so far
-        self._nv, self._sum1, self._sum2 = 0, np.zeros(2), np.zeros(2)
+        self._run = np.zeros(5)
         if running is not None:
             nv, s1, s2 = running
-            self._nv, self._sum1, self._sum2 = int(nv), as_float_array(s1, "running sums", shape=(2,)).copy(), \
-                as_float_array(s2, "running sums of squares", shape=(2,)).copy()
-        # window scorer state
-        self._n = 0                      # frames scored
-        self._block_M = np.zeros((0, 2, k1, k1))   # scaled M of the current block so far
-        self._block_s = np.zeros((0, 2))           # and their log scales
-        self._block_v = np.zeros(0, dtype=bool)    # and their voicing
-        self._prefix = self._ident.copy()          # product of _block_M (scaled) ...
-        self._prefix_s = np.zeros(2)               # ... and its log scale
-        self._prev_suffix = None                   # (B, 2, k1) row 0 of the previous block's suffixes
-        self._prev_suffix_s = None                 # (B, 2) their log scales
-        self._voiced_hist = np.zeros(0, dtype=bool)  # last B-1 voicing flags
+            self._run[:] = int(nv), *as_float_array(s1, "running sums", shape=(2,)), \
+                *as_float_array(s2, "running sums of squares", shape=(2,))
+        # window scorer state (see cuebench.models.window_forward.score_frames)
+        B = self.B
+        self._ints = np.zeros(3, dtype=np.int64)       # frames scored, previous block done, voiced in window
+        self._block = np.zeros((B, 2, k1, k1))         # scaled M of the current block so far ...
+        self._block_s = np.zeros((B, 2))               # ... their log scales
+        self._block_v = np.zeros(B, dtype=bool)        # ... and voicing
+        self._prefix = np.broadcast_to(np.eye(k1), (2, k1, k1)).copy()   # their product (scaled) ...
+        self._prefix_s = np.zeros(2)                   # ... and its log scale
+        self._suffix = np.zeros((B, 2, k1))            # row 0 of the previous block's suffixes
+        self._suffix_s = np.zeros((B, 2))              # their log scales
+        self._ring = np.zeros(B, dtype=np.int64)       # voicing of the last B frames
         self._out_t, self._out_p, self._out_f0, self._out_e, self._out_obs = [], [], [], [], []
 
     # ---- results
@@ -759,7 +732,7 @@ class StreamingDetector:
     def running_state(self) -> tuple:
         """(count, sums, sums of squares) of the voiced (semitone, dB) frames so far: pass it as ``running``
         to the stream of the same speaker's next utterance to carry the causal estimate over."""
-        return self._nv, self._sum1.copy(), self._sum2.copy()
+        return int(self._run[0]), self._run[1:3].copy(), self._run[3:5].copy()
 
     @property
     def times(self) -> np.ndarray:
@@ -822,19 +795,24 @@ class StreamingDetector:
 
         Frames are normalised on arrival (:meth:`normalise`) and never revisited.
         """
-        f0 = as_float_array(f0, "f0", ndim=1)
-        energy_db = as_float_array(energy_db, "energy", shape=(f0.size,))
-        if times is None:
-            times = T0 + STEP * (self._n + np.arange(f0.size))
-        voiced = f0 > 0
-        obs = self.normalise(f0, energy_db, voiced)
-        p = self.push_observations(obs, voiced)
-        self._out_t.append(np.asarray(times, dtype=float))
+        f0, energy_db = _frames(f0, "f0"), _frames(energy_db, "energy")
+        if energy_db.size != f0.size:
+            raise CuebenchError(f"energy: expected shape ({f0.size},) like f0, got {energy_db.shape}")
+        c = f0.size
+        obs, p, loglik, grid_t = np.empty((c, 2)), np.empty(c), np.empty((c, 2)), np.empty(c)
+        if not window_forward.push_frames(f0, energy_db, self._reference, self.det.norm == "speaker", self._prior,
+                                          self._run, self._model, self._A_aug, self._ints, self._block,
+                                          self._block_s, self._block_v, self._prefix, self._prefix_s, self._suffix,
+                                          self._suffix_s, self._ring, T0, STEP, obs, p, loglik, grid_t):
+            as_float_array(f0, "f0")                # raises, naming the input with NaN or inf values
+            as_float_array(energy_db, "energy")
+        times = grid_t if times is None else np.asarray(times, dtype=float)
+        self._out_t.append(times)
         self._out_p.append(p)
         self._out_f0.append(f0)
         self._out_e.append(energy_db)
         self._out_obs.append(obs)
-        return self._out_t[-1], p
+        return times, p
 
     def normalise(self, f0, energy_db, voiced) -> np.ndarray:
         """Observations of new frames (and update of the running estimate): fixed speaker reference, or
@@ -844,24 +822,16 @@ class StreamingDetector:
         enrolment also divides by the running standard deviations, shrunk towards the detector's
         ``prior_scale`` with the weight of :data:`PRIOR_FRAMES` voiced frames.
         """
-        if self.reference is not None:
-            return self.reference.apply(f0, energy_db)
-        st = np.where(voiced, 12 * np.log2(np.where(voiced, f0, 1.0)), 0.0)
-        x = np.column_stack([st, energy_db]) * voiced[:, None]
-        nv = self._nv + np.cumsum(voiced)
-        s1 = self._sum1 + np.cumsum(x, axis=0)
-        s2 = self._sum2 + np.cumsum(x ** 2, axis=0)
-        if f0.size:
-            self._nv, self._sum1, self._sum2 = int(nv[-1]), s1[-1].copy(), s2[-1].copy()
-        n = np.maximum(nv, 1)[:, None]
-        mean = s1 / n
-        obs = np.column_stack([st, energy_db]) - mean
-        if self.det.norm == "speaker":
-            var = np.maximum(s2 / n - mean ** 2, 0.0) * nv[:, None]
-            prior = PRIOR_FRAMES * np.square(self.det.prior_scale)
-            obs = obs / np.sqrt((var + prior) / (nv[:, None] + PRIOR_FRAMES))
-        obs[~voiced, 0] = np.nan
-        return obs
+        f0 = np.ascontiguousarray(f0, dtype=float)
+        energy_db = np.ascontiguousarray(energy_db, dtype=float)
+        voiced = np.ascontiguousarray(voiced, dtype=bool)
+        if f0.ndim != 1 or energy_db.shape != f0.shape or voiced.shape != f0.shape:
+            raise CuebenchError(f"normalise: need f0, energy and voiced of one shape (c,), got {f0.shape}, "
+                                f"{energy_db.shape}, {voiced.shape}")
+        out = np.empty((f0.size, 2))
+        window_forward.normalise_frames(f0, energy_db, voiced, self._reference, self.det.norm == "speaker",
+                                        self._prior, self._run, out)
+        return out
 
     # ---- normalised observations in: the incremental forward procedure
     def push_observations(self, obs, voiced=None, return_loglik: bool = False):
@@ -877,148 +847,18 @@ class StreamingDetector:
             Also return the window log-likelihoods (c, 2) of both models
             (meaningless where the window holds no voiced frame).
         """
-        obs = np.asarray(obs, dtype=float)
+        obs = np.ascontiguousarray(obs, dtype=float)
+        if obs.ndim != 2 or obs.shape[1] != 2:
+            raise CuebenchError(f"observations: expected shape (c, 2), got {obs.shape}")
         c = obs.shape[0]
-        if c == 0:
-            return (np.zeros(0), np.zeros((0, 2))) if return_loglik else np.zeros(0)
-        voiced = np.ones(c, dtype=bool) if voiced is None else np.asarray(voiced, dtype=bool)
-        E, m = self._frame_matrices(obs, voiced)
-        if (self._n % self.B) + c <= self.B:   # common streaming case: the chunk stays inside one block
-            loglik = self._score_in_block(E, m, voiced)
-        else:
-            loglik = self._score_blocks(E, m, voiced)
-        count = self._window_counts(voiced)
-        p = np.where(count >= self.det.min_voiced, self.det.probability(loglik[:, 0] - loglik[:, 1]),
-                     self.det.silent_p)
-        self._n += c
+        voiced = np.ones(c, dtype=bool) if voiced is None else np.ascontiguousarray(voiced, dtype=bool)
+        if voiced.shape != (c,):
+            raise CuebenchError(f"voiced: expected shape ({c},) like the observations, got {voiced.shape}")
+        p, loglik = np.empty(c), np.empty((c, 2))
+        window_forward.score_frames(obs, voiced, self._model, self._A_aug, self._ints, self._block, self._block_s,
+                                    self._block_v, self._prefix, self._prefix_s, self._suffix, self._suffix_s,
+                                    self._ring, p, loglik)
         return (p, loglik) if return_loglik else p
-
-    def _frame_matrices(self, obs, voiced):
-        """Per-frame augmented matrices M_t = A_aug diag(0, b_t), as E_t e^{m_t} with m_t = max_k log b_t(k).
-
-        E_t = A_aug * exp(log b_t - m_t) <= 1 (start row pi, state rows A); masked frames are identities.
-        """
-        c, det, k1 = obs.shape[0], self.det, self.det.n_states + 1
-        m = np.zeros((c, 2))
-        e = np.zeros((c, 2, k1))                      # column 0: nothing ever returns to the start state
-        all_voiced = bool(voiced.all())
-        if voiced.any():
-            lb = det.emission_loglik(obs if all_voiced else obs[voiced])    # (v, 2, K)
-            mv = _max_last(lb)
-            ev = np.exp(lb - mv[..., None])
-            if all_voiced:
-                m, e[:, :, 1:] = mv, ev
-            else:
-                m[voiced], e[voiced, :, 1:] = mv, ev
-        E = self._A_aug * e[:, :, None, :]
-        if not all_voiced:
-            E[~voiced] = self._ident
-        return E, m
-
-    def _score_in_block(self, E, m, voiced):
-        """Window log-likelihoods (c, 2) of a chunk that ends inside (or exactly at the end of) the current block.
-
-        Masked frames are identities, so only voiced frames are multiplied; the others repeat the
-        product so far. The window ending at block position q is the previous block's suffix from
-        q + 1 times this block's prefix up to q.
-        """
-        c, B = E.shape[0], self.B
-        p0 = self._n % B
-        vi = np.flatnonzero(voiced)
-        if vi.size:
-            pv, sv = _scan(E[vi][None], m[vi][None])
-            pv, sv = _pmm(self._prefix, self._prefix_s, pv[0], sv[0])
-            k = np.cumsum(voiced)
-            pre = np.concatenate([self._prefix[None], pv])[k]
-            spre = np.concatenate([self._prefix_s[None], sv])[k]
-        else:
-            pre = np.broadcast_to(self._prefix, (c,) + self._prefix.shape)
-            spre = np.broadcast_to(self._prefix_s, (c, 2))
-        pre_col = pre @ self._final                       # (c, 2, k1)
-        pos = p0 + np.arange(c)
-        loglik = spre + np.log(np.maximum(pre_col[..., 0], 1e-300))
-        if self._prev_suffix is not None:
-            use = pos < B - 1
-            su, ss = self._prev_suffix[pos[use] + 1], self._prev_suffix_s[pos[use] + 1]
-            loglik[use] = ss + spre[use] + np.log(np.maximum(np.einsum("...i,...i->...", su, pre_col[use]), 1e-300))
-        block_v = np.concatenate([self._block_v, voiced])
-        block_M = np.concatenate([self._block_M, E])
-        block_s = np.concatenate([self._block_s, m])
-        if p0 + c == B:
-            self._close_block(block_M, block_s, block_v)
-        else:
-            self._block_M, self._block_s, self._block_v = block_M, block_s, block_v
-            self._prefix, self._prefix_s = pre[-1].copy(), spre[-1].copy()
-        return loglik
-
-    def _close_block(self, block_M, block_s, block_v):
-        """A completed block: its suffix products (voiced frames only) serve the windows of the next block."""
-        B, k1 = self.B, self.det.n_states + 1
-        vb = np.flatnonzero(block_v)
-        rows = np.zeros((B + 1, 2, k1))
-        rows[:, :, 0] = 1.0        # e_0: the empty product's start row
-        srow = np.zeros((B + 1, 2))
-        if vb.size:
-            suf, ssuf = _scan(block_M[vb][None], block_s[vb][None], reverse=True)
-            # position q uses the suffix from the first voiced frame at or after q
-            j = np.searchsorted(vb, np.arange(B))
-            have = j < vb.size
-            rows[:B][have] = suf[0, j[have], :, 0, :]
-            srow[:B][have] = ssuf[0, j[have]]
-        self._prev_suffix, self._prev_suffix_s = rows[:B], srow[:B]
-        self._block_M, self._block_s, self._block_v = block_M[:0], block_s[:0], block_v[:0]
-        self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
-
-    def _score_blocks(self, E, m, voiced):
-        """Window log-likelihoods (c, 2) of a chunk spanning several blocks: scans vectorized over blocks."""
-        c, B, k1 = E.shape[0], self.B, self.det.n_states + 1
-        n_old, p0 = self._block_M.shape[0], self._n % B
-        nb = (p0 + c - 1) // B + 1
-        grid = np.broadcast_to(self._ident, (nb * B, 2, k1, k1)).copy()
-        grid_s = np.zeros((nb * B, 2))
-        grid[p0: p0 + c], grid_s[p0: p0 + c] = E, m
-        grid[:n_old], grid_s[:n_old] = self._block_M, self._block_s
-        grid, grid_s = grid.reshape(nb, B, 2, k1, k1), grid_s.reshape(nb, B, 2)
-        pre, spre = _scan(grid, grid_s, sequential=True)   # products from each block's start
-        pre_col = (pre @ self._final).reshape(nb * B, 2, k1)[p0: p0 + c]
-        spre_f = spre.reshape(nb * B, 2)[p0: p0 + c]
-        n_done = (p0 + c) // B                     # blocks finished in this chunk
-        suf, ssuf = _scan(grid[:n_done], grid_s[:n_done], reverse=True, sequential=True)
-        suf = suf[:, :, :, 0, :]                   # (n_done, B, 2, k1): row 0 is all a query needs
-        if self._prev_suffix is not None:
-            suf = np.concatenate([self._prev_suffix[None], suf])
-            ssuf = np.concatenate([self._prev_suffix_s[None], ssuf])
-        off = 0 if self._prev_suffix is None else 1  # table row of block j - 1 is j - 1 + off
-        loc = p0 + np.arange(c)
-        blk, pos = loc // B, loc % B
-        loglik = spre_f + np.log(np.maximum(pre_col[..., 0], 1e-300))
-        use = (pos < B - 1) & (blk - 1 + off >= 0)
-        r, q = blk[use] - 1 + off, pos[use] + 1
-        loglik[use] = ssuf[r, q] + spre_f[use] + np.log(np.maximum(
-            np.einsum("...i,...i->...", suf[r, q], pre_col[use]), 1e-300))
-        last_pos = (p0 + c - 1) % B
-        if n_done:
-            self._prev_suffix, self._prev_suffix_s = suf[-1], ssuf[-1]
-        if last_pos == B - 1:
-            self._block_M, self._block_s, self._block_v = self._block_M[:0], self._block_s[:0], self._block_v[:0]
-            self._prefix, self._prefix_s = self._ident.copy(), np.zeros(2)
-        else:
-            self._block_M = grid[-1, : last_pos + 1].copy()
-            self._block_s = grid_s[-1, : last_pos + 1].copy()
-            self._block_v = voiced[c - last_pos - 1:].copy()  # the last block began in this chunk
-            self._prefix, self._prefix_s = pre[-1, last_pos].copy(), spre[-1, last_pos].copy()
-        return loglik
-
-    def _window_counts(self, voiced):
-        """Voiced frames in each new step's window (t - B, t]; keeps the last B - 1 flags."""
-        B, c = self.B, voiced.size
-        hist = np.concatenate([self._voiced_hist, voiced])
-        cs = np.cumsum(hist)
-        j = self._voiced_hist.size + np.arange(c)
-        lo = j - B
-        count = cs[j] - np.where(lo >= 0, cs[np.maximum(lo, 0)], 0)
-        self._voiced_hist = hist[-(B - 1):] if B > 1 else hist[:0]
-        return count
 
 
 # --------------------------------------------------------------------------- calibration

@@ -1,0 +1,241 @@
+"""Compiled inner loops of the streaming speech detector (Table III online phase, Eq. 2).
+
+:class:`cuebench.models.prosody.StreamingDetector` feeds 10 ms frames in chunks
+(ten frames per 100 ms chunk from a sound card). Written as numpy array
+operations, each chunk costs dozens of calls on arrays of a few elements, and
+the call overhead, not the arithmetic, sets the speed. Here the same
+computations run frame by frame in one compiled call per chunk (numba):
+
+* :func:`normalise_frames`: the normalisation of raw frames (pitch Hz,
+  energy dB) against a fixed speaker reference or the causal running
+  estimate of the voiced frames so far (per-utterance means; speaker mode
+  also divides by the running spreads shrunk towards a prior);
+* :func:`score_frames`: the window log-likelihoods of both HMMs by the scaled
+  forward procedure over the last ``B`` frames, with block prefix and suffix
+  products (van Herk / Gil-Werman): a prefix product per frame and, once per
+  block of ``B`` frames, a suffix scan; then ``p^S`` through the calibration.
+
+The algorithm and its numerics are described in :mod:`cuebench.models.prosody`
+(augmented matrices with a start state, masked frames as identities,
+matrices renormalised to sum 1 with their log scale carried beside them). The
+state lives in plain arrays owned by the caller, so these functions hold none.
+
+Compiled code is cached beside this file (or numba's user-wide cache) when a
+writable place exists; otherwise each process compiles once (about a second).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+TINY = 1e-300            # a zero sum only if every path underflowed: log stays finite
+
+
+def _jit(fn):
+    """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
+        return numba.njit(nogil=True)(fn)
+
+
+@_jit
+def normalise_frames(f0, energy, voiced, reference, speaker, prior, run, out):
+    """Normalise raw frames in one compiled pass.
+
+    Parameters
+    ----------
+    f0, energy : ndarray of shape (c,)
+        Pitch (Hz, 0 = unvoiced) and energy (dB) of the new frames.
+    voiced : ndarray of shape (c,), bool
+        Voicing (``f0 > 0``): only voiced frames update the running estimate; unvoiced ones get NaN pitch.
+    reference : ndarray of shape (4,) or (0,)
+        Speaker reference (pitch_st, pitch_scale, energy_db, energy_scale), or empty for the running estimate.
+    speaker : bool
+        Running estimate divides by the running spreads (speaker normalisation), else only subtracts means.
+    prior : ndarray of shape (3,)
+        ``PRIOR_FRAMES * prior_scale**2`` of pitch and energy, and ``PRIOR_FRAMES``.
+    run : ndarray of shape (5,)
+        Voiced count, sums and sums of squares of (semitone, dB) so far; updated in place.
+    out : ndarray of shape (c, 2)
+        Receives the observations (NaN pitch where unvoiced).
+    """
+    use_ref = reference.size == 4
+    for t in range(f0.size):
+        v = voiced[t]
+        st = 12.0 * math.log2(f0[t]) if v else 0.0
+        if use_ref:
+            out[t, 0] = (st - reference[0]) / reference[1]
+            out[t, 1] = (energy[t] - reference[2]) / reference[3]
+        else:
+            if v:
+                run[0] += 1.0
+                run[1] += st
+                run[2] += energy[t]
+                run[3] += st * st
+                run[4] += energy[t] * energy[t]
+            nv = run[0]
+            n = max(nv, 1.0)
+            m0, m1 = run[1] / n, run[2] / n
+            o0, o1 = st - m0, energy[t] - m1
+            if speaker:
+                v0 = max(run[3] / n - m0 * m0, 0.0) * nv
+                v1 = max(run[4] / n - m1 * m1, 0.0) * nv
+                o0 /= math.sqrt((v0 + prior[0]) / (nv + prior[2]))
+                o1 /= math.sqrt((v1 + prior[1]) / (nv + prior[2]))
+            out[t, 0], out[t, 1] = o0, o1
+        if not v:
+            out[t, 0] = np.nan
+
+
+
+@_jit
+def mat_step(X, Y, P, h, k1):
+    """P[h] = X[h] @ Y[h] renormalised to sum 1; returns the log of the factor removed."""
+    total = 0.0
+    for i in range(k1):
+        for j in range(k1):
+            acc = 0.0
+            for r in range(k1):
+                acc += X[h, i, r] * Y[h, r, j]
+            P[h, i, j] = acc
+            total += acc
+    total = max(total, TINY)
+    for i in range(k1):
+        for j in range(k1):
+            P[h, i, j] /= total
+    return math.log(total)
+
+
+@_jit
+def close_block(block, block_s, block_v, suffix, suffix_s, work, tmp, k1):
+    """Suffix products (row 0, voiced frames only) of a completed block, for the windows of the next."""
+    B = block_v.size
+    for h in range(2):
+        ss = 0.0
+        for i in range(k1):
+            for j in range(k1):
+                work[h, i, j] = 1.0 if i == j else 0.0
+        for r in range(B - 1, -1, -1):
+            if block_v[r]:
+                ss += block_s[r, h] + mat_step(block[r], work, tmp, h, k1)
+                work[h] = tmp[h]
+            suffix[r, h] = work[h, 0]
+            suffix_s[r, h] = ss
+
+
+@_jit
+def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefix, prefix_s,
+                  suffix, suffix_s, ring, out_p, out_ll):
+    """Score new frames in one compiled pass: window log-likelihoods and p^S.
+
+    Parameters
+    ----------
+    obs : ndarray of shape (c, 2)
+        Normalised frames (ignored where masked).
+    voiced : ndarray of shape (c,), bool
+        Mask; masked frames are identities in the forward procedure.
+    model : ndarray of shape (1 + 2K, 6)
+        Row 0: (min_voiced, silent_p, a, b, 0, 0); row 1 + hK + k: (mean 0, mean 1, L00, L10, L11, log det)
+        of state k of model h (0 attentional, 1 neutral).
+    A_aug : ndarray of shape (2, K + 1, K + 1)
+        Augmented transition matrices (row 0: the start state, pi).
+    ints : ndarray of shape (3,), int64
+        Frames scored, whether a previous block's suffixes exist, voiced frames in the current window.
+    block, block_s, block_v : ndarray of shape (B, 2, K + 1, K + 1), (B, 2), (B,)
+        Scaled matrices, log scales and voicing of the current block so far.
+    prefix, prefix_s : ndarray of shape (2, K + 1, K + 1), (2,)
+        Product of the current block's matrices so far and its log scale.
+    suffix, suffix_s : ndarray of shape (B, 2, K + 1), (B, 2)
+        Row 0 of the previous block's suffix products and their log scales.
+    ring : ndarray of shape (B,), int64
+        Voicing of the last B frames (by block position).
+    out_p, out_ll : ndarray of shape (c,), (c, 2)
+        Receive p^S and the window log-likelihoods (log L^A, log L^N).
+
+    Every state array is updated in place.
+    """
+    B, k1 = block_v.size, A_aug.shape[1]
+    K = k1 - 1
+    min_voiced, silent_p, a, b = model[0, 0], model[0, 1], model[0, 2], model[0, 3]
+    emit = np.empty((2, k1))
+    tmp = np.empty_like(prefix)
+    work = np.empty_like(prefix)
+    for t in range(obs.shape[0]):
+        n, has_prev, count = ints[0], ints[1], ints[2]
+        q = n % B
+        v = voiced[t]
+        block_v[q] = v
+        for h in range(2):
+            if v:
+                # log N(y; mu_hk, Sigma_hk) through the 2x2 Cholesky factor (L00, L10, L11, log det)
+                mx = -np.inf
+                for k in range(K):
+                    p = model[1 + h * K + k]
+                    z0 = (obs[t, 0] - p[0]) / p[2]
+                    z1 = (obs[t, 1] - p[1] - p[3] * z0) / p[4]
+                    emit[h, k + 1] = -0.5 * (z0 * z0 + z1 * z1 + p[5] + 2.0 * math.log(2.0 * math.pi))
+                    mx = max(mx, emit[h, k + 1])
+                for i in range(k1):
+                    block[q, h, i, 0] = 0.0       # nothing ever returns to the start state
+                    for k in range(1, k1):
+                        block[q, h, i, k] = A_aug[h, i, k] * math.exp(emit[h, k] - mx)
+                block_s[q, h] = mx
+                prefix_s[h] += mx + mat_step(prefix, block[q], tmp, h, k1)
+                prefix[h] = tmp[h]
+            # the window ending here: previous block's suffix from q + 1 times this block's prefix to q
+            if has_prev == 1 and q < B - 1:
+                acc = 0.0
+                for i in range(k1):
+                    col = 0.0
+                    for j in range(1, k1):
+                        col += prefix[h, i, j]
+                    acc += suffix[q + 1, h, i] * col
+                out_ll[t, h] = suffix_s[q + 1, h] + prefix_s[h] + math.log(max(acc, TINY))
+            else:
+                col = 0.0
+                for j in range(1, k1):
+                    col += prefix[h, 0, j]
+                out_ll[t, h] = prefix_s[h] + math.log(max(col, TINY))
+        if n >= B:
+            count -= ring[q]
+        ring[q] = 1 if v else 0
+        count += ring[q]
+        if count >= min_voiced:
+            out_p[t] = 1.0 / (1.0 + math.exp(-(a * (out_ll[t, 0] - out_ll[t, 1]) + b)))
+        else:
+            out_p[t] = silent_p
+        if q == B - 1:
+            close_block(block, block_s, block_v, suffix, suffix_s, work, tmp, k1)
+            has_prev = 1
+            for h in range(2):
+                prefix_s[h] = 0.0
+                for i in range(k1):
+                    for j in range(k1):
+                        prefix[h, i, j] = 1.0 if i == j else 0.0
+        ints[0], ints[1], ints[2] = n + 1, has_prev, count
+
+
+@_jit
+def push_frames(f0, energy, reference, speaker, prior, run, model, A_aug, ints, block, block_s, block_v,
+                prefix, prefix_s, suffix, suffix_s, ring, t0, step, out_obs, out_p, out_ll, out_t):
+    """Raw frames to p^S in one compiled call: :func:`normalise_frames` then :func:`score_frames`.
+
+    Checks first that every pitch and energy value is finite (returns False, state untouched, if
+    not); voicing is ``f0 > 0``; ``out_t`` receives the frame times ``t0 + step * k`` on the grid.
+    Other arguments as in the two functions it calls.
+    """
+    c = f0.size
+    for t in range(c):
+        if not (math.isfinite(f0[t]) and math.isfinite(energy[t])):
+            return False
+    voiced = np.empty(c, dtype=np.bool_)
+    for t in range(c):
+        voiced[t] = f0[t] > 0.0
+        out_t[t] = t0 + step * float(ints[0] + t)
+    normalise_frames(f0, energy, voiced, reference, speaker, prior, run, out_obs)
+    score_frames(out_obs, voiced, model, A_aug, ints, block, block_s, block_v, prefix, prefix_s,
+                 suffix, suffix_s, ring, out_p, out_ll)
+    return True
