@@ -59,11 +59,11 @@ as (matrix renormalised to sum 1, log scale) pairs -- Rabiner's scaled forward:
 the log-likelihood is a sum of log scale factors and is never exponentiated.
 The sliding window is evaluated with block prefix and suffix products (van
 Herk / Gil-Werman): each new frame costs one prefix product plus, once per
-block of ``W`` frames, a suffix scan, whatever ``W``. Within a chunk the scans
-are Hillis-Steele doublings (one block) or loops over block positions
-vectorized over blocks (many), so the Python work per chunk does not grow with
-its number of frames. Results equal hmmlearn's ``score`` on the same window
-(tests, to 1e-9).
+block of ``W`` frames, a suffix scan, whatever ``W``. The normalisation and
+these products run frame by frame in one compiled call per chunk
+(:mod:`cuebench.models.window_forward`, numba), so a 100 ms chunk costs tens of
+microseconds rather than the Python overhead of many small array operations.
+Results equal hmmlearn's ``score`` on the same window (tests, to 1e-9).
 
 Detector files are NPZ of plain arrays (load with ``allow_pickle=False``).
 """

@@ -92,37 +92,52 @@ def normalise_frames(f0, energy, voiced, reference, speaker, prior, run, out):
 
 
 @_jit
-def mat_step(X, Y, P, h, k1):
-    """P[h] = X[h] @ Y[h] renormalised to sum 1; returns the log of the factor removed."""
+def mul_normalised(X, Y, P):
+    """P = X @ Y (square matrices) renormalised to sum 1; returns the log of the factor removed."""
+    k1 = X.shape[0]
     total = 0.0
     for i in range(k1):
         for j in range(k1):
             acc = 0.0
             for r in range(k1):
-                acc += X[h, i, r] * Y[h, r, j]
-            P[h, i, j] = acc
+                acc += X[i, r] * Y[r, j]
+            P[i, j] = acc
             total += acc
     total = max(total, TINY)
     for i in range(k1):
         for j in range(k1):
-            P[h, i, j] /= total
+            P[i, j] /= total
     return math.log(total)
 
 
 @_jit
-def close_block(block, block_s, block_v, suffix, suffix_s, work, tmp, k1):
+def copy_into(src, dst):
+    """dst[:] = src for square matrices (an explicit loop compiles faster than a slice assignment)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@_jit
+def set_identity(M):
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            M[i, j] = 1.0 if i == j else 0.0
+
+
+@_jit
+def close_block(block, block_s, block_v, suffix, suffix_s, work, tmp):
     """Suffix products (row 0, voiced frames only) of a completed block, for the windows of the next."""
-    B = block_v.size
+    B, k1 = block_v.size, work.shape[1]
     for h in range(2):
         ss = 0.0
-        for i in range(k1):
-            for j in range(k1):
-                work[h, i, j] = 1.0 if i == j else 0.0
+        set_identity(work[h])
         for r in range(B - 1, -1, -1):
             if block_v[r]:
-                ss += block_s[r, h] + mat_step(block[r], work, tmp, h, k1)
-                work[h] = tmp[h]
-            suffix[r, h] = work[h, 0]
+                ss += block_s[r, h] + mul_normalised(block[r, h], work[h], tmp[h])
+                copy_into(tmp[h], work[h])
+            for i in range(k1):
+                suffix[r, h, i] = work[h, 0, i]
             suffix_s[r, h] = ss
 
 
@@ -159,10 +174,11 @@ def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefi
     """
     B, k1 = block_v.size, A_aug.shape[1]
     K = k1 - 1
+    log_2pi = math.log(2.0 * math.pi)
     min_voiced, silent_p, a, b = model[0, 0], model[0, 1], model[0, 2], model[0, 3]
     emit = np.empty((2, k1))
-    tmp = np.empty_like(prefix)
-    work = np.empty_like(prefix)
+    tmp = np.empty((2, k1, k1))
+    work = np.empty((2, k1, k1))
     for t in range(obs.shape[0]):
         n, has_prev, count = ints[0], ints[1], ints[2]
         q = n % B
@@ -171,20 +187,20 @@ def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefi
         for h in range(2):
             if v:
                 # log N(y; mu_hk, Sigma_hk) through the 2x2 Cholesky factor (L00, L10, L11, log det)
-                mx = -np.inf
+                mx = -math.inf
                 for k in range(K):
                     p = model[1 + h * K + k]
                     z0 = (obs[t, 0] - p[0]) / p[2]
                     z1 = (obs[t, 1] - p[1] - p[3] * z0) / p[4]
-                    emit[h, k + 1] = -0.5 * (z0 * z0 + z1 * z1 + p[5] + 2.0 * math.log(2.0 * math.pi))
+                    emit[h, k + 1] = -0.5 * (z0 * z0 + z1 * z1 + p[5] + 2.0 * log_2pi)
                     mx = max(mx, emit[h, k + 1])
                 for i in range(k1):
                     block[q, h, i, 0] = 0.0       # nothing ever returns to the start state
                     for k in range(1, k1):
                         block[q, h, i, k] = A_aug[h, i, k] * math.exp(emit[h, k] - mx)
                 block_s[q, h] = mx
-                prefix_s[h] += mx + mat_step(prefix, block[q], tmp, h, k1)
-                prefix[h] = tmp[h]
+                prefix_s[h] += mx + mul_normalised(prefix[h], block[q, h], tmp[h])
+                copy_into(tmp[h], prefix[h])
             # the window ending here: previous block's suffix from q + 1 times this block's prefix to q
             if has_prev == 1 and q < B - 1:
                 acc = 0.0
@@ -208,13 +224,11 @@ def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefi
         else:
             out_p[t] = silent_p
         if q == B - 1:
-            close_block(block, block_s, block_v, suffix, suffix_s, work, tmp, k1)
+            close_block(block, block_s, block_v, suffix, suffix_s, work, tmp)
             has_prev = 1
             for h in range(2):
                 prefix_s[h] = 0.0
-                for i in range(k1):
-                    for j in range(k1):
-                        prefix[h, i, j] = 1.0 if i == j else 0.0
+                set_identity(prefix[h])
         ints[0], ints[1], ints[2] = n + 1, has_prev, count
 
 

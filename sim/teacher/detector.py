@@ -48,7 +48,8 @@ from cuebench.sim.teacher import real_corpus, speech_eval
 # study 03 picks one per held-out speaker by the other speakers' leave-one-speaker-out AUC
 METHOD = "shr"
 RANDOM_STATE = speech_eval.RANDOM_STATE
-_CODE = ["models/prosody.py", "models/shr.py", "sim/teacher/detector.py", "sim/teacher/speech_eval.py"]
+_CODE = ["models/prosody.py", "models/shr.py", "models/window_forward.py", "sim/teacher/detector.py",
+         "sim/teacher/speech_eval.py"]
 
 
 def _corpus_inputs() -> dict:

@@ -354,7 +354,8 @@ def _inputs() -> dict:
     from cuebench.sim.teacher.real_corpus import REAL_CORPUS
     return {"real_corpus": REAL_CORPUS.key()["sha256"], "espeak_manifest": file_digest(raw_dir("speech", "manifest.json")),
             "enrol": ENROL, "n_iter": N_ITER, "quantile": QUANTILE,
-            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "sim/teacher/speech_eval.py"])}
+            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "models/window_forward.py",
+                                         "sim/teacher/speech_eval.py"])}
 
 
 def _build(path) -> None:
