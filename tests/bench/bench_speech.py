@@ -11,6 +11,9 @@
   calibration) and for the paper-structure detector (per-utterance running
   mean, Eq. 2), side by side with the peer in one run; each note carries the
   machine's load average when it was measured (the machine is shared).
+* The compiled kernel (numba) of the streaming detector: its first call in a
+  fresh process compiles it (empty cache) or loads it from the on-disk cache;
+  every timed loop runs after a warm-up call, and the notes state both times.
 * End to end from audio (pitch + intensity on a trailing buffer + HMMs), no peer.
 * Pitch extraction on 10 s of speech per method; Sun's SHR (ours, vectorized
   over frames) against Praat's subharmonic summation, its closest relative.
@@ -18,6 +21,9 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -38,12 +44,39 @@ def _load() -> str:
     return "load avg " + " ".join(f"{x:.1f}" for x in os.getloadavg()) + f" on {os.cpu_count()} cores"
 
 
+_FIRST_CALL = """
+import time, numpy as np
+from cuebench.models.prosody import SpeechDetector
+k = 3
+det = SpeechDetector(np.full((2, k), 1 / k), np.full((2, k, k), 1 / k), np.zeros((2, k, 2)),
+                     np.broadcast_to(np.eye(2), (2, k, 2, 2)), norm="speaker")
+s = det.stream()
+t0 = time.perf_counter()
+s.push_features(np.full(10, 120.0), np.full(10, 60.0))
+s.push_observations(np.zeros((10, 2)))
+print(time.perf_counter() - t0)
+"""
+
+
+def _first_call_seconds() -> tuple[float, float]:
+    """The streaming kernel's first calls in a fresh process: compiling (empty numba cache), then loading
+    the cache that run wrote (a second process)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out = [float(subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, check=True, capture_output=True,
+                                    text=True).stdout.split()[-1]) for _ in range(2)]
+    return out[0], out[1]
+
+
 def run() -> list[dict]:
     from cuebench.models import prosody
     from cuebench.sim.teacher import detector
     from cuebench.sim.teacher.voice import narrate
 
     rows = []
+    t_compile, t_cached = _first_call_seconds()
+    jit_note = (f"timed after a warm-up call; the compiled kernel's first call in a fresh process takes "
+                f"{t_compile:.1f} s to compile (once per machine: cached on disk) or {t_cached:.2f} s to load")
     with threadpool_limits(limits=1, user_api="blas"):
         det = detector.default_detector()
         audio, sr = narrate(5.0, 15.0, 20.0, rng=np.random.default_rng(0))
@@ -51,6 +84,9 @@ def run() -> list[dict]:
         _, _, feats, obs = det.attention(audio, sr, return_features=True)
         voiced = feats.voiced
         n = len(feats)
+
+        det.stream().push_features(feats.f0[:10], feats.energy[:10])   # warm-up: compile or load the kernel
+        det.stream().push_observations(obs[:10], voiced[:10])
 
         def ours(chunk):
             def go():
@@ -113,7 +149,7 @@ def run() -> list[dict]:
                 name=f"speech: streaming p^S, {label}, 100 ms chunks, every frame voiced ({secs:.0f} s)",
                 ours_s=t_o, peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
                 goal="real-time factor >= 1000x",
-                note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case; {_load()}"))
+                note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case, {jit_note}; {_load()}"))
 
         def end_to_end():
             s = det.stream()
