@@ -20,28 +20,52 @@ The algorithm and its numerics are described in :mod:`cuebench.models.prosody`
 matrices renormalised to sum 1 with their log scale carried beside them). The
 state lives in plain arrays owned by the caller, so these functions hold none.
 
-Compiled code is cached beside this file (or numba's user-wide cache) when a
-writable place exists; otherwise each process compiles once (about a second).
+numba is imported, and the functions compiled (or loaded from numba's on-disk
+cache beside this file or in its user-wide cache directory, when a writable
+place exists), on the first call of any of them, so importing this module
+stays cheap for programs that never stream. Without a writable cache place
+each process compiles once (several seconds; see ``make bench``).
 """
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 TINY = 1e-300            # a zero sum only if every path underflowed: log stays finite
+_KERNELS: list = []      # the Python functions, compiled together on first use
 
 
 def _jit(fn):
     """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
+    import numba   # here, not at module level: importing numba takes about half a second
+
     try:
         return numba.njit(cache=True, nogil=True)(fn)
     except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
         return numba.njit(nogil=True)(fn)
 
 
-@_jit
+def _compile_all() -> None:
+    """Replace every kernel of this module by its numba dispatcher (they call each other by name)."""
+    for fn in _KERNELS:
+        if globals()[fn.__name__] is not fn.dispatcher:
+            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func)
+
+
+def _kernel(py_func):
+    """A module-level stub that compiles every kernel on its first call, then calls the compiled one."""
+    def first_call(*args):
+        _compile_all()
+        return globals()[py_func.__name__](*args)
+
+    first_call.__name__, first_call.__doc__, first_call.__wrapped__ = py_func.__name__, py_func.__doc__, py_func
+    first_call.py_func, first_call.dispatcher = py_func, None
+    _KERNELS.append(first_call)
+    return first_call
+
+
+@_kernel
 def normalise_frames(f0, energy, voiced, reference, speaker, prior, run, out):
     """Normalise raw frames in one compiled pass.
 
@@ -91,7 +115,7 @@ def normalise_frames(f0, energy, voiced, reference, speaker, prior, run, out):
 
 
 
-@_jit
+@_kernel
 def mul_normalised(X, Y, P):
     """P = X @ Y (square matrices) renormalised to sum 1; returns the log of the factor removed."""
     k1 = X.shape[0]
@@ -110,7 +134,7 @@ def mul_normalised(X, Y, P):
     return math.log(total)
 
 
-@_jit
+@_kernel
 def copy_into(src, dst):
     """dst[:] = src for square matrices (an explicit loop compiles faster than a slice assignment)."""
     for i in range(src.shape[0]):
@@ -118,14 +142,14 @@ def copy_into(src, dst):
             dst[i, j] = src[i, j]
 
 
-@_jit
+@_kernel
 def set_identity(M):
     for i in range(M.shape[0]):
         for j in range(M.shape[1]):
             M[i, j] = 1.0 if i == j else 0.0
 
 
-@_jit
+@_kernel
 def close_block(block, block_s, block_v, suffix, suffix_s, work, tmp):
     """Suffix products (row 0, voiced frames only) of a completed block, for the windows of the next."""
     B, k1 = block_v.size, work.shape[1]
@@ -141,7 +165,7 @@ def close_block(block, block_s, block_v, suffix, suffix_s, work, tmp):
             suffix_s[r, h] = ss
 
 
-@_jit
+@_kernel
 def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefix, prefix_s,
                   suffix, suffix_s, ring, out_p, out_ll):
     """Score new frames in one compiled pass: window log-likelihoods and p^S.
@@ -232,7 +256,7 @@ def score_frames(obs, voiced, model, A_aug, ints, block, block_s, block_v, prefi
         ints[0], ints[1], ints[2] = n + 1, has_prev, count
 
 
-@_jit
+@_kernel
 def push_frames(f0, energy, reference, speaker, prior, run, model, A_aug, ints, block, block_s, block_v,
                 prefix, prefix_s, suffix, suffix_s, ring, t0, step, out_obs, out_p, out_ll, out_t):
     """Raw frames to p^S in one compiled call: :func:`normalise_frames` then :func:`score_frames`.

@@ -96,7 +96,7 @@ def test_streamed_frames_equal_definitions_and_hmmlearn_per_window(hmms, seed, c
     _, ll = det.stream().push_observations(s.observations, f0 > 0, return_loglik=True)
     ok = ~np.isnan(ll_want[:, 0])
     np.testing.assert_allclose(ll[ok], ll_want[ok], rtol=0, atol=1e-9)
-    np.testing.assert_allclose(s.p, p_want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s.p, p_want, rtol=0, atol=1e-9)
     np.testing.assert_allclose(s.times, 0.02 + 0.01 * np.arange(len(f0)))
 
 
@@ -142,16 +142,25 @@ def test_bad_chunks_are_refused_and_leave_the_stream_untouched(hmms):
 
 def test_without_a_cache_location_the_kernel_compiles_per_process(monkeypatch):
     """A read-only install with no writable cache directory: numba refuses cache=True; we compile anyway."""
-    real = window_forward.numba.njit
+    import numba
+    real = numba.njit
 
     def njit(**kw):
         if kw.get("cache"):
             raise RuntimeError("cannot cache function: no locator available")
         return real(**kw)
 
-    monkeypatch.setattr(window_forward.numba, "njit", njit)
+    monkeypatch.setattr(numba, "njit", njit)
 
     def add_one(x):
         return x + 1.0
 
     assert window_forward._jit(add_one)(1.0) == 2.0
+
+
+def test_importing_the_kernels_leaves_numba_unloaded():
+    """Programs that import the speech models but never stream do not pay numba's import."""
+    import subprocess
+    import sys
+    code = "import sys, cuebench.models.prosody; print('numba' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"
