@@ -149,7 +149,8 @@ def run() -> list[dict]:
                 name=f"speech: streaming p^S, {label}, 100 ms chunks, every frame voiced ({secs:.0f} s)",
                 ours_s=t_o, peer="hmmlearn score per window (2 models)", peer_s=t_p, ratio=t_p / t_o,
                 goal="real-time factor >= 1000x",
-                note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case, {jit_note}; {_load()}"))
+                note=f"RTF {secs / t_o:.0f}x (peer {secs / t_p:.0f}x), worst case, "
+                     f"{t_o / len(range(0, n, 10)) * 1e6:.0f} µs per chunk, {jit_note}; {_load()}"))
 
         def end_to_end():
             s = det.stream()
