@@ -13,7 +13,8 @@ computations run frame by frame in one compiled call per chunk (numba):
 * :func:`score_frames`: the window log-likelihoods of both HMMs by the scaled
   forward procedure over the last ``B`` frames, with block prefix and suffix
   products (van Herk / Gil-Werman): a prefix product per frame and, once per
-  block of ``B`` frames, a suffix scan; then ``p^S`` through the calibration.
+  block of ``B`` frames, a suffix scan; then ``p^S`` through the calibration;
+* :func:`push_frames`: both, from raw frames, in one call.
 
 The algorithm and its numerics are described in :mod:`cuebench.models.prosody`
 (augmented matrices with a start state, masked frames as identities,
@@ -33,7 +34,7 @@ import math
 import numpy as np
 
 TINY = 1e-300            # a zero sum only if every path underflowed: log stays finite
-_KERNELS: list = []      # the Python functions, compiled together on first use
+_KERNELS: list = []      # stubs of the kernels below (with their Python functions), compiled together on first use
 
 
 def _jit(fn):
