@@ -36,6 +36,7 @@ from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path
 from cuebench.sim.robot import urdf_path
 from cuebench.sim.robot.hoap3 import (
+    ARM_RADIUS,
     EFFORT,
     FINGER_JOINT,
     HAND_LINK,
@@ -121,6 +122,13 @@ REST_SPIN = 0.05          # rad/s
 REST_TIME = 0.25          # s
 REST_EVERY = 4            # physics steps between rest checks
 ARM_CLEARANCE = 0.06      # m
+# Coarse steps (run_episode(coarse=True)): COARSE physics steps merged into one where the commanded
+# arm keeps ARM_CLEARANCE from the objects and LAG (tracking lag) plus its radius above the table,
+# and the held cylinder LAG above the table and clear of the cube; every step within FINE_AROUND
+# steps of a gripper change is simulated.
+COARSE = 4
+FINE_AROUND = 24
+LAG = 0.012               # m
 
 
 
@@ -315,7 +323,8 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True,
+                    coarse: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -363,7 +372,7 @@ class StackingWorld:
         t_wall = time.perf_counter()
         Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects=fast)
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        kind = _FastEpisode if fast else _Episode
+        kind = (_CoarseEpisode if coarse and not reference else _FastEpisode) if fast else _Episode
         ep = kind(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
         images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
         out = self._check()
@@ -684,6 +693,126 @@ class _FastEpisode(_Episode):
                 self.stopped, self.n_done = "at rest", i + 1
                 break
         return images
+
+
+def _clear_steps(Qc, cylinder, cube, offset=None) -> np.ndarray:
+    """Per physics step, whether the commanded arm, and the cylinder it holds, touch nothing.
+
+    Before the grasp (``offset`` None): the upper arm at least ARM_CLEARANCE from the resting
+    ``cylinder`` centre (the hand, finger and forearm never collide with it), the whole arm from
+    the ``cube`` centre, and both segments' ends above the table by their radius plus tracking
+    lag. Holding: the same for the cube and the table, and the held cylinder, upright at
+    ``offset`` (3,) from the hand point in the forearm frame, with its bottom LAG above the table
+    and either above the cube top or horizontally clear of the cube by LAG.
+    """
+    f = arm_frames(Qc)
+    shoulder, elbow, hand = f["shoulder"], f["elbow"], f["hand"]
+    ok = np.minimum(_segment_distance(cube, shoulder, elbow), _segment_distance(cube, elbow, hand)) >= ARM_CLEARANCE
+    ok &= np.minimum(elbow[:, 2], hand[:, 2]) >= TABLE_Z + ARM_RADIUS + LAG
+    if offset is None:
+        return ok & (_segment_distance(cylinder, shoulder, elbow) >= ARM_CLEARANCE)
+    centre = hand + np.einsum("nij,j->ni", f["R4"], offset)
+    bottom = centre[:, 2] - CYL_HEIGHT / 2
+    above_cube = bottom >= cube[2] + CUBE_SIZE / 2 + LAG
+    beside_cube = np.linalg.norm(centre[:, :2] - cube[:2], axis=1) >= CYL_RADIUS + CUBE_SIZE / np.sqrt(2) + LAG
+    return ok & (bottom >= TABLE_Z + LAG) & (above_cube | beside_cube)
+
+
+class _CoarseEpisode(_FastEpisode):
+    """:class:`_FastEpisode` with COARSE physics steps merged into one where nothing can touch.
+
+    Before the release, where the commanded arm (and the held cylinder) keeps clear of the
+    objects and the table over COARSE steps (:func:`_clear_steps`) and no gripper change lies
+    within FINE_AROUND steps, Bullet takes one step of COARSE timesteps with the servo gain that
+    closes the same fraction of the tracking error per unit time (1 - (1 - kp)^COARSE), aimed at
+    the block's last command. Grasp, release, contacts and settling run at the physics rate.
+    """
+
+    def _coarse_starts(self, offset=None) -> list:
+        """Per step, whether a coarse block may start there: the arm (and the held cylinder at
+        ``offset``, or before the grasp) touches nothing over its COARSE steps, all before the first
+        gripper change (before the grasp) or the release (holding), none within FINE_AROUND of one."""
+        K, n, g = COARSE, len(self.Qc), self.Gc
+        w, c = self.w, dict(physicsClientId=self.w.cid)
+        cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
+        clear = _clear_steps(self.Qc, cyl, cube, offset)
+        changes = np.flatnonzero(np.diff(g.astype(np.int8))) + 1
+        # The phase: to the first closing, or from the grasp to the next opening.
+        lo = 0 if offset is None else int(changes[0])
+        hi = int(changes[0]) if offset is None else int(next((x for x in changes if x > lo), n))
+        ok = np.zeros(n, bool)
+        # Not from the first steps: the objects' sleep takes hold after step 0, and they are polled from step 4.
+        ok[max(lo, FINE_AROUND):min(hi, self.n_run)] = True
+        for x in changes:
+            ok[max(0, x - FINE_AROUND):x + FINE_AROUND] = False
+        ok &= clear
+        starts = [False] * n
+        for i in range(0, n - K + 1, K):
+            starts[i] = bool(ok[i:i + K].all())
+        return starts
+
+    def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
+        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        targets, gc = Qc.tolist(), self.Gc.tolist()
+        starts = self._coarse_starts() if self.Gc.any() else [False] * len(targets)
+        self.asleep = [w.cylinder, w.cube]
+        for body in self.asleep:
+            w._set_sleeping(body, True)
+        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
+        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
+        mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
+        gains = {1: [POSITION_GAIN] * 4, K: [1.0 - (1.0 - POSITION_GAIN) ** K] * 4}
+        origin, closed, images, grasp, k_now, sent = [0.0, 0.0, 0.0], False, [], None, 1, None
+        stop_at_rest, n_run, n, i = self.stop_at_rest, self.n_run, len(targets), 0
+        sleepers = len(self.asleep)     # an object woken by a touch ends the coarse blocks
+        while i < n:
+            k = K if starts[i] and len(self.asleep) == sleepers else 1
+            j = i + k - 1                              # the block's last step
+            if k != k_now:
+                p.setTimeStep(k * w.timestep, physicsClientId=cid)
+                k_now, sent = k, None
+            if sent != (k, targets[j]):
+                control(robot, arm, mode, targetPositions=targets[j], targetVelocities=zero, forces=forces,
+                        positionGains=gains[k], velocityGains=kd, physicsClientId=cid)
+                sent = (k, targets[j])
+            if gc[i] != closed:
+                closed = gc[i]
+                if self._gripper(i, closed) and stop_on_miss:
+                    self.stopped, self.n_done = "missed the grasp", i
+                    break
+                grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
+                # From here: coarse blocks while holding (the cylinder's offset now known), or none.
+                starts = self._coarse_starts(self._held_offset()) if grasp is not None else [False] * n
+                sleepers = len(self.asleep)
+            if grasp is not None:
+                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
+                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
+                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
+                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                       physicsClientId=cid)
+            step(physicsClientId=cid)
+            if self.asleep and (k > 1 or j % REST_EVERY == 0 and j >= 1):
+                self._wake_moved()
+            if j < n_run and (j // 8 != (i - 1) // 8 or i == 0):
+                now, target = joint_states(robot, arm, physicsClientId=cid), targets[j]
+                self.track_err = max(self.track_err, *(abs(s[0] - v) for s, v in zip(now, target)))
+            if every and (j // every != (i - 1) // every or i == 0):
+                images.append(w.render(size))
+            if self.released is not None and stop_at_rest and j % REST_EVERY == 0 and self._at_rest(j):
+                self.stopped, self.n_done = "at rest", j + 1
+                break
+            i = j + 1
+        if k_now != 1:
+            p.setTimeStep(w.timestep, physicsClientId=cid)
+        return images
+
+    def _held_offset(self) -> np.ndarray:
+        """The held cylinder's centre from the hand point in the forearm frame (3,), as measured now."""
+        w = self.w
+        f = arm_frames(w.joint_positions()[None])
+        cyl = np.array(w.p.getBasePositionAndOrientation(w.cylinder, physicsClientId=w.cid)[0])
+        return f["R4"][0].T @ (cyl - f["hand"][0])
 
 
 def _conjugate(q) -> tuple:
