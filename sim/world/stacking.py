@@ -126,7 +126,8 @@ ARM_CLEARANCE = 0.06      # m
 # arm keeps ARM_CLEARANCE from the objects and LAG (tracking lag) plus its radius above the table,
 # and the held cylinder LAG above the table and clear of the cube; every step within FINE_AROUND
 # steps of a gripper change is simulated.
-COARSE = 4
+COARSE = 8
+FINE_START = 8            # the objects' sleep takes hold after step 0 and is first polled at step 4
 FINE_AROUND = 24
 LAG = 0.012               # m
 
@@ -695,17 +696,17 @@ class _FastEpisode(_Episode):
         return images
 
 
-def _clear_steps(Qc, cylinder, cube, offset=None) -> np.ndarray:
+def _clear_steps(f: dict, cylinder, cube, offset=None) -> np.ndarray:
     """Per physics step, whether the commanded arm, and the cylinder it holds, touch nothing.
 
-    Before the grasp (``offset`` None): the upper arm at least ARM_CLEARANCE from the resting
-    ``cylinder`` centre (the hand, finger and forearm never collide with it), the whole arm from
-    the ``cube`` centre, and both segments' ends above the table by their radius plus tracking
-    lag. Holding: the same for the cube and the table, and the held cylinder, upright at
-    ``offset`` (3,) from the hand point in the forearm frame, with its bottom LAG above the table
-    and either above the cube top or horizontally clear of the cube by LAG.
+    ``f``: :func:`arm_frames` of the commanded joints (n steps). Before the grasp (``offset``
+    None): the upper arm at least ARM_CLEARANCE from the resting ``cylinder`` centre (the hand,
+    finger and forearm never collide with it), the whole arm from the ``cube`` centre, and both
+    segments' ends above the table by their radius plus LAG. Holding: the same for the cube and
+    the table, and the held cylinder, upright at ``offset`` (3,) from the hand point in the
+    forearm frame, with its bottom LAG above the table and either LAG above the cube top or
+    horizontally clear of the cube by LAG.
     """
-    f = arm_frames(Qc)
     shoulder, elbow, hand = f["shoulder"], f["elbow"], f["hand"]
     ok = np.minimum(_segment_distance(cube, shoulder, elbow), _segment_distance(cube, elbow, hand)) >= ARM_CLEARANCE
     ok &= np.minimum(elbow[:, 2], hand[:, 2]) >= TABLE_Z + ARM_RADIUS + LAG
@@ -729,33 +730,35 @@ class _CoarseEpisode(_FastEpisode):
     """
 
     def _coarse_starts(self, offset=None) -> list:
-        """Per step, whether a coarse block may start there: the arm (and the held cylinder at
-        ``offset``, or before the grasp) touches nothing over its COARSE steps, all before the first
-        gripper change (before the grasp) or the release (holding), none within FINE_AROUND of one."""
+        """Per step, whether a coarse block may start there (only at multiples of COARSE): over its
+        COARSE steps the arm (and the held cylinder at ``offset``) touches nothing, all within the
+        phase (from FINE_START to the first gripper change before the grasp; holding, from the
+        grasp to the next change), none within FINE_AROUND steps of a change."""
         K, n, g = COARSE, len(self.Qc), self.Gc
         w, c = self.w, dict(physicsClientId=self.w.cid)
-        cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
-        clear = _clear_steps(self.Qc, cyl, cube, offset)
-        changes = np.flatnonzero(np.diff(g.astype(np.int8))) + 1
-        # The phase: to the first closing, or from the grasp to the next opening.
-        lo = 0 if offset is None else int(changes[0])
-        hi = int(changes[0]) if offset is None else int(next((x for x in changes if x > lo), n))
-        ok = np.zeros(n, bool)
-        # Not from the first steps: the objects' sleep takes hold after step 0, and they are polled from step 4.
-        ok[max(lo, FINE_AROUND):min(hi, self.n_run)] = True
-        for x in changes:
-            ok[max(0, x - FINE_AROUND):x + FINE_AROUND] = False
-        ok &= clear
+        changes = [int(x) for x in np.flatnonzero(np.diff(np.r_[False, g].astype(np.int8)))]
+        if offset is None:
+            lo, hi = FINE_START, (changes[0] if changes else n)
+        else:
+            lo, hi = changes[0] + FINE_AROUND, (changes[1] if len(changes) > 1 else n)
+        hi = min(hi - FINE_AROUND, self.n_run)
+        lo = -(-lo // K) * K                          # blocks start at multiples of K
         starts = [False] * n
-        for i in range(0, n - K + 1, K):
-            starts[i] = bool(ok[i:i + K].all())
+        if hi - lo < K:
+            return starts
+        cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
+        f = arm_frames(self.Qc[lo:hi])
+        clear = _clear_steps(f, cyl, cube, offset)
+        m = (hi - lo) // K
+        for b in np.flatnonzero(clear[:m * K].reshape(m, K).all(axis=1)):
+            starts[lo + b * K] = True
         return starts
 
     def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
         w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
         cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
         targets, gc = Qc.tolist(), self.Gc.tolist()
-        starts = self._coarse_starts() if self.Gc.any() else [False] * len(targets)
+        starts = self._coarse_starts()
         self.asleep = [w.cylinder, w.cube]
         for body in self.asleep:
             w._set_sleeping(body, True)
