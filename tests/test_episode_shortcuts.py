@@ -3,12 +3,15 @@
 By default resting objects sleep until something moves them and an episode ends once, after the
 release, both objects are at rest and the arm cannot reach them (``stopped="at rest"``);
 ``reference=True`` simulates every body at every step to the end. On a fixed set of new situations,
-from an expert's and a naive teacher's learned models, the two must agree; so must today's
-episode and the previous one (``fast=False``).
+from an expert's and a naive teacher's learned models, the two must agree; so must the episode
+with coarse steps where nothing can touch (the default) and the one without (``coarse=False``),
+also for a plan with a Bayesian cue model's covariance scale, and the latter and the previous
+episode (``fast=False``).
 """
 import numpy as np
 import pytest
 from cuebench.sim import world as W
+from cuebench.sim.loop.bayes_priors import covariance_scale
 from cuebench.sim.loop.evaluate import run_situations
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.demonstrator import Teacher
@@ -19,14 +22,16 @@ N_SITUATIONS = 100
 
 @pytest.fixture(scope="module")
 def runs():
-    """Outcomes of 100 situations x (expert, naive) models: the full simulation, today's episode,
-    and the previous episode (``fast=False``: multibody table, floor and cube, per-step polling)."""
+    """Outcomes of 100 situations x (expert, naive) models: the full simulation, the default episode
+    (coarse steps), the episode without coarse steps (``coarse=False``), and the previous episode
+    (``fast=False``: multibody table, floor and cube, per-step polling)."""
     sits = new_situations(N_SITUATIONS, 11)
-    out = {"full": [], "fast": [], "previous": []}
+    out = {"full": [], "fast": [], "fine": [], "previous": []}
     for teacher, n in (("expert", 6), ("naive", 5)):
         model = learn(session_demos(teacher, n, 0, cues=False))
         out["full"] += run_situations(model, sits, {"reference": True}, jobs=2)
         out["fast"] += run_situations(model, sits, {}, jobs=2)
+        out["fine"] += run_situations(model, sits, {"coarse": False}, jobs=2)
         out["previous"] += run_situations(model, sits, {"fast": False}, jobs=2)
     return out
 
@@ -76,19 +81,20 @@ def scripted():
     return s, Teacher("expert", seed=3, sensor_noise=0).plan(s)
 
 
-@pytest.mark.parametrize("reference, fast", [(True, True), (False, True), (False, False)])
-def test_reused_world_equals_fresh_client(scripted, reference, fast):
+@pytest.mark.parametrize("reference, fast, coarse", [(True, True, True), (False, True, True), (False, True, False),
+                                                    (False, False, True)])
+def test_reused_world_equals_fresh_client(scripted, reference, fast, coarse):
     # A world rebuilds its objects (fast) or its scene before each episode after its first, so an
     # episode's outcome does not depend on the episodes before it: equal, to the bit, to a fresh
-    # client's, also after two episodes of either kind.
+    # client's, also after two episodes of either kind (the coarse steps leave the timestep as it was).
     s, plan = scripted
     others = new_situations(2, 5)
-    run = dict(reference=reference, fast=fast)
+    run = dict(reference=reference, fast=fast, coarse=coarse)
     with W.StackingWorld() as fresh:
         a = fresh.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run)
     with W.StackingWorld() as used:
         assert used.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run).grasped
-        used.run_episode(plan["joints"], plan["gripper"], 0.01, others[0], fast=not fast)
+        used.run_episode(plan["joints"], plan["gripper"], 0.01, others[0], fast=not fast, coarse=not coarse)
         used.run_episode(plan["joints"], plan["gripper"], 0.01, others[1], **run)
         b = used.run_episode(plan["joints"], plan["gripper"], 0.01, s, **run)
     for f in ("final_cylinder", "final_cube", "grasp_error", "drop_error", "cylinder_speed", "tracking_error",
@@ -104,7 +110,7 @@ def test_previous_episode_same_outcomes(runs):
     # Rigid-body table, floor and cube and less polling change the physics slightly: success must
     # agree with the previous episode on >= 99% of the 200 pairs, grasps everywhere, grasp errors
     # to 0.1 mm (the arm's path to the grasp is unchanged) and drop errors to 1 mm on 95% of pairs.
-    pairs = list(zip(runs["previous"], runs["fast"]))
+    pairs = list(zip(runs["previous"], runs["fine"]))
     same = sum(a["success"] == b["success"] for a, b in pairs)
     assert same >= 0.99 * len(pairs), f"success differs in {len(pairs) - same} of {len(pairs)}"
     assert sum(a["success"] for a, _ in pairs) >= 50 and {a["failure"] for a, _ in pairs} >= {"", "missed the grasp"}
@@ -116,3 +122,45 @@ def test_previous_episode_same_outcomes(runs):
         if a["drop_error"] is not None:
             drops.append(abs(a["drop_error"] - b["drop_error"]))
     assert np.mean(np.array(drops) < 1e-3) >= 0.95
+
+
+@pytest.fixture(scope="module")
+def bayes_runs():
+    """A naive teacher's cue-annotated session reproduced with the default Bayesian cue model's
+    covariance scale in 100 new situations, with and without coarse steps."""
+    demos = session_demos("naive", 5, 0, cues=True)
+    model = learn(demos)
+    scale, _ = covariance_scale(demos, model, seed=0)
+    sits = new_situations(N_SITUATIONS, 12)
+    run = dict(priors="bayes", cov_scale=scale)
+    return (run_situations(model, sits, {**run, "coarse": False}, jobs=2),
+            run_situations(model, sits, run, jobs=2))
+
+
+def _coarse_agrees(pairs) -> list:
+    """Success identical on >= 99% of the pairs, the same grasps, grasp errors to 0.1 mm; returns the
+    drop-error differences."""
+    same = sum(a["success"] == b["success"] for a, b in pairs)
+    assert same >= 0.99 * len(pairs), f"success differs in {len(pairs) - same} of {len(pairs)}"
+    drops = []
+    for a, b in pairs:
+        assert a["grasped"] == b["grasped"]
+        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
+        assert (a["drop_error"] is None) == (b["drop_error"] is None)
+        if a["drop_error"] is not None:
+            drops.append(abs(a["drop_error"] - b["drop_error"]))
+    return drops
+
+
+@pytest.mark.slow
+def test_coarse_steps_same_outcomes(runs, bayes_runs):
+    # Coarse steps only where the commanded arm and the held cylinder touch nothing, with the servo
+    # gain matched: success identical on >= 99% of 300 pairs (expert, naive, naive with the Bayesian
+    # covariance scale), the same grasps, grasp errors to 0.1 mm, drop errors to 1 mm on 95% of pairs.
+    pairs = list(zip(runs["fine"], runs["fast"])) + list(zip(*bayes_runs))
+    assert len(pairs) == 3 * N_SITUATIONS
+    assert sum(a["success"] for a, _ in pairs) >= 50 and {a["failure"] for a, _ in pairs} >= {"", "missed the grasp"}
+    drops = _coarse_agrees(pairs)
+    assert np.mean(np.array(drops) < 1e-3) >= 0.95, sorted(drops)[-5:]
+    # The Bayesian scale changes the plans: the set is not the no-cue set again.
+    assert [a["success"] for a in bayes_runs[0]] != [a["success"] for a in runs["fine"][N_SITUATIONS:]]

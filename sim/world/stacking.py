@@ -130,6 +130,11 @@ COARSE = 8
 FINE_START = 8            # the objects' sleep takes hold after step 0 and is first polled at step 4
 FINE_AROUND = 24
 LAG = 0.012               # m
+# Position control closes POSITION_GAIN of the error per step (kp); a coarse step closes
+# kc = 1 - (1 - kp)^COARSE of it, and its command is the path COARSE_DELAY steps before the block's
+# end, which gives the single steps' lag along a steady motion, (1 - kp) / kp steps behind.
+_KC = 1.0 - (1.0 - POSITION_GAIN) ** COARSE
+COARSE_DELAY = (1.0 - POSITION_GAIN) / POSITION_GAIN - (1.0 - _KC) * COARSE / _KC
 
 
 
@@ -743,15 +748,25 @@ class _CoarseEpisode(_FastEpisode):
             lo, hi = changes[0] + FINE_AROUND, (changes[1] if len(changes) > 1 else n)
         hi = min(hi - FINE_AROUND, self.n_run)
         lo = -(-lo // K) * K                          # blocks start at multiples of K
-        starts = [False] * n
+        starts = [None] * n
         if hi - lo < K:
             return starts
         cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
-        f = arm_frames(self.Qc[lo:hi])
-        clear = _clear_steps(f, cyl, cube, offset)
+        # Clear over the block and FINE_AROUND steps after it: the arm's small lead or lag after
+        # coarse steps dies out (by (1 - kp)^FINE_AROUND) before anything can touch.
+        ahead = min(hi + FINE_AROUND, n)
+        clear = _clear_steps(arm_frames(self.Qc[lo:ahead]), cyl, cube, offset)
+        clear = np.r_[clear, np.ones(hi + FINE_AROUND - ahead, bool)]
         m = (hi - lo) // K
-        for b in np.flatnonzero(clear[:m * K].reshape(m, K).all(axis=1)):
-            starts[lo + b * K] = True
+        window = np.lib.stride_tricks.sliding_window_view(clear, K + FINE_AROUND)[:m * K:K]
+        first = lo + K * np.flatnonzero(window.all(axis=1))
+        # The command aimed at: the path COARSE_DELAY steps before the block's last step, so that
+        # along a steady motion the arm lags its command as much as with single steps.
+        t = first + K - 1 - COARSE_DELAY
+        a = (t - np.floor(t))[:, None]
+        aim = (1 - a) * self.Qc[np.floor(t).astype(int)] + a * self.Qc[np.floor(t).astype(int) + 1]
+        for i, q in zip(first.tolist(), aim.tolist()):
+            starts[i] = q
         return starts
 
     def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
@@ -765,20 +780,23 @@ class _CoarseEpisode(_FastEpisode):
         control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
         mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
         mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
-        gains = {1: [POSITION_GAIN] * 4, K: [1.0 - (1.0 - POSITION_GAIN) ** K] * 4}
+        gains = {1: [POSITION_GAIN] * 4, K: [_KC] * 4}
         origin, closed, images, grasp, k_now, sent = [0.0, 0.0, 0.0], False, [], None, 1, None
         stop_at_rest, n_run, n, i = self.stop_at_rest, self.n_run, len(targets), 0
-        sleepers = len(self.asleep)     # an object woken by a touch ends the coarse blocks
+        # The clearance assumes the objects where they rest: an object woken by a touch (or a
+        # cube woken before the grasp) ends the coarse blocks.
+        quiet = [w.cylinder, w.cube]
         while i < n:
-            k = K if starts[i] and len(self.asleep) == sleepers else 1
+            k = K if starts[i] is not None and all(b in self.asleep for b in quiet) else 1
             j = i + k - 1                              # the block's last step
             if k != k_now:
                 p.setTimeStep(k * w.timestep, physicsClientId=cid)
                 k_now, sent = k, None
-            if sent != (k, targets[j]):
-                control(robot, arm, mode, targetPositions=targets[j], targetVelocities=zero, forces=forces,
+            aim = starts[i] if k > 1 else targets[i]
+            if sent != aim:
+                control(robot, arm, mode, targetPositions=aim, targetVelocities=zero, forces=forces,
                         positionGains=gains[k], velocityGains=kd, physicsClientId=cid)
-                sent = (k, targets[j])
+                sent = aim
             if gc[i] != closed:
                 closed = gc[i]
                 if self._gripper(i, closed) and stop_on_miss:
@@ -786,8 +804,8 @@ class _CoarseEpisode(_FastEpisode):
                     break
                 grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
                 # From here: coarse blocks while holding (the cylinder's offset now known), or none.
-                starts = self._coarse_starts(self._held_offset()) if grasp is not None else [False] * n
-                sleepers = len(self.asleep)
+                starts = self._coarse_starts(self._held_offset()) if grasp is not None else [None] * n
+                quiet = [w.cube]
             if grasp is not None:
                 ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
                 r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
