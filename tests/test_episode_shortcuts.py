@@ -157,6 +157,10 @@ def test_coarse_steps_same_outcomes(runs, bayes_runs):
     # Coarse steps only where the commanded arm and the held cylinder touch nothing, with the servo
     # gain matched: success identical on >= 99% of 300 pairs (expert, naive, naive with the Bayesian
     # covariance scale), the same grasps, grasp errors to 0.1 mm, drop errors to 1 mm on 95% of pairs.
+    # Measured: success identical in 100/100, 100/100 and 98/100 (two drops 18 mm off the cube
+    # centre, near its 20 mm edge, that moved by 0.4 mm); grasp errors within 1.7e-5, 5.8e-6 and
+    # 6.7e-5 m; 6 of 203 drops moved by >= 1 mm, all failures where the arm pushes the cube (a sleeping
+    # cube the arm passes near is solved and creeps about 0.1 mm at single steps, less at coarse ones).
     pairs = list(zip(runs["fine"], runs["fast"])) + list(zip(*bayes_runs))
     assert len(pairs) == 3 * N_SITUATIONS
     assert sum(a["success"] for a, _ in pairs) >= 50 and {a["failure"] for a, _ in pairs} >= {"", "missed the grasp"}

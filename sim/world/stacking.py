@@ -19,7 +19,9 @@ and cube are Bullet rigid bodies (its rigid-body solver), the cylinder a
 multibody like the robot (``fast=False``: all multibodies). Objects resting
 untouched sleep, and an episode ends once the released objects are at rest
 and the arm clear of them (``run_episode``; ``reference=True`` simulates every
-body at every step to the end).
+body at every step to the end). Where the commanded arm and the cylinder it
+holds keep clear of everything, eight physics steps are taken as one
+(``coarse=False``: every step).
 
 Frame: robot base (waist), x forward, y left, z up (m). Object positions are
 their centres resting on the table.
@@ -60,7 +62,7 @@ from cuebench.sim.world.situations import (
 __all__ = [
     "Outcome", "CYL_MASS", "CUBE_MASS", "FRICTION", "ROLLING_FRICTION", "TIMESTEP", "GRASP_FORCE",
     "SETTLE", "REST_SPEED", "REST_SPIN", "REST_TIME", "ARM_CLEARANCE", "StackingWorld", "FINGER_OPEN",
-    "FINGER_CLOSED",
+    "FINGER_CLOSED", "COARSE",
 ]
 
 FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
@@ -370,6 +372,14 @@ class StackingWorld:
             between episodes, sleeping objects polled every ``REST_EVERY`` steps (default). False
             is the previous episode (multibody objects, the scene rebuilt, a poll every step),
             kept for comparisons: success agrees on >= 99% of a fixed set of situations (tested).
+        coarse : bool
+            With ``fast`` and without ``reference``: before the release, where the commanded arm
+            keeps ARM_CLEARANCE from the resting objects and LAG above the table, and the held
+            cylinder LAG above the table and clear of the cube, over a block of COARSE steps and
+            FINE_AROUND steps after it, away from gripper changes and while the objects sleep,
+            Bullet takes one step of COARSE timesteps, its servo gain and command matched to the
+            single steps' (default). False simulates every step (the episode before it, kept for
+            comparisons: success agrees on >= 99% of a fixed set of situations, tested).
 
         Returns
         -------

@@ -121,7 +121,8 @@ def run() -> list[dict]:
             out = res["out"]
         rows.append(dict(name=f"one episode, {plan['t'][-1]:.1f} s trajectory + {W.SETTLE} s settling", ours_s=ours,
                          peer=None, peer_s=None, ratio=None, goal="< 0.5 s wall",
-                         note=f"{out.sim_time:.1f} s simulated at {1 / W.TIMESTEP:.0f} Hz (incl. scene rebuild); "
+                         note=f"{out.sim_time:.1f} s simulated at {1 / W.TIMESTEP:.0f} Hz, {W.COARSE} steps as one where "
+                              f"nothing can touch (incl. scene rebuild); "
                               f"stacked: {out.success}"))
         # -- one observational demonstration ---------------------------------------------------------
         t = Teacher("expert", seed=1)
