@@ -735,13 +735,14 @@ def _clear_steps(f: dict, cylinder, cube, offset=None) -> np.ndarray:
 
 
 class _CoarseEpisode(_FastEpisode):
-    """:class:`_FastEpisode` with COARSE physics steps merged into one where nothing can touch.
+    """:class:`_FastEpisode` with COARSE physics steps taken as one where nothing can touch.
 
     Before the release, where the commanded arm (and the held cylinder) keeps clear of the
-    objects and the table over COARSE steps (:func:`_clear_steps`) and no gripper change lies
-    within FINE_AROUND steps, Bullet takes one step of COARSE timesteps with the servo gain that
-    closes the same fraction of the tracking error per unit time (1 - (1 - kp)^COARSE), aimed at
-    the block's last command. Grasp, release, contacts and settling run at the physics rate.
+    objects and the table (:func:`_clear_steps`) over a block of COARSE steps and FINE_AROUND
+    steps after it, no gripper change lies within FINE_AROUND steps and the objects still sleep,
+    Bullet takes one step of COARSE timesteps, with the servo gain that closes the fraction of the
+    tracking error COARSE single steps close (``_KC``) and the command COARSE_DELAY steps before
+    the block's end. Grasp, release, contacts and settling run at the physics rate.
     """
 
     def _coarse_starts(self, offset=None) -> list:
@@ -780,13 +781,20 @@ class _CoarseEpisode(_FastEpisode):
         return starts
 
     def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        w = self.w
+        self.asleep = [w.cylinder, w.cube]
+        for body in self.asleep:
+            w._set_sleeping(body, True)
+        try:
+            return self._steps(stop_on_miss, every, size)
+        finally:   # the world's timestep as it was, whatever happened
+            w.p.setTimeStep(w.timestep, physicsClientId=w.cid)
+
+    def _steps(self, stop_on_miss: bool, every: int, size) -> list:
         w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
         cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
         targets, gc = Qc.tolist(), self.Gc.tolist()
         starts = self._coarse_starts()
-        self.asleep = [w.cylinder, w.cube]
-        for body in self.asleep:
-            w._set_sleeping(body, True)
         control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
         mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
         mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
@@ -834,8 +842,6 @@ class _CoarseEpisode(_FastEpisode):
                 self.stopped, self.n_done = "at rest", j + 1
                 break
             i = j + 1
-        if k_now != 1:
-            p.setTimeStep(w.timestep, physicsClientId=cid)
         return images
 
     def _held_offset(self) -> np.ndarray:
