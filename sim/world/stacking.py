@@ -19,7 +19,9 @@ and cube are Bullet rigid bodies (its rigid-body solver), the cylinder a
 multibody like the robot (``fast=False``: all multibodies). Objects resting
 untouched sleep, and an episode ends once the released objects are at rest
 and the arm clear of them (``run_episode``; ``reference=True`` simulates every
-body at every step to the end).
+body at every step to the end). Where the commanded arm and the cylinder it
+holds keep clear of everything, eight physics steps are taken as one
+(``coarse=False``: every step).
 
 Frame: robot base (waist), x forward, y left, z up (m). Object positions are
 their centres resting on the table.
@@ -36,6 +38,7 @@ from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path
 from cuebench.sim.robot import urdf_path
 from cuebench.sim.robot.hoap3 import (
+    ARM_RADIUS,
     EFFORT,
     FINGER_JOINT,
     HAND_LINK,
@@ -59,7 +62,7 @@ from cuebench.sim.world.situations import (
 __all__ = [
     "Outcome", "CYL_MASS", "CUBE_MASS", "FRICTION", "ROLLING_FRICTION", "TIMESTEP", "GRASP_FORCE",
     "SETTLE", "REST_SPEED", "REST_SPIN", "REST_TIME", "ARM_CLEARANCE", "StackingWorld", "FINGER_OPEN",
-    "FINGER_CLOSED",
+    "FINGER_CLOSED", "COARSE",
 ]
 
 FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
@@ -121,6 +124,19 @@ REST_SPIN = 0.05          # rad/s
 REST_TIME = 0.25          # s
 REST_EVERY = 4            # physics steps between rest checks
 ARM_CLEARANCE = 0.06      # m
+# Coarse steps (run_episode(coarse=True)): COARSE physics steps merged into one where the commanded
+# arm keeps ARM_CLEARANCE from the objects and LAG (tracking lag) plus its radius above the table,
+# and the held cylinder LAG above the table and clear of the cube; every step within FINE_AROUND
+# steps of a gripper change is simulated.
+COARSE = 8
+FINE_START = 8            # the objects' sleep takes hold after step 0 and is first polled at step 4
+FINE_AROUND = 24
+LAG = 0.012               # m
+# Position control closes POSITION_GAIN of the error per step (kp); a coarse step closes
+# kc = 1 - (1 - kp)^COARSE of it, and its command is the path COARSE_DELAY steps before the block's
+# end, which gives the single steps' lag along a steady motion, (1 - kp) / kp steps behind.
+_KC = 1.0 - (1.0 - POSITION_GAIN) ** COARSE
+COARSE_DELAY = (1.0 - POSITION_GAIN) / POSITION_GAIN - (1.0 - _KC) * COARSE / _KC
 
 
 
@@ -315,7 +331,8 @@ class StackingWorld:
 
     def run_episode(self, q, gripper, dt: float, situation: Situation | None = None, *, settle: float = SETTLE,
                     frames_dir=None, gif=None, frame_every: float = 0.1, size=(320, 240),
-                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True) -> Outcome:
+                    stop_on_miss: bool = True, reference: bool = False, fast: bool = True,
+                    coarse: bool = True) -> Outcome:
         """Execute a joint trajectory with a gripper command, then check the stacking.
 
         Parameters
@@ -355,6 +372,14 @@ class StackingWorld:
             between episodes, sleeping objects polled every ``REST_EVERY`` steps (default). False
             is the previous episode (multibody objects, the scene rebuilt, a poll every step),
             kept for comparisons: success agrees on >= 99% of a fixed set of situations (tested).
+        coarse : bool
+            With ``fast`` and without ``reference``: before the release, where the commanded arm
+            keeps ARM_CLEARANCE from the resting objects and LAG above the table, and the held
+            cylinder LAG above the table and clear of the cube, over a block of COARSE steps and
+            FINE_AROUND steps after it, away from gripper changes and while the objects sleep,
+            Bullet takes one step of COARSE timesteps, its servo gain and command matched to the
+            single steps' (default). False simulates every step (the episode before it, kept for
+            comparisons: success agrees on >= 99% of a fixed set of situations, tested).
 
         Returns
         -------
@@ -363,7 +388,7 @@ class StackingWorld:
         t_wall = time.perf_counter()
         Qc, Gc, n_run = self._commands(q, gripper, dt, situation, settle, rigid_objects=fast)
         every = max(1, int(round(frame_every / self.timestep))) if (frames_dir or gif) else 0
-        kind = _FastEpisode if fast else _Episode
+        kind = (_CoarseEpisode if coarse and not reference else _FastEpisode) if fast else _Episode
         ep = kind(self, Qc, Gc, n_run, shortcuts=not reference, stop_at_rest=not (reference or every))
         images = ep.simulate(stop_on_miss=stop_on_miss and not every, every=every, size=size)
         out = self._check()
@@ -684,6 +709,147 @@ class _FastEpisode(_Episode):
                 self.stopped, self.n_done = "at rest", i + 1
                 break
         return images
+
+
+def _clear_steps(f: dict, cylinder, cube, offset=None) -> np.ndarray:
+    """Per physics step, whether the commanded arm, and the cylinder it holds, touch nothing.
+
+    ``f``: :func:`arm_frames` of the commanded joints (n steps). Before the grasp (``offset``
+    None): the upper arm at least ARM_CLEARANCE from the resting ``cylinder`` centre (the hand,
+    finger and forearm never collide with it), the whole arm from the ``cube`` centre, and both
+    segments' ends above the table by their radius plus LAG. Holding: the same for the cube and
+    the table, and the held cylinder, upright at ``offset`` (3,) from the hand point in the
+    forearm frame, with its bottom LAG above the table and either LAG above the cube top or
+    horizontally clear of the cube by LAG.
+    """
+    shoulder, elbow, hand = f["shoulder"], f["elbow"], f["hand"]
+    ok = np.minimum(_segment_distance(cube, shoulder, elbow), _segment_distance(cube, elbow, hand)) >= ARM_CLEARANCE
+    ok &= np.minimum(elbow[:, 2], hand[:, 2]) >= TABLE_Z + ARM_RADIUS + LAG
+    if offset is None:
+        return ok & (_segment_distance(cylinder, shoulder, elbow) >= ARM_CLEARANCE)
+    centre = hand + np.einsum("nij,j->ni", f["R4"], offset)
+    bottom = centre[:, 2] - CYL_HEIGHT / 2
+    above_cube = bottom >= cube[2] + CUBE_SIZE / 2 + LAG
+    beside_cube = np.linalg.norm(centre[:, :2] - cube[:2], axis=1) >= CYL_RADIUS + CUBE_SIZE / np.sqrt(2) + LAG
+    return ok & (bottom >= TABLE_Z + LAG) & (above_cube | beside_cube)
+
+
+class _CoarseEpisode(_FastEpisode):
+    """:class:`_FastEpisode` with COARSE physics steps taken as one where nothing can touch.
+
+    Before the release, where the commanded arm (and the held cylinder) keeps clear of the
+    objects and the table (:func:`_clear_steps`) over a block of COARSE steps and FINE_AROUND
+    steps after it, no gripper change lies within FINE_AROUND steps and the objects still sleep,
+    Bullet takes one step of COARSE timesteps, with the servo gain that closes the fraction of the
+    tracking error COARSE single steps close (``_KC``) and the command COARSE_DELAY steps before
+    the block's end. Grasp, release, contacts and settling run at the physics rate.
+    """
+
+    def _coarse_starts(self, offset=None) -> list:
+        """Per step, whether a coarse block may start there (only at multiples of COARSE): over its
+        COARSE steps the arm (and the held cylinder at ``offset``) touches nothing, all within the
+        phase (from FINE_START to the first gripper change before the grasp; holding, from the
+        grasp to the next change), none within FINE_AROUND steps of a change."""
+        K, n, g = COARSE, len(self.Qc), self.Gc
+        w, c = self.w, dict(physicsClientId=self.w.cid)
+        changes = [int(x) for x in np.flatnonzero(np.diff(np.r_[False, g].astype(np.int8)))]
+        if offset is None:
+            lo, hi = FINE_START, (changes[0] if changes else n)
+        else:
+            lo, hi = changes[0] + FINE_AROUND, (changes[1] if len(changes) > 1 else n)
+        hi = min(hi - FINE_AROUND, self.n_run)
+        lo = -(-lo // K) * K                          # blocks start at multiples of K
+        starts = [None] * n
+        if hi - lo < K:
+            return starts
+        cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
+        # Clear over the block and FINE_AROUND steps after it: the arm's small lead or lag after
+        # coarse steps dies out (by (1 - kp)^FINE_AROUND) before anything can touch.
+        ahead = min(hi + FINE_AROUND, n)
+        clear = _clear_steps(arm_frames(self.Qc[lo:ahead]), cyl, cube, offset)
+        clear = np.r_[clear, np.ones(hi + FINE_AROUND - ahead, bool)]
+        m = (hi - lo) // K
+        window = np.lib.stride_tricks.sliding_window_view(clear, K + FINE_AROUND)[:m * K:K]
+        first = lo + K * np.flatnonzero(window.all(axis=1))
+        # The command aimed at: the path COARSE_DELAY steps before the block's last step, so that
+        # along a steady motion the arm lags its command as much as with single steps.
+        t = first + K - 1 - COARSE_DELAY
+        a = (t - np.floor(t))[:, None]
+        aim = (1 - a) * self.Qc[np.floor(t).astype(int)] + a * self.Qc[np.floor(t).astype(int) + 1]
+        for i, q in zip(first.tolist(), aim.tolist()):
+            starts[i] = q
+        return starts
+
+    def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
+        w = self.w
+        self.asleep = [w.cylinder, w.cube]
+        for body in self.asleep:
+            w._set_sleeping(body, True)
+        try:
+            return self._steps(stop_on_miss, every, size)
+        finally:   # the world's timestep as it was, whatever happened
+            w.p.setTimeStep(w.timestep, physicsClientId=w.cid)
+
+    def _steps(self, stop_on_miss: bool, every: int, size) -> list:
+        w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
+        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        targets, gc = Qc.tolist(), self.Gc.tolist()
+        starts = self._coarse_starts()
+        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
+        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
+        mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
+        gains = {1: [POSITION_GAIN] * 4, K: [_KC] * 4}
+        origin, closed, images, grasp, k_now, sent = [0.0, 0.0, 0.0], False, [], None, 1, None
+        stop_at_rest, n_run, n, i = self.stop_at_rest, self.n_run, len(targets), 0
+        # The clearance assumes the objects where they rest: an object woken by a touch (or a
+        # cube woken before the grasp) ends the coarse blocks.
+        quiet = [w.cylinder, w.cube]
+        while i < n:
+            k = K if starts[i] is not None and all(b in self.asleep for b in quiet) else 1
+            j = i + k - 1                              # the block's last step
+            if k != k_now:
+                p.setTimeStep(k * w.timestep, physicsClientId=cid)
+                k_now, sent = k, None
+            aim = starts[i] if k > 1 else targets[i]
+            if sent != aim:
+                control(robot, arm, mode, targetPositions=aim, targetVelocities=zero, forces=forces,
+                        positionGains=gains[k], velocityGains=kd, physicsClientId=cid)
+                sent = aim
+            if gc[i] != closed:
+                closed = gc[i]
+                if self._gripper(i, closed) and stop_on_miss:
+                    self.stopped, self.n_done = "missed the grasp", i
+                    break
+                grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
+                # From here: coarse blocks while holding (the cylinder's offset now known), or none.
+                starts = self._coarse_starts(self._held_offset()) if grasp is not None else [None] * n
+                quiet = [w.cube]
+            if grasp is not None:
+                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
+                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
+                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
+                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                       physicsClientId=cid)
+            step(physicsClientId=cid)
+            if self.asleep and (k > 1 or j % REST_EVERY == 0 and j >= 1):
+                self._wake_moved()
+            if j < n_run and (j // 8 != (i - 1) // 8 or i == 0):
+                now, target = joint_states(robot, arm, physicsClientId=cid), targets[j]
+                self.track_err = max(self.track_err, *(abs(s[0] - v) for s, v in zip(now, target)))
+            if every and (j // every != (i - 1) // every or i == 0):
+                images.append(w.render(size))
+            if self.released is not None and stop_at_rest and j % REST_EVERY == 0 and self._at_rest(j):
+                self.stopped, self.n_done = "at rest", j + 1
+                break
+            i = j + 1
+        return images
+
+    def _held_offset(self) -> np.ndarray:
+        """The held cylinder's centre from the hand point in the forearm frame (3,), as measured now."""
+        w = self.w
+        f = arm_frames(w.joint_positions()[None])
+        cyl = np.array(w.p.getBasePositionAndOrientation(w.cylinder, physicsClientId=w.cid)[0])
+        return f["R4"][0].T @ (cyl - f["hand"][0])
 
 
 def _conjugate(q) -> tuple:
