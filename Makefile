@@ -56,7 +56,7 @@ $(VOICE_MARKERS) &:
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(VOICE_PACKAGES)
 
 test: setup browser voices
-	$(PY) -m pytest -q -m "not bench" tests
+	$(PY) -m pytest -q -m "not bench" --durations=25 tests
 
 bench: setup
 	$(PY) -m cuebench.sim.workbench.bench --out reports/benchmarks.md
