@@ -1,7 +1,10 @@
 """Gaussian mixture encoding of demonstrations (Table I), K chosen by BIC.
 
-EM is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (k-means
-initialisation, ``reg_covar``, ``n_init``, fixed ``random_state``); this module
+EM is :func:`cuebench.models.em.fit_mixture`: scikit-learn's
+:class:`~sklearn.mixture.GaussianMixture` algorithm (its k-means start with a
+fixed ``random_state``, ``reg_covar``, ``n_init``, ``tol``) vectorised over the
+components, which gives scikit-learn's parameters many times faster on the
+small data sets of a session (tested against scikit-learn); this module
 adds the BIC sweep over K, the paper's model object (weights, means,
 covariances, BIC curve), input checks, plain-data save/load and the links to
 GMR (:mod:`cuebench.models.gmr`) and incremental learning (:mod:`cuebench.models.incremental`).
@@ -9,17 +12,15 @@ GMR (:mod:`cuebench.models.gmr`) and incremental learning (:mod:`cuebench.models
 from __future__ import annotations
 
 import hashlib
-import warnings
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 from scipy.special import logsumexp
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
 from .checks import as_float_array
+from .em import MixtureFit, fit_mixture
 from .errors import CuebenchError
 from .gmr import Conditioner
 from .io import write_netcdf
@@ -51,7 +52,7 @@ class GMM:
     k_range : iterable of int
         Candidate numbers of components; the one with the lowest BIC is kept.
     reg_covar, n_init, max_iter, tol, random_state :
-        Passed to scikit-learn's EM.
+        EM settings, scikit-learn GaussianMixture's (:func:`cuebench.models.em.fit_mixture`).
     n_effective : float, optional
         Effective number of independent points for the BIC (default: the number of points, the
         paper's BIC). Points sampled along smooth demonstrations are strongly correlated, so the
@@ -97,11 +98,10 @@ class GMM:
             raise CuebenchError(f"X: too few points ({n_points}) for {ks[-1]} components")
         return ks
 
-    def _engine(self, k: int, **init) -> GaussianMixture:
-        return GaussianMixture(n_components=k, covariance_type="full", reg_covar=self.reg_covar,
-                               n_init=self.n_init if not init else 1, max_iter=self.max_iter,
-                               tol=self.tol, init_params="kmeans", random_state=self.random_state,
-                               **init)
+    def _em(self, X, k: int, start=None, max_iter: int | None = None) -> MixtureFit:
+        return fit_mixture(X, k, reg_covar=self.reg_covar, n_init=self.n_init,
+                           max_iter=self.max_iter if max_iter is None else max_iter, tol=self.tol,
+                           random_state=self.random_state, start=start)
 
     def fit(self, X) -> "GMM":
         """Fit every K in ``k_range`` by EM and keep the lowest-BIC model.
@@ -145,35 +145,35 @@ class GMM:
 
     def _fit(self, X, ks):
         best, self.bic_ = None, {}
-        for k in ks:
-            gm = self._engine(k)
-            # k-means (OpenMP) and EM (BLAS) on small matrices: one thread is far faster on 2 cores
-            with warnings.catch_warnings(), threadpool_limits(limits=1):
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                gm.fit(X)
-            self.bic_[k] = float(gm.bic(X)) if self.n_effective is None else self._bic_effective(gm, X)
-            if best is None or self.bic_[k] < self.bic_[best[0]]:
-                best = (k, gm)
-        self._set(best[1].weights_, best[1].means_, best[1].covariances_, X.shape[0])
+        # k-means (OpenMP) and EM (BLAS) on small matrices: one thread is far faster on 2 cores
+        with threadpool_limits(limits=1):
+            for k in ks:
+                em = self._em(X, k)
+                self.bic_[k] = self._bic(em, X)
+                if best is None or self.bic_[k] < self.bic_[best[0]]:
+                    best = (k, em)
+        self._set(best[1].weights, best[1].means, best[1].covariances, X.shape[0])
 
-    def _bic_effective(self, gm: GaussianMixture, X) -> float:
-        m = min(self.n_effective, float(X.shape[0]))
-        k, d = gm.means_.shape
+    def _bic(self, em: MixtureFit, X) -> float:
+        """The paper's BIC (scikit-learn's ``bic``), or with ``n_effective`` points (class docstring)."""
+        k, d = em.means.shape
         n_params = (k - 1) + k * d + k * d * (d + 1) / 2
-        return float(-2.0 * m * gm.score(X) + n_params * np.log(m))
+        if self.n_effective is None:
+            return float(-2 * em.score * X.shape[0] + int(n_params) * np.log(X.shape[0]))
+        m = min(self.n_effective, float(X.shape[0]))
+        return float(-2.0 * m * em.score + n_params * np.log(m))
 
     def refit(self, X, max_iter: int | None = None) -> "GMM":
-        """EM on ``X`` started from the current parameters (same K)."""
+        """EM on ``X`` started from the current parameters (same K, no k-means)."""
+        self._check_fitted()
         X = check_data(X)
-        gm = self._engine(self.n_components_, weights_init=self.weights_, means_init=self.means_,
-                          precisions_init=np.linalg.inv(self.covariances_))
-        if max_iter is not None:
-            gm.max_iter = max_iter
-        with warnings.catch_warnings(), threadpool_limits(limits=1):
-            warnings.simplefilter("ignore", ConvergenceWarning)
-            gm.fit(X)
+        if X.shape[1] != self.means_.shape[1]:
+            raise CuebenchError(f"X: expected {self.means_.shape[1]} columns, got {X.shape[1]}")
+        start = (self.weights_, self.means_, np.linalg.inv(self.covariances_))
+        with threadpool_limits(limits=1):
+            em = self._em(X, self.n_components_, start=start, max_iter=max_iter)
         out = self._clone_params()
-        out._set(gm.weights_, gm.means_, gm.covariances_, X.shape[0])
+        out._set(em.weights, em.means, em.covariances, X.shape[0])
         return out
 
     def _set(self, weights, means, covariances, n_samples):

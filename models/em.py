@@ -1,0 +1,242 @@
+"""EM for full-covariance Gaussian mixtures, vectorised over the components.
+
+The algorithm is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (``covariance_type="full"``,
+``init_params="kmeans"``) step for step, written so that one EM iteration is a handful of array
+operations instead of per-component Python loops with input checks: on the data of a session
+(1000-1500 points, 4-5 dimensions, K up to 10) those checks cost most of scikit-learn's time.
+
+* Start: :class:`sklearn.cluster.KMeans` (``n_init=1``) with the same ``RandomState`` as
+  GaussianMixture draws it from, hard responsibilities, one M-step; or given weights, means and
+  precisions (a refit).
+* E-step: log N(x; mu_k, Sigma_k) through the Cholesky factor of the precision, log-sum-exp in
+  scikit-learn's formula; the lower bound is the mean log-likelihood.
+* M-step: responsibilities' sums (plus 10 eps), weighted means and covariances, ``reg_covar`` on
+  the diagonal; precision Cholesky factors by LAPACK ``potrf`` and ``trtrs``, the routines (and
+  arguments) scikit-learn reaches through scipy, called directly.
+* Stop when the lower bound changes by less than ``tol`` or after ``max_iter`` iterations; of
+  ``n_init`` starts keep the highest final lower bound.
+
+Every floating-point operation is the one scikit-learn performs, on operands of the same memory
+layout, so the fitted parameters agree with scikit-learn's to the last bit on the machines tested
+(``tests/test_em.py`` checks agreement to 1e-10 relative on drawn data).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+
+from .errors import CuebenchError
+
+_ILL_DEFINED = ("EM failed: some components have an ill-defined covariance (for instance a component on "
+                "a single point or on collapsed points); use fewer components, a larger reg_covar, or "
+                "rescale the data")
+
+
+@dataclass(frozen=True)
+class MixtureFit:
+    """Result of :func:`fit_mixture`.
+
+    Attributes
+    ----------
+    weights : ndarray (K,)
+    means : ndarray (K, D)
+    covariances : ndarray (K, D, D)
+    precisions_cholesky : ndarray (K, D, D)
+        Upper-triangular ``U_k`` with ``U_k U_k^T = Sigma_k^-1``.
+    lower_bound : float
+        Mean log-likelihood at the last E-step (parameters before the last M-step).
+    score : float
+        Mean log-likelihood of the data under the returned parameters (scikit-learn's ``score``).
+    n_iter : int
+    converged : bool
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    precisions_cholesky: np.ndarray
+    lower_bound: float
+    score: float
+    n_iter: int
+    converged: bool
+
+
+def check_settings(reg_covar, n_init, max_iter, tol) -> None:
+    """EM settings usable (scikit-learn's ranges), else :class:`CuebenchError` naming the setting."""
+    def whole(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+    def real(v):
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and np.isfinite(v)
+
+    if not (real(reg_covar) and reg_covar >= 0):
+        raise CuebenchError(f"reg_covar: a number >= 0, got {reg_covar!r}")
+    if not (whole(n_init) and n_init >= 1):
+        raise CuebenchError(f"n_init: a whole number >= 1, got {n_init!r}")
+    if not (whole(max_iter) and max_iter >= 0):
+        raise CuebenchError(f"max_iter: a whole number >= 0, got {max_iter!r}")
+    if not (real(tol) and tol >= 0):
+        raise CuebenchError(f"tol: a number >= 0, got {tol!r}")
+
+
+def precision_cholesky(covariances) -> np.ndarray:
+    """Upper Cholesky factors of the precisions, ``(L_k^-1)^T`` with ``L_k L_k^T = Sigma_k``."""
+    K, D, _ = covariances.shape
+    eye = np.eye(D)
+    out = np.empty((K, D, D))
+    for k in range(K):   # K LAPACK calls without scipy's wrappers: microseconds each
+        chol, info = lapack.dpotrf(covariances[k], lower=1, clean=1)
+        if info != 0:
+            raise CuebenchError(_ILL_DEFINED)
+        inv, info = lapack.dtrtrs(chol, eye, lower=1)
+        if info != 0:
+            raise CuebenchError(_ILL_DEFINED)
+        out[k] = inv.T
+    return out
+
+
+def _precision_cholesky_from_precisions(precisions) -> np.ndarray:
+    """Upper factors ``U_k U_k^T = P_k``: Cholesky of the row- and column-reversed precision, reversed back."""
+    out = np.empty_like(precisions)
+    for k, p in enumerate(precisions):
+        chol, info = lapack.dpotrf(p[::-1, ::-1], lower=1, clean=1)
+        if info != 0:
+            raise CuebenchError("precisions_init: must be symmetric positive definite")
+        out[k] = chol[::-1, ::-1]
+    return out
+
+
+def logsumexp_rows(a) -> np.ndarray:
+    """log sum_k exp(a[:, k]), in scikit-learn's formula (max kept apart, ``log1p`` of the rest)."""
+    a_max = np.max(a, axis=1, keepdims=True)
+    at_max = a == a_max
+    rest = a.copy()
+    rest[at_max] = -np.inf
+    m = np.sum(at_max.astype(a.dtype), axis=1, keepdims=True, dtype=a.dtype)
+    shift = np.where(np.isfinite(a_max), a_max, 0.0)
+    s = np.sum(np.exp(rest - shift), axis=1, keepdims=True, dtype=a.dtype)
+    s = np.where(s == 0, s, s / m)
+    return (np.log1p(s) + np.log(m) + a_max)[:, 0]
+
+
+def weighted_log_prob(X, weights, means, prec_chol) -> np.ndarray:
+    """log pi_k + log N(x_n; mu_k, Sigma_k), shape (N, K)."""
+    K, D = means.shape
+    log_det = np.sum(np.log(prec_chol.reshape(K, -1)[:, :: D + 1]), axis=1)
+    y = np.matmul(X, prec_chol) - np.matmul(means[:, None, :], prec_chol)      # (K, N, D)
+    maha = np.ascontiguousarray(np.sum(np.square(y), axis=2).T)               # (N, K)
+    return -0.5 * (D * np.log(2 * np.pi) + maha) + log_det + np.log(weights)
+
+
+def e_step(X, weights, means, prec_chol):
+    """(mean log-likelihood, log responsibilities (N, K))."""
+    wlp = weighted_log_prob(X, weights, means, prec_chol)
+    norm = logsumexp_rows(wlp)
+    with np.errstate(under="ignore"):
+        log_resp = wlp - norm[:, None]
+    return float(np.mean(norm)), log_resp
+
+
+def gaussian_parameters(X, resp, reg_covar: float):
+    """(component masses nk, means, covariances) from responsibilities (N, K), ``reg_covar`` on the diagonal."""
+    nk = resp.sum(axis=0) + 10 * np.finfo(resp.dtype).eps
+    means = (resp.T @ X) / nk[:, None]
+    diff = X[None, :, :] - means[:, None, :]                                   # (K, N, D)
+    weighted = resp.T[:, None, :] * np.swapaxes(diff, 1, 2)                    # (K, D, N)
+    cov = np.matmul(weighted, diff) / nk[:, None, None]
+    D = X.shape[1]
+    cov.reshape(cov.shape[0], -1)[:, :: D + 1] += reg_covar
+    return nk, means, cov
+
+
+def _m_step(X, log_resp, reg_covar: float):
+    """(weights, means, covariances, precision Cholesky factors) from log responsibilities."""
+    nk, means, cov = gaussian_parameters(X, np.exp(log_resp), reg_covar)
+    weights = nk / np.sum(nk)
+    return weights, means, cov, precision_cholesky(cov)
+
+
+def kmeans_start(X, n_components: int, reg_covar: float, random_state: np.random.RandomState):
+    """GaussianMixture's k-means start: one M-step on the hard k-means labels (weights = nk / N)."""
+    N = X.shape[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)   # k-means finding fewer distinct clusters
+        labels = KMeans(n_clusters=n_components, n_init=1, random_state=random_state).fit(X).labels_
+    resp = np.zeros((N, n_components), dtype=X.dtype)
+    resp[np.arange(N), labels] = 1
+    nk, means, cov = gaussian_parameters(X, resp, reg_covar)
+    return nk / N, means, cov, precision_cholesky(cov)
+
+
+def check_start(weights, means, precisions, n_components: int, n_features: int):
+    """A given start (weights, means, precisions) checked as scikit-learn checks it; the start tuple."""
+    w = np.array(weights, dtype=float)
+    mu = np.array(means, dtype=float)
+    P = np.array(precisions, dtype=float)
+    for name, arr, shape in (("weights_init", w, (n_components,)), ("means_init", mu, (n_components, n_features)),
+                             ("precisions_init", P, (n_components, n_features, n_features))):
+        if arr.shape != shape:
+            raise CuebenchError(f"{name}: expected shape {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise CuebenchError(f"{name}: contains NaN or inf values")
+    if np.any(w < 0) or np.any(w > 1) or not np.isclose(abs(1.0 - w.sum()), 0.0, atol=1e-8):
+        raise CuebenchError(f"weights_init: must lie in [0, 1] and sum to 1, got sum {w.sum():.10g}")
+    for p in P:
+        if not (np.all(np.isclose(p, p.T)) and np.all(np.linalg.eigvalsh(p) > 0)):
+            raise CuebenchError("precisions_init: must be symmetric positive definite")
+    return w, mu, None, _precision_cholesky_from_precisions(P)
+
+
+def _run(X, start, reg_covar: float, max_iter: int, tol: float):
+    """EM iterations from ``start``: (parameters, lower bound, iterations, converged)."""
+    params, lower_bound, converged, n_iter = start, -np.inf, False, 0
+    for n_iter in range(1, max_iter + 1):
+        previous = lower_bound
+        lower_bound, log_resp = e_step(X, params[0], params[1], params[3])
+        params = _m_step(X, log_resp, reg_covar)
+        if abs(lower_bound - previous) < tol:
+            converged = True
+            break
+    return params, lower_bound, n_iter, converged
+
+
+def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 1, max_iter: int = 100,
+                tol: float = 1e-3, random_state=None, start=None) -> MixtureFit:
+    """Fit a full-covariance Gaussian mixture by EM, as ``GaussianMixture(...).fit(X)`` does.
+
+    Parameters
+    ----------
+    X : ndarray (N, D), float64, finite (checked by the caller, e.g. :func:`cuebench.models.gmm.check_data`)
+    n_components : int
+    reg_covar, n_init, max_iter, tol, random_state :
+        GaussianMixture's settings (k-means start; ``random_state`` an int, a RandomState or None).
+    start : tuple, optional
+        ``(weights, means, precisions)`` to start from instead of k-means (one start, no k-means run).
+
+    Returns
+    -------
+    MixtureFit
+    """
+    check_settings(reg_covar, n_init, max_iter, tol)
+    N, D = X.shape
+    if N < max(n_components, 2):
+        raise CuebenchError(f"X: too few points ({N}) for {n_components} components")
+    given = None if start is None else check_start(*start, n_components, D)
+    rng = check_random_state(random_state)
+    best, best_bound, best_iter, best_conv = None, -np.inf, 0, False
+    for _ in range(1 if given is not None else int(n_init)):
+        init = given if given is not None else kmeans_start(X, n_components, reg_covar, rng)
+        params, bound, n_iter, conv = _run(X, init, reg_covar, int(max_iter), tol)
+        if max_iter == 0 or bound > best_bound or best_bound == -np.inf:   # GaussianMixture's rule
+            best, best_bound, best_iter, best_conv = params, bound, n_iter, conv
+    weights, means, cov, prec_chol = best
+    if cov is None:   # max_iter = 0 from a given start: the start's covariances
+        cov = np.linalg.inv(prec_chol @ np.swapaxes(prec_chol, 1, 2))
+    score = float(np.mean(logsumexp_rows(weighted_log_prob(X, weights, means, prec_chol))))
+    return MixtureFit(weights, means, cov, prec_chol, float(best_bound), score, best_iter, best_conv)
