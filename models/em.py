@@ -112,51 +112,89 @@ def _precision_cholesky_from_precisions(precisions) -> np.ndarray:
     return out
 
 
-def logsumexp_rows(a) -> np.ndarray:
-    """log sum_k exp(a[:, k]), in scikit-learn's formula (max kept apart, ``log1p`` of the rest)."""
-    a_max = np.max(a, axis=1, keepdims=True)
+def pairwise_sum(terms):
+    """Sum of equally shaped arrays, associated as numpy's ``sum`` over a contiguous axis adds its items.
+
+    numpy adds fewer than 8 items in turn, up to 128 in 8 interleaved partial sums, more by halves
+    (``pairwise_sum`` in numpy's ``loops_utils``); summing K arrays of N values this way gives the
+    bits of ``np.sum(A, axis=1)`` on the (N, K) array in K vectorised additions instead of N short
+    reductions.
+    """
+    n = len(terms)
+    if n < 8:
+        out = terms[0] + terms[1] if n > 1 else terms[0].copy()
+        for t in terms[2:]:
+            out += t
+        return out
+    if n <= 128:
+        r = list(terms[:8])
+        i = 8
+        while i < n - n % 8:
+            r = [r[j] + terms[i + j] for j in range(8)]
+            i += 8
+        out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for t in terms[i:]:
+            out += t
+        return out
+    half = n // 2
+    half -= half % 8
+    return pairwise_sum(terms[:half]) + pairwise_sum(terms[half:])
+
+
+def logsumexp_components(a) -> np.ndarray:
+    """log sum_k exp(a[k]) for ``a`` of shape (K, N), in scikit-learn's formula (the max kept apart,
+    ``log1p`` of the rest scaled by the number of maxima), summed in the order of its axis sum."""
+    a_max = np.max(a, axis=0)
     at_max = a == a_max
-    rest = a.copy()
-    rest[at_max] = -np.inf
-    m = np.sum(at_max.astype(a.dtype), axis=1, keepdims=True, dtype=a.dtype)
+    m = np.count_nonzero(at_max, axis=0).astype(a.dtype)
     shift = np.where(np.isfinite(a_max), a_max, 0.0)
-    s = np.sum(np.exp(rest - shift), axis=1, keepdims=True, dtype=a.dtype)
+    terms = np.exp(np.where(at_max, -np.inf, a) - shift)
+    s = pairwise_sum(list(terms))
     s = np.where(s == 0, s, s / m)
-    return (np.log1p(s) + np.log(m) + a_max)[:, 0]
+    return np.log1p(s) + np.log(m) + a_max
 
 
 def weighted_log_prob(X, weights, means, prec_chol) -> np.ndarray:
-    """log pi_k + log N(x_n; mu_k, Sigma_k), shape (N, K)."""
+    """log pi_k + log N(x_n; mu_k, Sigma_k), shape (K, N).
+
+    ``y = X U_k - mu_k U_k`` for all k in one matrix product (X times the factors side by side).
+    """
     K, D = means.shape
     log_det = np.sum(np.log(prec_chol.reshape(K, -1)[:, :: D + 1]), axis=1)
-    y = np.matmul(X, prec_chol) - np.matmul(means[:, None, :], prec_chol)      # (K, N, D)
-    maha = np.ascontiguousarray(np.sum(np.square(y), axis=2).T)               # (N, K)
-    return -0.5 * (D * np.log(2 * np.pi) + maha) + log_det + np.log(weights)
+    side_by_side = np.ascontiguousarray(prec_chol.transpose(1, 0, 2)).reshape(D, K * D)
+    y = X @ side_by_side                                                       # (N, K*D)
+    y -= np.matmul(means[:, None, :], prec_chol).reshape(K * D)
+    sq = np.square(y, out=y).reshape(X.shape[0], K, D)
+    maha = np.ascontiguousarray(pairwise_sum([sq[:, :, j] for j in range(D)]).T)   # (K, N)
+    return (-0.5 * (D * np.log(2 * np.pi) + maha) + log_det[:, None]) + np.log(weights)[:, None]
 
 
 def e_step(X, weights, means, prec_chol):
-    """(mean log-likelihood, log responsibilities (N, K))."""
+    """(mean log-likelihood, log responsibilities of shape (K, N))."""
     wlp = weighted_log_prob(X, weights, means, prec_chol)
-    norm = logsumexp_rows(wlp)
+    norm = logsumexp_components(wlp)
     with np.errstate(under="ignore"):
-        log_resp = wlp - norm[:, None]
+        log_resp = wlp - norm
     return float(np.mean(norm)), log_resp
 
 
 def gaussian_parameters(X, resp, reg_covar: float):
-    """(component masses nk, means, covariances) from responsibilities (N, K), ``reg_covar`` on the diagonal."""
-    nk = resp.sum(axis=0) + 10 * np.finfo(resp.dtype).eps
-    means = (resp.T @ X) / nk[:, None]
-    diff = X[None, :, :] - means[:, None, :]                                   # (K, N, D)
-    weighted = resp.T[:, None, :] * np.swapaxes(diff, 1, 2)                    # (K, D, N)
-    cov = np.matmul(weighted, diff) / nk[:, None, None]
-    D = X.shape[1]
+    """(component masses nk, means, covariances) from responsibilities of shape (K, N), ``reg_covar``
+    on the diagonal."""
+    by_point = np.ascontiguousarray(resp.T)                                    # (N, K)
+    nk = by_point.sum(axis=0) + 10 * np.finfo(resp.dtype).eps
+    means = (by_point.T @ X) / nk[:, None]
+    K, (N, D) = means.shape[0], X.shape
+    diff = np.empty((K, N, D))            # x_n - mu_k, computed along n (a broadcast along d is slow)
+    np.subtract(X.T[None, :, :], means[:, :, None], out=diff.transpose(0, 2, 1))
+    weighted = resp[:, :, None] * diff
+    cov = np.matmul(np.swapaxes(weighted, 1, 2), diff) / nk[:, None, None]
     cov.reshape(cov.shape[0], -1)[:, :: D + 1] += reg_covar
     return nk, means, cov
 
 
 def _m_step(X, log_resp, reg_covar: float):
-    """(weights, means, covariances, precision Cholesky factors) from log responsibilities."""
+    """(weights, means, covariances, precision Cholesky factors) from log responsibilities (K, N)."""
     nk, means, cov = gaussian_parameters(X, np.exp(log_resp), reg_covar)
     weights = nk / np.sum(nk)
     return weights, means, cov, precision_cholesky(cov)
@@ -168,8 +206,8 @@ def kmeans_start(X, n_components: int, reg_covar: float, random_state: np.random
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ConvergenceWarning)   # k-means finding fewer distinct clusters
         labels = KMeans(n_clusters=n_components, n_init=1, random_state=random_state).fit(X).labels_
-    resp = np.zeros((N, n_components), dtype=X.dtype)
-    resp[np.arange(N), labels] = 1
+    resp = np.zeros((n_components, N), dtype=X.dtype)
+    resp[labels, np.arange(N)] = 1
     nk, means, cov = gaussian_parameters(X, resp, reg_covar)
     return nk / N, means, cov, precision_cholesky(cov)
 
@@ -238,5 +276,5 @@ def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 
     weights, means, cov, prec_chol = best
     if cov is None:   # max_iter = 0 from a given start: the start's covariances
         cov = np.linalg.inv(prec_chol @ np.swapaxes(prec_chol, 1, 2))
-    score = float(np.mean(logsumexp_rows(weighted_log_prob(X, weights, means, prec_chol))))
+    score = float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
     return MixtureFit(weights, means, cov, prec_chol, float(best_bound), score, best_iter, best_conv)
