@@ -1,4 +1,4 @@
-"""Benchmarks of the statistical core: GMR against the `gmr` package, GMM+BIC sweep."""
+"""Benchmarks of the statistical core: GMR against the `gmr` package, GMM+BIC sweep against scikit-learn."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,6 +12,31 @@ def _mixture(rng, K=8, D=7):
     mu[:, 0] = np.linspace(0, 8, K)
     A = rng.normal(size=(K, D, D))
     return w, mu, A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(D)
+
+
+def _sklearn_sweep(X, ks):
+    """The BIC sweep with scikit-learn's EM (GMM's settings): {K: BIC}."""
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.mixture import GaussianMixture
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        return {k: GaussianMixture(k, covariance_type="full", reg_covar=1e-6, max_iter=500, tol=1e-4,
+                                   random_state=0).fit(X).bic(X) for k in ks}
+
+
+def _demonstration_frame() -> np.ndarray:
+    """(time, hand in the first object's frame) of a naive session's 5 demonstrations, as the skill encodes it."""
+    from cuebench.models.skill import SkillModel, object_names
+    from cuebench.sim.loop.reproduce import CHANNELS, with_elevation
+    from cuebench.sim.teacher.sessions import session_demos
+
+    ds = with_elevation(session_demos("naive", 5, 556, cues=False))
+    model = SkillModel(channels=CHANNELS)
+    model.objects_ = object_names(ds)
+    return next(iter(model._data(ds)[0].values()))
 
 
 def run() -> list[dict]:
@@ -37,8 +62,16 @@ def run() -> list[dict]:
         t = np.tile(np.linspace(0, 8, 200), 5)
         X = np.column_stack([t] + [np.sin(t * (i + 1) / 3) + 0.05 * rng.standard_normal(t.size) for i in range(6)])
         sweep = best_of(lambda: GMM(range(1, 11)).fit(X), repeat=3)
-        out.append(dict(name="GMM+BIC sweep K=1..10, 5x200x7, 1 BLAS thread", ours_s=sweep, peer=None,
-                        peer_s=None, ratio=None, goal="< 1 s", note="scikit-learn EM, n_init=1"))
+        peer_sweep = best_of(lambda: _sklearn_sweep(X, range(1, 11)), repeat=3)
+        out.append(dict(name="GMM+BIC sweep K=1..10, 5x200x7, 1 BLAS thread", ours_s=sweep,
+                        peer="scikit-learn GaussianMixture", peer_s=peer_sweep, ratio=peer_sweep / sweep,
+                        goal="< 1 s", note="same parameters and BIC (tests/test_em.py), n_init=1"))
+        Xd = _demonstration_frame()
+        ours_d = best_of(lambda: GMM(range(2, 11)).fit(Xd), repeat=3)
+        peer_d = best_of(lambda: _sklearn_sweep(Xd, range(2, 11)), repeat=3)
+        out.append(dict(name=f"GMM+BIC sweep K=2..10, demonstration frame {Xd.shape[0]}x{Xd.shape[1]}",
+                        ours_s=ours_d, peer="scikit-learn GaussianMixture", peer_s=peer_d, ratio=peer_d / ours_d,
+                        goal="> 2x", note="naive teacher, 5 demonstrations, cylinder frame; same K and BIC"))
     return out
 
 
