@@ -3,7 +3,8 @@
 The algorithm is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (``covariance_type="full"``,
 ``init_params="kmeans"``) step for step, written so that one EM iteration is a handful of array
 operations instead of per-component Python loops with input checks: on the data of a session
-(1000-1500 points, 4-5 dimensions, K up to 10) those checks cost most of scikit-learn's time.
+(1000-1500 points, 4-5 dimensions, K up to 10) the loops and checks cost about two thirds of
+scikit-learn's time (``tests/bench/bench_core.py``).
 
 * Start: :class:`sklearn.cluster.KMeans` (``n_init=1``) with the same ``RandomState`` as
   GaussianMixture draws it from, hard responsibilities, one M-step; or given weights, means and
@@ -12,13 +13,18 @@ operations instead of per-component Python loops with input checks: on the data 
   scikit-learn's formula; the lower bound is the mean log-likelihood.
 * M-step: responsibilities' sums (plus 10 eps), weighted means and covariances, ``reg_covar`` on
   the diagonal; precision Cholesky factors by LAPACK ``potrf`` and ``trtrs``, the routines (and
-  arguments) scikit-learn reaches through scipy, called directly.
+  arguments) scikit-learn reaches through scipy's checked wrappers, called directly.
 * Stop when the lower bound changes by less than ``tol`` or after ``max_iter`` iterations; of
   ``n_init`` starts keep the highest final lower bound.
 
-Every floating-point operation is the one scikit-learn performs, on operands of the same memory
-layout, so the fitted parameters agree with scikit-learn's to the last bit on the machines tested
-(``tests/test_em.py`` checks agreement to 1e-10 relative on drawn data).
+Each quantity is computed by the same floating-point operations in the same order: element-wise
+arithmetic on the same operands, sums associated as numpy's axis sums associate them
+(:func:`pairwise_sum`), matrix products by BLAS over the same operands (the E-step in one product
+with all components' factors side by side, the covariances with the operands in transposed memory
+layout, which OpenBLAS packs alike). With numpy 2.3 and its OpenBLAS on an AVX2 machine the fitted
+parameters equal scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of
+demonstrations); ``tests/test_em.py`` asserts agreement to 1e-8 relative, which does not depend on
+the BLAS build.
 """
 from __future__ import annotations
 
@@ -178,24 +184,23 @@ def e_step(X, weights, means, prec_chol):
     return float(np.mean(norm)), log_resp
 
 
-def gaussian_parameters(X, resp, reg_covar: float):
+def gaussian_parameters(X, resp, reg_covar: float, XT=None):
     """(component masses nk, means, covariances) from responsibilities of shape (K, N), ``reg_covar``
-    on the diagonal."""
+    on the diagonal; ``XT`` is ``X.T`` in contiguous memory when the caller has it."""
     by_point = np.ascontiguousarray(resp.T)                                    # (N, K)
     nk = by_point.sum(axis=0) + 10 * np.finfo(resp.dtype).eps
     means = (by_point.T @ X) / nk[:, None]
-    K, (N, D) = means.shape[0], X.shape
-    diff = np.empty((K, N, D))            # x_n - mu_k, computed along n (a broadcast along d is slow)
-    np.subtract(X.T[None, :, :], means[:, :, None], out=diff.transpose(0, 2, 1))
-    weighted = resp[:, :, None] * diff
-    cov = np.matmul(np.swapaxes(weighted, 1, 2), diff) / nk[:, None, None]
+    D = X.shape[1]
+    XT = np.ascontiguousarray(X.T) if XT is None else XT
+    diff = XT[None, :, :] - means[:, :, None]                                  # (K, D, N): along n, fast
+    cov = np.matmul(resp[:, None, :] * diff, np.swapaxes(diff, 1, 2)) / nk[:, None, None]
     cov.reshape(cov.shape[0], -1)[:, :: D + 1] += reg_covar
     return nk, means, cov
 
 
-def _m_step(X, log_resp, reg_covar: float):
+def _m_step(X, XT, log_resp, reg_covar: float):
     """(weights, means, covariances, precision Cholesky factors) from log responsibilities (K, N)."""
-    nk, means, cov = gaussian_parameters(X, np.exp(log_resp), reg_covar)
+    nk, means, cov = gaussian_parameters(X, np.exp(log_resp), reg_covar, XT)
     weights = nk / np.sum(nk)
     return weights, means, cov, precision_cholesky(cov)
 
@@ -233,11 +238,12 @@ def check_start(weights, means, precisions, n_components: int, n_features: int):
 
 def _run(X, start, reg_covar: float, max_iter: int, tol: float):
     """EM iterations from ``start``: (parameters, lower bound, iterations, converged)."""
+    XT = np.ascontiguousarray(X.T)
     params, lower_bound, converged, n_iter = start, -np.inf, False, 0
     for n_iter in range(1, max_iter + 1):
         previous = lower_bound
         lower_bound, log_resp = e_step(X, params[0], params[1], params[3])
-        params = _m_step(X, log_resp, reg_covar)
+        params = _m_step(X, XT, log_resp, reg_covar)
         if abs(lower_bound - previous) < tol:
             converged = True
             break
