@@ -1,0 +1,286 @@
+"""EM for full-covariance Gaussian mixtures, vectorised over the components.
+
+The algorithm is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (``covariance_type="full"``,
+``init_params="kmeans"``) step for step, written so that one EM iteration is a handful of array
+operations instead of per-component Python loops with input checks: on the data of a session
+(1000-1500 points, 4-5 dimensions, K up to 10) the loops and checks cost about two thirds of
+scikit-learn's time (``tests/bench/bench_core.py``).
+
+* Start: :class:`sklearn.cluster.KMeans` (``n_init=1``) with the same ``RandomState`` as
+  GaussianMixture draws it from, hard responsibilities, one M-step; or given weights, means and
+  precisions (a refit).
+* E-step: log N(x; mu_k, Sigma_k) through the Cholesky factor of the precision, log-sum-exp in
+  scikit-learn's formula; the lower bound is the mean log-likelihood.
+* M-step: responsibilities' sums (plus 10 eps), weighted means and covariances, ``reg_covar`` on
+  the diagonal; precision Cholesky factors by LAPACK ``potrf`` and ``trtrs``, the routines (and
+  arguments) scikit-learn reaches through scipy's checked wrappers, called directly.
+* Stop when the lower bound changes by less than ``tol`` or after ``max_iter`` iterations; of
+  ``n_init`` starts keep the highest final lower bound.
+
+Each quantity is computed by the same floating-point operations in the same order: element-wise
+arithmetic on the same operands, sums associated as numpy's axis sums associate them
+(:func:`pairwise_sum`), matrix products by BLAS over the same operands (the E-step in one product
+with all components' factors side by side, the covariances with the operands in transposed memory
+layout, which OpenBLAS packs alike). With numpy 2.3 and its OpenBLAS on an AVX2 machine the fitted
+parameters equal scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of
+demonstrations); ``tests/test_em.py`` asserts agreement to 1e-8 relative, which does not depend on
+the BLAS build.
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+from sklearn.cluster import KMeans
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.utils import check_random_state
+
+from .errors import CuebenchError
+
+_ILL_DEFINED = ("EM failed: some components have an ill-defined covariance (for instance a component on "
+                "a single point or on collapsed points); use fewer components, a larger reg_covar, or "
+                "rescale the data")
+
+
+@dataclass(frozen=True)
+class MixtureFit:
+    """Result of :func:`fit_mixture`.
+
+    Attributes
+    ----------
+    weights : ndarray (K,)
+    means : ndarray (K, D)
+    covariances : ndarray (K, D, D)
+    precisions_cholesky : ndarray (K, D, D)
+        Upper-triangular ``U_k`` with ``U_k U_k^T = Sigma_k^-1``.
+    lower_bound : float
+        Mean log-likelihood at the last E-step (parameters before the last M-step).
+    score : float
+        Mean log-likelihood of the data under the returned parameters (scikit-learn's ``score``).
+    n_iter : int
+    converged : bool
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    precisions_cholesky: np.ndarray
+    lower_bound: float
+    score: float
+    n_iter: int
+    converged: bool
+
+
+def check_settings(reg_covar, n_init, max_iter, tol) -> None:
+    """EM settings usable (scikit-learn's ranges), else :class:`CuebenchError` naming the setting."""
+    def whole(v):
+        return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+    def real(v):
+        return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and np.isfinite(v)
+
+    if not (real(reg_covar) and reg_covar >= 0):
+        raise CuebenchError(f"reg_covar: a number >= 0, got {reg_covar!r}")
+    if not (whole(n_init) and n_init >= 1):
+        raise CuebenchError(f"n_init: a whole number >= 1, got {n_init!r}")
+    if not (whole(max_iter) and max_iter >= 0):
+        raise CuebenchError(f"max_iter: a whole number >= 0, got {max_iter!r}")
+    if not (real(tol) and tol >= 0):
+        raise CuebenchError(f"tol: a number >= 0, got {tol!r}")
+
+
+def precision_cholesky(covariances) -> np.ndarray:
+    """Upper Cholesky factors of the precisions, ``(L_k^-1)^T`` with ``L_k L_k^T = Sigma_k``."""
+    K, D, _ = covariances.shape
+    eye = np.eye(D)
+    out = np.empty((K, D, D))
+    for k in range(K):   # K LAPACK calls without scipy's wrappers: microseconds each
+        chol, info = lapack.dpotrf(covariances[k], lower=1, clean=1)
+        if info != 0:
+            raise CuebenchError(_ILL_DEFINED)
+        inv, info = lapack.dtrtrs(chol, eye, lower=1)
+        if info != 0:
+            raise CuebenchError(_ILL_DEFINED)
+        out[k] = inv.T
+    return out
+
+
+def _precision_cholesky_from_precisions(precisions) -> np.ndarray:
+    """Upper factors ``U_k U_k^T = P_k``: Cholesky of the row- and column-reversed precision, reversed back."""
+    out = np.empty_like(precisions)
+    for k, p in enumerate(precisions):
+        chol, info = lapack.dpotrf(p[::-1, ::-1], lower=1, clean=1)
+        if info != 0:
+            raise CuebenchError("precisions_init: must be symmetric positive definite")
+        out[k] = chol[::-1, ::-1]
+    return out
+
+
+def pairwise_sum(terms):
+    """Sum of equally shaped arrays, associated as numpy's ``sum`` over a contiguous axis adds its items.
+
+    numpy adds fewer than 8 items in turn, up to 128 in 8 interleaved partial sums, more by halves
+    (``pairwise_sum`` in numpy's ``loops_utils``); summing K arrays of N values this way gives the
+    bits of ``np.sum(A, axis=1)`` on the (N, K) array in K vectorised additions instead of N short
+    reductions.
+    """
+    n = len(terms)
+    if n < 8:
+        out = terms[0] + terms[1] if n > 1 else terms[0].copy()
+        for t in terms[2:]:
+            out += t
+        return out
+    if n <= 128:
+        r = list(terms[:8])
+        i = 8
+        while i < n - n % 8:
+            r = [r[j] + terms[i + j] for j in range(8)]
+            i += 8
+        out = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for t in terms[i:]:
+            out += t
+        return out
+    half = n // 2
+    half -= half % 8
+    return pairwise_sum(terms[:half]) + pairwise_sum(terms[half:])
+
+
+def logsumexp_components(a) -> np.ndarray:
+    """log sum_k exp(a[k]) for ``a`` of shape (K, N), in scikit-learn's formula (the max kept apart,
+    ``log1p`` of the rest scaled by the number of maxima), summed in the order of its axis sum."""
+    a_max = np.max(a, axis=0)
+    at_max = a == a_max
+    m = np.count_nonzero(at_max, axis=0).astype(a.dtype)
+    shift = np.where(np.isfinite(a_max), a_max, 0.0)
+    terms = np.exp(np.where(at_max, -np.inf, a) - shift)
+    s = pairwise_sum(list(terms))
+    s = np.where(s == 0, s, s / m)
+    return np.log1p(s) + np.log(m) + a_max
+
+
+def weighted_log_prob(X, weights, means, prec_chol) -> np.ndarray:
+    """log pi_k + log N(x_n; mu_k, Sigma_k), shape (K, N).
+
+    ``y = X U_k - mu_k U_k`` for all k in one matrix product (X times the factors side by side).
+    """
+    K, D = means.shape
+    log_det = np.sum(np.log(prec_chol.reshape(K, -1)[:, :: D + 1]), axis=1)
+    side_by_side = np.ascontiguousarray(prec_chol.transpose(1, 0, 2)).reshape(D, K * D)
+    y = X @ side_by_side                                                       # (N, K*D)
+    y -= np.matmul(means[:, None, :], prec_chol).reshape(K * D)
+    sq = np.square(y, out=y).reshape(X.shape[0], K, D)
+    maha = np.ascontiguousarray(pairwise_sum([sq[:, :, j] for j in range(D)]).T)   # (K, N)
+    return (-0.5 * (D * np.log(2 * np.pi) + maha) + log_det[:, None]) + np.log(weights)[:, None]
+
+
+def e_step(X, weights, means, prec_chol):
+    """(mean log-likelihood, log responsibilities of shape (K, N))."""
+    wlp = weighted_log_prob(X, weights, means, prec_chol)
+    norm = logsumexp_components(wlp)
+    with np.errstate(under="ignore"):
+        log_resp = wlp - norm
+    return float(np.mean(norm)), log_resp
+
+
+def gaussian_parameters(X, resp, reg_covar: float, XT=None):
+    """(component masses nk, means, covariances) from responsibilities of shape (K, N), ``reg_covar``
+    on the diagonal; ``XT`` is ``X.T`` in contiguous memory when the caller has it."""
+    by_point = np.ascontiguousarray(resp.T)                                    # (N, K)
+    nk = by_point.sum(axis=0) + 10 * np.finfo(resp.dtype).eps
+    means = (by_point.T @ X) / nk[:, None]
+    D = X.shape[1]
+    XT = np.ascontiguousarray(X.T) if XT is None else XT
+    diff = XT[None, :, :] - means[:, :, None]                                  # (K, D, N): along n, fast
+    cov = np.matmul(resp[:, None, :] * diff, np.swapaxes(diff, 1, 2)) / nk[:, None, None]
+    cov.reshape(cov.shape[0], -1)[:, :: D + 1] += reg_covar
+    return nk, means, cov
+
+
+def _m_step(X, XT, log_resp, reg_covar: float):
+    """(weights, means, covariances, precision Cholesky factors) from log responsibilities (K, N)."""
+    nk, means, cov = gaussian_parameters(X, np.exp(log_resp), reg_covar, XT)
+    weights = nk / np.sum(nk)
+    return weights, means, cov, precision_cholesky(cov)
+
+
+def kmeans_start(X, n_components: int, reg_covar: float, random_state: np.random.RandomState):
+    """GaussianMixture's k-means start: one M-step on the hard k-means labels (weights = nk / N)."""
+    N = X.shape[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)   # k-means finding fewer distinct clusters
+        labels = KMeans(n_clusters=n_components, n_init=1, random_state=random_state).fit(X).labels_
+    resp = np.zeros((n_components, N), dtype=X.dtype)
+    resp[labels, np.arange(N)] = 1
+    nk, means, cov = gaussian_parameters(X, resp, reg_covar)
+    return nk / N, means, cov, precision_cholesky(cov)
+
+
+def check_start(weights, means, precisions, n_components: int, n_features: int):
+    """A given start (weights, means, precisions) checked as scikit-learn checks it; the start tuple."""
+    w = np.array(weights, dtype=float)
+    mu = np.array(means, dtype=float)
+    P = np.array(precisions, dtype=float)
+    for name, arr, shape in (("weights_init", w, (n_components,)), ("means_init", mu, (n_components, n_features)),
+                             ("precisions_init", P, (n_components, n_features, n_features))):
+        if arr.shape != shape:
+            raise CuebenchError(f"{name}: expected shape {shape}, got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise CuebenchError(f"{name}: contains NaN or inf values")
+    if np.any(w < 0) or np.any(w > 1) or not np.isclose(abs(1.0 - w.sum()), 0.0, atol=1e-8):
+        raise CuebenchError(f"weights_init: must lie in [0, 1] and sum to 1, got sum {w.sum():.10g}")
+    for p in P:
+        if not (np.all(np.isclose(p, p.T)) and np.all(np.linalg.eigvalsh(p) > 0)):
+            raise CuebenchError("precisions_init: must be symmetric positive definite")
+    return w, mu, None, _precision_cholesky_from_precisions(P)
+
+
+def _run(X, start, reg_covar: float, max_iter: int, tol: float):
+    """EM iterations from ``start``: (parameters, lower bound, iterations, converged)."""
+    XT = np.ascontiguousarray(X.T)
+    params, lower_bound, converged, n_iter = start, -np.inf, False, 0
+    for n_iter in range(1, max_iter + 1):
+        previous = lower_bound
+        lower_bound, log_resp = e_step(X, params[0], params[1], params[3])
+        params = _m_step(X, XT, log_resp, reg_covar)
+        if abs(lower_bound - previous) < tol:
+            converged = True
+            break
+    return params, lower_bound, n_iter, converged
+
+
+def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 1, max_iter: int = 100,
+                tol: float = 1e-3, random_state=None, start=None) -> MixtureFit:
+    """Fit a full-covariance Gaussian mixture by EM, as ``GaussianMixture(...).fit(X)`` does.
+
+    Parameters
+    ----------
+    X : ndarray (N, D), float64, finite (checked by the caller, e.g. :func:`cuebench.models.gmm.check_data`)
+    n_components : int
+    reg_covar, n_init, max_iter, tol, random_state :
+        GaussianMixture's settings (k-means start; ``random_state`` an int, a RandomState or None).
+    start : tuple, optional
+        ``(weights, means, precisions)`` to start from instead of k-means (one start, no k-means run).
+
+    Returns
+    -------
+    MixtureFit
+    """
+    check_settings(reg_covar, n_init, max_iter, tol)
+    N, D = X.shape
+    if N < max(n_components, 2):
+        raise CuebenchError(f"X: too few points ({N}) for {n_components} components")
+    given = None if start is None else check_start(*start, n_components, D)
+    rng = check_random_state(random_state)
+    best, best_bound, best_iter, best_conv = None, -np.inf, 0, False
+    for _ in range(1 if given is not None else int(n_init)):
+        init = given if given is not None else kmeans_start(X, n_components, reg_covar, rng)
+        params, bound, n_iter, conv = _run(X, init, reg_covar, int(max_iter), tol)
+        if max_iter == 0 or bound > best_bound or best_bound == -np.inf:   # GaussianMixture's rule
+            best, best_bound, best_iter, best_conv = params, bound, n_iter, conv
+    weights, means, cov, prec_chol = best
+    if cov is None:   # max_iter = 0 from a given start: the start's covariances
+        cov = np.linalg.inv(prec_chol @ np.swapaxes(prec_chol, 1, 2))
+    score = float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
+    return MixtureFit(weights, means, cov, prec_chol, float(best_bound), score, best_iter, best_conv)
