@@ -35,11 +35,24 @@ from its conditional prior (:func:`split_levels`),
 of ``(beta, u, v, sigmas)`` is that of the model as written (tested against the
 direct parametrisation).
 
-The population success of condition ``c`` in a new session averages over a
-new session and situation, ``p_c = E[logistic(beta_c + u + v)]`` with
-``u + v ~ Normal(0, sqrt(sigma_session^2 + sigma_situation^2))``, computed per
-posterior draw by Gauss-Hermite quadrature; a contrast is ``p_a - p_b`` per draw
-(94% HDIs, ``p_a_better = P(p_a > p_b)``).
+The population success of condition ``c`` in a new session is the mean success
+over the population of teacher sessions and their situations. It is estimated
+without trusting the normal shape of the effects (:func:`population_draws_bootstrap`):
+per posterior draw, each observed session's expected success
+``mean_j logistic(beta_c + u_s + v_sj)`` over its situations, averaged over the
+sessions with Bayesian-bootstrap weights ``w ~ Dirichlet(1, ..., 1)`` (one draw of
+weights per posterior draw, shared by the conditions, so contrasts stay paired).
+The weights carry the session-to-session uncertainty, the posterior the noise of
+the outcomes within a session. A contrast is ``p_a - p_b`` per draw (94% HDIs,
+``p_a_better = P(p_a > p_b)``).
+
+Why not the model's own normal effects (:func:`population_draws`,
+``E[logistic(beta_c + u + v)]`` with ``u + v ~ Normal(0, sqrt(sigma_session^2 +
+sigma_situation^2))``): on the report's experiments the fitted session and
+situation effects are far from normal (many sessions and situations where every
+condition fails; sigma_situation about 6, sigma_session about 4 on the logit
+scale), and the symmetric normal extrapolation put a new naive session's success
+without priors at 0.24 [0.18, 0.30] where the 20 sessions' mean success was 0.12.
 
 The exact paired test beside it is the two-sided sign test over sessions
 (:func:`sign_test`): a session counts for ``a`` when ``a`` succeeded in more of its
@@ -164,6 +177,24 @@ def population_draws(posterior) -> np.ndarray:
     return (1.0 / (1.0 + np.exp(-eta))) @ _GH_W / np.sqrt(np.pi)
 
 
+def population_draws_bootstrap(posterior, n_sessions: int, n_situations: int, seed: int = 0) -> np.ndarray:
+    """Population success (draw, condition): the sessions' expected success under Bayesian-bootstrap weights.
+
+    Needs ``beta``, ``u_session`` (:func:`with_direct_effects`), ``sigma_situation`` and
+    ``z_situation``; see the module docstring.
+    """
+    C = posterior.sizes["condition"]
+    beta = posterior["beta"].values.reshape(-1, C)
+    n = beta.shape[0]
+    u = posterior["u_session"].values.reshape(n, int(n_sessions))
+    v = posterior["z_situation"].values.reshape(n, int(n_sessions), int(n_situations)) * \
+        posterior["sigma_situation"].values.reshape(n, 1, 1)
+    eta = beta[:, :, None, None] + (u[:, :, None] + v)[:, None]               # (draw, condition, session, situation)
+    per_session = (1.0 / (1.0 + np.exp(-eta))).mean(axis=3)                   # (draw, condition, session)
+    w = np.random.default_rng(seed).dirichlet(np.ones(int(n_sessions)), size=n)  # (draw, session)
+    return np.einsum("dcs,ds->dc", per_session, w)
+
+
 def _interval(draws) -> dict:
     import arviz as az
 
@@ -227,9 +258,10 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
                           nuts_sampler=sampler)
     idata = with_direct_effects(idata, y.shape[1], seed)
-    pop = population_draws(idata.posterior)
+    pop = population_draws_bootstrap(idata.posterior, y.shape[1], y.shape[2], seed)
     out = {"conditions": {}, "contrasts": [], "diagnostics": diagnostics(idata),
-           "model": {"formula": "logit p = beta_c + u_s + v_sj", "sampled_as": "gamma_c + w_s + v_sj (w sums to 0)", "draws": int(draws), "tune": int(tune),
+           "model": {"formula": "logit p = beta_c + u_s + v_sj", "sampled_as": "gamma_c + w_s + v_sj (w sums to 0)",
+                     "population": "sessions' expected success, Bayesian bootstrap over sessions", "draws": int(draws), "tune": int(tune),
                      "chains": int(chains), "seed": int(seed), "hdi_prob": HDI_PROB}}
     for i, n in enumerate(names):
         out["conditions"][n] = {"success_rate": float(y[i].mean()),
@@ -245,5 +277,5 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     return out
 
 
-__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "sign_test",
+__all__ = ["build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "population_draws_bootstrap", "sign_test",
            "split_levels", "ubar_conditional", "with_direct_effects"]

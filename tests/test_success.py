@@ -9,6 +9,7 @@ from cuebench.models.success import (
     fit_success,
     BETA_SD,
     population_draws,
+    population_draws_bootstrap,
     sign_test,
     ubar_conditional,
 )
@@ -44,6 +45,25 @@ def test_recovers_known_effects():
     assert c["hdi94"][0] <= truth[1] - truth[0] <= c["hdi94"][1]
     assert c["hdi94"][0] > 0 and c["p_a_better"] > 0.97 and c["agree"]
     assert c["exact_p"] == sign_test(y[1], y[0])["exact_p"]
+
+
+def test_population_holds_when_session_effects_are_not_normal():
+    # Sessions from a skewed mixture (most fail, a few succeed often): the population mean is the
+    # mixture's, which the Bayesian bootstrap over sessions covers; the normal extrapolation need not.
+    rng = np.random.default_rng(5)
+    S, M, beta = 16, 6, np.array([-0.5, 1.0])
+    good = rng.random(S) < 0.3
+    u = np.where(good, 2.0, -4.0)
+    eta = beta[:, None, None] + u[None, :, None] + rng.normal(0, 0.5, (S, M))[None]
+    y = (rng.random(eta.shape) < expit(eta)).astype(int)
+    big = 400_000
+    mix = np.where(np.random.default_rng(6).random(big) < 0.3, 2.0, -4.0) + np.random.default_rng(7).normal(0, 0.5, big)
+    truth = [expit(b + mix).mean() for b in beta]
+    out = fit_success(y, ["a", "b"], pairs=[("b", "a")], draws=1000, tune=1000, seed=4)
+    for name, p in zip(("a", "b"), truth):
+        lo, hi = out["conditions"][name]["population"]["hdi94"]
+        assert lo <= p <= hi, (name, p, lo, hi)
+        assert abs(out["conditions"][name]["population"]["mean"] - y[("a", "b").index(name)].mean()) < 0.05
 
 
 def test_population_is_the_integral_over_new_sessions():
@@ -92,7 +112,9 @@ def test_identified_coordinates_give_the_direct_models_posterior():
     with direct_model(y):
         idata = pm.sample(500, tune=500, chains=4, cores=1, random_seed=3, target_accept=0.95,
                           progressbar=False, compute_convergence_checks=False, nuts_sampler="nutpie")
-    pop = population_draws(idata.posterior)
+    post = idata.posterior
+    post["u_session"] = post["sigma_session"] * post["z_session"].rename(z_session_dim_0="session")
+    pop = population_draws_bootstrap(post, 8, 5, seed=2)
     for i, n in enumerate(("a", "b")):   # posterior means agree within a few Monte Carlo errors
         assert abs(ours["conditions"][n]["population"]["mean"] - pop[:, i].mean()) < 0.02, n
     assert abs(ours["contrasts"][0]["mean"] - (pop[:, 1] - pop[:, 0]).mean()) < 0.02
