@@ -251,27 +251,25 @@ rel_hurts = band(reliability_order, bayes_rel["effect"], "hurts")
 display(pd.DataFrame({"bayes - none": bayes_spread["effect"], "alpha - none": alpha_spread["effect"]}))
 display(pd.DataFrame({"bayes - none": bayes_rel["effect"]}))
 
-def record(table, points, key, fmt, description):
-    """A headline per point of ``table`` (indexed by point, columns mean/low/high) that was run."""
-    for p in points:
-        if p in table.index:
-            r = table.loc[p]
-            studies.headline(key(p), r["mean"], fmt=fmt, ci=(r["low"], r["high"]), scope=f"{N_SESSIONS} sessions",
-                             description=description(p))
-
-
-def tag(p):
-    return p.replace(" ", "").replace("=", "")
-
-
-rates = fits["spread"]["rates"]
-for m in ("none", "bayes"):
-    record(rates[rates["method"] == m].set_index("point"), ("2 mm", "expert"), lambda p, m=m: f"success_{tag(p)}_{m}",
-           ".2f", lambda p, m=m: f"population success, teacher {p}, {m}")
-record(bayes_spread, ("2 mm", "different"), lambda p: f"bayes_minus_none_{tag(p)}", "+.2f",
-       lambda p: f"p(bayes) - p(none), teacher {p}")
-record(bayes_rel, ("R=0", "R=1"), lambda p: f"bayes_minus_none_{tag(p)}", "+.2f",
-       lambda p: f"p(bayes) - p(none), naive near-copies, {p}")
+rates = fits["spread"]["rates"].set_index(["point", "method"])
+for p, m in (("2 mm", "none"), ("2 mm", "bayes"), ("expert", "none"), ("expert", "bayes")):
+    if p not in spread_order:
+        continue
+    r = rates.loc[(p, m)]
+    _ = studies.headline(f"success_{p.replace(' ', '')}_{m}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"population success, teacher {p}, {m}")
+for p in ("2 mm", "different"):
+    if p not in spread_order:
+        continue
+    r = bayes_spread.loc[p]
+    _ = studies.headline(f"bayes_minus_none_{p.replace(' ', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), teacher {p}")
+for p in ("R=0", "R=1"):
+    if p not in reliability_order:
+        continue
+    r = bayes_rel.loc[p]
+    _ = studies.headline(f"bayes_minus_none_{p.replace('=', '')}", r["mean"], fmt="+.2f", ci=(r["low"], r["high"]),
+                     scope=f"{N_SESSIONS} sessions", description=f"p(bayes) - p(none), naive near-copies, {p}")
 
 
 def listed(points):
