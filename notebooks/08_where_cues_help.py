@@ -56,21 +56,18 @@
 # and "hurts" when `bayes` hurts.
 #
 # **Scale and cost.** 12 points x 10 sessions x 4 situations x 3 methods = 1440 episodes and 120
-# session preparations (5 demonstrations, cue annotation, learning, model (d)'s factors). When
-# the design was chosen, a full run on a busy shared machine measured 2.8-3.7 CPU s per session
-# preparation (0.6 s where the GMM fits were already cached) and 0.19-0.36 CPU s per episode
-# (more where episodes succeed and run to the end; the cost cell below prints this run's own):
-# about 650 CPU s, some 330 s on 2 idle workers if CPU time did not shrink off a busy machine, less if it
-# does (the README's episode-cost section estimates 0.12 s per episode on a quiet machine), plus
-# two fits. Four situations
-# per session rather than more because sessions, not situations, are the population unit (the
-# teacher varies between sessions), and 10 sessions is the least the protocol allows per point;
-# `M = 3` is the first thing to cut if the report runs over. `CUEBENCH_STUDY08_SMOKE=1` shrinks
-# the study to 2 sessions x 1 situation (to check that it runs; its numbers mean nothing).
+# session preparations (5 demonstrations, cue annotation, learning, model (d)'s factors), plus two
+# fits. The cost cell below prints this run's CPU time per session preparation and per episode
+# (the full report at commit 6e4e54b measured 1.44 s and 0.088 s: 325 s of runs on 2 workers beside
+# the data builds, and 132 s of fits). Four situations per session rather than more because
+# sessions, not situations, are the population unit (the teacher varies between sessions), and 10
+# sessions is the least the protocol allows per point; `M = 3` is the first thing to cut if the
+# report runs over. `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1 situation (to
+# check that it runs; its numbers mean nothing).
 
 # %%
 # needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~380 s on 2 idle cores (estimated from the CPU time of a full run on a busy machine)
+# runtime: ~470 s (the full report at 6e4e54b, beside the data builds)
 import os
 import time
 
