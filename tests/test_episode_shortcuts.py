@@ -48,6 +48,18 @@ def _close(a, b, tol) -> bool:
     return abs(a - b) < tol
 
 
+def _errors_agree(pairs) -> list:
+    """The same grasps, grasp errors to 0.1 mm, drops in the same pairs; the drop-error differences (m)."""
+    drops = []
+    for a, b in pairs:
+        assert a["grasped"] == b["grasped"]
+        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
+        assert (a["drop_error"] is None) == (b["drop_error"] is None)
+        if a["drop_error"] is not None:
+            drops.append(abs(a["drop_error"] - b["drop_error"]))
+    return drops
+
+
 @pytest.mark.slow
 def test_success_identical_on_99_percent(paired):
     assert len(paired) == 2 * N_SITUATIONS
@@ -63,13 +75,7 @@ def test_grasp_and_drop_errors_agree(paired):
     # Only the resting objects' micro-motion differs before the grasp (sleeping freezes it). With the
     # rigid-body cube, a sleeping cube the arm brushes before the release can shift the drop error:
     # 3 of 141 drops beyond 1 mm, by 4, 16 and 18 mm (measured; success identical in all 200).
-    drops = []
-    for a, b in paired:
-        assert a["grasped"] == b["grasped"]
-        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
-        assert (a["drop_error"] is None) == (b["drop_error"] is None)
-        if a["drop_error"] is not None:
-            drops.append(abs(a["drop_error"] - b["drop_error"]))
+    drops = _errors_agree(paired)
     top = sorted(drops)[-5:]
     assert np.mean(np.array(drops) < 1e-3) >= 0.95, top
     assert max(drops) < 0.025, top
@@ -142,14 +148,7 @@ def _coarse_agrees(pairs) -> list:
     drop-error differences."""
     same = sum(a["success"] == b["success"] for a, b in pairs)
     assert same >= 0.99 * len(pairs), f"success differs in {len(pairs) - same} of {len(pairs)}"
-    drops = []
-    for a, b in pairs:
-        assert a["grasped"] == b["grasped"]
-        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
-        assert (a["drop_error"] is None) == (b["drop_error"] is None)
-        if a["drop_error"] is not None:
-            drops.append(abs(a["drop_error"] - b["drop_error"]))
-    return drops
+    return _errors_agree(pairs)
 
 
 @pytest.mark.slow

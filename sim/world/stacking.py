@@ -112,6 +112,7 @@ FRICTION = 0.8
 ROLLING_FRICTION = 1e-3
 TIMESTEP = 1.0 / 240.0
 GRASP_FORCE = 20.0        # N, the grasp constraint's maxForce
+_ORIGIN = [0.0, 0.0, 0.0]
 SETTLE = 1.5              # s after the trajectory before the success check
 # Ending an episode at rest (StackingWorld.run_episode): after the release, both objects slower than
 # REST_SPEED and turning slower than REST_SPIN (rim speed under 1 mm/s) at every check (each REST_EVERY
@@ -662,9 +663,22 @@ class _FastEpisode(_Episode):
     constraint's child frame is updated with one transform call inlined in the loop.
     """
 
+    def _hold(self, grasp) -> None:
+        """Move the grasp constraint with the hand: :meth:`StackingWorld._update_grasp` in fewer calls.
+
+        Child frame T_cyl^-1 T_hand with T_cyl = (hand + R_hand r_local, q_up): position
+        -R_up^-1 R_hand r_local, orientation q_up^-1 q_hand (``grasp`` = constraint, r_local, q_up^-1).
+        """
+        w, p = self.w, self.w.p
+        ho = p.getLinkState(w.robot, w.hand, computeForwardKinematics=True, physicsClientId=w.cid)[1]
+        r = p.multiplyTransforms(_ORIGIN, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
+        cpos, corn = p.multiplyTransforms(_ORIGIN, grasp[2], (-r[0], -r[1], -r[2]), ho)
+        p.changeConstraint(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
+                           physicsClientId=w.cid)
+
     def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
         w, p, Qc = self.w, self.w.p, self.Qc
-        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        cid, robot, arm = w.cid, w.robot, w.arm
         targets, gc = Qc.tolist(), self.Gc.tolist()
         changed = np.ones(len(Qc), bool)
         changed[1:] = np.any(np.diff(Qc, axis=0) != 0, axis=1)
@@ -673,11 +687,10 @@ class _FastEpisode(_Episode):
             self.asleep = [w.cylinder, w.cube]
             for body in self.asleep:
                 w._set_sleeping(body, True)
-        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
-        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
+        control, step, joint_states = p.setJointMotorControlArray, p.stepSimulation, p.getJointStates
         mode, zero, forces = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4
         kp, kd = [POSITION_GAIN] * 4, [1.0] * 4
-        origin, closed, images, grasp = [0.0, 0.0, 0.0], False, [], None
+        closed, images, grasp = False, [], None
         stop_at_rest, n_run = self.stop_at_rest, self.n_run
         for i in range(len(targets)):
             if send[i]:
@@ -690,13 +703,7 @@ class _FastEpisode(_Episode):
                     break
                 grasp = None if w._grasp is None else (w._grasp[0], w._grasp[1], _conjugate(w._grasp[2]))
             if grasp is not None:
-                # Child frame T_cyl^-1 T_hand with T_cyl = (hand + R_hand r_local, q_up): position
-                # -R_up^-1 R_hand r_local, orientation q_up^-1 q_hand.
-                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
-                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
-                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
-                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
-                       physicsClientId=cid)
+                self._hold(grasp)
             step(physicsClientId=cid)
             if self.asleep and i % REST_EVERY == 0 and i >= 1:
                 self._wake_moved()
@@ -792,14 +799,13 @@ class _CoarseEpisode(_FastEpisode):
 
     def _steps(self, stop_on_miss: bool, every: int, size) -> list:
         w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
-        cid, robot, arm, hand = w.cid, w.robot, w.arm, w.hand
+        cid, robot, arm = w.cid, w.robot, w.arm
         targets, gc = Qc.tolist(), self.Gc.tolist()
         starts = self._coarse_starts()
-        control, step, link_state = p.setJointMotorControlArray, p.stepSimulation, p.getLinkState
-        mult, change, joint_states = p.multiplyTransforms, p.changeConstraint, p.getJointStates
+        control, step, joint_states = p.setJointMotorControlArray, p.stepSimulation, p.getJointStates
         mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
         gains = {1: [POSITION_GAIN] * 4, K: [_KC] * 4}
-        origin, closed, images, grasp, k_now, sent = [0.0, 0.0, 0.0], False, [], None, 1, None
+        closed, images, grasp, k_now, sent = False, [], None, 1, None
         stop_at_rest, n_run, n, i = self.stop_at_rest, self.n_run, len(targets), 0
         # The clearance assumes the objects where they rest: an object woken by a touch (or a
         # cube woken before the grasp) ends the coarse blocks.
@@ -825,11 +831,7 @@ class _CoarseEpisode(_FastEpisode):
                 starts = self._coarse_starts(self._held_offset()) if grasp is not None else [None] * n
                 quiet = [w.cube]
             if grasp is not None:
-                ho = link_state(robot, hand, computeForwardKinematics=True, physicsClientId=cid)[1]
-                r = mult(origin, ho, grasp[1], (0.0, 0.0, 0.0, 1.0))[0]
-                cpos, corn = mult(origin, grasp[2], (-r[0], -r[1], -r[2]), ho)
-                change(grasp[0], jointChildPivot=cpos, jointChildFrameOrientation=corn, maxForce=GRASP_FORCE,
-                       physicsClientId=cid)
+                self._hold(grasp)
             step(physicsClientId=cid)
             if self.asleep and (k > 1 or j % REST_EVERY == 0 and j >= 1):
                 self._wake_moved()
