@@ -67,6 +67,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+from scipy.special import expit
 
 from .errors import CuebenchError
 
@@ -131,8 +132,13 @@ def build_model(y):
 def ubar_conditional(gamma, sigma_session, n_sessions: int):
     """Mean and sd of the session effects' mean ``ubar`` given the sampled levels ``gamma`` (draw, condition)
     and ``sigma_session`` (draw,): its conditional prior, which the data do not inform (module docstring)."""
-    gamma = np.asarray(gamma, float)
-    a = np.asarray(sigma_session, float) ** 2 / int(n_sessions)
+    gamma, sigma = np.asarray(gamma, float), np.asarray(sigma_session, float)
+    if gamma.ndim != 2 or sigma.shape != gamma.shape[:1]:
+        raise CuebenchError(f"ubar_conditional: need gamma (draw, condition) and sigma_session (draw,), got "
+                            f"shapes {gamma.shape} and {sigma.shape}")
+    if isinstance(n_sessions, bool) or not isinstance(n_sessions, (int, np.integer)) or n_sessions < 1:
+        raise CuebenchError(f"n_sessions: a whole number >= 1, got {n_sessions!r}")
+    a = sigma ** 2 / int(n_sessions)
     b, C = BETA_SD ** 2, gamma.shape[1]
     return a * gamma.sum(axis=1) / (b + a * C), np.sqrt(a * b / (b + a * C))
 
@@ -174,24 +180,26 @@ def population_draws(posterior) -> np.ndarray:
     beta = posterior["beta"].values.reshape(-1, posterior.sizes["condition"])
     sd = np.hypot(posterior["sigma_session"].values.ravel(), posterior["sigma_situation"].values.ravel())
     eta = beta[:, :, None] + np.sqrt(2.0) * sd[:, None, None] * _GH_X[None, None, :]
-    return (1.0 / (1.0 + np.exp(-eta))) @ _GH_W / np.sqrt(np.pi)
+    return expit(eta) @ _GH_W / np.sqrt(np.pi)
 
 
-def population_draws_bootstrap(posterior, n_sessions: int, n_situations: int, seed: int = 0) -> np.ndarray:
+def population_draws_bootstrap(posterior, seed: int = 0) -> np.ndarray:
     """Population success (draw, condition): the sessions' expected success under Bayesian-bootstrap weights.
 
-    Needs ``beta``, ``u_session`` (:func:`with_direct_effects`), ``sigma_situation`` and
-    ``z_situation``; see the module docstring.
+    Needs ``beta`` (condition), ``u_session`` (session; :func:`with_direct_effects`), ``sigma_situation``
+    and ``z_situation`` (session, situation); see the module docstring.
     """
+    missing = [v for v in ("beta", "u_session", "sigma_situation", "z_situation") if v not in posterior]
+    if missing:
+        raise CuebenchError(f"population: the posterior has no {', '.join(missing)}")
     C = posterior.sizes["condition"]
     beta = posterior["beta"].values.reshape(-1, C)
     n = beta.shape[0]
-    u = posterior["u_session"].values.reshape(n, int(n_sessions))
-    v = posterior["z_situation"].values.reshape(n, int(n_sessions), int(n_situations)) * \
-        posterior["sigma_situation"].values.reshape(n, 1, 1)
-    eta = beta[:, :, None, None] + (u[:, :, None] + v)[:, None]               # (draw, condition, session, situation)
-    per_session = (1.0 / (1.0 + np.exp(-eta))).mean(axis=3)                   # (draw, condition, session)
-    w = np.random.default_rng(seed).dirichlet(np.ones(int(n_sessions)), size=n)  # (draw, session)
+    u = posterior["u_session"].values.reshape(n, -1)                                         # (draw, session)
+    v = posterior["z_situation"].values.reshape(n, u.shape[1], -1) * \
+        posterior["sigma_situation"].values.reshape(n, 1, 1)                               # (draw, session, situation)
+    per_session = expit(beta[:, :, None, None] + (u[:, :, None] + v)[:, None]).mean(axis=3)  # (draw, condition, session)
+    w = np.random.default_rng(seed).dirichlet(np.ones(u.shape[1]), size=n)                  # (draw, session)
     return np.einsum("dcs,ds->dc", per_session, w)
 
 
@@ -258,7 +266,7 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
                           nuts_sampler=sampler)
     idata = with_direct_effects(idata, y.shape[1], seed)
-    pop = population_draws_bootstrap(idata.posterior, y.shape[1], y.shape[2], seed)
+    pop = population_draws_bootstrap(idata.posterior, seed)
     out = {"conditions": {}, "contrasts": [], "diagnostics": diagnostics(idata),
            "model": {"formula": "logit p = beta_c + u_s + v_sj", "sampled_as": "gamma_c + w_s + v_sj (w sums to 0)",
                      "population": "sessions' expected success, Bayesian bootstrap over sessions", "draws": int(draws), "tune": int(tune),

@@ -66,6 +66,19 @@ def test_population_holds_when_session_effects_are_not_normal():
         assert abs(out["conditions"][name]["population"]["mean"] - y[("a", "b").index(name)].mean()) < 0.05
 
 
+def test_population_and_conditional_refuse_bad_input():
+    post = az.from_dict(posterior={"beta": np.zeros((1, 4, 2)), "sigma_situation": np.ones((1, 4))},
+                        dims={"beta": ["condition"]}).posterior
+    with pytest.raises(CuebenchError, match="u_session, z_situation"):
+        population_draws_bootstrap(post)
+    with pytest.raises(CuebenchError, match="gamma \\(draw, condition\\)"):
+        ubar_conditional(np.zeros(3), np.ones(3), 5)
+    with pytest.raises(CuebenchError, match="gamma \\(draw, condition\\)"):
+        ubar_conditional(np.zeros((3, 2)), np.ones(4), 5)
+    with pytest.raises(CuebenchError, match="n_sessions"):
+        ubar_conditional(np.zeros((3, 2)), np.ones(3), 0)
+
+
 def test_population_is_the_integral_over_new_sessions():
     post = az.from_dict(posterior={"beta": np.array([[[-0.3, 0.8], [1.5, -2.0]]]),
                                    "sigma_session": np.array([[0.4, 1.1]]),
@@ -114,7 +127,7 @@ def test_identified_coordinates_give_the_direct_models_posterior():
                           progressbar=False, compute_convergence_checks=False, nuts_sampler="nutpie")
     post = idata.posterior
     post["u_session"] = post["sigma_session"] * post["z_session"].rename(z_session_dim_0="session")
-    pop = population_draws_bootstrap(post, 8, 5, seed=2)
+    pop = population_draws_bootstrap(post, seed=2)
     for i, n in enumerate(("a", "b")):   # posterior means agree within a few Monte Carlo errors
         assert abs(ours["conditions"][n]["population"]["mean"] - pop[:, i].mean()) < 0.02, n
     assert abs(ours["contrasts"][0]["mean"] - (pop[:, 1] - pop[:, 0]).mean()) < 0.02
