@@ -27,7 +27,9 @@
 # geometric IK) and is tested in the same new situations (paired). Success is the physical check in
 # PyBullet. Population success in a new session and every contrast come from the hierarchical logistic
 # model of `models/success.py` (condition effects, a session effect and a situation-within-session
-# effect shared by the conditions), with 94% HDIs; the exact sign test over sessions is shown beside it.
+# effect shared by the conditions; the population success is each session's expected success under the
+# model averaged with Bayesian-bootstrap weights over the sessions), with 94% HDIs; the exact sign test
+# over sessions is shown beside it.
 #
 # **Rule for the conclusions (fixed before the data, `sim/workbench/population_view.py`).** A condition
 # "succeeds more often" than another when the 94% HDI of the population difference lies above 0, "less

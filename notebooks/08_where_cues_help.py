@@ -45,7 +45,7 @@
 # with one condition per (point, method): every point of a curve runs on the same session seeds
 # and hence the same test situations, so the session and situation effects are shared by all
 # points, and a point's three methods share its demonstrations. Population success in a new
-# session with 94% HDIs; R-hat, ESS and divergences are reported, and an unconverged fit gives no
+# session (the sessions' expected success, Bayesian bootstrap over sessions) with 94% HDIs; R-hat, ESS and divergences are reported, and an unconverged fit gives no
 # verdict. The novelty bins pool episodes of different runs, which is not the paired grid the
 # model needs; their 94% intervals come from a bootstrap over sessions within each run.
 #

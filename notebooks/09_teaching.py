@@ -37,7 +37,8 @@
 # **Analysis.** The hierarchical success model (`cuebench.models.success.fit_success`): conditions
 # are (prior, demonstrations) per teacher, or (arm, attempt) for scaffolding; the session effect
 # and the situation-within-session effect are shared by the conditions, which were tested in the
-# same situations. Population success in a new session with 94% HDIs; R-hat, bulk ESS and
+# same situations. Population success in a new session (the sessions' expected success, Bayesian
+# bootstrap over sessions) with 94% HDIs; R-hat, bulk ESS and
 # divergences are shown, and a fit that fails them gives no conclusion.
 #
 # **Rules, stated before the data** (`cuebench.sim.loop.teaching.conclude`): a contrast a - b is
