@@ -15,11 +15,13 @@ export PYTHONHASHSEED ?= 0
 
 setup: $(STAMP)
 
+# uv installs the same pinned ranges as pip in about 20 s instead of about 2 minutes; pip (with the
+# machine's pip configuration) does it when uv cannot be had.
 $(STAMP): pyproject.toml
 	@command -v $(PY_SYS) >/dev/null 2>&1 || { echo "need $(PY_SYS) on PATH" >&2; exit 1; }
 	@test -x $(PY) || $(PY_SYS) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	{ $(PY) -m pip install -q 'uv>=0.9,<0.14' && $(PY) -m uv pip install -q --python $(PY) -e '.[dev]'; } \
+		|| $(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 
 # Derived data (data/processed) is rebuilt from data/raw when missing.
