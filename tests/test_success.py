@@ -8,6 +8,7 @@ from cuebench.models.success import (
     diagnostics,
     fit_success,
     BETA_SD,
+    build_model,
     population_draws,
     population_draws_bootstrap,
     sign_test,
@@ -115,6 +116,30 @@ def direct_model(y):
         z_s, z_j = pm.Normal("z_session", 0, 1, shape=S), pm.Normal("z_situation", 0, 1, shape=(S, M))
         pm.Bernoulli("y", logit_p=beta[c] + sigma_s * z_s[s] + sigma_j * z_j[s, j], observed=y.ravel())
     return model
+
+
+def test_model_log_density_is_the_bernoulli_models():
+    # The sampled model's log density (broadcast predictor, y*eta - softplus(eta)) against the same
+    # model written with pm.Bernoulli over gathered indices, at random points of every free variable.
+    import pymc as pm
+    import pytensor.tensor as pt
+
+    y = simulate(np.array([-0.5, 0.7, 2.0]), 0.8, 3.0, S=4, M=3, seed=5)
+    C, S, M = y.shape
+    c, s, j = (a.ravel() for a in np.indices(y.shape))
+    with pm.Model(coords={"condition": np.arange(C), "session": np.arange(S)}) as ref:
+        sigma_s, sigma_j = pm.HalfNormal("sigma_session", 1.5), pm.HalfNormal("sigma_situation", 1.5)
+        cov = BETA_SD ** 2 * pt.eye(C) + sigma_s ** 2 / S * pt.ones((C, C))
+        gamma = pm.MvNormal("gamma", mu=pt.zeros(C), cov=cov, dims="condition")
+        w_s = pm.ZeroSumNormal("w_session", sigma=1.0, dims="session")
+        z_j = pm.Normal("z_situation", 0.0, 1.0, shape=(S, M))
+        pm.Bernoulli("y", logit_p=gamma[c] + sigma_s * w_s[s] + sigma_j * z_j[s, j], observed=y.ravel())
+    ours = build_model(y)
+    f_ours, f_ref = ours.compile_logp(), ref.compile_logp()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        point = {k: rng.normal(0, 2, np.shape(v)) for k, v in ours.initial_point().items()}
+        assert np.isclose(f_ours(point), f_ref(point), rtol=1e-12, atol=1e-9)
 
 
 def test_identified_coordinates_give_the_direct_models_posterior():
