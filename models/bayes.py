@@ -378,9 +378,12 @@ def _cue_terms(spec: EnvelopeSpec, prior: CuePrior, n_sess: int) -> dict:
         else:
             mu_b = pm.Normal("mu_b", 0.0, 1.0)
             tau_b = pm.Gamma("tau_b", alpha=2.0, beta=10.0)   # boundary-avoiding: few sessions
-            # Centred: each session's data pin its b_s down (sd ~0.05 on demonstration
-            # sets) far more tightly than tau_b, where the non-centred form has the funnel.
-            out["b"] = pm.Normal("b_session", mu_b, tau_b, dims="session")
+            # Non-centred: three expert sessions' b_s lie close together, and the posterior of tau_b
+            # reaches 0.015, below the sd with which a session's data pin its b_s down (~0.05): there
+            # the centred form has the funnel (its divergences sat at tau_b ~ 0.015, against a mean
+            # of 0.12) and this form has none at target_accept 0.95.
+            b_raw = pm.Normal("b_raw", 0.0, 1.0, dims="session")
+            out["b"] = pm.Deterministic("b_session", mu_b + tau_b * b_raw, dims="session")
     else:
         out["alpha"] = (pm.Beta("alpha", 2.0, 2.0) if spec.alpha is None
                         else pt.as_tensor_variable(float(spec.alpha)))
@@ -785,8 +788,8 @@ class Calibration:
         return out
 
 
-def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 2,
-              cores: int = 2, seed: int = 0, target_accept: float = 0.99, sampler: str = "auto",
+def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 4,
+              cores: int = 2, seed: int = 0, target_accept: float = 0.95, sampler: str = "auto",
               source: str = "calibrated") -> Calibration:
     """Learn the cue-tightness relation across sessions (model (c)).
 
@@ -796,9 +799,10 @@ def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: i
         Sessions where cross-situational statistics are informative (expert
         teachers, several seeds or layouts); at least 2.
     spec : EnvelopeSpec with ``link="log-linear"``.
-    draws, tune, target_accept : defaults longer and stricter than one session's
-        (3 expert sessions: 6 divergences at 0.95, 4 at 0.98 x 1500); calibration runs
-        once, offline.
+    draws, tune, chains, target_accept : four chains (R-hat over two is too noisy to gate on) at
+        0.95; with the session effects non-centred the report's 3 expert sessions converge there
+        (R-hat 1.005, bulk ESS 1084, no divergences in 36 s on 2 cores), where the centred form
+        had divergences even at 0.995.
 
     Returns
     -------

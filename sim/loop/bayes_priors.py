@@ -69,6 +69,8 @@ def _progress(msg: str) -> None:
 #: NUTS settings tried in turn for a calibration: the default, then longer tuning and smaller steps.
 #: (draws, tune, target_accept): R-hat of these fits sits near 1.01, and more draws are what lowers it.
 CALIBRATION_ATTEMPTS = ((1000, 1000, 0.99), (2000, 1000, 0.995))
+#: Model (c)'s calibration (four chains, non-centred session effects): 0.95 first, then smaller steps.
+CUE_PRIOR_ATTEMPTS = ((1000, 1000, 0.95), (2000, 1000, 0.99))
 
 
 def convergence_problem(diag: dict) -> str | None:
@@ -81,20 +83,20 @@ def convergence_problem(diag: dict) -> str | None:
     return "; ".join(problems) or None
 
 
-def _gated(name: str, fit, diagnostics_of):
-    """``fit(draws, tune, target_accept)`` with each of :data:`CALIBRATION_ATTEMPTS` until it converges; else refuse.
+def _gated(name: str, fit, diagnostics_of, attempts=CALIBRATION_ATTEMPTS):
+    """``fit(draws, tune, target_accept)`` with each of ``attempts`` until it converges; else refuse.
 
     The refusal is a :class:`cuebench.sim.derived.RefusedBuild`: recorded beside the file, so the same inputs
     are not refitted on every use (``--force`` retries).
     """
-    for k, (draws, tune, acc) in enumerate(CALIBRATION_ATTEMPTS, 1):
+    for k, (draws, tune, acc) in enumerate(attempts, 1):
         _progress(f"{name}: NUTS over the sessions ({draws} draws after {tune}, target_accept {acc})")
         result = fit(draws, tune, acc)
         why = convergence_problem(diagnostics_of(result))
         if why is None:
             return result
-        _progress(f"{name}: not converged ({why})" + ("; refitting" if k < len(CALIBRATION_ATTEMPTS) else ""))
-    raise RefusedBuild(f"{name}: the calibration did not converge ({why}) after {len(CALIBRATION_ATTEMPTS)} "
+        _progress(f"{name}: not converged ({why})" + ("; refitting" if k < len(attempts) else ""))
+    raise RefusedBuild(f"{name}: the calibration did not converge ({why}) after {len(attempts)} "
                        "attempts; refusing to use it")
 
 
@@ -123,7 +125,7 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
         _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
     cal = _gated("cue_prior", lambda draws, tune, acc: calibrate(sessions, seed=0, draws=draws, tune=tune, target_accept=acc,
                                                           source=f"expert sessions {list(seeds)}"),
-                 lambda c: c.prior.extra["diagnostics"])
+                 lambda c: c.prior.extra["diagnostics"], attempts=CUE_PRIOR_ATTEMPTS)
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
 
