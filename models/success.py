@@ -112,7 +112,6 @@ def build_model(y):
     """The PyMC model of the module docstring for outcomes ``y`` (condition, session, situation), in the
     identified coordinates the sampler runs in (``gamma``, ``w_session``; see "How it is sampled")."""
     import pymc as pm
-    import pytensor.tensor as pt
 
     C, S, M = y.shape
     dims = ("condition", "session", "situation")
@@ -120,8 +119,10 @@ def build_model(y):
     with pm.Model(coords=coords) as model:
         sigma_s = pm.HalfNormal("sigma_session", 1.5)
         sigma_j = pm.HalfNormal("sigma_situation", 1.5)
-        cov = BETA_SD ** 2 * pt.eye(C) + sigma_s ** 2 / S * pt.ones((C, C))
-        gamma = pm.MvNormal("gamma", mu=pt.zeros(C), cov=cov, dims="condition")
+        # gamma ~ MvNormal(0, BETA_SD^2 I + sigma_s^2/S J), its log density in closed form: no Cholesky
+        # factor and triangular solves for numba to compile (about 4 s of every fit's compile).
+        gamma = pm.Flat("gamma", dims="condition")
+        pm.Potential("gamma_prior", level_prior_logp(gamma, sigma_s ** 2 / S))
         w_s = pm.ZeroSumNormal("w_session", sigma=1.0, dims="session")
         z_j = pm.Normal("z_situation", 0.0, 1.0, dims=("session", "situation"))
         # Broadcast over (condition, session, situation) rather than gather by index: the gradient is then
@@ -130,6 +131,18 @@ def build_model(y):
         eta = gamma[:, None, None] + (sigma_s * w_s)[None, :, None] + (sigma_j * z_j)[None, :, :]
         pm.CustomDist("y", eta, logp=bernoulli_logit_logp, observed=y, dims=dims)
     return model
+
+
+def level_prior_logp(gamma, a):
+    """log MvNormal(gamma; 0, b I + a J) with ``b = BETA_SD^2``, ``J`` all ones: the prior of the levels.
+
+    ``(b I + a J)^-1 = (I - a J / (b + a C)) / b`` and ``det = b^(C-1) (b + a C)`` (matrix determinant lemma).
+    """
+    import pytensor.tensor as pt
+
+    b, C = BETA_SD ** 2, gamma.shape[0]
+    quad = (pt.sum(gamma ** 2) - a / (b + a * C) * pt.sum(gamma) ** 2) / b
+    return -0.5 * (quad + (C - 1) * np.log(b) + pt.log(b + a * C) + C * np.log(2 * np.pi))
 
 
 def bernoulli_logit_logp(value, eta):
@@ -295,5 +308,5 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     return out
 
 
-__all__ = ["bernoulli_logit_logp", "build_model", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "population_draws_bootstrap", "sign_test",
+__all__ = ["bernoulli_logit_logp", "build_model", "level_prior_logp", "check_outcomes", "diagnostics", "fit_success", "hdi_rule", "population_draws", "population_draws_bootstrap", "sign_test",
            "split_levels", "ubar_conditional", "with_direct_effects"]

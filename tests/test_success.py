@@ -9,6 +9,7 @@ from cuebench.models.success import (
     fit_success,
     BETA_SD,
     build_model,
+    level_prior_logp,
     population_draws,
     population_draws_bootstrap,
     sign_test,
@@ -116,6 +117,18 @@ def direct_model(y):
         z_s, z_j = pm.Normal("z_session", 0, 1, shape=S), pm.Normal("z_situation", 0, 1, shape=(S, M))
         pm.Bernoulli("y", logit_p=beta[c] + sigma_s * z_s[s] + sigma_j * z_j[s, j], observed=y.ravel())
     return model
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 8), st.floats(0.0, 5.0), st.integers(0, 2 ** 31))
+def test_level_prior_is_scipys_multivariate_normal(C, a, seed):
+    import pytensor.tensor as pt
+    from scipy.stats import multivariate_normal
+
+    g = np.random.default_rng(seed).normal(0, 3, C)
+    cov = BETA_SD ** 2 * np.eye(C) + a * np.ones((C, C))
+    got = float(level_prior_logp(pt.as_tensor_variable(g), pt.as_tensor_variable(np.float64(a))).eval())
+    assert np.isclose(got, multivariate_normal(np.zeros(C), cov).logpdf(g), rtol=1e-10, atol=1e-10)
 
 
 def test_model_log_density_is_the_bernoulli_models():
