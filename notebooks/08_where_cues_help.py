@@ -55,14 +55,13 @@
 # Model (d)'s expert-learned cue strength "still helps" at reliability R when `bayes` helps there,
 # and "hurts" when `bayes` hurts.
 #
-# **Scale and cost.** 12 points x 10 sessions x 4 situations x 3 methods = 1440 episodes and 120
+# **Scale and cost.** 12 points x 10 sessions x 3 situations x 3 methods = 1080 episodes and 120
 # session preparations (5 demonstrations, cue annotation, learning, model (d)'s factors), plus two
 # fits. The cost cell below prints this run's CPU time per session preparation and per episode
-# (the full report at commit 6e4e54b measured 1.44 s and 0.088 s: 325 s of runs on 2 workers beside
-# the data builds, and 132 s of fits). Four situations per session rather than more because
-# sessions, not situations, are the population unit (the teacher varies between sessions), and 10
-# sessions is the least the protocol allows per point; `M = 3` is the first thing to cut if the
-# report runs over. `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1 situation (to
+# (a full report at commit 0addee9 measured 1.61 s and 0.089 s). Three situations per session
+# rather than more because sessions, not situations, are the population unit (the teacher varies
+# between sessions), 10 sessions is the least the protocol allows per point, and the report must
+# fit in 15 minutes (at four situations it did not). `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1 situation (to
 # check that it runs; its numbers mean nothing).
 
 # %%
@@ -85,7 +84,7 @@ from IPython.display import display
 
 studies.start("08_where_cues_help")
 SMOKE = os.environ.get("CUEBENCH_STUDY08_SMOKE", "") not in ("", "0")
-N_SESSIONS, M, N_DEMOS, JOBS, DRAWS = (2, 1, 5, 2, 300) if SMOKE else (10, 4, 5, 2, 1000)
+N_SESSIONS, M, N_DEMOS, JOBS, DRAWS = (2, 1, 5, 2, 300) if SMOKE else (10, 3, 5, 2, 1000)
 METHODS = ("none", "alpha", "bayes")
 CONDITIONS = parse_conditions(",".join(METHODS), alpha=0.5)
 # Offsets from the evaluation base seed, one per curve, so these sessions are not those of the
