@@ -129,8 +129,25 @@ def build_model(y):
         # sums, not scatter-adds, and the log-likelihood below skips Bernoulli's probability round trip
         # and checks (together about 40% of the sampler's time; same log density, tested).
         eta = gamma[:, None, None] + (sigma_s * w_s)[None, :, None] + (sigma_j * z_j)[None, :, :]
-        pm.CustomDist("y", eta, logp=bernoulli_logit_logp, observed=y, dims=dims)
+        outcomes = pm.Data("y_obs", y, dims=dims)   # data, so a compiled sampler takes other outcomes
+        pm.CustomDist("y", eta, logp=bernoulli_logit_logp, observed=outcomes, dims=dims)
     return model
+
+
+#: Compiled nutpie samplers by outcome shape, for this process: a second fit of the same shape (a refit,
+#: another curve of a study) swaps its outcomes in as data instead of compiling again (a compile costs
+#: 10-20 s; sampling a small experiment about 5 s). Same outcomes and seed, same draws (tested).
+_COMPILED: dict = {}
+
+
+def _sample_nutpie(y, draws: int, tune: int, chains: int, seed: int, target_accept: float):
+    import nutpie
+
+    if y.shape not in _COMPILED:
+        _COMPILED[y.shape] = nutpie.compile_pymc_model(build_model(y))
+    compiled = _COMPILED[y.shape].with_data(y_obs=y)
+    return nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, seed=seed, target_accept=target_accept,
+                         progress_bar=False)
 
 
 def level_prior_logp(gamma, a):
@@ -282,12 +299,14 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     for name, v in (("draws", draws), ("tune", tune), ("chains", chains)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise CuebenchError(f"{name}: expected a positive whole number, got {v!r}")
-    import pymc as pm
+    if sampler == "nutpie":
+        idata = _sample_nutpie(y, int(draws), int(tune), int(chains), int(seed), float(target_accept))
+    else:
+        import pymc as pm
 
-    with build_model(y):
-        idata = pm.sample(draws=int(draws), tune=int(tune), chains=int(chains), cores=1, random_seed=int(seed),
-                          target_accept=target_accept, progressbar=False, compute_convergence_checks=False,
-                          nuts_sampler=sampler)
+        with build_model(y):
+            idata = pm.sample(draws=int(draws), tune=int(tune), chains=int(chains), cores=1, random_seed=int(seed),
+                              target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
     idata = with_direct_effects(idata, y.shape[1], seed)
     pop = population_draws_bootstrap(idata.posterior, seed)
     out = {"conditions": {}, "contrasts": [], "diagnostics": diagnostics(idata),
