@@ -134,7 +134,8 @@ def test_level_prior_is_scipys_multivariate_normal(C, a, seed):
 def test_a_second_fit_of_the_same_shape_reuses_the_compiled_sampler_with_the_same_draws():
     from cuebench.models import success
 
-    ya, yb = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=1), simulate(np.array([-1.0, 0.5]), 0.5, 0.5, S=4, M=3, seed=2)
+    ya = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=1)
+    yb = simulate(np.array([-1.0, 0.5]), 0.5, 0.5, S=4, M=3, seed=2)
     success.fit_success(ya, ["a", "b"], draws=200, tune=200, seed=1)
     compiled = success._COMPILED[ya.shape]
     reused = success.fit_success(yb, ["a", "b"], draws=200, tune=200, seed=2)
