@@ -37,7 +37,13 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 
+from . import em_kernels
 from .errors import CuebenchError
+
+#: Default EM kernel of :func:`fit_mixture`: "numba" (compiled iterations, equal to scikit-learn to
+#: rounding) or "numpy" (array operations, scikit-learn's floating-point operations).
+KERNEL = "numba"
+KERNELS = ("numba", "numpy")
 
 _ILL_DEFINED = ("EM failed: some components have an ill-defined covariance (for instance a component on "
                 "a single point or on collapsed points); use fewer components, a larger reg_covar, or "
@@ -250,8 +256,28 @@ def _run(X, start, reg_covar: float, max_iter: int, tol: float):
     return params, lower_bound, n_iter, converged
 
 
+def _run_compiled(X, start, reg_covar: float, max_iter: int, tol: float):
+    """:func:`_run` in one compiled call (:func:`cuebench.models.em_kernels.run_em`)."""
+    if max_iter == 0:
+        return start, -np.inf, 0, False
+    weights, means, _, prec_chol = (None if a is None else np.array(a, dtype=np.float64, order="C") for a in start)
+    cov = np.empty_like(prec_chol)
+    status, lower_bound, n_iter, converged = em_kernels.run_em(X, weights, means, cov, prec_chol, float(reg_covar),
+                                                               int(max_iter), float(tol))
+    if status != 0:
+        raise CuebenchError(_ILL_DEFINED)
+    return (weights, means, cov, prec_chol), float(lower_bound), int(n_iter), bool(converged)
+
+
+def _score(X, weights, means, prec_chol, kernel: str) -> float:
+    """Mean log-likelihood of ``X`` under the parameters."""
+    if kernel == "numba":
+        return float(em_kernels.e_step_resp(X, weights, means, prec_chol, np.empty((0, X.shape[0]))))
+    return float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
+
+
 def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 1, max_iter: int = 100,
-                tol: float = 1e-3, random_state=None, start=None) -> MixtureFit:
+                tol: float = 1e-3, random_state=None, start=None, kernel: str | None = None) -> MixtureFit:
     """Fit a full-covariance Gaussian mixture by EM, as ``GaussianMixture(...).fit(X)`` does.
 
     Parameters
@@ -262,12 +288,21 @@ def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 
         GaussianMixture's settings (k-means start; ``random_state`` an int, a RandomState or None).
     start : tuple, optional
         ``(weights, means, precisions)`` to start from instead of k-means (one start, no k-means run).
+    kernel : {"numba", "numpy"}, optional
+        EM iterations compiled (equal to scikit-learn's to rounding) or as numpy array operations
+        (scikit-learn's floating-point operations); default :data:`KERNEL`.
 
     Returns
     -------
     MixtureFit
     """
     check_settings(reg_covar, n_init, max_iter, tol)
+    kernel = KERNEL if kernel is None else kernel
+    if kernel not in KERNELS:
+        raise CuebenchError(f"kernel: one of {', '.join(KERNELS)}, got {kernel!r}")
+    if kernel == "numba":
+        X = np.ascontiguousarray(X, dtype=np.float64)
+    run = _run_compiled if kernel == "numba" else _run
     N, D = X.shape
     if N < max(n_components, 2):
         raise CuebenchError(f"X: too few points ({N}) for {n_components} components")
@@ -276,11 +311,11 @@ def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 
     best, best_bound, best_iter, best_conv = None, -np.inf, 0, False
     for _ in range(1 if given is not None else int(n_init)):
         init = given if given is not None else kmeans_start(X, n_components, reg_covar, rng)
-        params, bound, n_iter, conv = _run(X, init, reg_covar, int(max_iter), tol)
+        params, bound, n_iter, conv = run(X, init, reg_covar, int(max_iter), tol)
         if max_iter == 0 or bound > best_bound or best_bound == -np.inf:   # GaussianMixture's rule
             best, best_bound, best_iter, best_conv = params, bound, n_iter, conv
     weights, means, cov, prec_chol = best
     if cov is None:   # max_iter = 0 from a given start: the start's covariances
         cov = np.linalg.inv(prec_chol @ np.swapaxes(prec_chol, 1, 2))
-    score = float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
+    score = _score(X, weights, means, prec_chol, kernel)
     return MixtureFit(weights, means, cov, prec_chol, float(best_bound), score, best_iter, best_conv)

@@ -1,0 +1,212 @@
+"""Compiled EM iterations for full-covariance Gaussian mixtures (numba), used by :mod:`cuebench.models.em`.
+
+On a session's data (1000-1500 points, 4-5 dimensions, K up to 10) an EM iteration written as numpy
+array operations costs a few dozen calls on small arrays, and the call overhead, not the arithmetic,
+sets the speed. Here a whole run of iterations is one compiled call: per iteration
+
+* E-step (:func:`e_step_resp`): per point and component ``y = (x - mu_k) U_k`` through the
+  upper-triangular precision Cholesky factor, ``log pi_k + log det U_k - (D log 2 pi + |y|^2) / 2``;
+  per point the log-sum-exp in scikit-learn's formula (the maximum kept apart, ``log1p`` of the rest
+  scaled by the number of maxima); responsibilities ``exp(log p - norm)``; the lower bound is the
+  mean of the norms;
+* M-step (:func:`m_step`): responsibilities' sums plus 10 eps, weighted means and covariances,
+  ``reg_covar`` on the diagonal, weights ``nk / sum nk``; the precision factors by a Cholesky
+  factorisation and a triangular inverse (:func:`precision_factor`), which fail as LAPACK's ``potrf``
+  does (a pivot not > 0).
+
+Same steps as scikit-learn's GaussianMixture; the sums are associated differently (point by point
+instead of BLAS blocks), so results agree to rounding, not bit for bit.
+
+numba is imported and the functions compiled (or loaded from numba's on-disk cache, when a writable
+place exists) on the first call of any of them, so importing this module stays cheap.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_KERNELS: list = []      # stubs of the kernels below (with their Python functions), compiled together on first use
+ILL_DEFINED = 1          # status of a run stopped by a covariance that is not positive definite
+
+
+def _jit(fn):
+    """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
+    import numba   # here, not at module level: importing numba takes about half a second
+
+    try:
+        return numba.njit(cache=True, nogil=True)(fn)
+    except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
+        return numba.njit(nogil=True)(fn)
+
+
+def _compile_all() -> None:
+    """Replace every kernel of this module by its numba dispatcher (they call each other by name)."""
+    for fn in _KERNELS:
+        if globals()[fn.__name__] is not fn.dispatcher:
+            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func)
+
+
+def _kernel(py_func):
+    """A module-level stub that compiles every kernel on its first call, then calls the compiled one."""
+    def first_call(*args):
+        _compile_all()
+        return globals()[py_func.__name__](*args)
+
+    first_call.__name__, first_call.__doc__, first_call.__wrapped__ = py_func.__name__, py_func.__doc__, py_func
+    first_call.py_func, first_call.dispatcher = py_func, None
+    _KERNELS.append(first_call)
+    return first_call
+
+
+@_kernel
+def e_step_resp(X, weights, means, prec_chol, resp):
+    """Mean log-likelihood of ``X`` (N, D); ``resp`` (K, N) receives the responsibilities (if K > 0 rows).
+
+    Pass ``resp`` of shape (0, N) to get the mean log-likelihood only (scikit-learn's ``score``).
+    """
+    N, D = X.shape
+    K = means.shape[0]
+    const = D * math.log(2 * math.pi)
+    offset = np.empty(K)          # log pi_k + log det U_k
+    for k in range(K):
+        s = 0.0
+        for j in range(D):
+            s += math.log(prec_chol[k, j, j])
+        offset[k] = s + math.log(weights[k])
+    a = np.empty(K)
+    diff = np.empty(D)
+    total = 0.0
+    for n in range(N):
+        for k in range(K):
+            for i in range(D):
+                diff[i] = X[n, i] - means[k, i]
+            maha = 0.0
+            for j in range(D):
+                y = 0.0
+                for i in range(j + 1):   # U_k upper triangular
+                    y += diff[i] * prec_chol[k, i, j]
+                maha += y * y
+            a[k] = -0.5 * (const + maha) + offset[k]
+        norm = _logsumexp(a)
+        total += norm
+        if resp.shape[0]:
+            for k in range(K):
+                resp[k, n] = math.exp(a[k] - norm)
+    return total / N
+
+
+@_kernel
+def _logsumexp(a):
+    """log sum exp(a) in scipy's formula: max apart, ``log1p`` of the others' sum divided by the count of maxima."""
+    a_max = a[0]
+    for v in a[1:]:
+        if v > a_max:
+            a_max = v
+    shift = a_max if math.isfinite(a_max) else 0.0
+    m = 0
+    s = 0.0
+    for v in a:
+        if v == a_max:
+            m += 1
+        else:
+            s += math.exp(v - shift)
+    if s != 0:
+        s /= m
+    return math.log1p(s) + math.log(m) + a_max
+
+
+@_kernel
+def m_step(X, resp, reg_covar, weights, means, cov, prec_chol):
+    """Weights, means, covariances and precision factors (written in place) from responsibilities (K, N).
+
+    Returns 0, or :data:`ILL_DEFINED` when a covariance is not positive definite.
+    """
+    N, D = X.shape
+    K = resp.shape[0]
+    eps10 = 10 * np.finfo(np.float64).eps
+    total = 0.0
+    for k in range(K):
+        nk = 0.0
+        acc = np.zeros(D)
+        for n in range(N):
+            r = resp[k, n]
+            nk += r
+            for i in range(D):
+                acc[i] += r * X[n, i]
+        nk += eps10
+        total += nk
+        weights[k] = nk
+        for i in range(D):
+            means[k, i] = acc[i] / nk
+        c = np.zeros((D, D))
+        diff = np.empty(D)
+        for n in range(N):
+            r = resp[k, n]
+            for i in range(D):
+                diff[i] = X[n, i] - means[k, i]
+            for i in range(D):
+                ri = r * diff[i]
+                for j in range(i + 1):
+                    c[i, j] += ri * diff[j]
+        for i in range(D):
+            for j in range(i + 1):
+                cov[k, i, j] = cov[k, j, i] = c[i, j] / nk
+            cov[k, i, i] += reg_covar
+        if not precision_factor(cov[k], prec_chol[k]):
+            return ILL_DEFINED
+    for k in range(K):
+        weights[k] /= total
+    return 0
+
+
+@_kernel
+def precision_factor(cov, out):
+    """``out`` = upper factor ``(L^-1)^T`` of the precision, ``L L^T = cov``; False if cov is not positive definite."""
+    D = cov.shape[0]
+    L = np.zeros((D, D))
+    for j in range(D):
+        s = cov[j, j]
+        for p in range(j):
+            s -= L[j, p] * L[j, p]
+        if not s > 0:   # NaN too, as potrf
+            return False
+        L[j, j] = math.sqrt(s)
+        for i in range(j + 1, D):
+            t = cov[i, j]
+            for p in range(j):
+                t -= L[i, p] * L[j, p]
+            L[i, j] = t / L[j, j]
+    for c in range(D):          # column c of L^-1 by forward substitution: row c of out
+        for i in range(D):
+            if i < c:
+                out[c, i] = 0.0
+                continue
+            t = 1.0 if i == c else 0.0
+            for p in range(c, i):
+                t -= L[i, p] * out[c, p]
+            out[c, i] = t / L[i, i]
+    return True
+
+
+@_kernel
+def run_em(X, weights, means, cov, prec_chol, reg_covar, max_iter, tol):
+    """EM iterations (at least one) from the parameters given, which are updated in place.
+
+    Returns (status, lower bound, iterations, converged); status 0, or :data:`ILL_DEFINED` (parameters
+    then partly updated).
+    """
+    N = X.shape[0]
+    K = means.shape[0]
+    resp = np.empty((K, N))
+    lower_bound = -np.inf
+    n_iter = 0
+    for it in range(1, max_iter + 1):
+        n_iter = it
+        previous = lower_bound
+        lower_bound = e_step_resp(X, weights, means, prec_chol, resp)
+        if m_step(X, resp, reg_covar, weights, means, cov, prec_chol) != 0:
+            return ILL_DEFINED, lower_bound, n_iter, False
+        if abs(lower_bound - previous) < tol:
+            return 0, lower_bound, n_iter, True
+    return 0, lower_bound, n_iter, False
