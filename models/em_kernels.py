@@ -30,128 +30,142 @@ _KERNELS: list = []      # stubs of the kernels below (with their Python functio
 ILL_DEFINED = 1          # status of a run stopped by a covariance that is not positive definite
 
 
-def _jit(fn):
+def _jit(fn, fastmath):
     """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
     import numba   # here, not at module level: importing numba takes about half a second
 
     try:
-        return numba.njit(cache=True, nogil=True)(fn)
+        return numba.njit(cache=True, nogil=True, fastmath=fastmath)(fn)
     except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
-        return numba.njit(nogil=True)(fn)
+        return numba.njit(nogil=True, fastmath=fastmath)(fn)
 
 
 def _compile_all() -> None:
     """Replace every kernel of this module by its numba dispatcher (they call each other by name)."""
     for fn in _KERNELS:
         if globals()[fn.__name__] is not fn.dispatcher:
-            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func)
+            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func, fn.fastmath)
 
 
-def _kernel(py_func):
-    """A module-level stub that compiles every kernel on its first call, then calls the compiled one."""
+def _kernel(py_func=None, *, fastmath=False):
+    """A module-level stub that compiles every kernel on its first call, then calls the compiled one.
+
+    ``fastmath`` as numba's (``{"reassoc"}`` lets sums over points be vectorised: other rounding only).
+    """
+    if py_func is None:
+        return lambda f: _kernel(f, fastmath=fastmath)
+
     def first_call(*args):
         _compile_all()
         return globals()[py_func.__name__](*args)
 
     first_call.__name__, first_call.__doc__, first_call.__wrapped__ = py_func.__name__, py_func.__doc__, py_func
-    first_call.py_func, first_call.dispatcher = py_func, None
+    first_call.py_func, first_call.dispatcher, first_call.fastmath = py_func, None, fastmath
     _KERNELS.append(first_call)
     return first_call
 
 
 @_kernel
-def e_step_resp(X, weights, means, prec_chol, resp):
-    """Mean log-likelihood of ``X`` (N, D); ``resp`` (K, N) receives the responsibilities (if K > 0 rows).
+def e_step_resp(XT, weights, means, prec_chol, resp):
+    """Mean log-likelihood of the points, the columns of ``XT`` (D, N); responsibilities into ``resp`` (K, N).
 
-    Pass ``resp`` of shape (0, N) to get the mean log-likelihood only (scikit-learn's ``score``).
+    ``resp`` is the work space of the log-densities too, so it is needed for the score alone.
     """
-    N, D = X.shape
+    D, N = XT.shape
     K = means.shape[0]
     const = D * math.log(2 * math.pi)
-    offset = np.empty(K)          # log pi_k + log det U_k
-    for k in range(K):
-        s = 0.0
+    y = np.empty(N)
+    maha = np.empty(N)
+    for k in range(K):   # log pi_k + log N(x_n; mu_k, Sigma_k), component by component, vectorised over n
+        offset = math.log(weights[k])
         for j in range(D):
-            s += math.log(prec_chol[k, j, j])
-        offset[k] = s + math.log(weights[k])
-    a = np.empty(K)
-    diff = np.empty(D)
+            offset += math.log(prec_chol[k, j, j])
+        maha[:] = 0.0
+        for j in range(D):
+            y[:] = 0.0
+            for i in range(j + 1):   # U_k upper triangular
+                m, u = means[k, i], prec_chol[k, i, j]
+                for n in range(N):
+                    y[n] += (XT[i, n] - m) * u
+            for n in range(N):
+                maha[n] += y[n] * y[n]
+        for n in range(N):
+            resp[k, n] = -0.5 * (const + maha[n]) + offset
     total = 0.0
     for n in range(N):
-        for k in range(K):
-            for i in range(D):
-                diff[i] = X[n, i] - means[k, i]
-            maha = 0.0
-            for j in range(D):
-                y = 0.0
-                for i in range(j + 1):   # U_k upper triangular
-                    y += diff[i] * prec_chol[k, i, j]
-                maha += y * y
-            a[k] = -0.5 * (const + maha) + offset[k]
-        norm = _logsumexp(a)
-        total += norm
-        if resp.shape[0]:
-            for k in range(K):
-                resp[k, n] = math.exp(a[k] - norm)
+        total += _normalise(resp, n)
     return total / N
 
 
 @_kernel
-def _logsumexp(a):
-    """log sum exp(a) in scipy's formula: max apart, ``log1p`` of the others' sum divided by the count of maxima."""
-    a_max = a[0]
-    for v in a[1:]:
-        if v > a_max:
-            a_max = v
-    shift = a_max if math.isfinite(a_max) else 0.0
+def _normalise(a, n):
+    """log sum_k exp(a[k, n]) in scipy's formula (the maximum apart, ``log1p`` of the others' sum divided
+    by the number of maxima); column n of ``a`` replaced by the responsibilities ``exp(a - norm)``."""
+    K = a.shape[0]
+    a_max = a[0, n]
+    for k in range(1, K):
+        if a[k, n] > a_max:
+            a_max = a[k, n]
+    finite = math.isfinite(a_max)
+    shift = a_max if finite else 0.0
     m = 0
     s = 0.0
-    for v in a:
+    for k in range(K):
+        v = a[k, n]
+        e = math.exp(v - shift)
         if v == a_max:
             m += 1
         else:
-            s += math.exp(v - shift)
-    if s != 0:
-        s /= m
-    return math.log1p(s) + math.log(m) + a_max
+            s += e
+        if finite:   # exp(a - norm) = exp(a - a_max) / (m + s): one exponential per term
+            a[k, n] = e
+    s_m = s / m if s != 0 else s
+    norm = math.log1p(s_m) + math.log(m) + a_max
+    if finite:
+        scale = 1.0 / (m + s)
+        for k in range(K):
+            a[k, n] *= scale
+    else:
+        for k in range(K):
+            a[k, n] = math.exp(a[k, n] - norm)
+    return norm
 
 
-@_kernel
-def m_step(X, resp, reg_covar, weights, means, cov, prec_chol):
+@_kernel(fastmath={"reassoc"})
+def m_step(XT, resp, reg_covar, weights, means, cov, prec_chol):
     """Weights, means, covariances and precision factors (written in place) from responsibilities (K, N).
 
     Returns 0, or :data:`ILL_DEFINED` when a covariance is not positive definite.
     """
-    N, D = X.shape
+    D, N = XT.shape
     K = resp.shape[0]
     eps10 = 10 * np.finfo(np.float64).eps
+    diff = np.empty((D, N))
+    weighted = np.empty((D, N))
     total = 0.0
     for k in range(K):
         nk = 0.0
-        acc = np.zeros(D)
         for n in range(N):
-            r = resp[k, n]
-            nk += r
-            for i in range(D):
-                acc[i] += r * X[n, i]
+            nk += resp[k, n]
         nk += eps10
         total += nk
         weights[k] = nk
         for i in range(D):
-            means[k, i] = acc[i] / nk
-        c = np.zeros((D, D))
-        diff = np.empty(D)
-        for n in range(N):
-            r = resp[k, n]
-            for i in range(D):
-                diff[i] = X[n, i] - means[k, i]
-            for i in range(D):
-                ri = r * diff[i]
-                for j in range(i + 1):
-                    c[i, j] += ri * diff[j]
+            s = 0.0
+            for n in range(N):
+                s += resp[k, n] * XT[i, n]
+            means[k, i] = s / nk
+        for i in range(D):
+            m = means[k, i]
+            for n in range(N):
+                diff[i, n] = XT[i, n] - m
+                weighted[i, n] = resp[k, n] * diff[i, n]
         for i in range(D):
             for j in range(i + 1):
-                cov[k, i, j] = cov[k, j, i] = c[i, j] / nk
+                s = 0.0
+                for n in range(N):
+                    s += weighted[i, n] * diff[j, n]
+                cov[k, i, j] = cov[k, j, i] = s / nk
             cov[k, i, i] += reg_covar
         if not precision_factor(cov[k], prec_chol[k]):
             return ILL_DEFINED
@@ -190,13 +204,13 @@ def precision_factor(cov, out):
 
 
 @_kernel
-def run_em(X, weights, means, cov, prec_chol, reg_covar, max_iter, tol):
+def run_em(XT, weights, means, cov, prec_chol, reg_covar, max_iter, tol):
     """EM iterations (at least one) from the parameters given, which are updated in place.
 
     Returns (status, lower bound, iterations, converged); status 0, or :data:`ILL_DEFINED` (parameters
     then partly updated).
     """
-    N = X.shape[0]
+    N = XT.shape[1]
     K = means.shape[0]
     resp = np.empty((K, N))
     lower_bound = -np.inf
@@ -204,8 +218,8 @@ def run_em(X, weights, means, cov, prec_chol, reg_covar, max_iter, tol):
     for it in range(1, max_iter + 1):
         n_iter = it
         previous = lower_bound
-        lower_bound = e_step_resp(X, weights, means, prec_chol, resp)
-        if m_step(X, resp, reg_covar, weights, means, cov, prec_chol) != 0:
+        lower_bound = e_step_resp(XT, weights, means, prec_chol, resp)
+        if m_step(XT, resp, reg_covar, weights, means, cov, prec_chol) != 0:
             return ILL_DEFINED, lower_bound, n_iter, False
         if abs(lower_bound - previous) < tol:
             return 0, lower_bound, n_iter, True
