@@ -262,7 +262,7 @@ def _run_compiled(X, start, reg_covar: float, max_iter: int, tol: float):
         return start, -np.inf, 0, False
     weights, means, _, prec_chol = (None if a is None else np.array(a, dtype=np.float64, order="C") for a in start)
     cov = np.empty_like(prec_chol)
-    status, lower_bound, n_iter, converged = em_kernels.run_em(np.ascontiguousarray(X.T), weights, means, cov, prec_chol, float(reg_covar),
+    status, lower_bound, n_iter, converged = em_kernels.run_em(np.ascontiguousarray(X.T, dtype=np.float64), weights, means, cov, prec_chol, float(reg_covar),
                                                                int(max_iter), float(tol))
     if status != 0:
         raise CuebenchError(_ILL_DEFINED)
@@ -272,7 +272,7 @@ def _run_compiled(X, start, reg_covar: float, max_iter: int, tol: float):
 def _score(X, weights, means, prec_chol, kernel: str) -> float:
     """Mean log-likelihood of ``X`` under the parameters."""
     if kernel == "numba":
-        return float(em_kernels.e_step_resp(np.ascontiguousarray(X.T), weights, means, prec_chol,
+        return float(em_kernels.e_step_resp(np.ascontiguousarray(X.T, dtype=np.float64), weights, means, prec_chol,
                                             np.empty((means.shape[0], X.shape[0]))))
     return float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
 

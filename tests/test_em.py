@@ -1,9 +1,10 @@
-"""The vectorised EM engine against scikit-learn's GaussianMixture (the algorithm it reproduces)."""
+"""The EM engine (compiled and numpy kernels) against scikit-learn's GaussianMixture (the algorithm it reproduces)."""
 import warnings
 
 import numpy as np
 import pytest
-from cuebench.models.em import fit_mixture, pairwise_sum
+from cuebench.models import em, em_kernels
+from cuebench.models.em import KERNELS, fit_mixture, pairwise_sum, precision_cholesky
 from cuebench.models.errors import CuebenchError
 from cuebench.models.gmm import GMM
 from hypothesis import HealthCheck, given, settings
@@ -20,13 +21,13 @@ def sklearn_fit(X, k, **kw):
         return GaussianMixture(k, covariance_type="full", init_params="kmeans", **kw).fit(X)
 
 
-def assert_same_fit(ours, gm, X):
+def assert_same_fit(ours, gm, X, bound_rtol=1e-10):
     np.testing.assert_allclose(ours.weights, gm.weights_, **TIGHT)
     np.testing.assert_allclose(ours.means, gm.means_, **TIGHT)
     np.testing.assert_allclose(ours.covariances, gm.covariances_, **TIGHT)
     np.testing.assert_allclose(ours.precisions_cholesky, gm.precisions_cholesky_, rtol=1e-8, atol=1e-10)
-    assert ours.score == pytest.approx(gm.score(X), rel=1e-10)
-    assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=1e-10)
+    assert ours.score == pytest.approx(gm.score(X), rel=bound_rtol)
+    assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=bound_rtol)
     assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
 
 
@@ -51,21 +52,30 @@ def clustered(seed, n, d, k, collapse=0.0):
 def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter):
     X = clustered(seed, n, d, k, collapse)
     kw = dict(reg_covar=reg, n_init=n_init, max_iter=max_iter, tol=tol, random_state=seed % 1000)
-    assert_same_fit(fit_mixture(X, k, **kw), sklearn_fit(X, k, **kw), X)
+    gm = sklearn_fit(X, k, **kw)
+    for kernel in KERNELS:
+        assert_same_fit(fit_mixture(X, k, kernel=kernel, **kw), gm, X)
 
 
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("seed", [0, 1])
-def test_near_singular_data_equal_sklearn(seed):
-    """A column almost a copy of another (1e-7 apart): covariances near singular, reg_covar matters."""
+def test_near_singular_data_equal_sklearn(seed, kernel):
+    """A column almost a copy of another (1e-7 apart): covariances near singular, reg_covar matters.
+
+    The parameters agree to 1e-8 either way; the compiled kernel's other rounding moves the
+    log-likelihood of these ill-conditioned fits by up to about 1e-9 relative (the numpy kernel's
+    floating-point operations are scikit-learn's: 1e-10 holds)."""
     rng = np.random.default_rng(seed)
     X = clustered(seed, 600, 3, 4)
     X = np.column_stack([X, X[:, 0] + 1e-7 * rng.standard_normal(len(X))])
     kw = dict(reg_covar=1e-6, max_iter=300, tol=1e-5, random_state=seed)
     for k in (2, 5):
-        assert_same_fit(fit_mixture(X, k, **kw), sklearn_fit(X, k, **kw), X)
+        assert_same_fit(fit_mixture(X, k, kernel=kernel, **kw), sklearn_fit(X, k, **kw), X,
+                        bound_rtol=1e-8 if kernel == "numba" else 1e-10)
 
 
-def test_given_start_equals_sklearn_init():
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_given_start_equals_sklearn_init(kernel):
     X = clustered(3, 500, 4, 3)
     gm0 = sklearn_fit(X, 3, random_state=0, max_iter=50)
     start = (gm0.weights_, gm0.means_, gm0.precisions_)
@@ -73,9 +83,10 @@ def test_given_start_equals_sklearn_init():
     for max_iter in (1, 40):
         gm = sklearn_fit(Y, 3, weights_init=start[0], means_init=start[1], precisions_init=start[2],
                          max_iter=max_iter, random_state=0, tol=1e-6)
-        assert_same_fit(fit_mixture(Y, 3, max_iter=max_iter, tol=1e-6, random_state=0, start=start), gm, Y)
+        assert_same_fit(fit_mixture(Y, 3, max_iter=max_iter, tol=1e-6, random_state=0, start=start, kernel=kernel),
+                        gm, Y)
     # no iteration: the start itself (scikit-learn has no covariances then and fails)
-    ours = fit_mixture(Y, 3, max_iter=0, start=start)
+    ours = fit_mixture(Y, 3, max_iter=0, start=start, kernel=kernel)
     np.testing.assert_allclose(np.linalg.inv(ours.covariances), start[2], rtol=1e-8)
     np.testing.assert_array_equal(ours.means, start[1])
 
@@ -111,14 +122,21 @@ def demo_data():
     return out
 
 
-def test_bic_sweep_on_demonstrations_equals_sklearn(demo_data):
+@pytest.fixture(scope="module")
+def demo_sweeps(demo_data):
+    """scikit-learn's BIC sweeps of the demonstration frames (every other one with an effective size)."""
+    return [sklearn_sweep(X, range(2, 11), 50.0 if i % 2 else None, reg_covar=1e-6, max_iter=500, tol=1e-4,
+                          random_state=7) for i, X in enumerate(demo_data)]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_bic_sweep_on_demonstrations_equals_sklearn(demo_data, demo_sweeps, kernel, monkeypatch):
     """Same K, BIC curve and parameters as the scikit-learn sweep, on every frame of two sessions."""
+    monkeypatch.setattr(em, "KERNEL", kernel)
     same_k = 0
-    for i, X in enumerate(demo_data):
+    for i, (X, (bic, best)) in enumerate(zip(demo_data, demo_sweeps)):
         effective = 50.0 if i % 2 else None
         g = GMM(range(2, 11), random_state=7, n_effective=effective).fit(X)
-        bic, best = sklearn_sweep(X, range(2, 11), effective, reg_covar=1e-6, max_iter=500, tol=1e-4,
-                                  random_state=7)
         assert sorted(g.bic_) == sorted(bic)
         for k in bic:
             assert g.bic_[k] == pytest.approx(bic[k], rel=1e-9)
@@ -129,8 +147,10 @@ def test_bic_sweep_on_demonstrations_equals_sklearn(demo_data):
     assert same_k == len(demo_data)
 
 
-def test_refit_equals_sklearn_warm_start(demo_data):
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_refit_equals_sklearn_warm_start(demo_data, kernel, monkeypatch):
     """GMM.refit (the generative incremental update's EM) is scikit-learn's EM from the given parameters."""
+    monkeypatch.setattr(em, "KERNEL", kernel)
     X, Y = demo_data[0], demo_data[3]
     g = GMM(range(4, 5), random_state=0).fit(X)
     for max_iter in (None, 3):
@@ -161,14 +181,36 @@ def test_bad_settings(kw, msg):
         GMM(range(1, 3), **kw).fit(X)
 
 
-def test_ill_defined_covariance_is_a_clear_error():
+def test_bad_kernel():
+    with pytest.raises(CuebenchError, match="kernel: one of numba, numpy"):
+        fit_mixture(clustered(0, 100, 2, 2), 2, kernel="fortran")
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_ill_defined_covariance_is_a_clear_error(kernel):
     """Without reg_covar a component on identical points has a singular covariance: scikit-learn's
     ValueError there, ours a CuebenchError (a ValueError) naming the cause."""
     X = np.vstack([np.tile([[0.0, 0.0]], (20, 1)), np.random.default_rng(0).normal(5, 1, (40, 2))])
     with pytest.raises(ValueError):
         sklearn_fit(X, 2, reg_covar=0.0, random_state=0)
     with pytest.raises(CuebenchError, match="ill-defined covariance"):
-        fit_mixture(X, 2, reg_covar=0.0, random_state=0)
+        fit_mixture(X, 2, reg_covar=0.0, random_state=0, kernel=kernel)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 20), d=st.integers(1, 7), k=st.integers(1, 4), scale=st.sampled_from([1e-6, 1.0, 1e4]))
+def test_compiled_precision_factor_equals_lapack(seed, d, k, scale):
+    """The compiled Cholesky and triangular inverse give LAPACK's factors; a non-positive-definite
+    matrix (one eigenvalue turned negative) is refused as potrf refuses it."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(k, d, d))
+    cov = scale * (A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(d))
+    out = np.empty_like(cov)
+    assert all(em_kernels.precision_factor(c, o) for c, o in zip(cov, out))
+    np.testing.assert_allclose(out, precision_cholesky(cov), rtol=1e-9, atol=1e-12 * np.abs(out).max())
+    w, v = np.linalg.eigh(cov[0])
+    w[0] = -abs(w[0])
+    assert not em_kernels.precision_factor((v * w) @ v.T, out[0])
 
 
 def test_refit_checks_input():
