@@ -260,10 +260,11 @@ def _run_compiled(X, start, reg_covar: float, max_iter: int, tol: float):
     """:func:`_run` in one compiled call (:func:`cuebench.models.em_kernels.run_em`)."""
     if max_iter == 0:
         return start, -np.inf, 0, False
-    weights, means, _, prec_chol = (None if a is None else np.array(a, dtype=np.float64, order="C") for a in start)
+    weights, means, prec_chol = (np.array(start[i], dtype=np.float64, order="C") for i in (0, 1, 3))
     cov = np.empty_like(prec_chol)
-    status, lower_bound, n_iter, converged = em_kernels.run_em(np.ascontiguousarray(X.T, dtype=np.float64), weights, means, cov, prec_chol, float(reg_covar),
-                                                               int(max_iter), float(tol))
+    XT = np.ascontiguousarray(X.T, dtype=np.float64)
+    status, lower_bound, n_iter, converged = em_kernels.run_em(XT, weights, means, cov, prec_chol,
+                                                               float(reg_covar), int(max_iter), float(tol))
     if status != 0:
         raise CuebenchError(_ILL_DEFINED)
     return (weights, means, cov, prec_chol), float(lower_bound), int(n_iter), bool(converged)
