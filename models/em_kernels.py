@@ -91,44 +91,53 @@ def e_step_resp(XT, weights, means, prec_chol, resp):
                 maha[n] += y[n] * y[n]
         for n in range(N):
             resp[k, n] = -0.5 * (const + maha[n]) + offset
-    total = 0.0
-    for n in range(N):
-        total += _normalise(resp, n)
-    return total / N
+    return _normalise(resp) / N
 
 
 @_kernel
-def _normalise(a, n):
-    """log sum_k exp(a[k, n]) in scipy's formula (the maximum apart, ``log1p`` of the others' sum divided
-    by the number of maxima); column n of ``a`` replaced by the responsibilities ``exp(a - norm)``."""
-    K = a.shape[0]
-    a_max = a[0, n]
+def _normalise(a):
+    """Sum over points of log sum_k exp(a[k, n]) in scipy's formula (the maximum apart, ``log1p`` of the
+    others' sum divided by the number of maxima); ``a`` (K, N) replaced by the responsibilities
+    ``exp(a - norm)``. Loops over points innermost, on contiguous rows."""
+    K, N = a.shape
+    a_max = a[0].copy()
     for k in range(1, K):
-        if a[k, n] > a_max:
-            a_max = a[k, n]
-    finite = math.isfinite(a_max)
-    shift = a_max if finite else 0.0
-    m = 0
-    s = 0.0
+        for n in range(N):
+            a_max[n] = max(a_max[n], a[k, n])
+    shift = np.empty(N)
+    for n in range(N):
+        shift[n] = a_max[n] if math.isfinite(a_max[n]) else 0.0
+    m = np.zeros(N)
+    s = np.zeros(N)
+    log_a = a.copy() if not np.all(np.isfinite(a_max)) else a[:0]   # kept for points with no finite maximum
     for k in range(K):
-        v = a[k, n]
-        e = math.exp(v - shift)
-        if v == a_max:
-            m += 1
-        else:
-            s += e
-        if finite:   # exp(a - norm) = exp(a - a_max) / (m + s): one exponential per term
+        for n in range(N):
+            v = a[k, n]
+            e = math.exp(v - shift[n])
+            if v == a_max[n]:
+                m[n] += 1.0
+            else:
+                s[n] += e
             a[k, n] = e
-    s_m = s / m if s != 0 else s
-    norm = math.log1p(s_m) + math.log(m) + a_max
-    if finite:
-        scale = 1.0 / (m + s)
-        for k in range(K):
-            a[k, n] *= scale
-    else:
-        for k in range(K):
-            a[k, n] = math.exp(a[k, n] - norm)
-    return norm
+    total = 0.0
+    scale = np.empty(N)
+    for n in range(N):
+        s_m = s[n] / m[n] if s[n] != 0 else s[n]
+        norm = math.log1p(s_m) + math.log(m[n]) + a_max[n]
+        total += norm
+        scale[n] = 1.0 / (m[n] + s[n])   # exp(a - norm) = exp(a - a_max) / (m + s): one exponential per term
+        if not math.isfinite(a_max[n]):
+            for k in range(K):
+                log_a[k, n] = math.exp(log_a[k, n] - norm)
+    for k in range(K):
+        for n in range(N):
+            a[k, n] *= scale[n]
+    if log_a.shape[0]:
+        for n in range(N):
+            if not math.isfinite(a_max[n]):
+                for k in range(K):
+                    a[k, n] = log_a[k, n]
+    return total
 
 
 @_kernel(fastmath={"reassoc"})

@@ -225,3 +225,28 @@ def test_refit_checks_input():
         fit_mixture(clustered(1, 50, 3, 2), 2, start=([0.7, 0.7], np.zeros((2, 3)), np.tile(np.eye(3), (2, 1, 1))))
     with pytest.raises(CuebenchError, match="precisions_init"):
         fit_mixture(clustered(1, 50, 3, 2), 2, start=([0.5, 0.5], np.zeros((2, 3)), -np.tile(np.eye(3), (2, 1, 1))))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 20), k=st.integers(1, 9), n=st.integers(1, 50), ties=st.booleans())
+def test_compiled_normalisation_equals_scipy_logsumexp(seed, k, n, ties):
+    """Per point log-sum-exp (scikit-learn's, scipy's formula) and responsibilities exp(a - norm),
+    with ties at the maximum, -inf terms, points whose terms are all -inf (NaN responsibilities, as
+    scikit-learn's) and +inf terms."""
+    from scipy.special import logsumexp
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(0, 30, size=(k, n))
+    if ties:
+        a[:, ::3] = np.round(a[:, ::3] / 40)
+    a[rng.random((k, n)) < 0.2] = -np.inf
+    a[:, ::7] = -np.inf
+    if n > 4:
+        a[0, 4] = np.inf
+    norm = logsumexp(a, axis=0)
+    with np.errstate(invalid="ignore"):
+        expected, norm_sum = np.exp(a - norm), norm.sum()
+    got = a.copy()
+    total = em_kernels._normalise(got)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-300)
+    assert total == pytest.approx(norm_sum, rel=1e-12) or (np.isnan(total) and np.isnan(norm_sum))
