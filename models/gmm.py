@@ -2,9 +2,9 @@
 
 EM is :func:`cuebench.models.em.fit_mixture`: scikit-learn's
 :class:`~sklearn.mixture.GaussianMixture` algorithm (its k-means start with a
-fixed ``random_state``, ``reg_covar``, ``n_init``, ``tol``) vectorised over the
-components: scikit-learn's parameters (tested against it), about 2.5-3 times
-faster on the data of a session (``tests/bench/bench_core.py``); this module
+fixed ``random_state``, ``reg_covar``, ``n_init``, ``tol``) with compiled
+iterations: scikit-learn's parameters to rounding (tested against it), about
+7 times faster on a BIC sweep of a session's frame (``tests/bench/bench_core.py``); this module
 adds the BIC sweep over K, the paper's model object (weights, means,
 covariances, BIC curve), input checks, plain-data save/load and the links to
 GMR (:mod:`cuebench.models.gmr`) and incremental learning (:mod:`cuebench.models.incremental`).
