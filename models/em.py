@@ -35,13 +35,14 @@ Two kernels run the iterations (``fit_mixture(..., kernel=...)``, default :data:
     scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of demonstrations);
     the tests assert 1e-8 relative, which does not depend on the BLAS build.
 
-Speed (CPU seconds, one BLAS thread, 2-core AMD EPYC, kernels compiled beforehand): the BIC
-sweep K = 2..10 of a demonstration frame (1000 points, 4 dimensions) 0.39 s with the numpy kernel,
-0.14 s compiled (scikit-learn about 0.95 s wall, ``tests/bench/bench_core.py``); a session
-preparation (naive teacher, 5 demonstrations, conditions none, alpha, bayes) 1.70 s and 1.05 s
-(the k-means starts, about 0.18 s of it, are common to both). Compiling the kernels takes about
-5 s of CPU once (numba's on-disk cache); a new process then pays about 0.75 s on its first fit
-(importing numba and loading the cache).
+Speed (CPU seconds by ``time.process_time``, one BLAS thread, 2-core AMD EPYC shared with other
+work, kernels compiled beforehand; two runs): the BIC sweep K = 2..10 of a demonstration frame
+(1000 points, 4 dimensions, ``tests/bench/bench_core.py``) 0.35-0.39 s with the numpy kernel,
+0.13-0.14 s compiled (scikit-learn 0.95 s wall in the benchmark); a session preparation (naive
+teacher, 5 demonstrations, conditions none, alpha, bayes; mean over 4-6 seeds) 1.49-1.70 s and
+1.00-1.05 s, the k-means starts (about 0.18 s of it) common to both. Compiling the kernels takes
+about 5 s of CPU once (numba's on-disk cache); a new process then pays about 0.75 s on its first
+fit (importing numba, about 0.3 s, and loading the cache).
 """
 from __future__ import annotations
 
