@@ -21,8 +21,11 @@ Two kernels run the iterations (``fit_mixture(..., kernel=...)``, default :data:
     over points reassociated, Cholesky factor and triangular inverse written out). The results
     equal scikit-learn's to rounding, not bit for bit: ``tests/test_em.py`` asserts 1e-8 relative
     on the parameters and 1e-10 on the log-likelihoods of drawn fits (1e-8 on near-singular data),
-    and the same K with BIC curves within 1e-9 on the BIC sweeps of demonstrations. The k-means
-    start, its M-step and the precisions of a given start are the numpy kernel's.
+    and the same K with BIC curves within 1e-9 on the BIC sweeps of demonstrations. With
+    ``n_init > 1``, starts that reach the same mixture with its components in another order (a
+    tie of the lower bounds for scikit-learn) may be told apart by rounding: then the same fit
+    comes out with the components permuted. The k-means start, its M-step and the precisions of
+    a given start are the numpy kernel's.
 ``"numpy"``
     Each iteration a handful of array operations on all components at once, with the same
     floating-point operations as scikit-learn in the same order: element-wise arithmetic on the

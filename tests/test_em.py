@@ -1,4 +1,5 @@
 """The EM engine (compiled and numpy kernels) against scikit-learn's GaussianMixture (the algorithm it reproduces)."""
+import dataclasses
 import warnings
 
 import numpy as np
@@ -31,6 +32,17 @@ def assert_same_fit(ours, gm, X, bound_rtol=1e-10):
     assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
 
 
+def matched_to(ours, gm):
+    """``ours`` with its components in the order of ``gm``'s (nearest means, one to one)."""
+    from scipy.optimize import linear_sum_assignment
+
+    cost = np.linalg.norm(gm.means_[:, None, :] - ours.means[None, :, :], axis=2)
+    order = linear_sum_assignment(cost)[1]
+    return dataclasses.replace(ours, weights=ours.weights[order], means=ours.means[order],
+                               covariances=ours.covariances[order],
+                               precisions_cholesky=ours.precisions_cholesky[order])
+
+
 def clustered(seed, n, d, k, collapse=0.0):
     """Points around k centres (random shapes); ``collapse`` of them put on a few repeated points,
     so that some component may sit on identical points and only reg_covar keeps it positive definite."""
@@ -53,8 +65,11 @@ def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter)
     X = clustered(seed, n, d, k, collapse)
     kw = dict(reg_covar=reg, n_init=n_init, max_iter=max_iter, tol=tol, random_state=seed % 1000)
     gm = sklearn_fit(X, k, **kw)
-    for kernel in KERNELS:
-        assert_same_fit(fit_mixture(X, k, kernel=kernel, **kw), gm, X)
+    assert_same_fit(fit_mixture(X, k, kernel="numpy", **kw), gm, X)
+    ours = fit_mixture(X, k, kernel="numba", **kw)
+    # Of n_init starts that reach the same mixture with the components in another order, the
+    # rounding of the lower bounds (a tie for scikit-learn) may prefer another one: the same fit, permuted.
+    assert_same_fit(matched_to(ours, gm) if n_init > 1 else ours, gm, X)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
