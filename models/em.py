@@ -1,10 +1,7 @@
-"""EM for full-covariance Gaussian mixtures, vectorised over the components.
+"""EM for full-covariance Gaussian mixtures: scikit-learn's algorithm, compiled or vectorised.
 
 The algorithm is scikit-learn's :class:`~sklearn.mixture.GaussianMixture` (``covariance_type="full"``,
-``init_params="kmeans"``) step for step, written so that one EM iteration is a handful of array
-operations instead of per-component Python loops with input checks: on the data of a session
-(1000-1500 points, 4-5 dimensions, K up to 10) the loops and checks cost about two thirds of
-scikit-learn's time (``tests/bench/bench_core.py``).
+``init_params="kmeans"``) step for step:
 
 * Start: :class:`sklearn.cluster.KMeans` (``n_init=1``) with the same ``RandomState`` as
   GaussianMixture draws it from, hard responsibilities, one M-step; or given weights, means and
@@ -12,19 +9,43 @@ scikit-learn's time (``tests/bench/bench_core.py``).
 * E-step: log N(x; mu_k, Sigma_k) through the Cholesky factor of the precision, log-sum-exp in
   scikit-learn's formula; the lower bound is the mean log-likelihood.
 * M-step: responsibilities' sums (plus 10 eps), weighted means and covariances, ``reg_covar`` on
-  the diagonal; precision Cholesky factors by LAPACK ``potrf`` and ``trtrs``, the routines (and
-  arguments) scikit-learn reaches through scipy's checked wrappers, called directly.
+  the diagonal, precision Cholesky factors.
 * Stop when the lower bound changes by less than ``tol`` or after ``max_iter`` iterations; of
   ``n_init`` starts keep the highest final lower bound.
 
-Each quantity is computed by the same floating-point operations in the same order: element-wise
-arithmetic on the same operands, sums associated as numpy's axis sums associate them
-(:func:`pairwise_sum`), matrix products by BLAS over the same operands (the E-step in one product
-with all components' factors side by side, the covariances with the operands in transposed memory
-layout, which OpenBLAS packs alike). With numpy 2.3 and its OpenBLAS on an AVX2 machine the fitted
-parameters equal scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of
-demonstrations); ``tests/test_em.py`` asserts agreement to 1e-8 relative, which does not depend on
-the BLAS build.
+Two kernels run the iterations (``fit_mixture(..., kernel=...)``, default :data:`KERNEL`):
+
+``"numba"`` (the default)
+    All iterations of a start in one compiled call (:mod:`cuebench.models.em_kernels`): the
+    same steps with other rounding (sums point by point, ``y = (x - mu_k) U_k``, the M-step's sums
+    over points reassociated, Cholesky factor and triangular inverse written out). The results
+    equal scikit-learn's to rounding, not bit for bit: ``tests/test_em.py`` asserts 1e-8 relative
+    on the parameters and 1e-10 on the log-likelihoods of drawn fits (1e-8 on near-singular data),
+    and the same K with BIC curves within 1e-9 on the BIC sweeps of demonstrations. With
+    ``n_init > 1``, starts that reach the same mixture with its components in another order (a
+    tie of the lower bounds for scikit-learn) may be told apart by rounding: then the same fit
+    comes out with the components permuted. The k-means start, its M-step and the precisions of
+    a given start are the numpy kernel's.
+``"numpy"``
+    Each iteration a handful of array operations on all components at once, with the same
+    floating-point operations as scikit-learn in the same order: element-wise arithmetic on the
+    same operands, sums associated as numpy's axis sums associate them (:func:`pairwise_sum`),
+    matrix products by BLAS over the same operands (the E-step in one product with all
+    components' factors side by side, the covariances with the operands in transposed memory
+    layout, which OpenBLAS packs alike), precision factors by LAPACK ``potrf`` and ``trtrs`` (the
+    routines and arguments scikit-learn reaches through scipy's checked wrappers, called
+    directly). With numpy 2.3 and its OpenBLAS on an AVX2 machine the fitted parameters equal
+    scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of demonstrations);
+    the tests assert 1e-8 relative, which does not depend on the BLAS build.
+
+Speed (CPU seconds by ``time.process_time``, one BLAS thread, 2-core AMD EPYC shared with other
+work, kernels compiled beforehand; two runs): the BIC sweep K = 2..10 of a demonstration frame
+(1000 points, 4 dimensions, ``tests/bench/bench_core.py``) 0.35-0.39 s with the numpy kernel,
+0.13-0.14 s compiled (scikit-learn 0.95 s wall in the benchmark); a session preparation (naive
+teacher, 5 demonstrations, conditions none, alpha, bayes; mean over 4-6 seeds) 1.49-1.70 s and
+1.00-1.05 s, the k-means starts (about 0.18 s of it) common to both. Compiling the kernels takes
+about 5 s of CPU once (numba's on-disk cache); a new process then pays about 0.75 s on its first
+fit (importing numba, about 0.3 s, and loading the cache).
 """
 from __future__ import annotations
 
@@ -37,7 +58,13 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.utils import check_random_state
 
+from . import em_kernels
 from .errors import CuebenchError
+
+#: Default EM kernel of :func:`fit_mixture`: "numba" (compiled iterations, equal to scikit-learn to
+#: rounding) or "numpy" (array operations, scikit-learn's floating-point operations).
+KERNEL = "numba"
+KERNELS = ("numba", "numpy")
 
 _ILL_DEFINED = ("EM failed: some components have an ill-defined covariance (for instance a component on "
                 "a single point or on collapsed points); use fewer components, a larger reg_covar, or "
@@ -250,8 +277,30 @@ def _run(X, start, reg_covar: float, max_iter: int, tol: float):
     return params, lower_bound, n_iter, converged
 
 
+def _run_compiled(X, start, reg_covar: float, max_iter: int, tol: float):
+    """:func:`_run` in one compiled call (:func:`cuebench.models.em_kernels.run_em`)."""
+    if max_iter == 0:
+        return start, -np.inf, 0, False
+    weights, means, prec_chol = (np.array(start[i], dtype=np.float64, order="C") for i in (0, 1, 3))
+    cov = np.empty_like(prec_chol)
+    XT = np.ascontiguousarray(X.T, dtype=np.float64)
+    status, lower_bound, n_iter, converged = em_kernels.run_em(XT, weights, means, cov, prec_chol,
+                                                               float(reg_covar), int(max_iter), float(tol))
+    if status != 0:
+        raise CuebenchError(_ILL_DEFINED)
+    return (weights, means, cov, prec_chol), float(lower_bound), int(n_iter), bool(converged)
+
+
+def _score(X, weights, means, prec_chol, kernel: str) -> float:
+    """Mean log-likelihood of ``X`` under the parameters."""
+    if kernel == "numba":
+        return float(em_kernels.e_step_resp(np.ascontiguousarray(X.T, dtype=np.float64), weights, means, prec_chol,
+                                            np.empty((means.shape[0], X.shape[0]))))
+    return float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
+
+
 def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 1, max_iter: int = 100,
-                tol: float = 1e-3, random_state=None, start=None) -> MixtureFit:
+                tol: float = 1e-3, random_state=None, start=None, kernel: str | None = None) -> MixtureFit:
     """Fit a full-covariance Gaussian mixture by EM, as ``GaussianMixture(...).fit(X)`` does.
 
     Parameters
@@ -262,12 +311,19 @@ def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 
         GaussianMixture's settings (k-means start; ``random_state`` an int, a RandomState or None).
     start : tuple, optional
         ``(weights, means, precisions)`` to start from instead of k-means (one start, no k-means run).
+    kernel : {"numba", "numpy"}, optional
+        EM iterations compiled (equal to scikit-learn's to rounding) or as numpy array operations
+        (scikit-learn's floating-point operations); default :data:`KERNEL`.
 
     Returns
     -------
     MixtureFit
     """
     check_settings(reg_covar, n_init, max_iter, tol)
+    kernel = KERNEL if kernel is None else kernel
+    if kernel not in KERNELS:
+        raise CuebenchError(f"kernel: one of {', '.join(KERNELS)}, got {kernel!r}")
+    run = _run_compiled if kernel == "numba" else _run
     N, D = X.shape
     if N < max(n_components, 2):
         raise CuebenchError(f"X: too few points ({N}) for {n_components} components")
@@ -276,11 +332,11 @@ def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 
     best, best_bound, best_iter, best_conv = None, -np.inf, 0, False
     for _ in range(1 if given is not None else int(n_init)):
         init = given if given is not None else kmeans_start(X, n_components, reg_covar, rng)
-        params, bound, n_iter, conv = _run(X, init, reg_covar, int(max_iter), tol)
+        params, bound, n_iter, conv = run(X, init, reg_covar, int(max_iter), tol)
         if max_iter == 0 or bound > best_bound or best_bound == -np.inf:   # GaussianMixture's rule
             best, best_bound, best_iter, best_conv = params, bound, n_iter, conv
     weights, means, cov, prec_chol = best
     if cov is None:   # max_iter = 0 from a given start: the start's covariances
         cov = np.linalg.inv(prec_chol @ np.swapaxes(prec_chol, 1, 2))
-    score = float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
+    score = _score(X, weights, means, prec_chol, kernel)
     return MixtureFit(weights, means, cov, prec_chol, float(best_bound), score, best_iter, best_conv)
