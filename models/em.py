@@ -299,6 +299,18 @@ def _score(X, weights, means, prec_chol, kernel: str) -> float:
     return float(np.mean(logsumexp_components(weighted_log_prob(X, weights, means, prec_chol))))
 
 
+def warm_up() -> None:
+    """Compile the EM kernels, or load them from numba's on-disk cache, with one tiny fit.
+
+    A program about to start many processes calls this first: each process that finds no cache
+    compiles the kernels itself (about 5 s of CPU each), one that finds it loads them in under 1 s.
+    The kernels' argument types do not depend on the data's size, so the tiny fit compiles what
+    every fit uses.
+    """
+    X = np.random.default_rng(0).normal(size=(40, 2))
+    fit_mixture(X, 2, random_state=0, kernel="numba")
+
+
 def fit_mixture(X, n_components: int, *, reg_covar: float = 1e-6, n_init: int = 1, max_iter: int = 100,
                 tol: float = 1e-3, random_state=None, start=None, kernel: str | None = None) -> MixtureFit:
     """Fit a full-covariance Gaussian mixture by EM, as ``GaussianMixture(...).fit(X)`` does.

@@ -265,3 +265,11 @@ def test_compiled_normalisation_equals_scipy_logsumexp(seed, k, n, ties):
     total = em_kernels._normalise(got)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-300)
     assert total == pytest.approx(norm_sum, rel=1e-12) or (np.isnan(total) and np.isnan(norm_sum))
+
+
+def test_warm_up_leaves_the_kernels_compiled():
+    from cuebench.models import em, em_kernels
+
+    em.warm_up()
+    for name in ("run_em", "e_step_resp"):   # what fit_mixture calls: the iterations, then the final score
+        assert getattr(em_kernels, name).signatures, name   # a numba dispatcher holding a compiled signature

@@ -51,6 +51,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from cuebench.models import em
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path, write_json
 from cuebench.sim.derived import stale_reason
@@ -259,6 +260,8 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
                 sys.stderr.flush()
 
     t_all = time.perf_counter()
+    # Compiled once here rather than by each of the first parallel tasks, which find no cache yet.
+    em.warm_up()
     # Sessions evaluated by several studies are computed once per run (cuebench.sim.loop.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything. GMM fits likewise.
     with tempfile.TemporaryDirectory(prefix="cuebench-run-") as cache:
