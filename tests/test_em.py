@@ -26,7 +26,12 @@ def assert_same_fit(ours, gm, X, bound_rtol=1e-10):
     np.testing.assert_allclose(ours.weights, gm.weights_, **TIGHT)
     np.testing.assert_allclose(ours.means, gm.means_, **TIGHT)
     np.testing.assert_allclose(ours.covariances, gm.covariances_, **TIGHT)
-    np.testing.assert_allclose(ours.precisions_cholesky, gm.precisions_cholesky_, rtol=1e-8, atol=1e-10)
+    # Rounding in a precision factor grows with the covariance's condition number (a component on a
+    # few points in 5-D has cond ~1e7, where reassociated sums move an element by ~1e-9 of the
+    # factor's scale): the allowance is 50 eps x cond x the factor's largest element, per component.
+    for k, (U, V) in enumerate(zip(ours.precisions_cholesky, gm.precisions_cholesky_)):
+        slack = 50 * np.finfo(float).eps * np.linalg.cond(gm.covariances_[k]) * np.abs(V).max()
+        np.testing.assert_allclose(U, V, rtol=1e-8, atol=max(1e-10, slack), err_msg=f"component {k}")
     assert ours.score == pytest.approx(gm.score(X), rel=bound_rtol)
     assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=bound_rtol)
     assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
