@@ -8,7 +8,7 @@ from cuebench.models import em, em_kernels
 from cuebench.models.em import KERNELS, fit_mixture, pairwise_sum, precision_cholesky
 from cuebench.models.errors import CuebenchError
 from cuebench.models.gmm import GMM
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.mixture import GaussianMixture
@@ -22,7 +22,7 @@ def sklearn_fit(X, k, **kw):
         return GaussianMixture(k, covariance_type="full", init_params="kmeans", **kw).fit(X)
 
 
-def assert_same_fit(ours, gm, X, bound_rtol=1e-10):
+def assert_same_fit(ours, gm, X, bound_rtol=1e-10, same_start=True):
     np.testing.assert_allclose(ours.weights, gm.weights_, **TIGHT)
     np.testing.assert_allclose(ours.means, gm.means_, **TIGHT)
     np.testing.assert_allclose(ours.covariances, gm.covariances_, **TIGHT)
@@ -34,7 +34,8 @@ def assert_same_fit(ours, gm, X, bound_rtol=1e-10):
         np.testing.assert_allclose(U, V, rtol=1e-8, atol=max(1e-10, slack), err_msg=f"component {k}")
     assert ours.score == pytest.approx(gm.score(X), rel=bound_rtol)
     assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=bound_rtol)
-    assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
+    if same_start:   # a start chosen by a rounding-broken tie between starts may have stopped elsewhere
+        assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
 
 
 def matched_to(ours, gm):
@@ -66,6 +67,8 @@ def clustered(seed, n, d, k, collapse=0.0):
 @given(seed=st.integers(0, 2 ** 20), n=st.integers(20, 400), d=st.integers(1, 5), k=st.integers(1, 6),
        n_init=st.integers(1, 2), tol=st.sampled_from([1e-3, 1e-4, 1e-6]), reg=st.sampled_from([1e-6, 1e-3]),
        collapse=st.sampled_from([0.0, 0.0, 0.3]), max_iter=st.sampled_from([0, 1, 5, 100]))
+@example(seed=16621, n=20, d=5, k=6, n_init=1, tol=1e-3, reg=1e-6, collapse=0.0, max_iter=1)   # cond 1.2e7
+@example(seed=15213, n=169, d=5, k=3, n_init=2, tol=1e-3, reg=1e-6, collapse=0.0, max_iter=5)  # tied starts
 def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter):
     X = clustered(seed, n, d, k, collapse)
     kw = dict(reg_covar=reg, n_init=n_init, max_iter=max_iter, tol=tol, random_state=seed % 1000)
@@ -74,7 +77,7 @@ def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter)
     ours = fit_mixture(X, k, kernel="numba", **kw)
     # Of n_init starts that reach the same mixture with the components in another order, the
     # rounding of the lower bounds (a tie for scikit-learn) may prefer another one: the same fit, permuted.
-    assert_same_fit(matched_to(ours, gm) if n_init > 1 else ours, gm, X)
+    assert_same_fit(matched_to(ours, gm) if n_init > 1 else ours, gm, X, same_start=n_init == 1)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
