@@ -120,13 +120,7 @@ def test_previous_episode_same_outcomes(runs):
     same = sum(a["success"] == b["success"] for a, b in pairs)
     assert same >= 0.99 * len(pairs), f"success differs in {len(pairs) - same} of {len(pairs)}"
     assert sum(a["success"] for a, _ in pairs) >= 50 and {a["failure"] for a, _ in pairs} >= {"", "missed the grasp"}
-    drops = []
-    for a, b in pairs:
-        assert a["grasped"] == b["grasped"]
-        assert _close(a["grasp_error"], b["grasp_error"], 1e-4)
-        assert (a["drop_error"] is None) == (b["drop_error"] is None)
-        if a["drop_error"] is not None:
-            drops.append(abs(a["drop_error"] - b["drop_error"]))
+    drops = _errors_agree(pairs)
     assert np.mean(np.array(drops) < 1e-3) >= 0.95
 
 
