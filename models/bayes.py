@@ -70,6 +70,7 @@ import xarray as xr
 from scipy.special import logsumexp
 
 from .checks import as_float_array, check_probability, check_spd
+from .compute import sampler_cores
 from .errors import CuebenchError
 from .io import write_json, write_netcdf
 
@@ -584,6 +585,7 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
 
 
 def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True, key=None):
+    cores = sampler_cores(chains, cores)
     import pymc as pm
 
     if sampler == "auto":
@@ -604,7 +606,7 @@ def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low
 
 
 def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePrior | None = None,
-                 draws: int = 1000, tune: int = 1000, chains: int = 2, cores: int = 2, seed: int = 0,
+                 draws: int = 1000, tune: int = 1000, chains: int = 2, cores: int | None = None, seed: int = 0,
                  target_accept: float = 0.95, predictive: int = 100, sampler: str = "auto") -> EnvelopeFit:
     """Fit the envelope model to one session by NUTS.
 
@@ -617,7 +619,8 @@ def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePri
     prior : CuePrior, optional
         Prior on ``b`` (generic N(0, 1) by default; calibrated from :func:`calibrate`).
     draws, tune, chains, cores, seed, target_accept :
-        NUTS settings; ``seed`` fixes every random number.
+        NUTS settings; ``seed`` fixes every random number. ``cores`` (chains run at once) defaults to
+        :func:`cuebench.models.compute.available_cores`; the draws do not depend on it.
     predictive : int
         Prior and posterior predictive draws stored in the InferenceData (0: none).
     sampler : "auto" (nutpie if installed), "pymc" or "nutpie".
@@ -789,7 +792,7 @@ class Calibration:
 
 
 def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: int = 1000, chains: int = 4,
-              cores: int = 2, seed: int = 0, target_accept: float = 0.95, sampler: str = "auto",
+              cores: int | None = None, seed: int = 0, target_accept: float = 0.95, sampler: str = "auto",
               source: str = "calibrated") -> Calibration:
     """Learn the cue-tightness relation across sessions (model (c)).
 

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .checks import as_float_array, check_probability, check_spd
+from .compute import sampler_cores
 from .errors import CuebenchError
 from .io import write_json, write_netcdf
 
@@ -146,7 +147,7 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
     t0 = _time.perf_counter()
     model = build_model(sessions)
     with model:
-        idata = pm.sample(draws=draws, tune=tune, chains=chains, cores=min(2, chains), random_seed=seed,
+        idata = pm.sample(draws=draws, tune=tune, chains=chains, cores=sampler_cores(chains), random_seed=seed,
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
         pm.sample_posterior_predictive(idata, extend_inferencedata=True, random_seed=seed, progressbar=False)
     diag = diagnostics(idata, var_names=["mu_a", "tau_a", "mu_b", "tau_b", "a_raw", "b_raw", "sigma"])

@@ -69,6 +69,7 @@ import itertools
 import numpy as np
 from scipy.special import expit
 
+from .compute import sampler_cores
 from .errors import CuebenchError
 
 R_HAT_MAX = 1.01
@@ -147,7 +148,7 @@ def _sample_nutpie(y, draws: int, tune: int, chains: int, seed: int, target_acce
         _COMPILED[y.shape] = nutpie.compile_pymc_model(build_model(y))
     compiled = _COMPILED[y.shape].with_data(y_obs=y)
     return nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, seed=seed, target_accept=target_accept,
-                         progress_bar=False)
+                         cores=sampler_cores(chains), progress_bar=False)
 
 
 def level_prior_logp(gamma, a):

@@ -51,6 +51,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import bayes as B
+from cuebench.models.compute import available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import alpha_factor
 from cuebench.models.bayes_compare import (
@@ -262,7 +263,7 @@ cells = [("none", None), ("alpha", None), ("bayes", "a"), ("bayes", "b")] + \
     ([("bayes", "c")] if cue_prior is not None else []) + [("bayes", "d")]
 succ = []
 for priors, which in cells:
-    r = evaluate("naive", 5, priors, M, SEED, bayes_model=which, jobs=2)
+    r = evaluate("naive", 5, priors, M, SEED, bayes_model=which, jobs=available_cores())
     label = priors if which is None else f"bayes ({which})"
     succ.append({"priors": label, "success": r["success_rate"], "ci95 low": r["ci95"][0],
                  "ci95 high": r["ci95"][1], "learning incl. priors (s)": r["timings"]["learning_s"]})

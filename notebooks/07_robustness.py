@@ -35,6 +35,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.compute import available_cores
 from cuebench.sim.loop.robustness import Condition, paired_changes, run_condition
 from cuebench.sim.teacher.detector import default_detector
 from cuebench.sim.workbench import plots, studies
@@ -85,7 +86,7 @@ cache = {}                                  # demonstrations shared by condition
 results = []
 for cond in conditions:
     results.append(run_condition(cond, SEEDS, N_SITUATIONS, teacher="naive", n_demos=N_DEMOS,
-                                 detector=detector, jobs=2, cache=cache))
+                                 detector=detector, jobs=available_cores(), cache=cache))
 print(f"{len(results) * len(SEEDS)} evaluations in {time.perf_counter() - t0:.0f} s")
 
 # %% [markdown]

@@ -73,6 +73,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.compute import available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_netcdf
 from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
@@ -84,7 +85,8 @@ from IPython.display import display
 
 studies.start("08_where_cues_help")
 SMOKE = os.environ.get("CUEBENCH_STUDY08_SMOKE", "") not in ("", "0")
-N_SESSIONS, M, N_DEMOS, JOBS, DRAWS = (2, 1, 5, 2, 300) if SMOKE else (10, 3, 5, 2, 1000)
+N_SESSIONS, M, N_DEMOS, DRAWS = (2, 1, 5, 300) if SMOKE else (10, 3, 5, 1000)
+JOBS = available_cores()   # the report gives each of its two tasks one core
 METHODS = ("none", "alpha", "bayes")
 CONDITIONS = parse_conditions(",".join(METHODS), alpha=0.5)
 # Offsets from the evaluation base seed, one per curve, so these sessions are not those of the

@@ -74,6 +74,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from cuebench.models.compute import available_cores
 from cuebench.models.success import fit_success
 from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED
@@ -94,7 +95,7 @@ S, M, N_MAX = (2, 2, 2) if SMALL else (5, 6, 6)
 SCHEDULE = ((0, 1, 2, 3), ()) if SMALL else DEFAULT_SCHEDULE
 SESSIONS = session_seeds(studies.seed(EVALUATION_BASE_SEED + OFFSET, name="sessions_base"), S)
 TEACHERS, PRIORS = ("expert", "naive"), ("none", "alpha")
-JOBS = 2
+JOBS = available_cores()   # the report gives each of its two tasks one core
 SCOPE = f"{S} sessions"
 print("sessions:", SESSIONS)
 

@@ -86,6 +86,11 @@ class Derived:
     description : str
     companions : tuple of str
         Other files the build writes beside it (removed with it on a forced rebuild).
+    needs : tuple of str
+        Names of the derivatives the build reads (built first on first use): the report builds
+        those before it, and may build derivatives that need nothing of each other side by side.
+    expected_s : float
+        Expected build time (s) on one core, for the report's scheduler when it has no earlier run.
     """
     name: str
     filename: str
@@ -94,6 +99,8 @@ class Derived:
     check: Callable[[Path], None]
     description: str = ""
     companions: tuple = field(default_factory=tuple)
+    needs: tuple = field(default_factory=tuple)
+    expected_s: float = 30.0
 
     @property
     def path(self) -> Path:

@@ -473,7 +473,8 @@ def test_export_strips_widgets_and_remote_scripts(tmp_path):
 
 
 def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
-    """A study starts only after the data it declares; one build at a time; longest ready study first."""
+    """A study starts only after the data it declares, a derivative after those it needs (transitively
+    added); independent builds run side by side; the task heading the longest chain starts first."""
     import threading
     import time as _time
 
@@ -489,22 +490,26 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     def never(path):
         raise AssertionError("built in this process")
 
-    fake = tuple(Derived(n, f"nonexistent/{n}.json", build=never, inputs=dict, check=never)
-                 for n in ("shape_prior", "cue_prior"))
+    fake = (Derived("base", "nonexistent/base.json", build=never, inputs=dict, check=never, expected_s=5),
+            Derived("shape_prior", "nonexistent/shape_prior.json", build=never, inputs=dict, check=never,
+                    needs=("base",), expected_s=5),
+            Derived("cue_prior", "nonexistent/cue_prior.json", build=never, inputs=dict, check=never, expected_s=5),
+            Derived("unused", "nonexistent/unused.json", build=never, inputs=dict, check=never))
     monkeypatch.setattr(build_data, "BUILDERS", fake)
     monkeypatch.setattr(scheduling, "BUILDERS", fake)   # the scheduler holds its own binding; real data may exist
     log, lock, active = [], threading.Lock(), {"data": 0, "max_data": 0}
 
     def fake_build(name, extra_env=None, stopper=None):
+        assert extra_env["CUEBENCH_CORES"] == "3"
         with lock:
             active["data"] += 1
             active["max_data"] = max(active["max_data"], active["data"])
             log.append(("start", name))
-        _time.sleep(0.05)
+        _time.sleep(0.1)
         with lock:
             active["data"] -= 1
             log.append(("end", name))
-        return {"name": name, "status": "built", "message": f"data: {name}: built", "wall_s": 0.05}
+        return {"name": name, "status": "built", "message": f"data: {name}: built", "wall_s": 0.1}
 
     def fake_study(path, out, timeout=900, progress=None, extra_env=None, stopper=None):
         with lock:
@@ -516,13 +521,58 @@ def test_scheduler_orders_data_and_studies(tmp_path, monkeypatch):
     monkeypatch.setattr(scheduling, "_build_data", fake_build)
     monkeypatch.setattr(scheduling, "run_study", fake_study)
     results, data_log = scheduling._run_tasks(report.discover(nb), tmp_path / "out", 10, lambda m: None, True, 2,
-                                          {"CUEBENCH_RUN_CACHE": str(tmp_path)})
+                                          {"CUEBENCH_RUN_CACHE": str(tmp_path), "CUEBENCH_CORES": "3"})
     assert [r.study for r in results] == ["01_short", "02_long", "03_data"]      # selected order
-    assert [d["name"] for d in data_log] == ["shape_prior", "cue_prior"] and active["max_data"] == 1
+    assert sorted(d["name"] for d in data_log) == ["base", "cue_prior", "shape_prior"]   # not "unused"
+    assert active["max_data"] == 2                                               # base and cue_prior at once
     pos = {e: i for i, e in enumerate(log)}
+    assert pos[("start", "shape_prior")] > pos[("end", "base")]
     assert pos[("start", "03_data")] > pos[("end", "shape_prior")]
     assert pos[("start", "03_data")] > pos[("end", "cue_prior")]
+    # base heads base -> shape_prior -> 03 (5 + 5 + 99 s), so it and cue_prior (5 + 99) go before 02 (50)
+    assert log[:2] == [("start", "base"), ("start", "cue_prior")]
     assert pos[("start", "02_long")] < pos[("start", "01_short")]                 # longest ready first
+
+
+def test_critical_path_levels():
+    t = [scheduling._Task("a", "data", set(), cost=1.0), scheduling._Task("b", "data", {"a"}, cost=2.0),
+         scheduling._Task("c", "study", {"b"}, cost=10.0), scheduling._Task("d", "study", {"a"}, cost=3.0),
+         scheduling._Task("e", "study", set(), cost=4.0)]
+    assert scheduling._critical_path(t) == {"a": 13.0, "b": 12.0, "c": 10.0, "d": 3.0, "e": 4.0}
+
+
+def test_cores_per_task(monkeypatch):
+    from cuebench.models import compute
+
+    monkeypatch.setenv(compute.CORES_ENV, "2")
+    assert [scheduling.cores_per_task(w) for w in (1, 2, 3)] == [2, 1, 1]
+    assert compute.sampler_cores(4) == 2 and compute.sampler_cores(1) == 1 and compute.sampler_cores(4, 3) == 3
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv(compute.CORES_ENV, bad)
+        with pytest.raises(CuebenchError, match="CUEBENCH_CORES"):
+            compute.available_cores()
+    monkeypatch.delenv(compute.CORES_ENV)
+    assert compute.available_cores() == max(1, os.cpu_count() or 1)
+
+
+def test_registered_derivatives_need_registered_ones_without_cycles():
+    from cuebench.sim.workbench.build_data import BUILDERS
+
+    by_name = {b.name: b for b in BUILDERS}
+    seen, order = set(), []
+
+    def visit(name, path=()):
+        assert name not in path, f"cycle {path + (name,)}"
+        assert name in by_name, f"{path[-1]} needs unregistered {name}"
+        if name not in seen:
+            for m in by_name[name].needs:
+                visit(m, path + (name,))
+            seen.add(name)
+            order.append(name)
+
+    for b in BUILDERS:
+        visit(b.name)
+    assert set(order) == set(by_name)
 
 
 # ----------------------------------------------------------------- issue 16: front page, stderr, files beside the pages

@@ -145,6 +145,18 @@ def test_a_second_fit_of_the_same_shape_reuses_the_compiled_sampler_with_the_sam
     assert reused["conditions"] == fresh["conditions"] and reused["diagnostics"] == fresh["diagnostics"]
 
 
+def test_draws_do_not_depend_on_the_cores(monkeypatch):
+    """The report runs each fit on one core (CUEBENCH_CORES=1), a user on all: the same numbers."""
+    from cuebench.models import compute
+
+    y = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=5)
+    runs = []
+    for cores in ("1", "2"):
+        monkeypatch.setenv(compute.CORES_ENV, cores)
+        runs.append(fit_success(y, ["a", "b"], pairs=[("b", "a")], draws=200, tune=200, seed=3))
+    assert runs[0]["conditions"] == runs[1]["conditions"] and runs[0]["contrasts"] == runs[1]["contrasts"]
+
+
 def test_model_log_density_is_the_bernoulli_models():
     # The sampled model's log density (broadcast predictor, y*eta - softplus(eta)) against the same
     # model written with pm.Bernoulli over gathered indices, at random points of every free variable.

@@ -149,12 +149,13 @@ CUE_PRIOR = Derived(
     inputs=lambda: {"seeds": list(CALIBRATION_SEEDS), "n_demos": 6, "stride": CALIBRATION_STRIDE,
                     "code_sha256": source_digest(CALIBRATION_CODE)},
     description="model (c): residual cue coefficient calibrated across 3 expert sessions (PyMC NUTS)",
-    companions=(CALIBRATION_IDATA,))
+    companions=(CALIBRATION_IDATA,), needs=("speech_detector",),   # the sessions' cue traces
+    expected_s=70)
 SHAPE_PRIOR = Derived(
     "shape_prior", "shape_prior.json", build=build_shape_prior, check=lambda p: ShapePrior.load(p),
     inputs=lambda: {"seeds": list(SHAPE_SEEDS), "n_demos": 6, "code_sha256": source_digest(CALIBRATION_CODE)},
     description="model (d): cue-tightness relation learned across 6 expert sessions (PyMC NUTS)",
-    companions=(SHAPE_IDATA,))
+    companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=90)
 
 
 def _usable(name: str, prior):

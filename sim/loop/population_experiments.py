@@ -23,6 +23,7 @@ import os
 from pathlib import Path
 
 import xarray as xr
+from cuebench.models.compute import available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_json, write_netcdf
 from cuebench.sim.derived import Derived, ensure, source_digest
@@ -32,6 +33,7 @@ from cuebench.sim.loop.protocol import (
     DEFAULT_BAYES_MODEL,
     EVALUATION_BASE_SEED,
     TUNED_ALPHA,
+    parse_conditions,
     run_protocol_experiment,
 )
 from cuebench.sim.teacher.detector import DETECTOR
@@ -47,8 +49,10 @@ DESIGNS = {
 }
 #: Everything an episode or a session's preparation runs through.
 CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
-#: Worker processes of a build (the report runs one data build at a time beside one study).
+#: Worker processes of a build (default: :func:`cuebench.models.compute.available_cores`).
 JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
+#: Expected build time (s) on one core, for the report's scheduler.
+EXPECTED_S = {"naive": 320.0, "expert": 130.0}
 #: Posterior draws per chain of the success model.
 DRAWS = 1000
 
@@ -68,7 +72,7 @@ def summary_path(path: Path) -> Path:
 
 
 def _jobs() -> int:
-    text = os.environ.get(JOBS_ENV, "2")
+    text = os.environ.get(JOBS_ENV, str(available_cores()))
     try:
         jobs = int(text)
     except ValueError:
@@ -103,10 +107,18 @@ def _check(path: Path) -> None:
     json.loads(summary_path(path).read_text())["conditions"]
 
 
+def _needs(name: str) -> tuple:
+    """The derivatives a design's episodes read: the speech detector (cue traces) and the cross-session
+    calibration of each Bayesian model a condition uses ((d): ``shape_prior``, (c): ``cue_prior``)."""
+    used = {c.bayes_model for c in parse_conditions(DESIGNS[name]["conditions"]) if c.priors == "bayes"}
+    return ("speech_detector",) + tuple(p for m, p in (("d", "shape_prior"), ("c", "cue_prior")) if m in used)
+
+
 def _derived(name: str) -> Derived:
     d = DESIGNS[name]
     return Derived(f"experiment_{name}", f"experiment_{name}.nc", build=_builder(name),
                    inputs=lambda: _inputs(name), check=_check, companions=(f"experiment_{name}.json",),
+                   needs=_needs(name), expected_s=EXPECTED_S[name],
                    description=f"{d['teacher']} teacher, {d['n_demos']} demos, {d['conditions']}: "
                                f"{d['n_sessions']} evaluation sessions x {d['n_situations']} situations")
 

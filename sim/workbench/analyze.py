@@ -114,7 +114,7 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
                           p_gaze=arrays["p_gaze"][:, s], p_speech=arrays["p_speech"][:, s],
                           k_range=range(2, int(k_max) + 1), seed=seed,
                           calibrated=calibrations.get("calibrated"), shape_prior=calibrations.get("shape_prior"),
-                          fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains), cores=2))
+                          fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains)))
     for r in rows:
         r["converged"] = None if r["rhat_max"] is None else bool(
             r["rhat_max"] <= RHAT_MAX and r["ess_bulk_min"] >= ESS_MIN and r["divergences"] == 0)

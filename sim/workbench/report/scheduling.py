@@ -52,6 +52,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from cuebench.models import em
+from cuebench.models.compute import CORES_ENV, available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path, write_json
 from cuebench.sim.derived import stale_reason
@@ -152,11 +153,44 @@ def _stop_all(pool, running, stopper: Stopper) -> None:
         wait(late)
 
 
-def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_s=None):
-    """Build the missing data and run the studies, ``workers`` at a time, each study once its data exist.
+def _data_tasks(wanted: set, ready: set, previous_s: dict) -> list[_Task]:
+    """The derivatives to build for ``wanted``: those not ``ready`` among them and what they need, transitively."""
+    by_name = {b.name: b for b in BUILDERS}
+    todo, stack = set(), [n for n in wanted if n in by_name]
+    while stack:
+        n = stack.pop()
+        if n in ready or n in todo:
+            continue
+        todo.add(n)
+        stack.extend(m for m in by_name[n].needs if m in by_name)
+    return [_Task(b.name, "data", set(b.needs) & set(by_name), cost=previous_s.get(b.name) or b.expected_s)
+            for b in BUILDERS if b.name in todo]
 
-    Data builds go first (they unblock studies), one at a time; among ready studies the longest
-    expected (``previous_s``: last run's wall times, else the notebook's ``# runtime:``) starts first.
+
+def _critical_path(tasks: list[_Task]) -> dict:
+    """Per task, its cost plus the longest chain of costs of the tasks waiting on it (its "bottom level"):
+    starting the highest first keeps the longest dependency chain moving, the rule of list scheduling."""
+    dependents = {t.name: [u for u in tasks if t.name in u.needs] for t in tasks}
+    level: dict = {}
+
+    def bottom(t: _Task) -> float:
+        if t.name not in level:
+            level[t.name] = t.cost + max((bottom(u) for u in dependents[t.name]), default=0.0)
+        return level[t.name]
+
+    for t in tasks:
+        bottom(t)
+    return level
+
+
+def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_s=None):
+    """Build the missing data and run the studies, ``workers`` at a time, each task once what it needs exists.
+
+    A study needs the data it declares (``# needs:``), a derivative those it reads
+    (:attr:`cuebench.sim.derived.Derived.needs`). Among the ready tasks the one heading the longest
+    chain of expected work starts first (:func:`_critical_path`; expected times from ``previous_s``,
+    the last run's wall times, else the notebook's ``# runtime:`` or the derivative's ``expected_s``).
+    Each task should use ``extra_env``'s share of the cores (the caller sets ``CUEBENCH_CORES``).
 
     Returns (study results in ``selected`` order, data build records).
     """
@@ -169,8 +203,10 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
              for p in selected]
     wanted = set().union(*(t.needs for t in tasks)) if tasks else set()
     ready_data = {b.name for b in BUILDERS if stale_reason(b) is None}
-    data_tasks = [_Task(b.name, "data", set()) for b in BUILDERS if b.name in wanted - ready_data]
-    pending = data_tasks + sorted(tasks, key=lambda t: -t.cost)   # stable: ties keep the numeric order
+    data_tasks = _data_tasks(wanted, ready_data, previous_s)
+    level = _critical_path(data_tasks + tasks)
+    # stable sort: ties keep data before studies, then the registry's and the numeric order
+    pending = sorted(data_tasks + tasks, key=lambda t: -level[t.name])
     done = set(ready_data)
     n = len(tasks)
     index = {t.name: k for k, t in enumerate(tasks, 1)}
@@ -203,9 +239,7 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
     try:
         while pending or running:
             while len(running) < workers:
-                # one data build at a time (a NUTS build uses both cores); studies fill the other worker
-                building = any(t.kind == "data" for t in running.values())
-                nxt = next((t for t in pending if t.needs <= done and not (building and t.kind == "data")), None)
+                nxt = next((t for t in pending if t.needs <= done), None)
                 if nxt is None:
                     break
                 pending.remove(nxt)
@@ -232,10 +266,17 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
     return [results[t.name] for t in tasks], data_log
 
 
+def cores_per_task(workers: int) -> int:
+    """Cores each of ``workers`` side-by-side tasks may use so that together they use no more than
+    :func:`cuebench.models.compute.available_cores` (at least one each)."""
+    return max(1, available_cores() // workers)
+
+
 def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, workers: int = 2) -> list[StudyResult]:
     """Build the missing derived data, run the selected studies and (re)write the index; return this run's results.
 
-    ``workers`` tasks (data builds, studies) run at once; a study starts when the data it declares
+    ``workers`` tasks (data builds, studies) run at once, each told to use ``cores // workers`` cores
+    (``CUEBENCH_CORES``, :func:`cores_per_task`); a study starts when the data it declares
     (``# needs:``) exist. Studies not selected by ``only`` keep the page and numbers of their last
     run (listed from ``out/run.json``) so the index always covers every notebook.
     """
@@ -245,11 +286,15 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
     notebooks_dir = Path(notebooks_dir) if notebooks_dir is not None else ROOT / "notebooks"
     everything = discover(notebooks_dir)
     selected = discover(notebooks_dir, only) if only else everything
-    previous = {}
+    previous, previous_s = {}, {}
     run_json = out / "run.json"
     if run_json.exists():
-        with contextlib.suppress(ValueError, OSError):
-            previous = {r["study"]: r for r in json.loads(run_json.read_text()).get("studies", [])}
+        with contextlib.suppress(ValueError, OSError, KeyError, TypeError):
+            last = json.loads(run_json.read_text())
+            previous = {r["study"]: r for r in last.get("studies", [])}
+            previous_s = {d["name"]: d["wall_s"] for d in last.get("meta", {}).get("data_builds", [])
+                          if d.get("status") == "built"}
+            previous_s.update({k: r.get("wall_s") for k, r in previous.items() if r.get("status") == "ok"})
 
     lock = threading.Lock()
 
@@ -264,10 +309,11 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
     em.warm_up()
     # Sessions evaluated by several studies are computed once per run (cuebench.sim.loop.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything. GMM fits likewise.
+    # Each task gets its share of the cores (CUEBENCH_CORES): oversubscribed cores cost more CPU per episode.
+    share = {CORES_ENV: str(cores_per_task(workers))}
     with tempfile.TemporaryDirectory(prefix="cuebench-run-") as cache:
-        this_run, data_log = _run_tasks(
-            selected, out, timeout, say, quiet, workers, extra_env={RUN_CACHE_ENV: cache},
-            previous_s={k: r.get("wall_s") for k, r in previous.items() if r.get("status") == "ok"})
+        this_run, data_log = _run_tasks(selected, out, timeout, say, quiet, workers,
+                                        extra_env={RUN_CACHE_ENV: cache, **share}, previous_s=previous_s)
     ran = {r.study: asdict(r) for r in this_run}
     rows = []
     for path in everything:
@@ -286,6 +332,7 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
         "packages": package_versions(),
         "total_wall_s": round(time.perf_counter() - t_all, 2),
         "workers": workers,
+        "cores_per_task": cores_per_task(workers),
         "data_builds": data_log,
         "command": "python -m cuebench.sim.workbench.report " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("__main__.py")
                    else "cuebench.sim.workbench.report.scheduling.build_report",

@@ -1,0 +1,35 @@
+"""How many cores this process may use for its own parallel work (sampler chains, episode workers).
+
+``CUEBENCH_CORES`` when set, else the machine's cores. The report sets it for every task it runs
+side by side, so that together they start no more busy processes than the machine has cores:
+measured on reproduction episodes on a 2-core machine, four busy processes cost each episode
+1.3-1.6x the CPU time that two do (0.055-0.073 s against 0.068-0.099 s), so oversubscribing the
+cores makes the whole report slower, not only each task.
+"""
+from __future__ import annotations
+
+import os
+
+from cuebench.models.errors import CuebenchError
+
+CORES_ENV = "CUEBENCH_CORES"
+
+
+def available_cores() -> int:
+    """``CUEBENCH_CORES`` (a whole number >= 1) when set, else ``os.cpu_count()``."""
+    text = os.environ.get(CORES_ENV, "").strip()
+    if not text:
+        return max(1, os.cpu_count() or 1)
+    try:
+        cores = int(text)
+    except ValueError:
+        raise CuebenchError(f"{CORES_ENV}: expected a whole number of cores, got {text!r}") from None
+    if cores < 1:
+        raise CuebenchError(f"{CORES_ENV}: must be >= 1, got {cores}")
+    return cores
+
+
+def sampler_cores(chains: int, cores: int | None = None) -> int:
+    """Threads or processes for ``chains`` MCMC chains: ``cores`` if given, else :func:`available_cores`,
+    never more than the chains. The draws do not depend on it (each chain has its own seed)."""
+    return max(1, min(int(chains), available_cores() if cores is None else int(cores)))
