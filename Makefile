@@ -10,6 +10,10 @@ export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export MPLBACKEND ?= Agg
 export PYTHONHASHSEED ?= 0
+# Bytecode of this project and its virtualenv is written on first import: pip compiles it at install,
+# uv does not, and with PYTHONDONTWRITEBYTECODE set (as on these machines) every process the report
+# starts (about 20: data builds, kernels, workers) would recompile each module it imports, ~7 s each.
+unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: setup test report bench lab data browser voices readme clean distclean
 
