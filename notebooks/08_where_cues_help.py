@@ -66,7 +66,7 @@
 
 # %%
 # needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
-# runtime: ~470 s (the full report at 6e4e54b, beside the data builds)
+# runtime: ~336 s on one core beside another task (fresh-clone report at d98393d; the report starts the longest chains first)
 import os
 import time
 

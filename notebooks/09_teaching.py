@@ -67,7 +67,7 @@
 
 # %%
 # needs: speech_detector  (the cue annotation of the alpha curves; no Bayesian priors)
-# runtime: ~290 s on 2 cores (543 s CPU measured at full scale on a loaded machine; fits serial)
+# runtime: ~189 s on one core beside another task (fresh-clone report at d98393d; the report starts the longest chains first)
 import os
 import time
 

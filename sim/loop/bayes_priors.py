@@ -150,12 +150,12 @@ CUE_PRIOR = Derived(
                     "code_sha256": source_digest(CALIBRATION_CODE)},
     description="model (c): residual cue coefficient calibrated across 3 expert sessions (PyMC NUTS)",
     companions=(CALIBRATION_IDATA,), needs=("speech_detector",),   # the sessions' cue traces
-    expected_s=70)
+    expected_s=91)
 SHAPE_PRIOR = Derived(
     "shape_prior", "shape_prior.json", build=build_shape_prior, check=lambda p: ShapePrior.load(p),
     inputs=lambda: {"seeds": list(SHAPE_SEEDS), "n_demos": 6, "code_sha256": source_digest(CALIBRATION_CODE)},
     description="model (d): cue-tightness relation learned across 6 expert sessions (PyMC NUTS)",
-    companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=90)
+    companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=70)
 
 
 def _usable(name: str, prior):

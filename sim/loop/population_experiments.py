@@ -51,8 +51,8 @@ DESIGNS = {
 CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
 #: Worker processes of a build (default: :func:`cuebench.models.compute.available_cores`).
 JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
-#: Expected build time (s) on one core, for the report's scheduler.
-EXPECTED_S = {"naive": 320.0, "expert": 130.0}
+#: Expected build time (s) on one core, for the report's scheduler (fresh-clone report at d98393d).
+EXPECTED_S = {"naive": 336.0, "expert": 135.0}
 #: Posterior draws per chain of the success model.
 DRAWS = 1000
 

@@ -94,7 +94,7 @@ def _check_calibration(path: Path) -> None:
 
 
 CALIBRATION = Derived("speech_calibration", "speech_calibration.json", build=_build_calibration,
-                      inputs=_corpus_inputs, check=_check_calibration, needs=("real_speech",), expected_s=25,
+                      inputs=_corpus_inputs, check=_check_calibration, needs=("real_speech",), expected_s=43,
                       description="calibration (a, b) of the default speech detector's window log-likelihood "
                                   "ratio (leave-one-speaker-out)")
 
@@ -113,7 +113,7 @@ def _build(path: Path) -> None:
 
 DETECTOR = Derived("speech_detector", "speech_detector.npz", build=_build, inputs=_inputs,
                    check=lambda p: SpeechDetector.load(p), needs=("real_speech", "speech_calibration"),
-                   expected_s=25,
+                   expected_s=19,
                    description="default speech detector (Table III HMMs, speaker-normalised, calibrated) "
                                "trained on the real-voice corpus and raw/speech")
 

@@ -336,6 +336,7 @@ def _check(path: Path) -> None:
 
 
 REAL_CORPUS = Derived("real_speech", "real_speech", build=lambda p: build(p), inputs=_inputs, check=_check,
+                      expected_s=16,
                       description="recorded speakers (Asterisk prompts, codec2 examples), neutral and PSOLA "
                                   "attentional twins, 16 kHz float WAV")
 

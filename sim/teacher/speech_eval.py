@@ -376,7 +376,7 @@ def _check(path) -> None:
 
 
 LOSO = Derived("speech_loso", "speech_loso.json", build=_build, inputs=_inputs, check=_check,
-               needs=("real_speech",), expected_s=80,
+               needs=("real_speech",), expected_s=99,
                description="leave-one-speaker-out evaluation of the speech detectors on the real-voice corpus "
                            "(study 03)")
 
