@@ -13,6 +13,7 @@ without keeping the demonstrations: cue traces are kept as running means.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -176,9 +177,43 @@ class SkillModel:
     def local(self, times=None):
         """Each frame's GMR in its own coordinates: (object, time, 3), (object, time, 3, 3)."""
         self._check_fitted()
-        t = self.times_ if times is None else np.asarray(times, float)
+        if times is None:
+            mean_l, cov_l, _ = self._situation_free()
+            return mean_l, cov_l
+        return self._local(np.asarray(times, float))
+
+    def _local(self, t):
         out = [self.frame_gmms_[o].regress(t, [0], [1, 2, 3], covariance=self.covariance) for o in self.objects_]
         return np.stack([m for m, _ in out]), np.stack([c for _, c in out])
+
+    def _parameters_key(self) -> str:
+        """Digest of everything the situation-free regressions depend on (GMM parameters, mode, time axis)."""
+        h = hashlib.blake2b(digest_size=16)
+        h.update(f"{self.covariance}|{'|'.join(self.objects_)}|{'|'.join(self.channels)}".encode())
+        h.update(np.ascontiguousarray(self.times_, float).tobytes())
+        for g in [self.frame_gmms_[o] for o in self.objects_] + [self.channel_gmm_]:
+            for a in (() if g is None else (g.weights_, g.means_, g.covariances_)):
+                h.update(np.ascontiguousarray(a, float).tobytes())
+        return h.hexdigest()
+
+    def _situation_free(self):
+        """The regressions no situation changes (each frame's local GMR, the channels' GMR), as copies.
+
+        Memoized by :meth:`_parameters_key`: an experiment generalizes one model to many situations,
+        and these three regressions were about a tenth of each episode's CPU time. A refit, an
+        incremental update or another covariance mode changes the key, so the memo cannot go stale.
+        """
+        key = self._parameters_key()
+        memo = getattr(self, "_memo", None)
+        if memo is None or memo[0] != key:
+            mean_l, cov_l = self._local(self.times_)
+            channels = {}
+            if self.channel_gmm_ is not None:
+                cm, _ = self.channel_gmm_.regress(self.times_, [0], list(range(1, 1 + len(self.channels))))
+                channels = {c: cm[:, i] for i, c in enumerate(self.channels)}
+            memo = self._memo = (key, mean_l, cov_l, channels)
+        _, mean_l, cov_l, channels = memo
+        return mean_l.copy(), cov_l.copy(), {c: v.copy() for c, v in channels.items()}
 
     def generalize(self, poses: dict, priors: str = "none", alpha: float = 0.5,
                    cov_scale: np.ndarray | None = None) -> Generalization:
@@ -197,7 +232,7 @@ class SkillModel:
         missing = [o for o in self.objects_ if o not in poses]
         if missing:
             raise CuebenchError(f"situation: missing pose of {missing}")
-        mean_l, cov_l = self.local()
+        mean_l, cov_l, channels = self._situation_free()
         if priors == "alpha":
             cov_l = apply_alpha(cov_l, self.joint_cue(), check_alpha(alpha))
         elif priors == "scale":
@@ -210,9 +245,5 @@ class SkillModel:
         frames = [Frame.from_pose(*poses[o]) for o in self.objects_]
         w = [f.to_world(m, c) for f, m, c in zip(frames, mean_l, cov_l)]
         mean, cov = fuse_frames(frames, mean_l, cov_l)
-        channels = {}
-        if self.channel_gmm_ is not None:
-            cm, _ = self.channel_gmm_.regress(self.times_, [0], list(range(1, 1 + len(self.channels))))
-            channels = {c: cm[:, i] for i, c in enumerate(self.channels)}
         return Generalization(self.times_.copy(), list(self.objects_), mean, cov,
                               np.stack([m for m, _ in w]), np.stack([c for _, c in w]), mean_l, cov_l, channels)

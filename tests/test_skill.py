@@ -96,3 +96,28 @@ def test_bad_input():
         SkillModel(channels=("elevation",)).fit(ds)
     with pytest.raises(CuebenchError, match="not fitted"):
         SkillModel().generalize(poses)
+
+
+def test_situation_free_regressions_are_memoized_without_going_stale():
+    """generalize() reuses the local and channel GMRs across situations; a refit, an update or
+    another covariance mode recomputes them, and a caller changing what it got changes nothing."""
+    ds = synthetic_set(6, seed=3)
+    model = SkillModel(k_range=range(2, 6)).fit(ds)
+
+    def fresh(m):
+        return m._local(m.times_)
+
+    pose = {"cylinder": (np.array([0.12, -0.08, 0.0]), 0.2), "cube": (np.array([0.18, 0.12, 0.0]), -0.3)}
+    first = model.generalize(pose)
+    np.testing.assert_array_equal(first.local_cov, fresh(model)[1])
+    first.local_cov[:] = 0.0                       # the caller's copy
+    first.channels["gripper"][:] = -1.0
+    again = model.generalize(pose)
+    np.testing.assert_array_equal(again.local_cov, fresh(model)[1])
+    cm, _ = model.channel_gmm_.regress(model.times_, [0], [1])
+    np.testing.assert_array_equal(again.channels["gripper"], cm[:, 0])
+    model.covariance = "total"                     # another mode: another key
+    np.testing.assert_array_equal(model.local()[1], fresh(model)[1])
+    model.update(synthetic_set(1, seed=9), method="direct")    # new parameters: another key
+    np.testing.assert_array_equal(model.local()[0], fresh(model)[0])
+    np.testing.assert_array_equal(model.local(model.times_[::2])[1], model._local(model.times_[::2])[1])
