@@ -15,18 +15,24 @@ from cuebench.models.errors import CuebenchError
 CORES_ENV = "CUEBENCH_CORES"
 
 
+def count_from_env(name: str, default: int, what: str) -> int:
+    """The whole number >= 1 in the environment variable ``name`` (``default`` when unset or empty); a clear
+    error naming the variable otherwise. ``what`` names the unit in the message (``"cores"``)."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return int(default)
+    try:
+        n = int(text)
+    except ValueError:
+        raise CuebenchError(f"{name}: expected a whole number of {what}, got {text!r}") from None
+    if n < 1:
+        raise CuebenchError(f"{name}: must be >= 1, got {n}")
+    return n
+
+
 def available_cores() -> int:
     """``CUEBENCH_CORES`` (a whole number >= 1) when set, else ``os.cpu_count()``."""
-    text = os.environ.get(CORES_ENV, "").strip()
-    if not text:
-        return max(1, os.cpu_count() or 1)
-    try:
-        cores = int(text)
-    except ValueError:
-        raise CuebenchError(f"{CORES_ENV}: expected a whole number of cores, got {text!r}") from None
-    if cores < 1:
-        raise CuebenchError(f"{CORES_ENV}: must be >= 1, got {cores}")
-    return cores
+    return count_from_env(CORES_ENV, max(1, os.cpu_count() or 1), "cores")
 
 
 def sampler_cores(chains: int, cores: int | None = None) -> int:

@@ -19,11 +19,10 @@ builds them once, before the studies that declare ``# needs: experiment_naive``.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import xarray as xr
-from cuebench.models.compute import available_cores
+from cuebench.models.compute import available_cores, count_from_env
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_json, write_netcdf
 from cuebench.sim.derived import Derived, ensure, source_digest
@@ -72,14 +71,7 @@ def summary_path(path: Path) -> Path:
 
 
 def _jobs() -> int:
-    text = os.environ.get(JOBS_ENV, str(available_cores()))
-    try:
-        jobs = int(text)
-    except ValueError:
-        raise CuebenchError(f"{JOBS_ENV}: expected a whole number of worker processes, got {text!r}") from None
-    if jobs < 1:
-        raise CuebenchError(f"{JOBS_ENV}: must be >= 1, got {jobs}")
-    return jobs
+    return count_from_env(JOBS_ENV, available_cores(), "worker processes")
 
 
 def run_design(name: str, jobs: int = 1, progress: bool = False) -> xr.Dataset:
