@@ -620,7 +620,7 @@ def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePri
         Prior on ``b`` (generic N(0, 1) by default; calibrated from :func:`calibrate`).
     draws, tune, chains, cores, seed, target_accept :
         NUTS settings; ``seed`` fixes every random number. ``cores`` (chains run at once) defaults to
-        :func:`cuebench.models.compute.available_cores`; the draws do not depend on it.
+        :func:`cuebench.models.compute.sampler_cores` (one per core); the draws do not depend on it.
     predictive : int
         Prior and posterior predictive draws stored in the InferenceData (0: none).
     sampler : "auto" (nutpie if installed), "pymc" or "nutpie".

@@ -127,8 +127,10 @@ def build_model(sessions):
 
 
 def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int = 2, seed: int = 0,
-                    target_accept: float = 0.99):
-    """Fit model (d) by NUTS over calibration sessions; returns (ShapePrior, InferenceData, diagnostics)."""
+                    target_accept: float = 0.99, cores: int | None = None):
+    """Fit model (d) by NUTS over calibration sessions; returns (ShapePrior, InferenceData, diagnostics).
+
+    ``cores``: chains sampled at once (default one per core); the draws do not depend on it."""
     import pymc as pm
 
     from .bayes import diagnostics
@@ -147,7 +149,7 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
     t0 = _time.perf_counter()
     model = build_model(sessions)
     with model:
-        idata = pm.sample(draws=draws, tune=tune, chains=chains, cores=sampler_cores(chains), random_seed=seed,
+        idata = pm.sample(draws=draws, tune=tune, chains=chains, cores=sampler_cores(chains, cores), random_seed=seed,
                           target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
         pm.sample_posterior_predictive(idata, extend_inferencedata=True, random_seed=seed, progressbar=False)
     diag = diagnostics(idata, var_names=["mu_a", "tau_a", "mu_b", "tau_b", "a_raw", "b_raw", "sigma"])

@@ -1,41 +1,14 @@
-"""How many cores this process may use for its own parallel work (sampler chains, episode workers).
+"""How many chains a sampler runs at once: the caller's ``cores``, else one per core of the machine.
 
-``CUEBENCH_CORES`` when set, else the machine's cores. The report sets it for every task it runs
-side by side, so that together they start no more busy processes than the machine has cores:
-measured on reproduction episodes on a 2-core machine, four busy processes cost each episode
-1.3-1.6x the CPU time that two do (0.055-0.073 s against 0.068-0.099 s), so oversubscribing the
-cores makes the whole report slower, not only each task.
+The models read no environment: the workbench passes the cores a task may use
+(:func:`cuebench.sim.cores.available_cores`, ``CUEBENCH_CORES``) where it calls them.
 """
 from __future__ import annotations
 
 import os
 
-from cuebench.models.errors import CuebenchError
-
-CORES_ENV = "CUEBENCH_CORES"
-
-
-def count_from_env(name: str, default: int, what: str) -> int:
-    """The whole number >= 1 in the environment variable ``name`` (``default`` when unset or empty); a clear
-    error naming the variable otherwise. ``what`` names the unit in the message (``"cores"``)."""
-    text = os.environ.get(name, "").strip()
-    if not text:
-        return int(default)
-    try:
-        n = int(text)
-    except ValueError:
-        raise CuebenchError(f"{name}: expected a whole number of {what}, got {text!r}") from None
-    if n < 1:
-        raise CuebenchError(f"{name}: must be >= 1, got {n}")
-    return n
-
-
-def available_cores() -> int:
-    """``CUEBENCH_CORES`` (a whole number >= 1) when set, else ``os.cpu_count()``."""
-    return count_from_env(CORES_ENV, max(1, os.cpu_count() or 1), "cores")
-
 
 def sampler_cores(chains: int, cores: int | None = None) -> int:
-    """Threads or processes for ``chains`` MCMC chains: ``cores`` if given, else :func:`available_cores`,
+    """Threads or processes for ``chains`` MCMC chains: ``cores`` if given, else ``os.cpu_count()``,
     never more than the chains. The draws do not depend on it (each chain has its own seed)."""
-    return max(1, min(int(chains), available_cores() if cores is None else int(cores)))
+    return max(1, min(int(chains), (os.cpu_count() or 1) if cores is None else int(cores)))

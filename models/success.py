@@ -141,14 +141,14 @@ def build_model(y):
 _COMPILED: dict = {}
 
 
-def _sample_nutpie(y, draws: int, tune: int, chains: int, seed: int, target_accept: float):
+def _sample_nutpie(y, draws: int, tune: int, chains: int, seed: int, target_accept: float, cores=None):
     import nutpie
 
     if y.shape not in _COMPILED:
         _COMPILED[y.shape] = nutpie.compile_pymc_model(build_model(y))
     compiled = _COMPILED[y.shape].with_data(y_obs=y)
     return nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, seed=seed, target_accept=target_accept,
-                         cores=sampler_cores(chains), progress_bar=False)
+                         cores=sampler_cores(chains, cores), progress_bar=False)
 
 
 def level_prior_logp(gamma, a):
@@ -272,7 +272,7 @@ def hdi_rule(hdi, converged) -> str:
 
 
 def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, chains: int = 4,
-                seed: int = 0, target_accept: float = 0.9, sampler: str = "nutpie") -> dict:
+                seed: int = 0, target_accept: float = 0.9, sampler: str = "nutpie", cores: int | None = None) -> dict:
     """Fit the model to outcomes ``y`` (condition, session, situation); JSON-ready summary.
 
     Parameters
@@ -281,6 +281,8 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     conditions : condition names, one per row of ``y``
     pairs : ordered pairs ``(a, b)`` of names to contrast (default: every ordered pair)
     sampler : ``"nutpie"`` (compiled once, then fast; the default) or ``"pymc"``
+    cores : chains sampled at once (default: one per core, :func:`cuebench.models.compute.sampler_cores`);
+        the draws do not depend on it
 
     Returns
     -------
@@ -301,7 +303,7 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise CuebenchError(f"{name}: expected a positive whole number, got {v!r}")
     if sampler == "nutpie":
-        idata = _sample_nutpie(y, int(draws), int(tune), int(chains), int(seed), float(target_accept))
+        idata = _sample_nutpie(y, int(draws), int(tune), int(chains), int(seed), float(target_accept), cores)
     else:
         import pymc as pm
 

@@ -51,7 +51,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import bayes as B
-from cuebench.models.compute import available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import alpha_factor
 from cuebench.models.bayes_compare import (
@@ -60,6 +59,7 @@ from cuebench.models.bayes_compare import (
     comparison_table,
     session_arrays,
 )
+from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
     SHAPE_SEEDS,
     calibration_idata_path,
@@ -101,8 +101,8 @@ print("model (d) predictive b_new: mean %.2f, sd %.2f" % (shape_prior.summary["b
 model = learn(naive, random_state=SEED)
 x, mean, cov, cue, _ = envelope_inputs(naive, model)
 data = B.prepare(x, mean, cov, cue, t)
-fit_a = B.fit_envelope(data, B.MODEL_A, seed=SEED, predictive=200)
-fit_alpha = B.fit_envelope(data, B.ALPHA_ESTIMATED, seed=SEED, predictive=200)
+fit_a = B.fit_envelope(data, B.MODEL_A, seed=SEED, predictive=200, cores=available_cores())
+fit_alpha = B.fit_envelope(data, B.ALPHA_ESTIMATED, seed=SEED, predictive=200, cores=available_cores())
 fit_a.save(studies.data_path("processed", "bayes_05_naive_model_a.nc"))
 fit_alpha.save(studies.data_path("processed", "bayes_05_naive_alpha.nc"))
 diag_rows = []
@@ -237,7 +237,7 @@ rows = compare_models(arr_n["x"], arr_n["time"], arr_n["cue"], calibrated=cue_pr
                       p_gaze=arr_n["p_gaze"], p_speech=arr_n["p_speech"], shape_prior=shape_prior,
                       test=(arr_e["x"], arr_e["cue"]), seed=SEED,
                       # held-out lpd needs fewer draws than the diagnostics above; no predictive groups
-                      fit_kwargs={"draws": 500, "tune": 500, "predictive": 0})
+                      fit_kwargs={"draws": 500, "tune": 500, "predictive": 0, "cores": available_cores()})
 print(f"comparison: {time.perf_counter() - t0:.0f} s")
 table = comparison_table(rows)
 for split in ("lodo", "test"):

@@ -35,7 +35,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.compute import available_cores
+from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.robustness import Condition, paired_changes, run_condition
 from cuebench.sim.teacher.detector import default_detector
 from cuebench.sim.workbench import plots, studies

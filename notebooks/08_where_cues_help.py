@@ -73,9 +73,9 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.compute import available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_netcdf
+from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
 from cuebench.sim.teacher.demonstrator import NAIVE_SPREAD

@@ -74,8 +74,8 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.compute import available_cores
 from cuebench.models.success import fit_success
+from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED
 from cuebench.sim.loop.teaching import (
@@ -127,9 +127,9 @@ FIT_S = []
 def fit(y, names, pairs):
     """fit_success, refitted once with more tuning if it fails its checks (never used silently)."""
     t = time.perf_counter()
-    r = fit_success(y, names, pairs=pairs, seed=0)
+    r = fit_success(y, names, pairs=pairs, seed=0, cores=JOBS)
     if not r["diagnostics"]["converged"]:
-        r = fit_success(y, names, pairs=pairs, seed=0, tune=3000, target_accept=0.99)
+        r = fit_success(y, names, pairs=pairs, seed=0, tune=3000, target_accept=0.99, cores=JOBS)
     FIT_S.append(time.perf_counter() - t)
     d = r["diagnostics"]
     print(f"R-hat max {d['r_hat_max']:.3f}, bulk ESS min {d['ess_bulk_min']:.0f}, divergences {d['divergences']}, "

@@ -127,7 +127,7 @@ def test_an_unconverged_summary_is_refitted_once_with_more_draws(monkeypatch):
 
     calls = []
 
-    def fake_fit(y, names, pairs=None, draws=1000, tune=1000, seed=0, target_accept=0.9):
+    def fake_fit(y, names, pairs=None, draws=1000, tune=1000, seed=0, target_accept=0.9, cores=None):
         calls.append((draws, tune, target_accept))
         ok = len(calls) > 1 and draws >= 200
         return {"conditions": {}, "contrasts": [], "diagnostics": {"converged": ok, "r_hat_max": 1.0 if ok else 1.02}}

@@ -542,17 +542,19 @@ def test_critical_path_levels():
 
 
 def test_cores_per_task(monkeypatch):
-    from cuebench.models import compute
+    from cuebench.models.compute import sampler_cores
+    from cuebench.sim import cores
 
-    monkeypatch.setenv(compute.CORES_ENV, "2")
+    monkeypatch.setenv(cores.CORES_ENV, "2")
     assert [scheduling.cores_per_task(w) for w in (1, 2, 3)] == [2, 1, 1]
-    assert compute.sampler_cores(4) == 2 and compute.sampler_cores(1) == 1 and compute.sampler_cores(4, 3) == 3
+    assert sampler_cores(4, 2) == 2 and sampler_cores(1, 2) == 1 and sampler_cores(4, 3) == 3
+    assert sampler_cores(8) == min(8, os.cpu_count() or 1)      # the models read no environment
     for bad in ("0", "two", "-1"):
-        monkeypatch.setenv(compute.CORES_ENV, bad)
+        monkeypatch.setenv(cores.CORES_ENV, bad)
         with pytest.raises(CuebenchError, match="CUEBENCH_CORES"):
-            compute.available_cores()
-    monkeypatch.delenv(compute.CORES_ENV)
-    assert compute.available_cores() == max(1, os.cpu_count() or 1)
+            cores.available_cores()
+    monkeypatch.delenv(cores.CORES_ENV)
+    assert cores.available_cores() == max(1, os.cpu_count() or 1)
 
 
 def test_registered_derivatives_need_registered_ones_without_cycles():

@@ -145,15 +145,10 @@ def test_a_second_fit_of_the_same_shape_reuses_the_compiled_sampler_with_the_sam
     assert reused["conditions"] == fresh["conditions"] and reused["diagnostics"] == fresh["diagnostics"]
 
 
-def test_draws_do_not_depend_on_the_cores(monkeypatch):
+def test_draws_do_not_depend_on_the_cores():
     """The report runs each fit on one core (CUEBENCH_CORES=1), a user on all: the same numbers."""
-    from cuebench.models import compute
-
     y = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=5)
-    runs = []
-    for cores in ("1", "2"):
-        monkeypatch.setenv(compute.CORES_ENV, cores)
-        runs.append(fit_success(y, ["a", "b"], pairs=[("b", "a")], draws=200, tune=200, seed=3))
+    runs = [fit_success(y, ["a", "b"], pairs=[("b", "a")], draws=200, tune=200, seed=3, cores=c) for c in (1, 2)]
     assert runs[0]["conditions"] == runs[1]["conditions"] and runs[0]["contrasts"] == runs[1]["contrasts"]
 
 

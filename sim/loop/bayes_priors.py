@@ -33,6 +33,7 @@ from cuebench.models.bayes_shape import (
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import cue_traces, joint_cue
 from cuebench.models.skill import SkillModel, frame_data
+from cuebench.sim.cores import available_cores
 from cuebench.sim.derived import Derived, RefusedBuild, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import session_demos
@@ -124,6 +125,7 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
         sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
         _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
     cal = _gated("cue_prior", lambda draws, tune, acc: calibrate(sessions, seed=0, draws=draws, tune=tune, target_accept=acc,
+                                                          cores=available_cores(),
                                                           source=f"expert sessions {list(seeds)}"),
                  lambda c: c.prior.extra["diagnostics"], attempts=CUE_PRIOR_ATTEMPTS)
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
@@ -139,7 +141,7 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
         _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
     prior, idata, _ = _gated("shape_prior", lambda draws, tune, acc: calibrate_shape(
-        sessions, seed=0, draws=draws, tune=tune, target_accept=acc),
+        sessions, seed=0, draws=draws, tune=tune, target_accept=acc, cores=available_cores()),
                              lambda res: res[2])
     save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
 
@@ -217,7 +219,8 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     prior = (cue_prior if cue_prior is not None else ensure_calibration()) if which == "c" else None
     pg, ps, _ = cue_traces(ds, model.objects_)
     joint = joint_cue(pg, ps)
-    fitter = cue_models.make(which, cue_prior=prior, fit_kwargs={"seed": int(seed), "predictive": 0}, part=part)
+    fitter = cue_models.make(which, cue_prior=prior, part=part,
+                             fit_kwargs={"seed": int(seed), "predictive": 0, "cores": available_cores()})
     fitted = fitter(cue_models.Session(x, mean, cov, cue, t, joint=joint))
     scale = np.exp(2.0 * fitted.fit.log_scale_draws(joint.T, part).mean(axis=0)) if point else fitted.scale
     return np.asarray(scale), {"model": which, "part": part, "point": bool(point),

@@ -25,6 +25,7 @@ from cuebench.models import __version__
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import check_alpha
 from cuebench.models.success import fit_success
+from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
     MODELS,
     covariance_scale,
@@ -333,10 +334,11 @@ def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
     """
     names = [str(c) for c in ds["condition"].values]
     y, pairs = ds["success"].values, contrast_pairs(names)
-    out = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed)
+    out = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed, cores=available_cores())
     attempts = [{"draws": int(draws), "tune": int(draws), "target_accept": 0.9, **out["diagnostics"]}]
     if not out["diagnostics"]["converged"]:
-        out = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed, target_accept=0.95)
+        out = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed, target_accept=0.95,
+                          cores=available_cores())
         attempts.append({"draws": 2 * int(draws), "tune": 2 * int(draws), "target_accept": 0.95,
                          **out["diagnostics"]})
     out["diagnostics"]["attempts"] = attempts

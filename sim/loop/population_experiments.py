@@ -22,9 +22,9 @@ import json
 from pathlib import Path
 
 import xarray as xr
-from cuebench.models.compute import available_cores, count_from_env
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import write_json, write_netcdf
+from cuebench.sim.cores import available_cores, count_from_env
 from cuebench.sim.derived import Derived, ensure, source_digest
 from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR
 from cuebench.sim.loop.experiment import summarize
@@ -48,7 +48,7 @@ DESIGNS = {
 }
 #: Everything an episode or a session's preparation runs through.
 CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
-#: Worker processes of a build (default: :func:`cuebench.models.compute.available_cores`).
+#: Worker processes of a build (default: :func:`cuebench.sim.cores.available_cores`).
 JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
 #: Expected build time (s) on one core, for the report's scheduler (fresh-clone report at d98393d).
 EXPECTED_S = {"naive": 336.0, "expert": 135.0}

@@ -31,6 +31,7 @@ from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import joint_cue
 from cuebench.models.gmm import GMM
 from cuebench.models.io import atomic_path, write_json
+from cuebench.sim.cores import available_cores
 
 #: Models needing no other sessions; the NUTS ones are skipped with ``nuts=False``.
 PLAIN_MODELS = ("no cues", "alpha 0.5", "(b) NIW")
@@ -114,7 +115,8 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
                           p_gaze=arrays["p_gaze"][:, s], p_speech=arrays["p_speech"][:, s],
                           k_range=range(2, int(k_max) + 1), seed=seed,
                           calibrated=calibrations.get("calibrated"), shape_prior=calibrations.get("shape_prior"),
-                          fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains)))
+                          fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains),
+                                                          cores=available_cores()))
     for r in rows:
         r["converged"] = None if r["rhat_max"] is None else bool(
             r["rhat_max"] <= RHAT_MAX and r["ess_bulk_min"] >= ESS_MIN and r["divergences"] == 0)

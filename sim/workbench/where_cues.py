@@ -65,13 +65,15 @@ def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000,
     ``diagnostics`` are those of the fit used, and an unconverged fit's contrasts read ``unconverged``.
     """
     from cuebench.models.success import fit_success
+    from cuebench.sim.cores import available_cores
 
     y, names = curve_outcomes(runs, methods)
     others = [m for m in methods if m != "none"]
     pairs = [(f"{p}|{m}", f"{p}|none") for p in runs for m in others]
-    fit = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed)
+    fit = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed, cores=available_cores())
     if not fit["diagnostics"]["converged"]:
-        fit = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed + 1)
+        fit = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed + 1,
+                          cores=available_cores())
     ok = bool(fit["diagnostics"]["converged"])
     rates = pd.DataFrame([{"point": n.split("|")[0], "method": n.split("|")[1], "rate": c["success_rate"],
                            "mean": c["population"]["mean"], "low": c["population"]["hdi94"][0],

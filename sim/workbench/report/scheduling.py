@@ -52,9 +52,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from cuebench.models import em
-from cuebench.models.compute import CORES_ENV, available_cores
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path, write_json
+from cuebench.sim.cores import CORES_ENV, available_cores
 from cuebench.sim.derived import stale_reason
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV
 from cuebench.sim.paths import REPO as ROOT
@@ -268,7 +268,7 @@ def _run_tasks(selected, out, timeout, say, quiet, workers, extra_env, previous_
 
 def cores_per_task(workers: int) -> int:
     """Cores each of ``workers`` side-by-side tasks may use so that together they use no more than
-    :func:`cuebench.models.compute.available_cores` (at least one each)."""
+    :func:`cuebench.sim.cores.available_cores` (at least one each)."""
     return max(1, available_cores() // workers)
 
 
