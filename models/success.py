@@ -302,6 +302,7 @@ def fit_success(y, conditions, pairs=None, draws: int = 1000, tune: int = 1000, 
     for name, v in (("draws", draws), ("tune", tune), ("chains", chains)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise CuebenchError(f"{name}: expected a positive whole number, got {v!r}")
+    cores = sampler_cores(int(chains), cores)   # a clear error for bad cores before any compile
     if sampler == "nutpie":
         idata = _sample_nutpie(y, int(draws), int(tune), int(chains), int(seed), float(target_accept), cores)
     else:

@@ -248,6 +248,9 @@ def test_bad_arguments_fail_before_sampling():
         fit_success(y, ["a", "b"], sampler="metropolis")
     with pytest.raises(CuebenchError, match="draws"):
         fit_success(y, ["a", "b"], draws=0)
+    for bad in (0, -1, 1.5, "2", True):
+        with pytest.raises(CuebenchError, match="cores"):
+            fit_success(y, ["a", "b"], cores=bad)
 
 
 @pytest.mark.parametrize("hdi, converged, expected", [
