@@ -78,3 +78,19 @@ def test_stored_calibration_that_failed_the_gate_is_refused():
         bp._usable("cue_prior", CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.0, "divergences": 2}}))
     with pytest.raises(CuebenchError, match="no convergence diagnostics"):
         bp._usable("shape_prior", ShapePrior(np.array([-1.0, -0.9]), {}))
+
+
+def test_the_calibrations_are_keyed_by_the_detector_they_read(monkeypatch):
+    """Both calibrations declare they read the speech detector (the sessions' cue traces): another
+    detector is another key, so they are rebuilt instead of silently kept."""
+    from cuebench.sim.loop import bayes_priors as bp
+
+    before = {d.name: d.key()["sha256"] for d in (bp.CUE_PRIOR, bp.SHAPE_PRIOR)}
+    assert all("speech_detector" in d.needs for d in (bp.CUE_PRIOR, bp.SHAPE_PRIOR))
+
+    class OtherDetector:
+        def key(self):
+            return {"sha256": "another detector"}
+
+    monkeypatch.setattr(bp, "DETECTOR", OtherDetector())
+    assert all(d.key()["sha256"] != before[d.name] for d in (bp.CUE_PRIOR, bp.SHAPE_PRIOR))

@@ -36,6 +36,7 @@ from cuebench.models.skill import SkillModel, frame_data
 from cuebench.sim.cores import available_cores
 from cuebench.sim.derived import Derived, RefusedBuild, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
+from cuebench.sim.teacher.detector import DETECTOR
 from cuebench.sim.teacher.sessions import session_demos
 
 CALIBRATION_IDATA = "cue_calibration.nc"
@@ -124,10 +125,12 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
         x, mean, cov, cue, t = envelope_inputs(ds, learn(ds, random_state=int(s)))
         sessions.append(prepare(x[:, :, ::k], mean[:, ::k], cov[:, ::k], cue[:, :, ::k], t[::k]))
         _progress(f"cue_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    cal = _gated("cue_prior", lambda draws, tune, acc: calibrate(sessions, seed=0, draws=draws, tune=tune, target_accept=acc,
-                                                          cores=available_cores(),
-                                                          source=f"expert sessions {list(seeds)}"),
-                 lambda c: c.prior.extra["diagnostics"], attempts=CUE_PRIOR_ATTEMPTS)
+
+    def fit(draws, tune, acc):
+        return calibrate(sessions, seed=0, draws=draws, tune=tune, target_accept=acc, cores=available_cores(),
+                         source=f"expert sessions {list(seeds)}")
+
+    cal = _gated("cue_prior", fit, lambda c: c.prior.extra["diagnostics"], attempts=CUE_PRIOR_ATTEMPTS)
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
 
@@ -149,13 +152,14 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
 CUE_PRIOR = Derived(
     "cue_prior", "cue_prior.json", build=build_calibration, check=lambda p: CuePrior.load(p),
     inputs=lambda: {"seeds": list(CALIBRATION_SEEDS), "n_demos": 6, "stride": CALIBRATION_STRIDE,
-                    "code_sha256": source_digest(CALIBRATION_CODE)},
+                    "code_sha256": source_digest(CALIBRATION_CODE), "speech_detector": DETECTOR.key()["sha256"]},
     description="model (c): residual cue coefficient calibrated across 3 expert sessions (PyMC NUTS)",
     companions=(CALIBRATION_IDATA,), needs=("speech_detector",),   # the sessions' cue traces
     expected_s=91)
 SHAPE_PRIOR = Derived(
     "shape_prior", "shape_prior.json", build=build_shape_prior, check=lambda p: ShapePrior.load(p),
-    inputs=lambda: {"seeds": list(SHAPE_SEEDS), "n_demos": 6, "code_sha256": source_digest(CALIBRATION_CODE)},
+    inputs=lambda: {"seeds": list(SHAPE_SEEDS), "n_demos": 6, "code_sha256": source_digest(CALIBRATION_CODE),
+                    "speech_detector": DETECTOR.key()["sha256"]},   # what its needs= names: the cue traces
     description="model (d): cue-tightness relation learned across 6 expert sessions (PyMC NUTS)",
     companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=70)
 
