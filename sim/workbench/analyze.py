@@ -116,7 +116,7 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
                           k_range=range(2, int(k_max) + 1), seed=seed,
                           calibrated=calibrations.get("calibrated"), shape_prior=calibrations.get("shape_prior"),
                           fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains),
-                                                          cores=available_cores()))
+                                          cores=available_cores()))
     for r in rows:
         r["converged"] = None if r["rhat_max"] is None else bool(
             r["rhat_max"] <= RHAT_MAX and r["ess_bulk_min"] >= ESS_MIN and r["divergences"] == 0)
