@@ -35,8 +35,11 @@ Two kernels run the iterations (``fit_mixture(..., kernel=...)``, default :data:
     layout, which OpenBLAS packs alike), precision factors by LAPACK ``potrf`` and ``trtrs`` (the
     routines and arguments scikit-learn reaches through scipy's checked wrappers, called
     directly). With numpy 2.3 and its OpenBLAS on an AVX2 machine the fitted parameters equal
-    scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of demonstrations);
-    the tests assert 1e-8 relative, which does not depend on the BLAS build.
+    scikit-learn's bit for bit (200 of 200 drawn fits, 30 of 30 BIC sweeps of demonstrations).
+    On an AVX-512 Xeon, where OpenBLAS uses other kernels, they do not: the log-likelihoods of
+    near-singular fits move by up to 1e-9 relative and a tie between starts can break the other
+    way, as with the compiled kernel. The tests assert what holds on both (1e-8 relative on the
+    parameters, the same fit up to the components' order under ``n_init > 1``).
 
 Speed (CPU seconds by ``time.process_time``, one BLAS thread, 2-core AMD EPYC shared with other
 work, kernels compiled beforehand; two runs): the BIC sweep K = 2..10 of a demonstration frame

@@ -73,11 +73,13 @@ def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter)
     X = clustered(seed, n, d, k, collapse)
     kw = dict(reg_covar=reg, n_init=n_init, max_iter=max_iter, tol=tol, random_state=seed % 1000)
     gm = sklearn_fit(X, k, **kw)
-    assert_same_fit(fit_mixture(X, k, kernel="numpy", **kw), gm, X)
-    ours = fit_mixture(X, k, kernel="numba", **kw)
     # Of n_init starts that reach the same mixture with the components in another order, the
-    # rounding of the lower bounds (a tie for scikit-learn) may prefer another one: the same fit, permuted.
-    assert_same_fit(matched_to(ours, gm) if n_init > 1 else ours, gm, X, same_start=n_init == 1)
+    # rounding of the lower bounds (a tie for scikit-learn) may prefer another one: the same fit,
+    # permuted. The compiled kernel rounds otherwise; so does the numpy kernel where BLAS picks
+    # other kernels than scikit-learn's calls get (an AVX-512 machine broke this example's tie).
+    for kernel in KERNELS:
+        ours = fit_mixture(X, k, kernel=kernel, **kw)
+        assert_same_fit(matched_to(ours, gm) if n_init > 1 else ours, gm, X, same_start=n_init == 1)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -85,16 +87,16 @@ def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter)
 def test_near_singular_data_equal_sklearn(seed, kernel):
     """A column almost a copy of another (1e-7 apart): covariances near singular, reg_covar matters.
 
-    The parameters agree to 1e-8 either way; the compiled kernel's other rounding moves the
-    log-likelihood of these ill-conditioned fits by up to about 1e-9 relative (the numpy kernel's
-    floating-point operations are scikit-learn's: 1e-10 holds)."""
+    The parameters agree to 1e-8 either way; other rounding moves the log-likelihood of these
+    ill-conditioned fits by up to about 1e-9 relative: the compiled kernel's, and the numpy kernel's
+    on a machine where BLAS rounds its products otherwise than in scikit-learn's calls (measured
+    7.8e-10 and 1.0e-9 on an AVX-512 Xeon, 1e-10 elsewhere)."""
     rng = np.random.default_rng(seed)
     X = clustered(seed, 600, 3, 4)
     X = np.column_stack([X, X[:, 0] + 1e-7 * rng.standard_normal(len(X))])
     kw = dict(reg_covar=1e-6, max_iter=300, tol=1e-5, random_state=seed)
     for k in (2, 5):
-        assert_same_fit(fit_mixture(X, k, kernel=kernel, **kw), sklearn_fit(X, k, **kw), X,
-                        bound_rtol=1e-8 if kernel == "numba" else 1e-10)
+        assert_same_fit(fit_mixture(X, k, kernel=kernel, **kw), sklearn_fit(X, k, **kw), X, bound_rtol=1e-8)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
