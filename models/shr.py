@@ -143,22 +143,30 @@ def shr_pitch(x, sr: int, f0_min: float = 50.0, f0_max: float = 500.0, frame_len
     frames = np.lib.stride_tricks.sliding_window_view(x, seg)[::hop]  # (m, seg) view
     m = frames.shape[0]
     frames = frames - frames.mean(axis=1, keepdims=True)
-    spec = np.abs(np.fft.rfft(frames * np.hamming(seg), fftlen, axis=1))  # (m, fftlen/2+1)
-    amp = (interp @ spec[:, : limit + 2].T).T  # (m, L) on the log axis
-    amp -= amp.min(axis=1, keepdims=True)
-    diff = (shift @ amp.T).T  # (m, L) even minus odd shifted sums
-    peak, idx1, mag1, shr = _choose_peak(diff, lower, upper, min_bin, threshold)
-    f0 = _refined_f0(diff, peak, interp_logf, min_bin, f0_max)
-    voiced = mag1 > 0
-    # extra voicing gates: energy and periodicity at the estimated period
-    energy = np.sum(frames ** 2, axis=1)
-    e_db = 10 * np.log10(energy + 1e-20)
-    voiced &= e_db > e_db.max() - silence_db
-    if voicing_threshold > 0:
-        voiced &= _periodicity(frames, sr / f0) >= voicing_threshold
-    f0 = np.where(voiced, f0, 0.0)
+    # Extra voicing gate on energy first: a frame 40 dB below the loudest is unvoiced whatever its
+    # spectrum, so Sun's rule runs on the other frames alone (each frame's numbers are its own; about
+    # half of a narration is silence).
+    e_db = 10 * np.log10(np.sum(frames ** 2, axis=1) + 1e-20)
+    loud = np.flatnonzero(e_db > e_db.max() - silence_db)
+    f0, shr, voiced = np.zeros(m), np.zeros(m), np.zeros(m, bool)
+    f0[loud], shr[loud], voiced[loud] = _sun_rule(frames[loud], fftlen, limit, interp, shift, interp_logf,
+                                                  min_bin, lower, upper, threshold, f0_max)
+    if voicing_threshold > 0:   # and the periodicity gate where the others left a frame voiced
+        rows = np.flatnonzero(voiced)
+        voiced[rows] = _periodicity(frames[rows], sr / f0[rows]) >= voicing_threshold
+    f0, shr = np.where(voiced, f0, 0.0), np.where(voiced, shr, 0.0)
     times = (np.arange(m) * hop + seg / 2) / sr
-    return ShrResult(times=times, f0=f0, shr=np.where(voiced, shr, 0.0), voiced=voiced)
+    return ShrResult(times=times, f0=f0, shr=shr, voiced=voiced)
+
+
+def _sun_rule(frames, fftlen, limit, interp, shift, interp_logf, min_bin, lower, upper, threshold, f0_max):
+    """Sun's SHR rule on frames (k, seg): (f0 in Hz, SHR, voiced by a positive peak), each of shape (k,)."""
+    spec = np.abs(np.fft.rfft(frames * np.hamming(frames.shape[1]), fftlen, axis=1))  # (k, fftlen/2+1)
+    amp = (interp @ spec[:, : limit + 2].T).T  # (k, L) on the log axis
+    amp -= amp.min(axis=1, keepdims=True)
+    diff = (shift @ amp.T).T  # (k, L) even minus odd shifted sums
+    peak, idx1, mag1, shr = _choose_peak(diff, lower, upper, min_bin, threshold)
+    return _refined_f0(diff, peak, interp_logf, min_bin, f0_max), shr, mag1 > 0
 
 
 def _choose_peak(diff, lower: int, upper: int, min_bin: float, threshold: float):

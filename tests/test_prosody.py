@@ -47,6 +47,32 @@ def test_shr_fine_accuracy_and_frame_grid():
     assert np.median(err) < 0.01  # parabolic refinement beats the 1.3 % log-grid step
 
 
+def test_shr_gates_computed_on_the_frames_they_can_pass_equal_the_rule_on_every_frame():
+    """Sun's rule and the periodicity gate run only where the earlier gates left a frame voiced; the
+    result equals the rule on every frame with the gates applied afterwards (a narration with pauses)."""
+    from cuebench.models import shr as shr_module
+    from cuebench.sim.teacher.voice import narrate
+
+    x, sr = narrate(1.2, 3.6, 5.5, rng=np.random.default_rng(3))
+    x = np.concatenate([np.zeros(sr // 2), x, 1e-6 * np.random.default_rng(4).standard_normal(sr // 2)])
+    got = shr_pitch(x, sr)
+    every = shr_pitch(x, sr, silence_db=np.inf, voicing_threshold=0.0)    # the rule on every frame
+    seg, hop = int(round(0.040 * sr)), int(round(0.010 * sr))
+    frames = np.lib.stride_tricks.sliding_window_view(x, seg)[::hop]
+    frames = frames - frames.mean(axis=1, keepdims=True)
+    e_db = 10 * np.log10(np.sum(frames ** 2, axis=1) + 1e-20)
+    with np.errstate(divide="ignore"):
+        periodic = shr_module._periodicity(frames, sr / every.f0) >= 0.45
+    want = every.voiced & (e_db > e_db.max() - 40.0) & periodic
+    assert 0.2 < want.mean() < 0.8   # both kinds of frame are there
+    np.testing.assert_array_equal(got.voiced, want)
+    np.testing.assert_allclose(got.f0, np.where(want, every.f0, 0.0), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(got.shr, np.where(want, every.shr, 0.0), rtol=1e-12, atol=0)
+    silent = shr_pitch(np.zeros(sr // 4), sr)
+    assert not silent.voiced.any() and not silent.f0.any()
+    assert not shr_pitch(x, sr, silence_db=0.0).voiced.any()   # no frame is louder than the loudest
+
+
 def test_shr_picks_the_subharmonic_under_period_doubling():
     # every other glottal period attenuated: strong subharmonic at f0/2 -> SHR above threshold
     t = np.arange(SR) / SR
