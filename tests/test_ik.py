@@ -184,3 +184,18 @@ def test_track_across_workspace_from_nearby_start():
         sol = ik.track(x[None], q0=q + rng.uniform(-0.1, 0.1, 4))
         assert k.within_limits(sol).all()
         assert np.linalg.norm(k.forward_batch(sol)[0] - x) < 1e-6
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2 ** 16), n=st.integers(1, 40))
+def test_geometric_on_stacked_targets_equals_one_call_per_elevation(seed, n):
+    """The teacher solves every candidate elevation in one call: row by row it is the same arithmetic
+    (bit for bit) as one call per elevation, reachable or not."""
+    rng = np.random.default_rng(seed)
+    x = k.shoulder_position() + rng.uniform(-0.2, 0.2, size=(n, 3))
+    cand = np.radians(np.arange(0.0, 61.0, 2.5))
+    q_one = np.stack([ik.geometric(x, np.full(n, c), strict=False)[0] for c in cand])
+    ok_one = np.stack([ik.geometric(x, np.full(n, c), strict=False)[1] for c in cand])
+    q, ok = ik.geometric(np.tile(x, (len(cand), 1)), np.repeat(cand, n), strict=False)
+    np.testing.assert_array_equal(q.reshape(len(cand), n, 4), q_one)
+    np.testing.assert_array_equal(ok.reshape(len(cand), n), ok_one)

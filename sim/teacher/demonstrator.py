@@ -392,7 +392,9 @@ class Teacher:
     def _joints(X, t, rng):
         """Closed-form IK with a smooth elbow-elevation profile inside the joint ranges (with margin)."""
         cand = np.radians(np.arange(0.0, 61.0, 2.5))
-        q_all = np.stack([ik.geometric(X[::5], np.full(len(X[::5]), c), strict=False)[0] for c in cand])
+        Xs = X[::5]   # every candidate elevation in one call (row by row the same arithmetic as one call each)
+        q_all = ik.geometric(np.tile(Xs, (len(cand), 1)), np.repeat(cand, len(Xs)), strict=False)[0]
+        q_all = q_all.reshape(len(cand), len(Xs), 4)
         okc = [c for c, qq in zip(cand, q_all) if np.all((qq > JOINT_LIMITS[:, 0] + JOINT_MARGIN)
                                                           & (qq < JOINT_LIMITS[:, 1] - JOINT_MARGIN))]
         if not okc:
