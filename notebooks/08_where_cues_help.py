@@ -45,8 +45,9 @@
 # with one condition per (point, method): every point of a curve runs on the same session seeds
 # and hence the same test situations, so the session and situation effects are shared by all
 # points, and a point's three methods share its demonstrations. Population success in a new
-# session (the sessions' expected success, Bayesian bootstrap over sessions) with 94% HDIs; R-hat, ESS and divergences are reported, and an unconverged fit gives no
-# verdict. The novelty bins pool episodes of different runs, which is not the paired grid the
+# session (the sessions' expected success, Bayesian bootstrap over sessions) with 94% HDIs; R-hat, ESS
+# and divergences are reported. A fit that fails them is refitted with 2x, then 4x the draws (the next
+# seed each time; `attempts` in the table); one that still fails gives no verdict. The novelty bins pool episodes of different runs, which is not the paired grid the
 # model needs; their 94% intervals come from a bootstrap over sessions within each run.
 #
 # **Rule, fixed before the data** (`cuebench.sim.workbench.where_cues.cue_effect`): cues *help* at
@@ -275,12 +276,15 @@ def listed(points):
 
 
 d2, dx, d0, d1 = bayes_spread.loc["2 mm"], bayes_spread.loc["expert"], bayes_rel.loc["R=0"], bayes_rel.loc["R=1"]
-sentence = (f"bayes - none is {d2['mean']:+.2f} [{d2['low']:+.2f}, {d2['high']:+.2f}] at 2 mm and "
-            f"{dx['mean']:+.2f} for the expert; by the HDI rule (d)'s cues help at {listed(helps_at)}, "
-            f"hurt at {listed(hurts_at)}; Eq. 3 helps at {listed(alpha_helps_at)}. On naive near-copies (d)'s "
-            f"expert-learned cue strength helps at {listed(rel_helps)}, hurts at {listed(rel_hurts)} "
-            f"({d0['mean']:+.2f} at R=0, {d1['mean']:+.2f} at R=1).")
 unconverged = [k for k, f in fits.items() if not f["diagnostics"]["converged"]]
+# An unconverged curve's bands are empty because its verdicts read "unconverged": say so, not "at no point".
+spread_bands = (f"by the HDI rule (d)'s cues help at {listed(helps_at)}, hurt at {listed(hurts_at)}; Eq. 3 helps "
+                f"at {listed(alpha_helps_at)}" if "spread" not in unconverged else "no band by the HDI rule")
+rel_bands = (f"(d)'s expert-learned cue strength helps at {listed(rel_helps)}, hurts at {listed(rel_hurts)}"
+             if "reliability" not in unconverged else "no verdict on (d)'s expert-learned cue strength")
+sentence = (f"bayes - none is {d2['mean']:+.2f} [{d2['low']:+.2f}, {d2['high']:+.2f}] at 2 mm and "
+            f"{dx['mean']:+.2f} for the expert; {spread_bands}. On naive near-copies {rel_bands} "
+            f"({d0['mean']:+.2f} at R=0, {d1['mean']:+.2f} at R=1).")
 if not_run:
     sentence = f"Not run (teacher could not demonstrate): {', '.join(not_run)}. " + sentence
 if unconverged:

@@ -112,3 +112,31 @@ def test_fit_curve_recovers_a_known_effect_and_its_absence():
         for m in ("none", "bayes"):
             assert r.loc[(p, m), "rate"] == float(ds["success"].sel(condition=m).mean())
             assert r.loc[(p, m), "low"] <= r.loc[(p, m), "mean"] <= r.loc[(p, m), "high"]
+
+
+def _fake_fits(converged_at, calls):
+    """A stand-in for ``fit_success`` whose fit converges at attempt ``converged_at`` (None: never)."""
+    def fit_success(y, names, pairs, draws, tune, seed, cores):
+        calls.append((draws, tune, seed))
+        ok = converged_at is not None and len(calls) >= converged_at
+        pop = {"mean": 0.5, "hdi94": [0.4, 0.6]}
+        return {"conditions": {n: {"success_rate": float(y[i].mean()), "population": pop} for i, n in enumerate(names)},
+                "contrasts": [{"a": a, "b": b, "mean": 0.3, "hdi94": [0.1, 0.5], "p_a_better": 0.99, "exact_p": 0.01}
+                              for a, b in pairs],
+                "diagnostics": {"r_hat_max": 1.005 if ok else 1.02, "ess_bulk_min": 900.0, "divergences": 0,
+                                "converged": ok}}
+    return fit_success
+
+
+@pytest.mark.parametrize("converged_at,attempts,effect", [(1, 1, "helps"), (3, 3, "helps"), (None, 3, "unconverged")])
+def test_fit_curve_refits_longer_until_the_diagnostics_pass(monkeypatch, converged_at, attempts, effect):
+    from cuebench.models import success
+
+    calls = []
+    monkeypatch.setattr(success, "fit_success", _fake_fits(converged_at, calls))
+    run = _run([[[0, 1]] * 2, [[1, 1]] * 2])
+    fit = wc.fit_curve({"p": run}, ("none", "bayes"), draws=300, seed=7)
+    assert calls == [(f * 300, f * 300, 7 + i) for i, f in enumerate(wc.ATTEMPTS[:attempts])]
+    assert fit["diagnostics"]["attempts"] == attempts
+    assert fit["diagnostics"]["converged"] == (converged_at is not None)
+    assert list(fit["contrasts"]["effect"]) == [effect]

@@ -58,11 +58,19 @@ def curve_outcomes(runs: dict, methods) -> tuple[np.ndarray, list[str]]:
     return np.stack(ys), names
 
 
+#: Draws (and tuning steps) of each attempt of a curve's fit, as multiples of ``draws``: a fit that fails
+#: its diagnostics is refitted longer with the next seed. Measured on the spread curve of a fresh report
+#: (24 conditions x 10 sessions x 3 situations): R-hat 1.0086 with bulk ESS 324 at 1000 draws, R-hat
+#: 1.0107 (sigma_session) at 2000, 1.0014 at 4000.
+ATTEMPTS = (1, 2, 4)
+
+
 def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000, seed: int = 0) -> dict:
     """One hierarchical fit per curve; rows per (point, method) and per contrast against ``none``.
 
-    Refits once with twice the draws when the first fit fails its diagnostics; the returned
-    ``diagnostics`` are those of the fit used, and an unconverged fit's contrasts read ``unconverged``.
+    A fit that fails its diagnostics is refitted with more draws (:data:`ATTEMPTS`, seeds ``seed``,
+    ``seed + 1``, ...); the returned ``diagnostics`` are those of the fit used, with ``attempts``, and
+    an unconverged last attempt's contrasts read ``unconverged``.
     """
     from cuebench.models.success import fit_success
     from cuebench.sim.cores import available_cores
@@ -70,10 +78,12 @@ def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000,
     y, names = curve_outcomes(runs, methods)
     others = [m for m in methods if m != "none"]
     pairs = [(f"{p}|{m}", f"{p}|none") for p in runs for m in others]
-    fit = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed, cores=available_cores())
-    if not fit["diagnostics"]["converged"]:
-        fit = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed + 1,
+    for attempt, factor in enumerate(ATTEMPTS, start=1):
+        fit = fit_success(y, names, pairs=pairs, draws=factor * draws, tune=factor * draws, seed=seed + attempt - 1,
                           cores=available_cores())
+        if fit["diagnostics"]["converged"]:
+            break
+    fit["diagnostics"] = {**fit["diagnostics"], "attempts": attempt}
     ok = bool(fit["diagnostics"]["converged"])
     rates = pd.DataFrame([{"point": n.split("|")[0], "method": n.split("|")[1], "rate": c["success_rate"],
                            "mean": c["population"]["mean"], "low": c["population"]["hdi94"][0],
@@ -141,4 +151,4 @@ def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0
     return pd.DataFrame(out).sort_values(["low_edge", "method"]).reset_index(drop=True)
 
 
-__all__ = ["EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table", "pooled_novelty"]
+__all__ = ["ATTEMPTS", "EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table", "pooled_novelty"]
