@@ -32,8 +32,10 @@ def assert_same_fit(ours, gm, X, bound_rtol=1e-10, same_start=True):
     for k, (U, V) in enumerate(zip(ours.precisions_cholesky, gm.precisions_cholesky_)):
         slack = 50 * np.finfo(float).eps * np.linalg.cond(gm.covariances_[k]) * np.abs(V).max()
         np.testing.assert_allclose(U, V, rtol=1e-8, atol=max(1e-10, slack), err_msg=f"component {k}")
-    assert ours.score == pytest.approx(gm.score(X), rel=bound_rtol)
-    assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=bound_rtol)
+    # The score and the lower bound are means of per-point log densities of order one, which can cancel
+    # to near 0 (0.116 on 5 components of 20 points in 3-D): the allowance is relative to the terms' scale.
+    assert ours.score == pytest.approx(gm.score(X), rel=bound_rtol, abs=bound_rtol)
+    assert ours.lower_bound == pytest.approx(gm.lower_bound_, rel=bound_rtol, abs=bound_rtol)
     if same_start:   # a start chosen by a rounding-broken tie between starts may have stopped elsewhere
         assert ours.n_iter == gm.n_iter_ and ours.converged == gm.converged_
 
@@ -69,6 +71,7 @@ def clustered(seed, n, d, k, collapse=0.0):
        collapse=st.sampled_from([0.0, 0.0, 0.3]), max_iter=st.sampled_from([0, 1, 5, 100]))
 @example(seed=16621, n=20, d=5, k=6, n_init=1, tol=1e-3, reg=1e-6, collapse=0.0, max_iter=1)   # cond 1.2e7
 @example(seed=15213, n=169, d=5, k=3, n_init=2, tol=1e-3, reg=1e-6, collapse=0.0, max_iter=5)  # tied starts
+@example(seed=3586, n=20, d=3, k=5, n_init=2, tol=1e-3, reg=1e-6, collapse=0.0, max_iter=1)    # score near 0
 def test_fit_equals_sklearn(seed, n, d, k, n_init, tol, reg, collapse, max_iter):
     X = clustered(seed, n, d, k, collapse)
     kw = dict(reg_covar=reg, n_init=n_init, max_iter=max_iter, tol=tol, random_state=seed % 1000)
