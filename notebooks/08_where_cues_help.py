@@ -47,7 +47,8 @@
 # points, and a point's three methods share its demonstrations. Population success in a new
 # session (the sessions' expected success, Bayesian bootstrap over sessions) with 94% HDIs; R-hat, ESS
 # and divergences are reported. A fit that fails them is refitted with 2x, then 4x the draws (the next
-# seed each time; `attempts` in the table); one that still fails gives no verdict. The novelty bins pool episodes of different runs, which is not the paired grid the
+# seed each time; `attempts` in the table); one that still fails gives no verdict. The novelty bins
+# pool episodes of different runs, which is not the paired grid the
 # model needs; their 94% intervals come from a bootstrap over sessions within each run.
 #
 # **Rule, fixed before the data** (`cuebench.sim.workbench.where_cues.cue_effect`): cues *help* at

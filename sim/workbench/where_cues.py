@@ -151,4 +151,5 @@ def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0
     return pd.DataFrame(out).sort_values(["low_edge", "method"]).reset_index(drop=True)
 
 
-__all__ = ["ATTEMPTS", "EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table", "pooled_novelty"]
+__all__ = ["ATTEMPTS", "EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table",
+           "pooled_novelty"]
