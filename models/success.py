@@ -33,7 +33,9 @@ from its conditional prior (:func:`split_levels`),
 ``ubar | gamma ~ Normal(a sum(gamma) / (b + a C), a b / (b + a C))`` with
 ``a = sigma^2 / S``, ``b = 1.5^2``, and ``beta_c = gamma_c - ubar``. The posterior
 of ``(beta, u, v, sigmas)`` is that of the model as written (tested against the
-direct parametrisation).
+direct parametrisation). nutpie samples it through the log density and gradient written out
+in :mod:`cuebench.models.success_kernel` (equal to PyMC's for :func:`build_model`, tested; no
+compile per shape); ``sampler="pymc"`` samples :func:`build_model` with PyMC's own NUTS.
 
 The population success of condition ``c`` in a new session is the mean success
 over the population of teacher sessions and their situations. It is estimated
@@ -76,6 +78,7 @@ R_HAT_MAX = 1.01
 ESS_BULK_MIN = 400
 HDI_PROB = 0.94
 BETA_SD = 1.5
+SIGMA_SD = 1.5   # HalfNormal scale of sigma_session and sigma_situation
 FREE = ("gamma", "sigma_session", "sigma_situation", "w_session", "z_situation")
 _GH_X, _GH_W = np.polynomial.hermite.hermgauss(40)
 
@@ -118,8 +121,8 @@ def build_model(y):
     dims = ("condition", "session", "situation")
     coords = {"condition": np.arange(C), "session": np.arange(S), "situation": np.arange(M)}
     with pm.Model(coords=coords) as model:
-        sigma_s = pm.HalfNormal("sigma_session", 1.5)
-        sigma_j = pm.HalfNormal("sigma_situation", 1.5)
+        sigma_s = pm.HalfNormal("sigma_session", SIGMA_SD)
+        sigma_j = pm.HalfNormal("sigma_situation", SIGMA_SD)
         # gamma ~ MvNormal(0, BETA_SD^2 I + sigma_s^2/S J), its log density in closed form: no Cholesky
         # factor and triangular solves for numba to compile (about 4 s of every fit's compile).
         gamma = pm.Flat("gamma", dims="condition")
@@ -135,20 +138,14 @@ def build_model(y):
     return model
 
 
-#: Compiled nutpie samplers by outcome shape, for this process: a second fit of the same shape (a refit,
-#: another curve of a study) swaps its outcomes in as data instead of compiling again (a compile costs
-#: 10-20 s; sampling a small experiment about 5 s). Same outcomes and seed, same draws (tested).
-_COMPILED: dict = {}
-
-
 def _sample_nutpie(y, draws: int, tune: int, chains: int, seed: int, target_accept: float, cores=None):
+    """nutpie on the model's log density compiled once for every shape (:mod:`cuebench.models.success_kernel`)."""
     import nutpie
 
-    if y.shape not in _COMPILED:
-        _COMPILED[y.shape] = nutpie.compile_pymc_model(build_model(y))
-    compiled = _COMPILED[y.shape].with_data(y_obs=y)
-    return nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, seed=seed, target_accept=target_accept,
-                         cores=sampler_cores(chains, cores), progress_bar=False)
+    from .success_kernel import nutpie_model
+
+    return nutpie.sample(nutpie_model(y, BETA_SD, SIGMA_SD), draws=draws, tune=tune, chains=chains, seed=seed,
+                         target_accept=target_accept, cores=sampler_cores(chains, cores), progress_bar=False)
 
 
 def level_prior_logp(gamma, a):

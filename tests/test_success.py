@@ -131,18 +131,11 @@ def test_level_prior_is_scipys_multivariate_normal(C, a, seed):
     assert np.isclose(got, multivariate_normal(np.zeros(C), cov).logpdf(g), rtol=1e-10, atol=1e-10)
 
 
-def test_a_second_fit_of_the_same_shape_reuses_the_compiled_sampler_with_the_same_draws():
-    from cuebench.models import success
-
-    ya = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=1)
-    yb = simulate(np.array([-1.0, 0.5]), 0.5, 0.5, S=4, M=3, seed=2)
-    success.fit_success(ya, ["a", "b"], draws=200, tune=200, seed=1)
-    compiled = success._COMPILED[ya.shape]
-    reused = success.fit_success(yb, ["a", "b"], draws=200, tune=200, seed=2)
-    assert success._COMPILED[ya.shape] is compiled           # no new compile for the second outcomes
-    success._COMPILED.clear()
-    fresh = success.fit_success(yb, ["a", "b"], draws=200, tune=200, seed=2)
-    assert reused["conditions"] == fresh["conditions"] and reused["diagnostics"] == fresh["diagnostics"]
+def test_same_outcomes_and_seed_give_the_same_numbers_and_another_seed_other_draws():
+    y = simulate(np.array([0.0, 1.0]), 0.5, 0.5, S=4, M=3, seed=1)
+    runs = [fit_success(y, ["a", "b"], draws=200, tune=200, seed=s) for s in (1, 1, 2)]
+    assert runs[0] == runs[1]
+    assert runs[0]["conditions"]["a"]["population"] != runs[2]["conditions"]["a"]["population"]
 
 
 def test_draws_do_not_depend_on_the_cores():
