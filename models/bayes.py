@@ -46,8 +46,10 @@ Priors (log scale relative to the GMR covariance, cue in [0, 1]):
   with only a few sessions); the predictive ``b`` of a new session, moment-matched
   to a Normal, is the calibrated prior (:class:`CuePrior`, saved as JSON).
 
-Sampling is NUTS with fixed seeds: nutpie (PyMC model, numba backend, low-rank
-mass-matrix adaptation) when installed, else PyMC's own NUTS; target acceptance
+Sampling is NUTS with fixed seeds: nutpie (low-rank mass-matrix adaptation) when installed,
+through the log density written out in :mod:`cuebench.models.envelope_kernel` (equal to the
+PyMC model's, tested; no compile) for the random-walk or no smooth term, else on the PyMC
+model (numba backend); without nutpie PyMC's own NUTS; target acceptance
 0.95. :func:`diagnostics` reports R-hat, bulk and tail ESS and divergences for
 every fit.
 
@@ -584,7 +586,27 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     return idata
 
 
-def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True, key=None):
+def _nutpie_kernel(model, kernel, draws, tune, chains, cores, seed, target_accept, low_rank):
+    """nutpie on the model's log density written out (:mod:`cuebench.models.envelope_kernel`): no compile."""
+    import arviz as az
+    import nutpie
+
+    from .envelope_kernel import nutpie_model
+
+    idata = nutpie.sample(nutpie_model(*kernel), draws=draws, tune=tune, chains=chains, cores=cores,
+                          target_accept=target_accept, seed=int(seed), progress_bar=False,
+                          low_rank_modified_mass_matrix=low_rank)
+    observed = {rv.name: np.asarray(model.rvs_to_values[rv].eval()) for rv in model.observed_RVs}
+    coords = {k: np.asarray(v) for k, v in model.coords.items() if v is not None}
+    dims = {k: list(v) for k, v in model.named_vars_to_dims.items() if k in observed}
+    idata.add_groups({"observed_data": az.dict_to_dataset(observed, coords=coords, dims=dims, default_dims=[])})
+    return idata
+
+
+def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True, key=None, kernel=None):
+    """NUTS on ``model``. nutpie samples ``kernel`` = ``(sessions, spec, prior)`` through the compiled log
+    density of :mod:`cuebench.models.envelope_kernel` when it covers them, else the PyMC model (compiled
+    once per ``key``)."""
     cores = sampler_cores(chains, cores)
     import pymc as pm
 
@@ -592,6 +614,11 @@ def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low
         sampler = default_sampler()
     if sampler not in ("pymc", "nutpie"):
         raise CuebenchError(f"sampler: 'auto', 'pymc' or 'nutpie', got {sampler!r}")
+    if sampler == "nutpie" and kernel is not None:
+        from .envelope_kernel import supports
+
+        if supports(kernel[1], kernel[0]):
+            return _nutpie_kernel(model, kernel, draws, tune, chains, cores, seed, target_accept, low_rank)
     if sampler == "nutpie" and key is not None:
         return _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, low_rank)
     with model:
@@ -638,7 +665,7 @@ def fit_envelope(data: EnvelopeData, spec: EnvelopeSpec = MODEL_A, prior: CuePri
     t0 = _time.perf_counter()
     model = build_model(data, spec, prior)
     idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler,
-                    key=_structure_key(spec, data))
+                    key=_structure_key(spec, data), kernel=([data], spec, prior))
     _attach(idata, model, data, spec, predictive, seed)
     idata.posterior.attrs.update({"cuebench_spec": json.dumps(asdict(spec)),
                                   "cuebench_prior": json.dumps(prior.to_dict())})
@@ -822,7 +849,8 @@ def calibrate(sessions, spec: EnvelopeSpec = MODEL_A, draws: int = 1000, tune: i
         raise CuebenchError("calibrate: needs the log-linear cue link (a cue coefficient to calibrate)")
     t0 = _time.perf_counter()
     model = build_model(sessions, spec)
-    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler)
+    idata = _sample(model, draws, tune, chains, cores, seed, target_accept, sampler,
+                    kernel=(sessions, spec, CuePrior()))
     mu = idata.posterior["mu_b"].values.reshape(-1)
     tb = idata.posterior["tau_b"].values.reshape(-1)
     rng = np.random.default_rng(seed)

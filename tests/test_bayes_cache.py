@@ -1,4 +1,5 @@
-"""The compiled-sampler cache: a reused nutpie model gives the draws of a fresh compile."""
+"""The compiled-sampler cache (specifications sampled from the PyMC model: the HSGP smooth term): a reused
+nutpie model gives the draws of a fresh compile."""
 import numpy as np
 import pytest
 from cuebench.models import bayes as B
@@ -12,7 +13,8 @@ def _data(seed, n):
 
 
 def test_cached_compiled_model_equals_fresh_compile():
-    kw = dict(draws=150, tune=150, chains=2, seed=3, predictive=0, sampler="nutpie")
+    kw = dict(spec=B.EnvelopeSpec(smooth="hsgp", n_basis=8), draws=150, tune=150, chains=2, seed=3, predictive=0,
+              sampler="nutpie")
     first, second = _data(1, 4), _data(2, 5)          # same structure, other data and demo count
     prior = B.CuePrior(-0.5, 0.7)
     B._COMPILED.clear()
@@ -22,7 +24,7 @@ def test_cached_compiled_model_equals_fresh_compile():
     assert len(B._COMPILED) == 1
     B._COMPILED.clear()
     fresh = B.fit_envelope(second, prior=prior, **kw)
-    for name in ("a", "b", "sigma_rw"):
+    for name in ("a", "b", "beta_raw"):
         np.testing.assert_array_equal(reused.draws(name), fresh.draws(name))
     np.testing.assert_array_equal(reused.idata.observed_data["z"].values, second.z)
     # the posterior moved with the data: not the first session's draws

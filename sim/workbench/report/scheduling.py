@@ -273,15 +273,17 @@ def cores_per_task(workers: int) -> int:
 
 
 
-def _warm_up_success_kernel() -> None:
-    """Compile the success model's log density into numba's cache (:mod:`cuebench.models.success_kernel`).
+def _warm_up_kernels() -> None:
+    """Compile the success and envelope models' log densities into numba's cache
+    (:mod:`cuebench.models.success_kernel`, :mod:`cuebench.models.envelope_kernel`).
 
-    A task that starts sampling before this has finished compiles it itself; nothing else changes.
+    A task that starts sampling before this has finished compiles them itself; nothing else changes.
     """
     import importlib
 
-    with contextlib.suppress(Exception):   # a failure here is met again, with its message, by the first fit
-        importlib.import_module("cuebench.models.success_kernel")
+    for name in ("success_kernel", "envelope_kernel"):
+        with contextlib.suppress(Exception):   # a failure here is met again, with its message, by the first fit
+            importlib.import_module(f"cuebench.models.{name}")
 
 def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, workers: int = 2) -> list[StudyResult]:
     """Build the missing derived data, run the selected studies and (re)write the index; return this run's results.
@@ -316,11 +318,11 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
                 sys.stderr.flush()
 
     t_all = time.perf_counter()
-    # Compiled once here rather than by each of the first parallel tasks, which find no cache yet. The success
-    # model's sampler (about 17 s of compile, first needed minutes later) compiles beside the first tasks.
+    # Compiled once here rather than by each of the first parallel tasks, which find no cache yet. The success and
+    # envelope models' log densities (about 17 and 22 s of compile) compile beside the first tasks.
     em.warm_up()
-    success_warm = threading.Thread(target=_warm_up_success_kernel, daemon=True)
-    success_warm.start()
+    kernels_warm = threading.Thread(target=_warm_up_kernels, daemon=True)
+    kernels_warm.start()
     # Sessions evaluated by several studies are computed once per run (cuebench.sim.loop.evaluate.evaluate);
     # a fresh directory each run, so a second run recomputes everything. GMM fits likewise.
     # Each task gets its share of the cores (CUEBENCH_CORES): oversubscribed cores cost more CPU per episode.
@@ -328,7 +330,7 @@ def build_report(out, notebooks_dir=None, only=None, timeout=900, quiet=False, w
     with tempfile.TemporaryDirectory(prefix="cuebench-run-") as cache:
         this_run, data_log = _run_tasks(selected, out, timeout, say, quiet, workers,
                                         extra_env={RUN_CACHE_ENV: cache, **share}, previous_s=previous_s)
-    success_warm.join()
+    kernels_warm.join()
     ran = {r.study: asdict(r) for r in this_run}
     rows = []
     for path in everything:
