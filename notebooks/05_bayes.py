@@ -119,7 +119,7 @@ diag_rows.append({"fit": "(d) shape calibration, 6 expert sessions",
 diag = pd.DataFrame(diag_rows).set_index("fit")
 display(diag.round(3))
 studies.headline("posterior_seconds_model_a", fit_a.seconds, fmt=".1f", unit="s",
-                 description="NUTS posterior for one session (5 demos x 2 frames x T=200 x 3), incl. compilation; goal <= 60 s")
+                 description="NUTS posterior for one session (5 demos x 2 frames x T=200 x 3), incl. any compilation or cache load; goal <= 60 s")
 studies.headline("all_fits_converged", int(diag["ok"].all()), fmt="d",
                  description="1 if every fit above has R-hat <= 1.01, bulk ESS >= 400 and no divergence")
 
