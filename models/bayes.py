@@ -564,7 +564,6 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     data (``pm.Data`` containers) are swapped into the cached compiled model.
     """
     import nutpie
-    import arviz as az
 
     updates = {v.name: v.get_value() for v in model.data_vars}
     compiled = _COMPILED.get(key)
@@ -578,7 +577,13 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
     idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, cores=cores, target_accept=target_accept,
                           seed=int(seed), progress_bar=False,
                           low_rank_modified_mass_matrix=low_rank)
-    # the observed data, as pm.sample would attach them (public API only)
+    return _with_observed(idata, model)
+
+
+def _with_observed(idata, model):
+    """``idata`` with the model's observed data, as ``pm.sample`` would attach them (public API only)."""
+    import arviz as az
+
     observed = {rv.name: np.asarray(model.rvs_to_values[rv].eval()) for rv in model.observed_RVs}
     coords = {k: np.asarray(v) for k, v in model.coords.items() if v is not None}
     dims = {k: list(v) for k, v in model.named_vars_to_dims.items() if k in observed}
@@ -588,7 +593,6 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
 
 def _nutpie_kernel(model, kernel, draws, tune, chains, cores, seed, target_accept, low_rank):
     """nutpie on the model's log density written out (:mod:`cuebench.models.envelope_kernel`): no compile."""
-    import arviz as az
     import nutpie
 
     from .envelope_kernel import nutpie_model
@@ -596,11 +600,7 @@ def _nutpie_kernel(model, kernel, draws, tune, chains, cores, seed, target_accep
     idata = nutpie.sample(nutpie_model(*kernel), draws=draws, tune=tune, chains=chains, cores=cores,
                           target_accept=target_accept, seed=int(seed), progress_bar=False,
                           low_rank_modified_mass_matrix=low_rank)
-    observed = {rv.name: np.asarray(model.rvs_to_values[rv].eval()) for rv in model.observed_RVs}
-    coords = {k: np.asarray(v) for k, v in model.coords.items() if v is not None}
-    dims = {k: list(v) for k, v in model.named_vars_to_dims.items() if k in observed}
-    idata.add_groups({"observed_data": az.dict_to_dataset(observed, coords=coords, dims=dims, default_dims=[])})
-    return idata
+    return _with_observed(idata, model)
 
 
 def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low_rank=True, key=None, kernel=None):

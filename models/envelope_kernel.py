@@ -24,9 +24,9 @@ import math
 
 import numba
 import numpy as np
-from numba import types
 
 from .errors import CuebenchError
+from .nutpie_cfunc import EXPAND_SIGNATURE, LOGP_SIGNATURE, cfunc, deliver, jit
 
 LOG_2PI = math.log(2.0 * math.pi)
 HEADER = 14
@@ -34,23 +34,7 @@ RW_SD = 0.3                  # sigma_rw ~ HalfNormal(0.3) (cuebench.models.bayes
 TAU_B = (2.0, 10.0)          # tau_b ~ Gamma(2, 10)
 
 
-def _jit(fn):
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:   # no cache locator (read-only install): compiled per process
-        return numba.njit(nogil=True)(fn)
-
-
-def _cfunc(sig):
-    def wrap(fn):
-        try:
-            return numba.cfunc(sig, cache=True)(fn)
-        except RuntimeError:
-            return numba.cfunc(sig)(fn)
-    return wrap
-
-
-@_jit
+@jit
 def _layout(data):
     """Header fields and the offsets of the coordinates' blocks (-1: absent)."""
     ns, J, K = int(data[0]), int(data[1]), int(data[3])
@@ -70,12 +54,12 @@ def _layout(data):
     return i, ia, ib, imu, itau, iraw, ial, isig, ist
 
 
-@_jit
+@jit
 def _softplus(u):
     return max(u, 0.0) + math.log1p(math.exp(-abs(u)))
 
 
-@_jit
+@jit
 def _walk(steps, sigma, knot, wts, f):
     """``f (T,) = phi @ (w - mean w)`` with ``w = cumsum(sigma * steps)``; ``phi`` as its two weights per step
     (``wts[t]`` on knots ``knot[t]`` and ``knot[t] + 1``: linear interpolation)."""
@@ -92,7 +76,7 @@ def _walk(steps, sigma, knot, wts, f):
         f[t] = wts[t, 0] * w[k] + wts[t, 1] * w[k + 1]
 
 
-@_jit
+@jit
 def _walk_grad(steps, sigma, knot, wts, H, g_steps):
     """Back through :func:`_walk`: ``d/d steps`` into ``g_steps`` (K,); returns ``d/d log sigma``."""
     K = steps.shape[0]
@@ -110,7 +94,7 @@ def _walk_grad(steps, sigma, knot, wts, H, g_steps):
     return dls
 
 
-@_jit
+@jit
 def log_density(x, data):
     """PyMC's ``model.logp()`` of the envelope model (every constant, scipy's) and its gradient at ``x``.
 
@@ -200,38 +184,24 @@ def log_density(x, data):
     return lp, g
 
 
-_LOGP_SIG = types.int64(types.uint64, types.CPointer(types.double), types.CPointer(types.double),
-                        types.CPointer(types.double), types.CPointer(types.double))
-_EXPAND_SIG = types.int64(types.uint64, types.uint64, types.CPointer(types.double),
-                          types.CPointer(types.double), types.CPointer(types.double))
-
-
-@_jit
+@jit
 def _data_size(head):
     ns, J, T, K, n_tot = int(head[0]), int(head[1]), int(head[2]), int(head[3]), int(head[12])
     return HEADER + ns + (3 * T if head[7] != 0.0 else 0) + 2 * n_tot * J * T
 
 
-@_cfunc(_LOGP_SIG)
+@cfunc(LOGP_SIGNATURE)
 def _c_logp(dim, x_, grad_, logp_, data_):
-    """nutpie's logp signature (return codes as nutpie's own: 3 gradient, 4 log density not finite)."""
+    """nutpie's logp signature (:mod:`cuebench.models.nutpie_cfunc`)."""
     data = numba.carray(data_, (_data_size(numba.carray(data_, (HEADER,))),))
     n = _layout(data)[0]
     if dim != n:
         return -1
     lp, g = log_density(numba.carray(x_, (n,)), data)
-    if not math.isfinite(lp):
-        return 4
-    grad = numba.carray(grad_, (n,))
-    for i in range(n):
-        if not math.isfinite(g[i]):
-            return 3
-        grad[i] = g[i]
-    logp_[0] = lp
-    return 0
+    return deliver(lp, g, numba.carray(grad_, (n,)), logp_)
 
 
-@_jit
+@jit
 def expand_into(x, data, out):
     """The model's variables at ``x`` in :func:`variables` order (constrained; ``b_session`` for several sessions)."""
     ns, J, K = int(data[0]), int(data[1]), int(data[3])
@@ -260,7 +230,7 @@ def expand_into(x, data, out):
     return o
 
 
-@_cfunc(_EXPAND_SIG)
+@cfunc(EXPAND_SIGNATURE)
 def _c_expand(dim, n_expanded, x_, out_, data_):
     data = numba.carray(data_, (_data_size(numba.carray(data_, (HEADER,))),))
     n = _layout(data)[0]

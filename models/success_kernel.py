@@ -28,9 +28,9 @@ import math
 
 import numba
 import numpy as np
-from numba import types
 
 from .errors import CuebenchError
+from .nutpie_cfunc import EXPAND_SIGNATURE, LOGP_SIGNATURE, cfunc, deliver, jit
 
 LOG_2PI = math.log(2.0 * math.pi)
 #: Above ``OVERFLOW_LOGIT / C`` a logit could overflow the product of ``C`` factors ``1 + e^eta``.
@@ -40,26 +40,7 @@ EXP_SAFE = 300.0
 HEADER = 5   # user data: C, S, M, beta_sd, sigma_sd, then y summed over (session, situation) and over conditions
 
 
-def _jit(**kwargs):
-    """``numba.njit`` with an on-disk cache where numba finds a writable place for it."""
-    def wrap(fn):
-        try:
-            return numba.njit(cache=True, nogil=True, **kwargs)(fn)
-        except RuntimeError:   # no cache locator (read-only install): compiled per process
-            return numba.njit(nogil=True, **kwargs)(fn)
-    return wrap
-
-
-def _cfunc(sig):
-    def wrap(fn):
-        try:
-            return numba.cfunc(sig, cache=True)(fn)
-        except RuntimeError:
-            return numba.cfunc(sig)(fn)
-    return wrap
-
-
-@_jit()
+@jit
 def zero_sum(f):
     """PyMC's ``ZeroSumTransform.backward`` on one axis: ``S - 1`` free values -> ``S`` values summing to 0."""
     n = f.shape[0] + 1
@@ -74,7 +55,7 @@ def zero_sum(f):
     return w
 
 
-@_jit()
+@jit
 def _episode_terms(eta):
     """``(softplus(eta), expit(eta))`` in the stable form."""
     e = math.exp(-abs(eta))
@@ -83,7 +64,7 @@ def _episode_terms(eta):
     return math.log1p(e), e / (1.0 + e)
 
 
-@_jit()
+@jit
 def _likelihood(gamma, t, y_sj, grad_gamma, r_sj):
     """Bernoulli-logit log-likelihood of logits ``gamma[c] + t[s, j]`` minus its linear part ``sum y eta``;
     adds ``sum_sj p`` to ``grad_gamma`` (C,) and writes ``r_sj = y_sj - sum_c p`` (S, M)."""
@@ -118,7 +99,7 @@ def _likelihood(gamma, t, y_sj, grad_gamma, r_sj):
     return -soft
 
 
-@_jit()
+@jit
 def log_density(x, C, S, M, y_c, y_sj, beta_sd, sigma_sd):
     """Log density (PyMC's ``model.logp()``, every constant included) and its gradient at ``x``.
 
@@ -181,20 +162,14 @@ def log_density(x, C, S, M, y_c, y_sj, beta_sd, sigma_sd):
     return lp, g
 
 
-_LOGP_SIG = types.int64(types.uint64, types.CPointer(types.double), types.CPointer(types.double),
-                        types.CPointer(types.double), types.CPointer(types.double))
-_EXPAND_SIG = types.int64(types.uint64, types.uint64, types.CPointer(types.double),
-                          types.CPointer(types.double), types.CPointer(types.double))
-
-
-@_jit()
+@jit
 def _n_dim(C, S, M):
     return 2 + C + S - 1 + S * M
 
 
-@_cfunc(_LOGP_SIG)
+@cfunc(LOGP_SIGNATURE)
 def _c_logp(dim, x_, grad_, logp_, data_):
-    """nutpie's logp signature (return codes as nutpie's own: 3 gradient, 4 log density not finite)."""
+    """nutpie's logp signature (:mod:`cuebench.models.nutpie_cfunc`)."""
     head = numba.carray(data_, (HEADER,))
     C, S, M = int(head[0]), int(head[1]), int(head[2])
     n = _n_dim(C, S, M)
@@ -203,17 +178,10 @@ def _c_logp(dim, x_, grad_, logp_, data_):
     data = numba.carray(data_, (HEADER + C + S * M,))
     x, grad = numba.carray(x_, (n,)), numba.carray(grad_, (n,))
     lp, g = log_density(x, C, S, M, data[HEADER:HEADER + C], data[HEADER + C:].reshape((S, M)), head[3], head[4])
-    if not math.isfinite(lp):
-        return 4
-    for i in range(n):
-        if not math.isfinite(g[i]):
-            return 3
-        grad[i] = g[i]
-    logp_[0] = lp
-    return 0
+    return deliver(lp, g, grad, logp_)
 
 
-@_cfunc(_EXPAND_SIG)
+@cfunc(EXPAND_SIGNATURE)
 def _c_expand(dim, n_expanded, x_, out_, data_):
     """The model's variables from a point: both sigmas, gamma, w_session (S, summing to 0), z_situation."""
     head = numba.carray(data_, (HEADER,))
