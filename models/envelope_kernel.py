@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import CuebenchError
 from .nutpie_cfunc import EXPAND_SIGNATURE, LOGP_SIGNATURE, cfunc, deliver, jit
+from .smooth_bases import rw_basis
 
 LOG_2PI = math.log(2.0 * math.pi)
 HEADER = 14
@@ -254,8 +255,6 @@ def supports(spec, sessions) -> bool:
 
 def user_data(sessions, spec, prior) -> np.ndarray:
     """Pack the sessions' squared residual norms and cues, the random walk's weights and the specification."""
-    from .bayes import rw_basis
-
     sessions = list(sessions)
     if not sessions or not supports(spec, sessions):
         raise CuebenchError("envelope kernel: this specification or these sessions are not covered (see supports)")
