@@ -350,8 +350,11 @@ def expand(x, sessions, spec, prior) -> dict:
     sessions = list(sessions)
     data = user_data(sessions, spec, prior)
     var = variables(sessions, spec)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.shape != (int(_layout(data)[0]),):
+        raise CuebenchError(f"point: expected {int(_layout(data)[0])} coordinates, got shape {x.shape}")
     out = np.empty(sum(int(np.prod(s)) for _, s, _ in var))
-    expand_into(np.ascontiguousarray(x, dtype=np.float64), data, out)
+    expand_into(x, data, out)
     res, o = {}, 0
     for name, shape, _ in var:
         m = int(np.prod(shape))

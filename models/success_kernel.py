@@ -18,7 +18,7 @@ gradient (tested equal to PyMC's ``compile_logp``/``compile_dlogp`` of the model
 About 40 us per evaluation on that experiment. The function is a ``numba.cfunc`` with nutpie's
 C signature, so the sampler calls it without Python (and without the GIL, so chains run on
 threads in parallel); it and the expansion to the model's variables are compiled once and kept
-in numba's on-disk cache (loaded in well under a second). The outcomes enter as data
+in numba's on-disk cache (importing the module, numba included, takes about 2 s once cached). The outcomes enter as data
 (``user_data``: the shape, the prior scales and the sums of ``y``), so one compiled function
 serves every experiment.
 """
@@ -247,9 +247,10 @@ def nutpie_model(y, beta_sd: float, sigma_sd: float):
 
 def expand(x, y) -> dict:
     """The model's variables at point ``x`` (as the sampler records them), for tests."""
-    y = np.asarray(y, dtype=np.float64)
-    C, S, M = y.shape
+    C, S, M = (int(v) for v in user_data(y, 1.0, 1.0)[:3])   # checks y's shape
     x = np.asarray(x, dtype=np.float64)
+    if x.shape != (_n_dim(C, S, M),):
+        raise CuebenchError(f"point: expected {_n_dim(C, S, M)} coordinates, got shape {x.shape}")
     return {"sigma_session": np.exp(x[0]), "sigma_situation": np.exp(x[1]), "gamma": x[2:2 + C].copy(),
             "w_session": zero_sum(np.ascontiguousarray(x[2 + C:1 + C + S])), "z_situation": x[1 + C + S:].reshape(S, M)}
 

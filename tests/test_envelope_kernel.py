@@ -145,3 +145,5 @@ def test_basis_that_is_not_an_interpolation_is_refused():
 def test_bad_point_is_refused():
     with pytest.raises(CuebenchError, match="coordinates"):
         log_density_of(np.zeros(3), SESSIONS[:1], B.MODEL_A, PRIOR)
+    with pytest.raises(CuebenchError, match="coordinates"):
+        expand(np.zeros(3), SESSIONS[:1], B.MODEL_A, PRIOR)

@@ -105,3 +105,5 @@ def test_bad_outcomes_are_refused(y, msg):
 def test_bad_point_is_refused():
     with pytest.raises(CuebenchError, match="coordinates"):
         log_density_of(np.zeros(3), outcomes(2, 3, 2, seed=0), BETA_SD, SIGMA_SD)
+    with pytest.raises(CuebenchError, match="coordinates"):
+        expand(np.zeros(3), outcomes(2, 3, 2, seed=0))
