@@ -374,10 +374,11 @@ def extract(audio, sr, method: str = "ac") -> Features:
 # --------------------------------------------------------------------------- HMMs
 
 def _hmm(n_states: int, random_state: int, n_iter: int = 100):
-    from hmmlearn.hmm import GaussianHMM
-    # "scaling": Rabiner's scaled forward-backward, the same fit as "log" (to rounding) in a third of the time
-    return GaussianHMM(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-2,
-                       random_state=random_state, min_covar=1e-3, implementation="scaling")
+    from .gaussian_hmm import factored_class
+    # "scaling": Rabiner's scaled forward-backward, the same fit as "log" (to rounding) in a third of the time;
+    # the factored class is hmmlearn's GaussianHMM with one Cholesky factor per state and EM iteration
+    return factored_class()(n_components=n_states, covariance_type="full", n_iter=n_iter, tol=1e-2,
+                            random_state=random_state, min_covar=1e-3, implementation="scaling")
 
 
 def fit_hmm(sequences, n_states: int = 3, random_state: int = 0, n_iter: int = 100):

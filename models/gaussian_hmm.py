@@ -1,0 +1,77 @@
+"""hmmlearn's full-covariance GaussianHMM with each state's Cholesky factor computed once per EM iteration.
+
+Baum-Welch (:func:`cuebench.models.prosody.fit_hmm`) spends most of its time in
+hmmlearn's ``log_multivariate_normal_density``, which factors every state's
+covariance again for every training sequence of every iteration (a detector is
+trained on hundreds of short utterances) and solves through scipy's
+``solve_triangular`` with its input checks. :class:`FactoredGaussianHMM`
+factors the covariances once when an E-step begins (hmmlearn's
+``_estep_begin`` hook) with the same calls and fallback, and solves with the
+LAPACK routine ``solve_triangular`` calls (``dtrtrs``): the same numbers
+(tests: log densities and whole fits equal hmmlearn's to the bit) in about a
+quarter of the time. Outside an E-step (scoring, decoding) it is hmmlearn's.
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from scipy import linalg
+from scipy.linalg import lapack
+
+#: hmmlearn's jitter when a covariance is not positive definite (stats._log_multivariate_normal_density_full).
+MIN_COVAR = 1.0e-7
+
+
+def cholesky_factors(covars: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """Per state, the lower Cholesky factor and log-determinant hmmlearn uses for a (K, D, D) covariance."""
+    nf = covars.shape[-1]
+    out = []
+    for cv in covars:
+        try:
+            chol = linalg.cholesky(cv, lower=True)
+        except linalg.LinAlgError:
+            try:
+                chol = linalg.cholesky(cv + MIN_COVAR * np.eye(nf), lower=True)
+            except linalg.LinAlgError:
+                raise ValueError("'covars' must be symmetric, positive-definite") from None
+        out.append((chol, 2 * np.sum(np.log(np.diagonal(chol)))))
+    return out
+
+
+def log_density_full(X: np.ndarray, means: np.ndarray, factors) -> np.ndarray:
+    """log N(x | mean_k, L_k L_k^T) of every row of ``X`` (n, D) for every state: (n, K)."""
+    nf = means.shape[1]
+    log_prob = []
+    for mu, (chol, log_det) in zip(means, factors):
+        sol, info = lapack.dtrtrs(chol, (X - mu).T, lower=1)
+        if info != 0:
+            raise ValueError(f"singular Cholesky factor (LAPACK dtrtrs info {info})")
+        log_prob.append(-.5 * (nf * np.log(2 * np.pi) + (sol.T ** 2).sum(axis=1) + log_det))
+    return np.transpose(log_prob)
+
+
+@functools.cache
+def factored_class():
+    """The class (built on first use: hmmlearn is imported only by what trains or scores HMMs)."""
+    from hmmlearn.hmm import GaussianHMM
+
+    class FactoredGaussianHMM(GaussianHMM):
+        """GaussianHMM whose E-step reuses one Cholesky factor per state (``covariance_type="full"``)."""
+
+        _factors = None
+
+        def _estep_begin(self):
+            super()._estep_begin()
+            self._factors = cholesky_factors(self._covars_) if self.covariance_type == "full" else None
+
+        def _do_mstep(self, stats):
+            self._factors = None   # the covariances change
+            super()._do_mstep(stats)
+
+        def _compute_log_likelihood(self, X):
+            if self._factors is None:
+                return super()._compute_log_likelihood(X)
+            return log_density_full(X, self.means_, self._factors)
+
+    return FactoredGaussianHMM
