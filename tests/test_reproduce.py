@@ -57,6 +57,28 @@ def test_rate_limit_bounds_speed_and_keeps_slow_paths(seed, scale):
     np.testing.assert_allclose(rate_limit(slow, 0.04, 6.0)[0], slow)
 
 
+def _rate_limit_arrays(q, dt, vmax):
+    """The recursion written with arrays (the previous implementation)."""
+    out, lim, sat = q.copy(), vmax * dt, 0
+    for t in range(1, len(q)):
+        step = q[t] - out[t - 1]
+        if np.abs(step).max() > lim:
+            sat += 1
+            step = np.clip(step, -lim, lim)
+        out[t] = out[t - 1] + step
+    return out, sat / max(1, len(q) - 1)
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000), scale=st.floats(1e-4, 3.0), n=st.integers(1, 120))
+def test_rate_limit_equals_the_array_recursion_to_the_bit(seed, scale, n):
+    q = np.cumsum(np.random.default_rng(seed).normal(0, scale, (n, 4)), axis=0)
+    out, frac = rate_limit(q, dt=0.05)
+    ref, ref_frac = _rate_limit_arrays(q, 0.05, rate_limit.__defaults__[0])
+    assert out.shape == q.shape and out.dtype == np.float64
+    assert np.array_equal(out, ref) and frac == ref_frac
+
+
 @pytest.mark.parametrize("k,n", [(0, 10), (3, 10), (10, 10), (57, 100)])
 def test_wilson_matches_the_closed_form(k, n):
     """Wilson's score interval written out: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)."""

@@ -43,6 +43,24 @@ def test_check_situation_rejects_bad_layouts():
         W.check_situation("not a situation")
 
 
+def test_check_situation_remembers_only_what_passed():
+    from cuebench.sim.world import situations as S
+    ok = W.sample_situations(1, np.random.default_rng(11))[0]
+    W.check_situation(ok)
+    key = (ok.cylinder.tobytes(), ok.cube.tobytes(), float(W.MIN_DISTANCE))
+    assert key in S._PASSED
+    # the same layout under a stricter distance is checked again, and refused every time
+    strict = ok.distance() + 0.01
+    for _ in range(2):
+        with pytest.raises(CuebenchError, match="apart"):
+            W.check_situation(ok, min_distance=strict)
+    # a situation moved after a check is checked anew
+    moved = W.Situation.on_table([0.40, -0.05], [0.15, -0.15])
+    for _ in range(2):
+        with pytest.raises(CuebenchError, match="reachable table area"):
+            W.check_situation(moved)
+
+
 def test_sample_situations_seeded_and_valid():
     a = W.sample_situations(40, np.random.default_rng(7))
     b = W.sample_situations(40, np.random.default_rng(7))

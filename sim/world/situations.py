@@ -10,6 +10,7 @@ their centres resting on the table.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -123,10 +124,29 @@ def reachable_elevations(points, elevations=np.radians(np.arange(0.0, 61.0, 5.0)
     return el[(ok & inside).reshape(el.size, k).all(axis=1)]
 
 
+#: Object layouts (cylinder, cube, min_distance) that passed :func:`check_situation` in this process: an
+#: episode checks its situation when planning and again when the world resets (the closed-form reach check
+#: costs about 1.5 ms); a layout that fails is checked, and refused, every time.
+_PASSED: OrderedDict = OrderedDict()
+_PASSED_SIZE = 4096
+
+
 def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situation:
     """Raise :class:`CuebenchError` if the objects overlap, lie off the reachable table area, or cannot be stacked."""
     if not isinstance(s, Situation):
         raise CuebenchError(f"situation: expected a Situation, got {type(s).__name__}")
+    key = (s.cylinder.tobytes(), s.cube.tobytes(), float(min_distance))
+    if key in _PASSED:
+        return s
+    _check_layout(s, min_distance)
+    _PASSED[key] = None
+    if len(_PASSED) > _PASSED_SIZE:
+        _PASSED.popitem(last=False)
+    return s
+
+
+def _check_layout(s: Situation, min_distance: float) -> None:
+    """:func:`check_situation`'s checks of the object layout (raise on the first that fails)."""
     if s.distance() < min_distance:
         raise CuebenchError(f"situation: objects {s.distance():.3f} m apart, need at least {min_distance:.3f} m")
     r, a = _polar(np.stack([s.cylinder, s.cube]))
@@ -137,7 +157,6 @@ def check_situation(s: Situation, min_distance: float = MIN_DISTANCE) -> Situati
     if reachable_elevations(key_points(s), margin=0.0).size == 0:
         raise CuebenchError("situation: the arm cannot reach the grasp, transport and release points "
                             "within the HOAP-3 joint ranges")
-    return s
 
 
 def situation_features(situations) -> np.ndarray:
