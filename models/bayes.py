@@ -694,9 +694,51 @@ def predictive_log_density(fit: EnvelopeFit, test: EnvelopeData, cue=None) -> np
     at ``cue`` (frame, time), default the training demonstrations' average cue (the
     envelope reproduction would use).
     """
+    return log_mean_exp(predictive_log_density_draws(fit, test, cue))["lpd"]
+
+
+def predictive_log_density_draws(fit: EnvelopeFit, test: EnvelopeData, cue=None) -> np.ndarray:
+    """Per posterior draw, the log density of each whole test demonstration: (draw, demo)."""
     ls = fit.log_scale_draws(cue)                                               # (S, J, T)
-    lp = envelope_logpdf(test, np.exp(2 * ls)[:, None]).sum(axis=(2, 3))        # (S, demo)
-    return logsumexp(lp, axis=0) - np.log(lp.shape[0])
+    return envelope_logpdf(test, np.exp(2 * ls)[:, None]).sum(axis=(2, 3))     # (S, demo)
+
+
+#: Pareto k-hat above which a Monte Carlo mean of densities rests on a few draws and its error
+#: estimate is not to be trusted (Vehtari et al. 2024, "Pareto smoothed importance sampling").
+PARETO_K_MAX = 0.7
+
+
+def log_mean_exp(lp) -> dict:
+    """``log mean_s exp(lp[s, d])`` per column ``d`` of a (draw, demo) array, with its Monte Carlo error.
+
+    Returns ``{"lpd", "mcse", "pareto_k"}``, each (demo,):
+
+    * ``lpd``: ``logsumexp(lp, axis=0) - log S``;
+    * ``mcse``: the delta-method standard error of that log of a mean, ``sd(w) / (sqrt(S) mean(w))``
+      with ``w = exp(lp - max lp)``, the draws taken as independent (correlated MCMC draws make
+      the true error larger);
+    * ``pareto_k``: the shape of a generalized Pareto fit to the largest ``w``
+      (:func:`arviz.psislw`); above :data:`PARETO_K_MAX` the mean is carried by a few draws
+      and ``mcse`` understates the error (NaN with fewer than 20 draws).
+
+    Whole-demonstration log densities differ by tens of nats between draws, so these means are
+    often carried by a few draws: compare models by them only with this error in view.
+    """
+    lp = np.asarray(lp, float)
+    if lp.ndim != 2 or lp.shape[0] < 1 or not np.all(np.isfinite(lp)):
+        raise CuebenchError(f"log densities: expected a finite (draw, demo) array, got shape {lp.shape}")
+    S = lp.shape[0]
+    w = np.exp(lp - lp.max(axis=0))
+    mcse = w.std(axis=0, ddof=1) / (np.sqrt(S) * w.mean(axis=0)) if S > 1 else np.full(lp.shape[1], np.inf)
+    k = np.full(lp.shape[1], np.nan)
+    if S >= 20:
+        import warnings
+
+        import arviz as az
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # arviz warns for every k above 0.7: reported instead
+            k = np.atleast_1d(az.psislw(lp.T.copy())[1]).astype(float)
+    return {"lpd": logsumexp(lp, axis=0) - np.log(S), "mcse": mcse, "pareto_k": k}
 
 
 # ---------------------------------------------------------------------------

@@ -13,7 +13,11 @@ held-out one. Per model the table gives
   1- and 2-sigma envelopes (nominal 0.683 and 0.954), with the reproduction's
   envelope ``s^2(j, t) Sigma_jt``;
 * ``sharpness``: mean envelope half-width ``sqrt(s^2 Sigma_ii)`` (units of x);
+* ``lpd_mcse`` and ``pareto_k_max``: the Monte Carlo error of a Bayesian model's lpd
+  (:func:`cuebench.models.bayes.log_mean_exp`; 0 and None for plug-in models);
 * the worst convergence diagnostics over the folds' fits.
+
+:func:`best_model` names the best model only when its lead exceeds that error.
 
 Every prediction is the envelope reproduction would use: the cue entering it is
 the training demonstrations' average (frame, time), or Eq. 3's product of means
@@ -25,7 +29,9 @@ import numpy as np
 from scipy.special import ndtr
 
 from .bayes import (
+    PARETO_K_MAX,
     CuePrior,
+    log_mean_exp,
 )
 from . import cue_models
 from .checks import as_float_array, check_probability
@@ -137,7 +143,8 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
     Returns
     -------
     list of dict, one per (model, split): ``model``, ``split`` ("lodo" or "test"),
-    ``lpd`` (sum over held-out demonstrations), ``lpd_per_demo`` (list),
+    ``lpd`` (sum over held-out demonstrations), ``lpd_per_demo`` (list), ``lpd_mcse``
+    (Monte Carlo standard error of ``lpd``), ``pareto_k_max`` (None for plug-in models),
     ``coverage_1sd``, ``coverage_2sd``, ``sharpness``, ``rhat_max``, ``ess_bulk_min``,
     ``divergences``, ``fit_seconds``. ``pandas.DataFrame(rows)`` shows it.
     """
@@ -159,8 +166,10 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
                                      n_components=int(round(np.median(ks))), covariance=covariance)
         for name in models:
             lp, sc, diag = _score_model(name, session, fitters.get(name), x_te, c_te)
-            a = acc.setdefault((name, split), {"lp": [], "sc": [], "diag": []})
-            a["lp"].extend(np.atleast_1d(lp).tolist())
+            a = acc.setdefault((name, split), {"lp": [], "mcse": [], "k": [], "sc": [], "diag": []})
+            a["lp"].extend(np.atleast_1d(lp["lpd"]).tolist())
+            a["mcse"].extend(np.atleast_1d(lp["mcse"]).tolist())
+            a["k"].extend(np.atleast_1d(lp["pareto_k"]).tolist())
             a["sc"].append((sc, len(np.atleast_1d(lp))))
             if diag:
                 a["diag"].append(diag)
@@ -202,24 +211,37 @@ def _check_comparison(x, time, cue, calibrated, models, p_gaze, p_speech, shape_
     return x, time, cue, p_gaze, p_speech, models, test
 
 
+def _exact(lp) -> dict:
+    """A plug-in model's log densities (no Monte Carlo): zero error, no Pareto k."""
+    lp = np.atleast_1d(np.asarray(lp, float))
+    return {"lpd": lp, "mcse": np.zeros_like(lp), "pareto_k": np.full_like(lp, np.nan)}
+
+
 def _score_model(name, session, fitter, x_te, c_te):
-    """(log predictive per test demo, envelope scores, diagnostics or None) of one model in one fold."""
+    """(log predictive per test demo with its Monte Carlo error (:func:`cuebench.models.bayes.log_mean_exp`),
+    envelope scores, diagnostics or None) of one model in one fold."""
     if name == "no cues":
-        return (cue_models.plugin_log_predictive(session, x_te, c_te),
+        return (_exact(cue_models.plugin_log_predictive(session, x_te, c_te)),
                 envelope_scores(x_te, session.mean, session.cov), None)
     if name == "alpha 0.5":
         cov_a = apply_alpha(session.cov, session.joint, 0.5)
-        return (cue_models.plugin_log_predictive(session, x_te, c_te, cov=cov_a),
+        return (_exact(cue_models.plugin_log_predictive(session, x_te, c_te, cov=cov_a)),
                 envelope_scores(x_te, session.mean, cov_a), None)
     fitted = fitter(session)
     mean, cov = fitted.envelope()
-    return fitted.log_predictive(x_te, c_te), envelope_scores(x_te, mean, cov), fitted.diagnostics
+    draws = getattr(fitted, "log_predictive_draws", None)
+    lp = log_mean_exp(draws(x_te, c_te)) if draws is not None else _exact(fitted.log_predictive(x_te, c_te))
+    return lp, envelope_scores(x_te, mean, cov), fitted.diagnostics
 
 
 def _comparison_row(name, split, a) -> dict:
     """One table row from the folds' accumulated scores."""
     w = np.array([k for _, k in a["sc"]], float)
-    row = {"model": name, "split": split, "lpd": float(np.sum(a["lp"])), "lpd_per_demo": [float(v) for v in a["lp"]]}
+    k = np.asarray(a["k"], float)
+    row = {"model": name, "split": split, "lpd": float(np.sum(a["lp"])), "lpd_per_demo": [float(v) for v in a["lp"]],
+           # held-out demonstrations are scored independently: their Monte Carlo errors add in quadrature
+           "lpd_mcse": float(np.sqrt(np.sum(np.square(a["mcse"])))),
+           "pareto_k_max": None if np.all(np.isnan(k)) else float(np.nanmax(k))}
     for key in ("coverage_1sd", "coverage_2sd", "sharpness", "pit_mean"):
         row[key] = float(np.average([s[key] for s, _ in a["sc"]], weights=w))
     if a["diag"]:
@@ -236,9 +258,36 @@ def comparison_table(rows):
     """The rows of :func:`compare_models` as a pandas DataFrame (for notebooks)."""
     import pandas as pd
 
-    cols = ["model", "split", "lpd", "coverage_1sd", "coverage_2sd", "sharpness", "rhat_max",
-            "ess_bulk_min", "divergences", "fit_seconds"]
+    cols = ["model", "split", "lpd", "lpd_mcse", "pareto_k_max", "coverage_1sd", "coverage_2sd", "sharpness",
+            "rhat_max", "ess_bulk_min", "divergences", "fit_seconds"]
     return pd.DataFrame(rows)[cols]
+
+
+#: A model is the best held out only by more than this many Monte Carlo standard errors of the lpd gap.
+BEST_MARGIN_SE = 2.0
+
+
+def best_model(rows, split: str = "lodo") -> dict:
+    """The model with the highest lpd on ``split``, and whether it is clearly the best.
+
+    Rule (fixed before the data): the top model is the best when its lpd exceeds the runner-up's by
+    more than :data:`BEST_MARGIN_SE` Monte Carlo standard errors of the gap (the two errors in
+    quadrature) and neither estimate has a Pareto k above
+    :data:`cuebench.models.bayes.PARETO_K_MAX` (a mean carried by a few draws); otherwise
+    ``"best"`` is None. Returns ``best``, ``top``, ``runner_up``, ``gap`` (nats), ``gap_mcse`` and
+    ``pareto_k_max`` (of the two; None for plug-in models).
+    """
+    rows = sorted((r for r in rows if r["split"] == split), key=lambda r: -r["lpd"])
+    if len(rows) < 2:
+        raise CuebenchError(f"best model: need at least two models on split {split!r}, got {len(rows)}")
+    top, second = rows[0], rows[1]
+    gap = top["lpd"] - second["lpd"]
+    se = float(np.hypot(top["lpd_mcse"], second["lpd_mcse"]))
+    ks = [r["pareto_k_max"] for r in (top, second) if r["pareto_k_max"] is not None]
+    k = max(ks) if ks else None
+    clear = gap > BEST_MARGIN_SE * se and (k is None or k <= PARETO_K_MAX)
+    return {"best": top["model"] if clear else None, "top": top["model"], "runner_up": second["model"],
+            "gap": float(gap), "gap_mcse": se, "pareto_k_max": k}
 
 
 def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibrated: CuePrior | None = None,

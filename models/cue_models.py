@@ -29,10 +29,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import logsumexp
 
 from .bayes import ALPHA_ESTIMATED, MODEL_A, CuePrior, EnvelopeSpec, envelope_logpdf, fit_envelope, \
-    predictive_log_density, prepare
+    log_mean_exp, predictive_log_density_draws, prepare
 from .bayes_niw import niw_envelope
 from .errors import CuebenchError
 
@@ -98,9 +97,13 @@ class EnvelopeFitted:
         return self.session.mean, self.session.cov * self.scale[..., None, None]
 
     def log_predictive(self, x_test, cue_test) -> np.ndarray:
+        return log_mean_exp(self.log_predictive_draws(x_test, cue_test))["lpd"]
+
+    def log_predictive_draws(self, x_test, cue_test) -> np.ndarray:
+        """Per posterior draw, the log density of each whole test demonstration: (draw, demo)."""
         joint = self.session.joint
-        return predictive_log_density(self.fit, self.session.test_data(x_test, cue_test),
-                                      cue=None if joint is None else joint.T)
+        return predictive_log_density_draws(self.fit, self.session.test_data(x_test, cue_test),
+                                            cue=None if joint is None else joint.T)
 
     @property
     def diagnostics(self) -> dict:
@@ -147,11 +150,14 @@ class ShapeFitted:
         return self.session.mean, self.session.cov * self.scale[..., None, None]
 
     def log_predictive(self, x_test, cue_test) -> np.ndarray:
+        return log_mean_exp(self.log_predictive_draws(x_test, cue_test))["lpd"]      # (demo,)
+
+    def log_predictive_draws(self, x_test, cue_test) -> np.ndarray:
+        """Per draw of ``b``, the log density of each whole test demonstration: (draw, demo)."""
         b = np.asarray(self.prior.b_draws, float).ravel()
         b = b[np.linspace(0, b.size - 1, min(self.draws, b.size)).astype(int)]
         s2 = np.exp(2.0 * b[:, None, None] * self.session.joint.T[None])              # (S, frame, time)
-        lps = envelope_logpdf(self.session.test_data(x_test, cue_test), s2[:, None]).sum(axis=(2, 3))
-        return logsumexp(lps, axis=0) - np.log(lps.shape[0])                         # (demo,)
+        return envelope_logpdf(self.session.test_data(x_test, cue_test), s2[:, None]).sum(axis=(2, 3))
 
 
 def make(letter: str, *, cue_prior: CuePrior | None = None, shape_prior=None, fit_kwargs=None, niw_kwargs=None,

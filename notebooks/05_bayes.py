@@ -55,6 +55,7 @@ from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import alpha_factor
 from cuebench.models.bayes_compare import (
     MODELS,
+    best_model,
     compare_models,
     comparison_table,
     session_arrays,
@@ -227,7 +228,14 @@ plt.show()
 # five demonstrations of the same seed scored by models fitted on all naive demonstrations
 # (`split = test`). `lpd` is the log predictive density of whole held-out paths in the object
 # frames (nats, summed), coverage the fraction of held-out coordinates inside the 1- and 2-sd
-# envelopes (nominal 0.683, 0.954), sharpness the mean envelope sd (m).
+# envelopes (nominal 0.683, 0.954), sharpness the mean envelope sd (m). A Bayesian model's lpd is a
+# Monte Carlo mean over posterior draws of whole-path densities, which differ by tens of nats between
+# draws, so a few draws carry it: `lpd_mcse` is its Monte Carlo standard error (summed over folds in
+# quadrature; draws taken as independent, so it is a lower bound) and `pareto_k_max` the worst Pareto
+# k of those means (above 0.7 the error estimate itself is not to be trusted). **Rule, fixed before
+# the data** (`cuebench.models.bayes_compare.best_model`): the top model is named the best only when
+# its lpd exceeds the runner-up's by more than 2 Monte Carlo SE of the gap and neither has a Pareto k
+# above 0.7; otherwise the comparison names none.
 
 # %%
 arr_n, arr_e = session_arrays(naive), session_arrays(expert)
@@ -242,9 +250,19 @@ print(f"comparison: {time.perf_counter() - t0:.0f} s")
 table = comparison_table(rows)
 for split in ("lodo", "test"):
     display(table[table["split"] == split].set_index("model").round(3))
-best = table[table["split"] == "lodo"].sort_values("lpd", ascending=False).iloc[0]
-studies.headline("lodo_best_model", str(best["model"]),
-                 description="naive session: best held-out (leave-one-demonstration-out) lpd")
+choice = best_model(rows, "lodo")
+k_text = "none (plug-in models)" if choice["pareto_k_max"] is None else f"{choice['pareto_k_max']:.2f}"
+print(f"top: {choice['top']}, {choice['gap']:.1f} nats above {choice['runner_up']}; Monte Carlo SE of the gap "
+      f"{choice['gap_mcse']:.1f} nats; worst Pareto k of the two {k_text} -> best: {choice['best'] or 'none clear'}")
+best = {"model": choice["best"] or f"none clear (top {choice['top']}, within Monte Carlo error)"}
+studies.headline("lodo_best_model", choice["best"] or "none clear",
+                 description="naive session: best held-out (leave-one-demonstration-out) lpd, named only when it "
+                             "leads by more than 2 Monte Carlo SE and no Pareto k exceeds 0.7")
+studies.headline("lodo_top_gap", choice["gap"], fmt=".1f", unit="nats",
+                 description=f"naive session, LODO lpd of the top model ({choice['top']}) minus the runner-up's "
+                             f"({choice['runner_up']})")
+studies.headline("lodo_top_gap_mcse", choice["gap_mcse"], fmt=".1f", unit="nats",
+                 description="Monte Carlo standard error of that gap (draws taken as independent: a lower bound)")
 for r in rows:
     if r["split"] == "lodo":
         studies.headline(f"lodo_lpd_{r['model']}", r["lpd"], fmt=".0f", unit="nats",

@@ -5,7 +5,7 @@ import re
 
 import numpy as np
 import pytest
-from cuebench.models.bayes_compare import session_arrays
+from cuebench.models.bayes_compare import best_model, session_arrays
 from cuebench.models.bayes_shape import ShapePrior
 from cuebench.models.data import load_demo_set
 from cuebench.models.gmm import GMM
@@ -45,11 +45,16 @@ def test_analyze_the_example(cued, tmp_path, capsys):
     for r in rows.values():
         assert len(r["lpd_per_demo"]) == 3 and abs(sum(r["lpd_per_demo"]) - r["lpd"]) < 1e-6 * abs(r["lpd"])
         assert 0 <= r["coverage_1sd"] <= r["coverage_2sd"] <= 1
-    assert res["best_model"] == max(rows.values(), key=lambda r: r["lpd"])["model"]
+    assert res["top_model"] == max(rows.values(), key=lambda r: r["lpd"])["model"]
+    assert res["best_model"] == best_model(list(rows.values()))["best"]
+    assert res["best_model"] in (res["top_model"], None)
+    for r in rows.values():   # plug-in models have exact lpds; the Bayesian rows carry their Monte Carlo error
+        assert (r["lpd_mcse"] == 0 and r["pareto_k_max"] is None) if r["model"] in ("no cues", "alpha 0.5") \
+            else r["lpd_mcse"] >= 0
     page = (out / "analysis.html").read_text()
     pngs = re.findall(r'data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
     assert len(pngs) == 3 and all(base64.b64decode(p)[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
-    assert "(d) shape" in page and res["best_model"] in page
+    assert "(d) shape" in page and (res["best_model"] or "none clear") in page
 
 
 @pytest.mark.parametrize("case", ["two_demos", "bad_calibration"])

@@ -11,7 +11,8 @@ self-contained HTML page (figures embedded as PNG) and a JSON of the numbers.
 A Bayesian row whose fit fails the convergence checks (R-hat above
 :data:`cuebench.models.bayes.RHAT_MAX`, bulk ESS below
 :data:`cuebench.models.bayes.ESS_MIN`, or any divergence) is shown and marked
-"not converged", and is never named the best model.
+"not converged", and is never named the best model. Nor is a model whose lead in lpd
+lies within the lpd's Monte Carlo error (:func:`cuebench.models.bayes_compare.best_model`).
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import time
 import numpy as np
 import xarray as xr
 from cuebench.models.bayes import ESS_MIN, RHAT_MAX, CuePrior
-from cuebench.models.bayes_compare import compare_models, session_arrays
+from cuebench.models.bayes_compare import best_model, compare_models, session_arrays
 from cuebench.models.bayes_shape import ShapePrior
 from cuebench.models.data import validate_demo_set
 from cuebench.models.errors import CuebenchError
@@ -121,13 +122,17 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
         r["converged"] = None if r["rhat_max"] is None else bool(
             r["rhat_max"] <= RHAT_MAX and r["ess_bulk_min"] >= ESS_MIN and r["divergences"] == 0)
     usable = [r for r in rows if r["converged"] is not False]
-    best = max(usable, key=lambda r: r["lpd"])["model"] if usable else None
+    top = max(usable, key=lambda r: r["lpd"])["model"] if usable else None
+    # the top usable model is named the best only by more than its lpd's Monte Carlo error (best_model's rule)
+    rule = best_model(usable) if len(usable) >= 2 else None
+    best = rule["best"] if rule is not None else top
     say(f"comparison done in {time.perf_counter() - t0:.0f} s; figures")
     result = {
         "demonstrations": int(ds.sizes["demo"]), "time_steps": int(ds.sizes["time"]), "objects": objects,
         "speech_source": str(ds.attrs.get("speech_source", "unknown")),
         "bic": {o: {"k": int(g.n_components_), "bic": {str(k): v for k, v in g.bic_.items()}} for o, g in gmms.items()},
-        "comparison": rows, "best_model": best,
+        "comparison": rows, "best_model": best, "top_model": top,
+        "best_rule": None if rule is None else {k: rule[k] for k in ("runner_up", "gap", "gap_mcse", "pareto_k_max")},
         "settings": {"k_max": int(k_max), "draws": int(draws), "tune": int(tune), "chains": int(chains),
                      "nuts": bool(nuts), "seed": int(seed), "stride": int(stride), "rhat_max": RHAT_MAX, "ess_min": ESS_MIN,
                      "calibrations": sorted(calibrations)},
@@ -208,6 +213,15 @@ def _num(v, fmt="{:.3f}"):
     return "" if v is None else fmt.format(v)
 
 
+def _best_text(result: dict) -> str:
+    """The page's sentence on the best model: its name, or why none is named."""
+    rule = result.get("best_rule")
+    if result["best_model"] is not None or rule is None:
+        return str(result["best_model"])
+    return (f"none clear ({result['top_model']} leads {rule['runner_up']} by {rule['gap']:.1f} nats, "
+            f"Monte Carlo SE {rule['gap_mcse']:.1f})")
+
+
 def html_page(result: dict, title: str) -> str:
     img = {k: base64.b64encode(v).decode("ascii") for k, v in result["figures"].items()}
     rows = []
@@ -240,7 +254,7 @@ last row: Eq. 3's joint cue (product of the demonstrations' means).</p>
 lpd: log predictive density (nats, sum over folds; higher is better); coverage at 1 and 2 sd (nominal 0.683, 0.954);
 sharpness: mean envelope sd (m). Bayesian fits: NUTS {s['draws']} draws after {s['tune']} tuning, {s['chains']} chains;
 converged = R-hat &le; {s['rhat_max']}, bulk ESS &ge; {s['ess_min']}, no divergence, else not used.
-Best usable model: <b>{html.escape(str(result['best_model']))}</b>.</p>
+Best usable model: <b>{html.escape(_best_text(result))}</b>.</p>
 <table><tr><th>model</th><th>lpd</th><th>cov. 1 sd</th><th>cov. 2 sd</th><th>sharpness</th><th>R-hat max</th>
 <th>ESS min</th><th>divergences</th><th>converged</th></tr>{''.join(rows)}</table>
 <p>Numbers: analysis.json beside this page.</p></body></html>
