@@ -170,7 +170,7 @@ def compare_models(x, time, cue, calibrated: CuePrior | None = None, models=MODE
             a["lp"].extend(np.atleast_1d(lp["lpd"]).tolist())
             a["mcse"].extend(np.atleast_1d(lp["mcse"]).tolist())
             a["k"].extend(np.atleast_1d(lp["pareto_k"]).tolist())
-            a["sc"].append((sc, len(np.atleast_1d(lp))))
+            a["sc"].append((sc, len(np.atleast_1d(lp["lpd"]))))
             if diag:
                 a["diag"].append(diag)
     return [_comparison_row(name, split, a) for (name, split), a in acc.items()]
