@@ -29,7 +29,9 @@ import numpy as np
 from scipy.special import ndtr
 
 from .bayes import (
+    ESS_MIN,
     PARETO_K_MAX,
+    RHAT_MAX,
     CuePrior,
     log_mean_exp,
 )
@@ -267,19 +269,31 @@ def comparison_table(rows):
 BEST_MARGIN_SE = 2.0
 
 
-def best_model(rows, split: str = "lodo") -> dict:
-    """The model with the highest lpd on ``split``, and whether it is clearly the best.
+def fits_converged(row) -> bool:
+    """Whether a comparison row's fits pass R-hat <= RHAT_MAX, bulk ESS >= ESS_MIN and no divergence
+    in every fold (a plug-in model, with no fit, passes)."""
+    if row.get("rhat_max") is None:
+        return True
+    return bool(row["rhat_max"] <= RHAT_MAX and row["ess_bulk_min"] >= ESS_MIN and row["divergences"] == 0)
 
-    Rule (fixed before the data): the top model is the best when its lpd exceeds the runner-up's by
-    more than :data:`BEST_MARGIN_SE` Monte Carlo standard errors of the gap (the two errors in
+
+def best_model(rows, split: str = "lodo") -> dict:
+    """The model with the highest lpd on ``split`` among those whose fits converged, and whether it is
+    clearly the best.
+
+    Rule (fixed before the data): a model whose fits fail their diagnostics (:func:`fits_converged`)
+    is never named; among the others the top model is the best when its lpd exceeds the runner-up's
+    by more than :data:`BEST_MARGIN_SE` Monte Carlo standard errors of the gap (the two errors in
     quadrature) and neither estimate has a Pareto k above
     :data:`cuebench.models.bayes.PARETO_K_MAX` (a mean carried by a few draws); otherwise
-    ``"best"`` is None. Returns ``best``, ``top``, ``runner_up``, ``gap`` (nats), ``gap_mcse`` and
-    ``pareto_k_max`` (of the two; None for plug-in models).
+    ``"best"`` is None. Returns ``best``, ``top``, ``runner_up``, ``gap`` (nats), ``gap_mcse``,
+    ``pareto_k_max`` (of the two; None for plug-in models) and ``not_converged`` (the models left out).
     """
-    rows = sorted((r for r in rows if r["split"] == split), key=lambda r: -r["lpd"])
+    on_split = [r for r in rows if r["split"] == split]
+    left_out = [r["model"] for r in on_split if not fits_converged(r)]
+    rows = sorted((r for r in on_split if fits_converged(r)), key=lambda r: -r["lpd"])
     if len(rows) < 2:
-        raise CuebenchError(f"best model: need at least two models on split {split!r}, got {len(rows)}")
+        raise CuebenchError(f"best model: need at least two converged models on split {split!r}, got {len(rows)}")
     top, second = rows[0], rows[1]
     gap = top["lpd"] - second["lpd"]
     se = float(np.hypot(top["lpd_mcse"], second["lpd_mcse"]))
@@ -287,7 +301,7 @@ def best_model(rows, split: str = "lodo") -> dict:
     k = max(ks) if ks else None
     clear = gap > BEST_MARGIN_SE * se and (k is None or k <= PARETO_K_MAX)
     return {"best": top["model"] if clear else None, "top": top["model"], "runner_up": second["model"],
-            "gap": float(gap), "gap_mcse": se, "pareto_k_max": k}
+            "gap": float(gap), "gap_mcse": se, "pareto_k_max": k, "not_converged": left_out}
 
 
 def session_envelope(x, mean, cov, cue, time, model: str = "(a) generic", calibrated: CuePrior | None = None,

@@ -235,7 +235,8 @@ plt.show()
 # k of those means (above 0.7 the error estimate itself is not to be trusted). **Rule, fixed before
 # the data** (`cuebench.models.bayes_compare.best_model`): the top model is named the best only when
 # its lpd exceeds the runner-up's by more than 2 Monte Carlo SE of the gap and neither has a Pareto k
-# above 0.7; otherwise the comparison names none.
+# above 0.7, among the models whose fits pass R-hat <= 1.01, bulk ESS >= 400 and no divergence in
+# every fold (a fit that fails them is shown, never named); otherwise the comparison names none.
 
 # %%
 arr_n, arr_e = session_arrays(naive), session_arrays(expert)
@@ -252,14 +253,16 @@ for split in ("lodo", "test"):
     display(table[table["split"] == split].set_index("model").round(3))
 choice = best_model(rows, "lodo")
 k_text = "none (plug-in models)" if choice["pareto_k_max"] is None else f"{choice['pareto_k_max']:.2f}"
-print(f"top: {choice['top']}, {choice['gap']:.1f} nats above {choice['runner_up']}; Monte Carlo SE of the gap "
-      f"{choice['gap_mcse']:.1f} nats; worst Pareto k of the two {k_text} -> best: {choice['best'] or 'none clear'}")
+print(f"not converged in some fold (never named): {', '.join(choice['not_converged']) or 'none'}")
+print(f"top of the others: {choice['top']}, {choice['gap']:.1f} nats above {choice['runner_up']}; Monte Carlo SE "
+      f"of the gap {choice['gap_mcse']:.1f} nats; worst Pareto k of the two {k_text} -> best: "
+      f"{choice['best'] or 'none clear'}")
 best = {"model": choice["best"] or f"none clear (top {choice['top']}, within Monte Carlo error)"}
 studies.headline("lodo_best_model", choice["best"] or "none clear",
-                 description="naive session: best held-out (leave-one-demonstration-out) lpd, named only when it "
-                             "leads by more than 2 Monte Carlo SE and no Pareto k exceeds 0.7")
+                 description="naive session: best held-out (leave-one-demonstration-out) lpd among converged fits, "
+                             "named only when it leads by more than 2 Monte Carlo SE and no Pareto k exceeds 0.7")
 studies.headline("lodo_top_gap", choice["gap"], fmt=".1f", unit="nats",
-                 description=f"naive session, LODO lpd of the top model ({choice['top']}) minus the runner-up's "
+                 description=f"naive session, LODO lpd of the top converged model ({choice['top']}) minus the runner-up's "
                              f"({choice['runner_up']})")
 studies.headline("lodo_top_gap_mcse", choice["gap_mcse"], fmt=".1f", unit="nats",
                  description="Monte Carlo standard error of that gap (draws taken as independent: a lower bound)")

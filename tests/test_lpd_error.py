@@ -63,5 +63,15 @@ def test_best_model_only_by_more_than_its_monte_carlo_error():
     assert close["best"] is None and close["top"] == "(a)" and close["runner_up"] == "(d)"
     wild = best_model([_row("(a)", 1000.0, mcse=1.0, k=0.9), _row("no cues", 100.0)])
     assert wild["best"] is None and wild["pareto_k_max"] == 0.9
-    with pytest.raises(CuebenchError, match="two models"):
+    with pytest.raises(CuebenchError, match="two converged models"):
         best_model([_row("(a)", 1.0)])
+
+
+def test_a_fit_that_failed_its_diagnostics_is_never_named():
+    failed = {**_row("(a)", 1000.0, mcse=0.1, k=0.2), "rhat_max": 1.02, "ess_bulk_min": 900.0, "divergences": 0}
+    few = {**_row("(c)", 900.0, mcse=0.1, k=0.2), "rhat_max": 1.001, "ess_bulk_min": 250.0, "divergences": 0}
+    good = {**_row("(d)", 150.0, mcse=1.0, k=0.3), "rhat_max": 1.001, "ess_bulk_min": 900.0, "divergences": 0}
+    r = best_model([failed, few, good, _row("no cues", 100.0)])
+    assert r["top"] == "(d)" and r["best"] == "(d)" and r["not_converged"] == ["(a)", "(c)"]
+    diverged = {**good, "divergences": 1}
+    assert best_model([diverged, _row("no cues", 100.0), _row("alpha 0.5", 50.0)])["top"] == "no cues"
