@@ -257,7 +257,7 @@ print(f"not converged in some fold (never named): {', '.join(choice['not_converg
 print(f"top of the others: {choice['top']}, {choice['gap']:.1f} nats above {choice['runner_up']}; Monte Carlo SE "
       f"of the gap {choice['gap_mcse']:.1f} nats; worst Pareto k of the two {k_text} -> best: "
       f"{choice['best'] or 'none clear'}")
-left_out = f"; not converged, never named: {', '.join(choice['not_converged'])}" if choice["not_converged"] else ""
+left_out = f" (not converged: {', '.join(choice['not_converged'])})" if choice["not_converged"] else ""
 best = {"model": (choice["best"] or f"none clear (top {choice['top']}, within Monte Carlo error)") + left_out}
 studies.headline("lodo_best_model", choice["best"] or "none clear",
                  description="naive session: best held-out (leave-one-demonstration-out) lpd among converged fits, "
@@ -362,6 +362,6 @@ studies.verdict(
               f"{b_a.mean():.2f}); model ({DEFAULT}) learned b_new {shape_prior.summary['b_new_mean']:.2f} across "
               f"expert sessions; over {exp.sizes['session']} new naive sessions bayes vs none: {contrasts['bayes-none']}, "
               f"vs alpha-tuned: {contrasts['bayes-alpha-tuned']}, vs its point estimate: {contrasts['bayes-bayes-point']}, "
-              f"placebo vs none: {contrasts['bayes-placebo-none']}; best held-out lpd among converged fits: {best['model']}."),
+              f"placebo vs none: {contrasts['bayes-placebo-none']}; best converged held-out lpd: {best['model']}."),
     key_figure=fig,
     key_numbers=["naive5_success_none", "naive5_success_bayes", "contrast_bayes_none", "contrast_bayes_alpha_tuned"])
