@@ -209,9 +209,33 @@ def _refined_f0(diff, peak, interp_logf, min_bin: float, f0_max: float) -> np.nd
 
 
 def _periodicity(frames: np.ndarray, lag: np.ndarray) -> np.ndarray:
-    """Window-corrected normalised autocorrelation of each frame at a fractional lag (samples)."""
+    """Window-corrected normalised autocorrelation of each frame at a fractional lag (samples).
+
+    Boersma's ``r(k) / r(0)`` of the Hann-windowed frame divided by the window's own, at the four
+    whole lags around the estimate (the peak may sit a sample away from it) and linearly
+    interpolated at the estimate; the best of these. The autocorrelation is summed directly at
+    those lags (:func:`_lag_products`): only five of its values are read, which a full FFT of each
+    frame (equal to rounding, :func:`_periodicity_fft`) computes at several times the cost.
+    """
     m, seg = frames.shape
-    win = np.hanning(seg + 2)[1:-1]
+    win = _hann_inner(seg)
+    lag = np.clip(lag, 1, seg - 2)
+    lo = np.floor(lag).astype(np.int64)
+    frac = lag - lo
+    lags = np.clip(lo[:, None] + np.arange(-1, 3), 0, seg - 1)          # (m, 4): lo-1 .. lo+2
+    r = np.empty((m, 5))
+    _lag_products(np.ascontiguousarray(frames * win), np.ascontiguousarray(lags), r)
+    rw = _window_autocorrelation(seg)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rn = np.nan_to_num((r[:, 1:] / r[:, :1]) / (rw[lags] / rw[0]))
+    interp = (1 - frac) * rn[:, 1] + frac * rn[:, 2]
+    return np.maximum(interp, rn.max(axis=1))
+
+
+def _periodicity_fft(frames: np.ndarray, lag: np.ndarray) -> np.ndarray:
+    """:func:`_periodicity` through the whole autocorrelation by FFT (the reference it is tested against)."""
+    m, seg = frames.shape
+    win = _hann_inner(seg)
     nfft = 1 << int(np.ceil(np.log2(2 * seg)))
     r = np.fft.irfft(np.abs(np.fft.rfft(frames * win, nfft, axis=1)) ** 2, nfft, axis=1)[:, :seg]
     rw = np.fft.irfft(np.abs(np.fft.rfft(win, nfft)) ** 2, nfft)[:seg]
@@ -222,7 +246,52 @@ def _periodicity(frames: np.ndarray, lag: np.ndarray) -> np.ndarray:
     lo = np.floor(lag).astype(int)
     frac = lag - lo
     rows = np.arange(m)
-    # the autocorrelation peak may sit a sample away from the estimate: take the best of lo-1..lo+2
     cand = np.stack([rn[rows, np.clip(lo + d, 0, seg - 1)] for d in (-1, 0, 1, 2)], axis=1)
     interp = (1 - frac) * rn[rows, lo] + frac * rn[rows, lo + 1]
     return np.maximum(interp, cand.max(axis=1))
+
+
+def _hann_inner(seg: int) -> np.ndarray:
+    """The Hann window of ``seg`` samples without its zero end points."""
+    return np.hanning(seg + 2)[1:-1]
+
+
+@lru_cache(maxsize=8)
+def _window_autocorrelation(seg: int) -> np.ndarray:
+    """``sum_n w(n) w(n + k)`` of :func:`_hann_inner` for k = 0..seg-1 (read-only)."""
+    w = _hann_inner(seg)
+    rw = np.correlate(w, w, mode="full")[seg - 1:]
+    rw.flags.writeable = False
+    return rw
+
+
+def _lag_products(y: np.ndarray, lags: np.ndarray, out: np.ndarray) -> None:
+    """``out[i] = (r_i(0), r_i(lags[i, 0]), ...)`` with ``r_i(k) = sum_n y[i, n] y[i, n + k]``: y (m, seg),
+    lags (m, j) whole lags in 0..seg-1, out (m, j + 1). Compiled on first use (numba, cached on disk)."""
+    global _lag_products
+    _lag_products = _compile_lag_products()
+    _lag_products(y, lags, out)
+
+
+def _lag_products_py(y, lags, out):
+    m, seg = y.shape
+    for i in range(m):
+        s = 0.0
+        for n in range(seg):
+            s += y[i, n] * y[i, n]
+        out[i, 0] = s
+        for j in range(lags.shape[1]):
+            k = lags[i, j]
+            s = 0.0
+            for n in range(seg - k):
+                s += y[i, n] * y[i, n + k]
+            out[i, j + 1] = s
+
+
+def _compile_lag_products():
+    import numba   # here, not at import: numba takes about half a second to import
+
+    try:
+        return numba.njit(cache=True, nogil=True)(_lag_products_py)
+    except RuntimeError:   # no writable cache location: compiled per process
+        return numba.njit(nogil=True)(_lag_products_py)

@@ -73,6 +73,31 @@ def test_shr_gates_computed_on_the_frames_they_can_pass_equal_the_rule_on_every_
     assert not shr_pitch(x, sr, silence_db=0.0).voiced.any()   # no frame is louder than the loudest
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2 ** 32 - 1), m=st.integers(1, 12), seg=st.integers(8, 700),
+       silent=st.booleans())
+def test_periodicity_summed_at_its_lags_equals_the_whole_autocorrelation_by_fft(seed, m, seg, silent):
+    """The voicing gate's autocorrelation, summed directly at the five lags it reads, equals the one
+    read off the FFT of each frame (to rounding), silent frames and lags below 1 (clipped) included.
+
+    Lags up to half the frame: the tracker's (sr / f0_min is half its 40 ms frame). Near the frame's
+    length the window's autocorrelation tends to 0 and the FFT's rounding dominates the ratio."""
+    from cuebench.models import shr as shr_module
+
+    rng = np.random.default_rng(seed)
+    frames = rng.standard_normal((m, seg)) * rng.uniform(1e-4, 1e2, (m, 1))
+    if silent:
+        frames[0] = 0.0
+    lag = rng.uniform(-2.0, seg / 2, m)
+    want = shr_module._periodicity_fft(frames, lag)
+    got = shr_module._periodicity(frames, lag)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-10)
+    rw = shr_module._window_autocorrelation(seg)
+    w = shr_module._hann_inner(seg)
+    k = int(rng.integers(0, seg))
+    assert rw[k] == pytest.approx(float(w[:seg - k] @ w[k:]), rel=1e-12, abs=1e-12)
+
+
 def test_shr_picks_the_subharmonic_under_period_doubling():
     # every other glottal period attenuated: strong subharmonic at f0/2 -> SHR above threshold
     t = np.arange(SR) / SR
