@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -149,26 +150,61 @@ def _recorded_refusal(d: Derived, path: Path, key: dict) -> str | None:
 
 
 def ensure(d: Derived, path=None, force: bool = False, say=None) -> Path:
-    """``d``'s file, built first if missing, stale or unreadable (or ``force``); its path."""
+    """``d``'s file, built first if missing, stale or unreadable (or ``force``); its path.
+
+    The build holds a lock beside the file (:func:`_build_lock`), so processes that need the same
+    derivative at once (test workers, notebooks beside a report) build it once: the others wait,
+    then find it current.
+    """
     say = say or (lambda msg: print(msg, file=sys.stderr, flush=True))
     path = Path(path) if path is not None else d.path
     key = d.key()
-    why = "forced" if force else stale_reason(d, path, key)
-    if why is None:
+    if not force and stale_reason(d, path, key) is None:
         return path
-    refused = None if force else _recorded_refusal(d, path, key)
-    if refused:
-        raise RefusedBuild(f"{refused} (recorded for these inputs; rebuild with --force to retry)")
-    say(f"data: {d.name}: building ({why})")
-    try:
-        d.build(path)
-        d.check(path)
-    except RefusedBuild as exc:
-        write_json({**key, "refused": str(exc)}, d.key_path(path))
-        raise
-    except CuebenchError as exc:
-        raise CuebenchError(f"cannot build {d.name} ({path}): {exc}") from None
-    except Exception as exc:
-        raise CuebenchError(f"cannot build {d.name} ({path}): {type(exc).__name__}: {exc}") from None
-    write_json(key, d.key_path(path))
+    with _build_lock(path):
+        why = "forced" if force else stale_reason(d, path, key)   # built by another process meanwhile?
+        if why is None:
+            return path
+        refused = None if force else _recorded_refusal(d, path, key)
+        if refused:
+            raise RefusedBuild(f"{refused} (recorded for these inputs; rebuild with --force to retry)")
+        say(f"data: {d.name}: building ({why})")
+        try:
+            d.build(path)
+            d.check(path)
+        except RefusedBuild as exc:
+            write_json({**key, "refused": str(exc)}, d.key_path(path))
+            raise
+        except CuebenchError as exc:
+            raise CuebenchError(f"cannot build {d.name} ({path}): {exc}") from None
+        except Exception as exc:
+            raise CuebenchError(f"cannot build {d.name} ({path}): {type(exc).__name__}: {exc}") from None
+        write_json(key, d.key_path(path))
     return path
+
+
+@contextmanager
+def _build_lock(path: Path):
+    """An exclusive advisory lock (``flock``) on ``<file name>.lock`` beside ``path`` while a build runs.
+
+    Where no lock can be had (no ``fcntl``, a directory this process cannot write) the build runs
+    unlocked: its writes are atomic, so a concurrent build costs time, never a half-written file.
+    """
+    try:
+        import fcntl
+    except ImportError:          # not POSIX
+        yield
+        return
+    lock = path.with_name(f"{path.name}.lock")
+    try:
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(lock, "a")
+    except OSError:
+        yield
+        return
+    with fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

@@ -64,6 +64,42 @@ def test_damaged_or_stale_files_are_rebuilt_with_a_reason(data_root, damage, why
     assert said[-1].startswith("data: toy: building (") and why in said[-1]
 
 
+def _ensure_slow_toy(root: str, log: str) -> None:
+    """In a child process: ensure a toy derivative whose build takes a second and logs each run."""
+    import os
+    import time
+
+    os.environ[paths.DATA_ENV] = root
+
+    def build(path):
+        with open(log, "a") as fh:
+            fh.write(f"{os.getpid()}\n")
+        time.sleep(1.0)
+        write_json({"value": 1}, path)
+
+    d = Derived("toy", "toy.json", build=build, inputs=lambda: {"x": 1},
+                check=lambda p: json.loads(p.read_text())["value"])
+    ensure(d, say=lambda m: None)
+
+
+def test_processes_needing_it_at_once_build_it_once(data_root):
+    """Two processes ensure the same missing derivative at the same time: one builds it, the other
+    waits for the lock and finds it current."""
+    import multiprocessing
+
+    log = data_root / "builds.log"
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_ensure_slow_toy, args=(str(data_root), str(log))) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+    assert [p.exitcode for p in procs] == [0, 0]
+    assert len(log.read_text().splitlines()) == 1
+    d = Derived("toy", "toy.json", build=None, inputs=lambda: {"x": 1}, check=lambda p: None)
+    assert stale_reason(d) is None
+
+
 def test_changed_parameters_change_the_key(data_root):
     calls = []
     ensure(_json_derivative(calls, {"x": 1}), say=lambda m: None)
