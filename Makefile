@@ -61,8 +61,12 @@ $(VOICE_MARKERS) &:
 	$(SUDO) apt-get update -qq
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(VOICE_PACKAGES)
 
+# One pytest worker per core (pytest-xdist); a test file stays on one worker, so its module fixtures
+# (the physics agreement runs, the fitted models) are computed once. Derived data a test needs is
+# built once, by whichever worker needs it first (the other waits on its lock).
+TEST_WORKERS ?= auto
 test: setup browser voices
-	$(PY) -m pytest -q -m "not bench" --durations=25 tests
+	$(PY) -m pytest -q -m "not bench" -n $(TEST_WORKERS) --dist loadfile --durations=25 tests
 
 bench: setup
 	$(PY) -m cuebench.sim.workbench.bench --out reports/benchmarks.md
