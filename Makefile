@@ -15,7 +15,7 @@ export PYTHONHASHSEED ?= 0
 # starts (about 20: data builds, kernels, workers) would recompile each module it imports, ~7 s each.
 unexport PYTHONDONTWRITEBYTECODE
 
-.PHONY: setup test report bench lab data browser voices readme clean distclean
+.PHONY: setup test report bench lab data browser espeak voices readme clean distclean
 
 setup: $(STAMP)
 
@@ -33,10 +33,12 @@ data: setup voices
 	$(PY) -m cuebench.sim.workbench.build_data
 
 # Debian packages: chromium for tests/test_report_browser.py (no downloaded browser), espeak-ng to
-# regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible), and
-# the recorded voices of the real-speech corpus (cuebench.sim.teacher.real_corpus): Asterisk's IVR
+# regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible; the
+# corpus is committed, so the report does not need it), and the recorded voices of the real-speech
+# corpus (cuebench.sim.teacher.real_corpus), which the report and the data builds read: Asterisk's IVR
 # prompts in five languages (/usr/share/asterisk/sounds/<lang>_<sex>_<speaker>/) and codec2's
 # example recordings (/usr/share/codec2/{wav,raw}/). One file each package installs marks it installed.
+# `make report` on a fresh machine installs the voices only (chromium and espeak-ng took 55 s here).
 CHROMIUM := /usr/bin/chromium
 ESPEAK := /usr/bin/espeak-ng
 VOICE_PACKAGES := asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav \
@@ -48,24 +50,30 @@ VOICE_MARKERS := /usr/share/asterisk/sounds/en_US_f_Allison/hello-world.wav \
 	/usr/share/asterisk/sounds/ru_RU_f_IvrvoiceRU/hello-world.wav \
 	/usr/share/codec2/wav/hts1a.wav
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
-browser: $(CHROMIUM) $(ESPEAK)
-voices: $(ESPEAK) $(VOICE_MARKERS)
+browser: $(CHROMIUM)
+espeak: $(ESPEAK)
+voices: $(VOICE_MARKERS)
 
-$(CHROMIUM) $(ESPEAK):
-	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install chromium and espeak-ng" >&2; exit 1; }
+define apt_install
+	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install $(1)" >&2; exit 1; }
 	$(SUDO) apt-get update -qq
-	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium espeak-ng
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(1)
+endef
+
+$(CHROMIUM):
+	$(call apt_install,chromium)
+
+$(ESPEAK):
+	$(call apt_install,espeak-ng)
 
 $(VOICE_MARKERS) &:
-	@command -v apt-get >/dev/null 2>&1 || { echo "need Debian's apt-get to install $(VOICE_PACKAGES)" >&2; exit 1; }
-	$(SUDO) apt-get update -qq
-	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(VOICE_PACKAGES)
+	$(call apt_install,$(VOICE_PACKAGES))
 
 # One pytest worker per core (pytest-xdist); a test file stays on one worker, so its module fixtures
 # (the physics agreement runs, the fitted models) are computed once. Derived data a test needs is
 # built once, by whichever worker needs it first (the other waits on its lock).
 TEST_WORKERS ?= auto
-test: setup browser voices
+test: setup browser espeak voices
 	$(PY) -m pytest -q -m "not bench" -n $(TEST_WORKERS) --dist loadfile --durations=25 tests
 
 bench: setup
