@@ -28,25 +28,17 @@ import math
 
 import numpy as np
 
+from .jit import njit_cached
+
 _KERNELS: list = []      # stubs of the kernels below (with their Python functions), compiled together on first use
 ILL_DEFINED = 1          # status of a run stopped by a covariance that is not positive definite
-
-
-def _jit(fn, fastmath):
-    """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
-    import numba   # here, not at module level: importing numba takes about half a second
-
-    try:
-        return numba.njit(cache=True, nogil=True, fastmath=fastmath)(fn)
-    except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
-        return numba.njit(nogil=True, fastmath=fastmath)(fn)
 
 
 def _compile_all() -> None:
     """Replace every kernel of this module by its numba dispatcher (they call each other by name)."""
     for fn in _KERNELS:
         if globals()[fn.__name__] is not fn.dispatcher:
-            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func, fn.fastmath)
+            globals()[fn.__name__] = fn.dispatcher = njit_cached(fn.py_func, fastmath=fn.fastmath)
 
 
 def _kernel(py_func=None, *, fastmath=False):

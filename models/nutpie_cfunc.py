@@ -15,6 +15,8 @@ import math
 import numba
 from numba import types
 
+from .jit import njit_cached
+
 LOGP_SIGNATURE = types.int64(types.uint64, types.CPointer(types.double), types.CPointer(types.double),
                              types.CPointer(types.double), types.CPointer(types.double))
 EXPAND_SIGNATURE = types.int64(types.uint64, types.uint64, types.CPointer(types.double),
@@ -23,10 +25,7 @@ EXPAND_SIGNATURE = types.int64(types.uint64, types.uint64, types.CPointer(types.
 
 def jit(fn):
     """``numba.njit`` with an on-disk cache where numba finds a writable place for it."""
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:   # no cache locator (read-only install): compiled per process
-        return numba.njit(nogil=True)(fn)
+    return njit_cached(fn)
 
 
 def cfunc(signature):

@@ -37,6 +37,7 @@ from scipy import sparse
 
 from .checks import as_float_array
 from .errors import CuebenchError
+from .jit import njit_cached
 
 
 @dataclass(frozen=True)
@@ -269,7 +270,7 @@ def _lag_products(y: np.ndarray, lags: np.ndarray, out: np.ndarray) -> None:
     """``out[i] = (r_i(0), r_i(lags[i, 0]), ...)`` with ``r_i(k) = sum_n y[i, n] y[i, n + k]``: y (m, seg),
     lags (m, j) whole lags in 0..seg-1, out (m, j + 1). Compiled on first use (numba, cached on disk)."""
     global _lag_products
-    _lag_products = _compile_lag_products()
+    _lag_products = njit_cached(_lag_products_py)
     _lag_products(y, lags, out)
 
 
@@ -288,10 +289,3 @@ def _lag_products_py(y, lags, out):
             out[i, j + 1] = s
 
 
-def _compile_lag_products():
-    import numba   # here, not at import: numba takes about half a second to import
-
-    try:
-        return numba.njit(cache=True, nogil=True)(_lag_products_py)
-    except RuntimeError:   # no writable cache location: compiled per process
-        return numba.njit(nogil=True)(_lag_products_py)

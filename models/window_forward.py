@@ -33,25 +33,17 @@ import math
 
 import numpy as np
 
+from .jit import njit_cached
+
 TINY = 1e-300            # a zero sum only if every path underflowed: log stays finite
 _KERNELS: list = []      # stubs of the kernels below (with their Python functions), compiled together on first use
-
-
-def _jit(fn):
-    """``numba.njit`` with an on-disk cache when numba finds a writable place for it."""
-    import numba   # here, not at module level: importing numba takes about half a second
-
-    try:
-        return numba.njit(cache=True, nogil=True)(fn)
-    except RuntimeError:   # no cache locator (read-only install and cache directory): compile per process
-        return numba.njit(nogil=True)(fn)
 
 
 def _compile_all() -> None:
     """Replace every kernel of this module by its numba dispatcher (they call each other by name)."""
     for fn in _KERNELS:
         if globals()[fn.__name__] is not fn.dispatcher:
-            globals()[fn.__name__] = fn.dispatcher = _jit(fn.py_func)
+            globals()[fn.__name__] = fn.dispatcher = njit_cached(fn.py_func)
 
 
 def _kernel(py_func):

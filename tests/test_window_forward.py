@@ -141,8 +141,10 @@ def test_bad_chunks_are_refused_and_leave_the_stream_untouched(hmms):
 
 
 def test_without_a_cache_location_the_kernel_compiles_per_process(monkeypatch):
-    """A read-only install with no writable cache directory: numba refuses cache=True; we compile anyway."""
+    """A read-only install with no writable cache directory: numba refuses cache=True; we compile anyway
+    (:func:`cuebench.models.jit.njit_cached`, which every kernel module of ``models/`` compiles with)."""
     import numba
+    from cuebench.models.jit import njit_cached
     real = numba.njit
 
     def njit(**kw):
@@ -155,7 +157,8 @@ def test_without_a_cache_location_the_kernel_compiles_per_process(monkeypatch):
     def add_one(x):
         return x + 1.0
 
-    assert window_forward._jit(add_one)(1.0) == 2.0
+    assert njit_cached(add_one)(1.0) == 2.0
+    assert njit_cached(add_one, fastmath=True)(1.0) == 2.0   # options reach numba
 
 
 def test_importing_the_kernels_leaves_numba_unloaded():
