@@ -25,7 +25,7 @@ import time
 import numpy as np
 import xarray as xr
 from cuebench.models.bayes import ESS_MIN, RHAT_MAX, CuePrior
-from cuebench.models.bayes_compare import best_model, compare_models, session_arrays
+from cuebench.models.bayes_compare import best_model, compare_models, fits_converged, session_arrays
 from cuebench.models.bayes_shape import ShapePrior
 from cuebench.models.data import validate_demo_set
 from cuebench.models.errors import CuebenchError
@@ -119,20 +119,18 @@ def analyze(ds: xr.Dataset, k_max: int = FAST["k_max"], draws: int = FAST["draws
                           fit_kwargs=dict(draws=int(draws), tune=int(tune), chains=int(chains),
                                           cores=available_cores()))
     for r in rows:
-        r["converged"] = None if r["rhat_max"] is None else bool(
-            r["rhat_max"] <= RHAT_MAX and r["ess_bulk_min"] >= ESS_MIN and r["divergences"] == 0)
-    usable = [r for r in rows if r["converged"] is not False]
-    top = max(usable, key=lambda r: r["lpd"])["model"] if usable else None
-    # the top usable model is named the best only by more than its lpd's Monte Carlo error (best_model's rule)
-    rule = best_model(usable) if len(usable) >= 2 else None
-    best = rule["best"] if rule is not None else top
+        r["converged"] = None if r["rhat_max"] is None else fits_converged(r)   # None: a plug-in, no fit
+    # the top converged model, named the best only by more than its lpd's Monte Carlo error; the
+    # plug-in models (no cues, alpha 0.5) always take part, so there are always two to compare
+    rule = best_model(rows)
+    top, best = rule["top"], rule["best"]
     say(f"comparison done in {time.perf_counter() - t0:.0f} s; figures")
     result = {
         "demonstrations": int(ds.sizes["demo"]), "time_steps": int(ds.sizes["time"]), "objects": objects,
         "speech_source": str(ds.attrs.get("speech_source", "unknown")),
         "bic": {o: {"k": int(g.n_components_), "bic": {str(k): v for k, v in g.bic_.items()}} for o, g in gmms.items()},
         "comparison": rows, "best_model": best, "top_model": top,
-        "best_rule": None if rule is None else {k: rule[k] for k in ("runner_up", "gap", "gap_mcse", "pareto_k_max")},
+        "best_rule": {k: rule[k] for k in ("runner_up", "gap", "gap_mcse", "pareto_k_max")},
         "settings": {"k_max": int(k_max), "draws": int(draws), "tune": int(tune), "chains": int(chains),
                      "nuts": bool(nuts), "seed": int(seed), "stride": int(stride), "rhat_max": RHAT_MAX, "ess_min": ESS_MIN,
                      "calibrations": sorted(calibrations)},
