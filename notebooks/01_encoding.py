@@ -36,8 +36,8 @@ import copy
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.data import select_demos
-from cuebench.models.skill import SkillModel, frame_data
+from cuebench.models.common.data import select_demos
+from cuebench.models.mixtures.skill import SkillModel, frame_data
 from cuebench.sim.loop.reproduce import CHANNELS, execute, plan, with_elevation
 from cuebench.sim.teacher.sessions import new_situations, session_demos
 from cuebench.sim.workbench import skillplots, studies

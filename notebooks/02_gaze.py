@@ -25,7 +25,7 @@
 # positions through the robot's (simulated) vision, as in the paper. Then a set of expert
 # demonstrations for statistics.
 #
-# **Model.** `cuebench.models.gaze` (Table II step by step, vectorized over time steps) and
+# **Model.** `cuebench.models.cues.gaze` (Table II step by step, vectorized over time steps) and
 # `cuebench.sim.teacher.cues` (the same applied to a demonstration set).
 
 # %%
@@ -33,7 +33,7 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models import gaze
+from cuebench.models.cues import gaze
 from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE, annotate
 from cuebench.sim.teacher.demonstrator import Teacher
 from cuebench.sim.workbench import plots, studies
@@ -63,8 +63,8 @@ print(f"cone half angle {np.degrees(theta):.1f} deg; table plane z = {TABLE_Z} m
 # ## Table II, step by step, at one time step
 #
 # We take the step 0.3 s before the grasp, while the teacher looks at the cylinder, and follow
-# Table II literally (forming $M$ and the $3\times3$ conic matrix $C$, which `cuebench.models.gaze` avoids
-# for speed), then compare with `cuebench.models.gaze.gaze_ellipse`.
+# Table II literally (forming $M$ and the $3\times3$ conic matrix $C$, which `cuebench.models.cues.gaze` avoids
+# for speed), then compare with `cuebench.models.cues.gaze.gaze_ellipse`.
 #
 # The cone with vertex $t_1$, direction $d_1$ and half angle $\theta$ is
 # $(x-t_1)^T M (x-t_1)=0$ with $M = d_1 d_1^T - \cos^2\theta\, I$; the table is
@@ -104,7 +104,7 @@ print(f"canonical conic: Cc1 = {Cc[0, 0]:.5f}, Cc2 = {Cc[1, 1]:.5f}, Cc3 = {Cc[2
 print(f"semi-axes a = {1e3 * a:.1f} mm, b = {1e3 * b:.1f} mm; centre t = {np.round(t_c, 4)} m (plane coordinates)")
 err_mean = np.abs(mean_lib - t_c).max()
 err_cov = np.abs(cov_lib - Sigma).max()
-print(f"cuebench.models.gaze.gaze_ellipse vs this derivation: |mean diff| {err_mean:.1e} m, |cov diff| {err_cov:.1e} m^2")
+print(f"cuebench.models.cues.gaze.gaze_ellipse vs this derivation: |mean diff| {err_mean:.1e} m, |cov diff| {err_cov:.1e} m^2")
 assert err_mean < 1e-12 and err_cov < 1e-12
 
 # %% [markdown]
@@ -291,7 +291,7 @@ studies.headline("flagged_fraction", row["flagged steps"], ".1%",
 # Table II treats only the elliptical cut. Tilting the gaze up from the table (same head, same
 # azimuth), the cut grows, becomes a parabola when the axis makes the half angle with the table,
 # a hyperbola beyond, and finally the forward cone misses the table (the "ellipse" then belongs
-# to the backward nappe). `cuebench.models.gaze` flags these steps and, by its stated rule, gives them the
+# to the backward nappe). `cuebench.models.cues.gaze` flags these steps and, by its stated rule, gives them the
 # uniform saliency $1/M$ (or 0 with `on_degenerate="zero"`): no NaN, no exception.
 
 # %%
@@ -339,7 +339,7 @@ print(f"expected from the geometry: parabola at -{np.degrees(theta):.1f} deg (th
 
 # %%
 display(Markdown(
-    f"- Table II followed literally and `cuebench.models.gaze.gaze_ellipse` agree to {max(err_mean, err_cov):.0e}; rays on "
+    f"- Table II followed literally and `cuebench.models.cues.gaze.gaze_ellipse` agree to {max(err_mean, err_cov):.0e}; rays on "
     f"the cone's surface hit the table on the ellipse within {ray_err:.0e} in Mahalanobis distance.\n"
     f"- The Gaussian's mean is the ellipse centre, {1e3 * centre_shift:.1f} mm beyond the gaze-axis hit at the "
     f"step shown.\n"

@@ -23,13 +23,13 @@
 #
 # **Data.** The demonstration of study 02 (same teacher seed), its narration composed by
 # `cuebench.sim.teacher.voice.narrate` from the committed espeak-ng corpus (`data/raw/speech/`), the gaze saliency
-# of `cuebench.models.gaze` on the same clock; synthetic voiced signals of known f0 (`cuebench.sim.teacher.pitch_signals`);
+# of `cuebench.models.cues.gaze` on the same clock; synthetic voiced signals of known f0 (`cuebench.sim.teacher.pitch_signals`);
 # held-out utterances (other voices and phrases); real recorded speakers (Asterisk IVR prompts in five languages,
 # codec2's example recordings; `cuebench.sim.teacher.real_corpus`) with attentional twins made by Praat PSOLA
 # resynthesis, evaluated leave-one-speaker-out (`cuebench.sim.teacher.speech_eval`).
 #
-# **Model.** `cuebench.models.prosody` (Praat pitch by Parselmouth, Sun's SHR in `cuebench.models.shr`, Praat
-# intensity, hmmlearn Baum-Welch, the streaming forward procedure), `cuebench.models.gaze` (Eq. 1).
+# **Model.** `cuebench.models.cues.prosody` (Praat pitch by Parselmouth, Sun's SHR in `cuebench.models.cues.shr`, Praat
+# intensity, hmmlearn Baum-Welch, the streaming forward procedure), `cuebench.models.cues.gaze` (Eq. 1).
 
 # %%
 # needs: speech_detector speech_loso  (derived data in data/processed this study reads; the report builds it first)
@@ -38,7 +38,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models import gaze, prosody
+from cuebench.models.cues import gaze, prosody
 from cuebench.sim.teacher import detector, pitch_signals, speech_eval
 from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE
 from cuebench.sim.teacher.demonstrator import Teacher
@@ -158,7 +158,7 @@ studies.headline("pS_mean_elsewhere", pS[far].mean(), ".3f",
 # ## Pitch trackers compared on signals of known f0
 #
 # Praat autocorrelation (`ac`, the project's default), Praat subharmonic summation (`shs`) and
-# Sun's subharmonic-to-harmonic ratio (`shr`, the paper's choice, implemented in `cuebench.models.shr`),
+# Sun's subharmonic-to-harmonic ratio (`shr`, the paper's choice, implemented in `cuebench.models.cues.shr`),
 # on 1.5 s signals whose f0 follows a speech-like contour: a harmonic series and glottal pulses
 # through formants, around 110 and 220 Hz, at 20, 10 and 0 dB SNR. Gross error: more than 20 %
 # off, over frames called voiced; recall: frames called voiced (the signals are voiced throughout).

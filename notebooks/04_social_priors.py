@@ -32,8 +32,8 @@
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.fusion import apply_alpha
-from cuebench.models.skill import frame_data
+from cuebench.models.cues.fusion import apply_alpha
+from cuebench.models.mixtures.skill import frame_data
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import session_demos
 from cuebench.sim.workbench import plots, skillplots, studies
@@ -54,7 +54,7 @@ print("object position spread across demonstrations (rms, m):", {k: round(v, 4) 
 # ## The cues, averaged over the five demonstrations (Eq. 3's weight)
 
 # %%
-from cuebench.models.fusion import joint_cue
+from cuebench.models.cues.fusion import joint_cue
 
 pg, ps = naive["p_gaze"].values, naive["p_speech"].values
 w = joint_cue(pg, ps)

@@ -23,7 +23,7 @@
 # the same seed as held-out demonstrations of the same skill; expert sessions of other seeds
 # (101-106) for the calibrations, built once into `data/processed/` by `make data`.
 #
-# **Models** (`models/bayes.py`, `models/bayes_niw.py`, `models/bayes_shape.py`):
+# **Models** (`models/bayesian/bayes.py`, `models/bayesian/bayes_niw.py`, `models/bayesian/bayes_shape.py`):
 #
 # * *no cues* and *alpha 0.5* (Eq. 3), plug-in Gaussians around the GMR mean;
 # * *alpha estimated*: Eq. 3 with $\alpha \sim \mathrm{Beta}(2, 2)$, the deviations
@@ -52,11 +52,11 @@ import arviz as az
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models import bayes as B
-from cuebench.models import compat
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import alpha_factor
-from cuebench.models.bayes_compare import (
+from cuebench.models.bayesian import bayes as B
+from cuebench.models.common import compat
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import alpha_factor
+from cuebench.models.bayesian.bayes_compare import (
     MODELS,
     RENORMALISED_COMMON_SCALE,
     best_model,
@@ -196,7 +196,7 @@ print("prior predictive variance factor, 5-95%:", np.round(pc["prior_scale2_5_95
 # joint spotlight, with the session's posterior mean line.
 
 # %%
-from cuebench.models.bayes_shape import ShapeSession  # noqa: E402
+from cuebench.models.bayesian.bayes_shape import ShapeSession  # noqa: E402
 
 fig, ax = plt.subplots(figsize=(7, 4))
 post = shape_idata.posterior
@@ -251,7 +251,7 @@ plt.show()
 # draws, so a few draws carry it: `lpd_mcse` is its Monte Carlo standard error (summed over folds in
 # quadrature; draws taken as independent, so it is a lower bound) and `pareto_k_max` the worst Pareto
 # k of those means (above 0.7 the error estimate itself is not to be trusted). **Rule, fixed before
-# the data** (`cuebench.models.bayes_compare.best_model`): the top model is named the best only when
+# the data** (`cuebench.models.bayesian.bayes_compare.best_model`): the top model is named the best only when
 # its lpd exceeds the runner-up's by more than 2 Monte Carlo SE of the gap and neither has a Pareto k
 # above 0.7, among the models whose fits pass R-hat <= 1.01, bulk ESS >= 400 and no divergence in
 # every fold (a fit that fails them is shown, never named); otherwise the comparison names none.
@@ -292,7 +292,7 @@ for r in rows:
 
 # %% [markdown]
 # ## Are the held-out envelopes calibrated? Coverage and PIT
-# The same folds, scored by calibration (`cuebench.models.calibration`): the fraction of held-out
+# The same folds, scored by calibration (`cuebench.models.bayesian.calibration`): the fraction of held-out
 # coordinates inside each envelope's central 50% and 90% bands per time step and coordinate
 # (`coverage_50`, `coverage_90`; band $\mu \pm z\sigma$ with $z = \Phi^{-1}((1+p)/2)$) and of
 # held-out points inside its 50% and 90% Mahalanobis ellipsoids in 3-D (`_mahal`; squared radius
@@ -449,7 +449,7 @@ studies.headline("renormalised_path_gap", path_gap, fmt=".1e", unit="m",
 # common factor that maximizes the expected log density, times a constant variance factor for the
 # held-out spread (`RENORMALISED_COMMON_SCALE`); `no cues, widened` is the plain GMR envelope times its
 # own constant (`WIDENED_COMMON_SCALE`), what a calibrated width alone gains. Rule and constants were
-# chosen on development sessions (documented in `cuebench.models.bayes_compare`;
+# chosen on development sessions (documented in `cuebench.models.bayesian.bayes_compare`;
 # `python -m cuebench.sim.loop.lpd_sessions` recomputes them and compares the models on evaluation
 # sessions). A path-preserving envelope cannot match a common width if held-out residuals spread like
 # the GMR envelope in every frame: it then loses $\frac{D}{2}\sum_j[\log a_j + 1/a_j - 1]$ per time
@@ -478,7 +478,7 @@ studies.headline("lodo_lpd_widened_minus_renormalised", widened["lpd"] - d_ren["
 # fitted to those residuals, so their cue effect is near zero (b and alpha above). What model (a) does
 # learn is a recalibration of the envelope (intercept and smooth term), which is why it can win the
 # held-out lpd. Its posterior predictive check on the overall width fails: given the scale, time steps
-# are treated as independent while residuals are smooth in time (documented in `models/bayes.py`). Model
+# are treated as independent while residuals are smooth in time (documented in `models/bayesian/bayes.py`). Model
 # (d) learns from expert sessions how much thinner the envelope is where the joint cue is on, and
 # transfers that with its uncertainty. Whether that helps a new naive session, whether it is more than
 # shrinking harder (alpha-tuned) and more than its point estimate, and whether the gain needs the cues'

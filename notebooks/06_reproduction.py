@@ -26,7 +26,7 @@
 # demonstrations (GMM with K by BIC, GMR with the paper's covariance, product of the two object frames,
 # geometric IK) and is tested in the same new situations (paired). Success is the physical check in
 # PyBullet. Population success in a new session and every contrast come from the hierarchical logistic
-# model of `models/success.py` (condition effects, a session effect and a situation-within-session
+# model of `models/success_analysis/success.py` (condition effects, a session effect and a situation-within-session
 # effect shared by the conditions; the population success is each session's expected success under the
 # model averaged with Bayesian-bootstrap weights over the sessions), with 94% HDIs; the exact sign test
 # over sessions is shown beside it.

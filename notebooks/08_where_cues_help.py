@@ -41,7 +41,7 @@
 # session (cylinder x, y; cube x, y; 0.1 m times the cube yaw), computed from the experiment's
 # file (`cuebench.sim.loop.experiment.novelty`), binned, pooled over all runs above.
 #
-# **Analysis.** One hierarchical success model (`cuebench.models.success.fit_success`) per curve
+# **Analysis.** One hierarchical success model (`cuebench.models.success_analysis.success.fit_success`) per curve
 # with one condition per (point, method): every point of a curve runs on the same session seeds
 # and hence the same test situations, so the session and situation effects are shared by all
 # points, and a point's three methods share its demonstrations. Population success in a new
@@ -74,8 +74,8 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_netcdf
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_netcdf
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions

@@ -34,7 +34,7 @@
 # attempt, with all four joints held, is then the teacher's own motion in new situations on both
 # arms, read through the encoders (scaffold) or the orientation sensors (control).
 #
-# **Analysis.** The hierarchical success model (`cuebench.models.success.fit_success`): conditions
+# **Analysis.** The hierarchical success model (`cuebench.models.success_analysis.success.fit_success`): conditions
 # are (prior, demonstrations) per teacher, or (arm, attempt) for scaffolding; the session effect
 # and the situation-within-session effect are shared by the conditions, which were tested in the
 # same situations. Population success in a new session (the sessions' expected success, Bayesian
@@ -73,7 +73,7 @@ import time
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from cuebench.models.success import fit_success
+from cuebench.models.success_analysis.success import fit_success
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED

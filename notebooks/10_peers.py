@@ -41,7 +41,7 @@
 # (`CUEBENCH_FULL=1`) runs the *full* size (10 sessions x 10 situations per cell). Each size is its
 # own derived file. The size that ran is printed below and stated in the verdict.
 #
-# **Analysis.** One hierarchical success model (`cuebench.models.success.fit_success`) per teacher,
+# **Analysis.** One hierarchical success model (`cuebench.models.success_analysis.success.fit_success`) per teacher,
 # one condition per method, the session and situation effects shared by its methods (paired).
 # Population success in a new session (Bayesian bootstrap over sessions) with 94% HDIs; R-hat, ESS
 # and divergences reported, a failing fit refitted with 2x then 4x the draws, one that still fails

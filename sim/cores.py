@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 
 CORES_ENV = "CUEBENCH_CORES"
 

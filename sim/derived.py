@@ -13,7 +13,7 @@ Beside the file a ``<name>.key.json`` records the hash of those inputs.
   the code changed), or
 * it cannot be read (a truncated NPZ, invalid JSON: ``Derived.check`` raises).
 
-A build that fails raises :class:`~cuebench.models.errors.CuebenchError`
+A build that fails raises :class:`~cuebench.models.common.errors.CuebenchError`
 naming the derivative, which the command line turns into one line
 ``cuebench: error: ...`` and exit status 2.
 
@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Callable
 
 from cuebench.models import __version__
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json
 from cuebench.sim.paths import processed_dir
 
 _PACKAGE = Path(__file__).resolve().parents[1]
@@ -77,10 +77,15 @@ def file_digest(path) -> str:
 
 
 def source_digest(modules) -> str:
-    """sha256 over the source files of the named project modules (``"models/bayes.py"``, ``"sim/world"``)."""
+    """sha256 over the source files of the named project modules (``"models/bayesian/bayes.py"``, ``"sim/world"``).
+
+    A name that is no file or folder is an error: a stale name would silently leave its code out of the key.
+    """
     h = hashlib.sha256()
     for rel in sorted(modules):
         p = _PACKAGE / rel
+        if not p.exists():
+            raise CuebenchError(f"modules: {rel!r} is no file or folder of the package")
         files = sorted(p.rglob("*.py")) if p.is_dir() else [p]
         for f in files:
             if f.is_file():

@@ -5,10 +5,10 @@ import re
 
 import numpy as np
 import pytest
-from cuebench.models.bayes_compare import best_model, session_arrays
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.data import load_demo_set
-from cuebench.models.gmm import GMM
+from cuebench.models.bayesian.bayes_compare import best_model, session_arrays
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.common.data import load_demo_set
+from cuebench.models.mixtures.gmm import GMM
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.workbench.cli import main
 

@@ -1,4 +1,4 @@
-"""Atomic writes (cuebench.models.io): the umask's file mode for every kind of output, and what a
+"""Atomic writes (cuebench.models.common.io): the umask's file mode for every kind of output, and what a
 failure or ``kill -9`` in the middle of a write leaves at the destination."""
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ import time
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models import io
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.common import io
+from cuebench.models.cues.prosody import SpeechDetector
 
 UMASKS = (0o022, 0o077)
 
@@ -115,7 +115,7 @@ def test_failure_leaves_the_old_file_and_no_temporary(tmp_path):
 
 SLOW_WRITER = textwrap.dedent("""
     import sys, time
-    from cuebench.models.io import atomic_path
+    from cuebench.models.common.io import atomic_path
     with atomic_path(sys.argv[1]) as tmp:
         with open(tmp, "w") as fh:
             for i in range(int(sys.argv[2])):

@@ -5,17 +5,17 @@ import warnings
 import arviz as az
 import numpy as np
 import pytest
-from cuebench.models import bayes as B
-from cuebench.models import compat
-from cuebench.models.bayes_compare import (
+from cuebench.models.bayesian import bayes as B
+from cuebench.models.common import compat
+from cuebench.models.bayesian.bayes_compare import (
     MODELS,
     compare_models,
     comparison_table,
     gmr_envelope,
 )
-from cuebench.models.bayes_niw import CueNIWGMM, niw_envelope, niw_mode, weighted_stats
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import apply_alpha
+from cuebench.models.bayesian.bayes_niw import CueNIWGMM, niw_envelope, niw_mode, weighted_stats
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import apply_alpha
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize
@@ -108,7 +108,7 @@ def test_alpha_rule_is_nested_case():
     assert np.isclose(_obs_logp(fixed, {}) + jac, expected, rtol=1e-10)
     assert np.isclose(_obs_logp(free, {"alpha_logodds__": np.array(np.log(a / (1 - a)))}) + jac, expected,
                       rtol=1e-10)
-    # With one shared cue time course the nested model is Eq. 3 itself (cuebench.models.fusion).
+    # With one shared cue time course the nested model is Eq. 3 itself (cuebench.models.cues.fusion).
     cue_same = np.broadcast_to(sim["cue"][:1], sim["cue"].shape)
     d2 = B.prepare(sim["x"], sim["mean"], sim["cov"], cue_same, sim["time"])
     cov3 = apply_alpha(sim["cov"], cue_same[0].T, 0.5)
@@ -308,7 +308,7 @@ def test_comparison_plugin_rows_equal_independent_lodo():
 
 
 def test_comparison_shape_row_is_the_predictive_mixture():
-    from cuebench.models.bayes_shape import ShapePrior
+    from cuebench.models.bayesian.bayes_shape import ShapePrior
     from scipy.special import logsumexp
 
     sim = _session(seed=8, n=3, T=30)
@@ -379,7 +379,7 @@ def test_bad_inputs_raise_clear_errors():
 
 
 def test_session_envelope_gives_reproduction_covariances():
-    from cuebench.models.bayes_compare import session_envelope
+    from cuebench.models.bayesian.bayes_compare import session_envelope
 
     sim = _session(seed=21, n=3, T=25)
     with warnings.catch_warnings():
@@ -399,8 +399,8 @@ def test_session_envelope_gives_reproduction_covariances():
 
 def test_session_arrays_from_demo_set():
     import xarray as xr
-    from cuebench.models.bayes_compare import session_arrays
-    from cuebench.models.frames import Frame
+    from cuebench.models.bayesian.bayes_compare import session_arrays
+    from cuebench.models.mixtures.frames import Frame
 
     rng = np.random.default_rng(0)
     n, T = 2, 6

@@ -2,7 +2,7 @@
 nutpie model gives the draws of a fresh compile."""
 import numpy as np
 import pytest
-from cuebench.models import bayes as B
+from cuebench.models.bayesian import bayes as B
 
 pytest.importorskip("nutpie")
 

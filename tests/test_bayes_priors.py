@@ -1,8 +1,8 @@
 """Bayesian priors in the reproduction loop (priors='bayes')."""
 import numpy as np
 import pytest
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.errors import CuebenchError
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop.bayes_priors import (
     covariance_scale,
     ensure_calibration,
@@ -68,8 +68,8 @@ def test_convergence_gate_refits_then_refuses(monkeypatch):
 
 
 def test_stored_calibration_that_failed_the_gate_is_refused():
-    from cuebench.models.bayes import CuePrior
-    from cuebench.models.bayes_shape import ShapePrior
+    from cuebench.models.bayesian.bayes import CuePrior
+    from cuebench.models.bayesian.bayes_shape import ShapePrior
     from cuebench.sim.loop import bayes_priors as bp
 
     good = CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.001, "divergences": 0}})

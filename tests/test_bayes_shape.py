@@ -1,13 +1,13 @@
 """Model (d): cue-tightness calibration from envelope shapes across sessions."""
 import numpy as np
 import pytest
-from cuebench.models.bayes_shape import (
+from cuebench.models.bayesian.bayes_shape import (
     ShapePrior,
     ShapeSession,
     calibrate_shape,
     envelope_shape,
 )
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 
 
 def synthetic_sessions(b_true, n_sessions=4, seed=0, T=200, stride=10):

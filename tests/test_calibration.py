@@ -1,8 +1,8 @@
 """Envelope calibration (coverage, PIT) and the renormalised model (d): the fused path ignores a common scale."""
 import numpy as np
 import pytest
-from cuebench.models import calibration as C
-from cuebench.models.bayes_compare import (
+from cuebench.models.bayesian import calibration as C
+from cuebench.models.bayesian.bayes_compare import (
     CALIBRATION_FIELDS,
     RenormalisedShapeFitted,
     calibration_table,
@@ -15,10 +15,10 @@ from cuebench.models.bayes_compare import (
     renormalise_scale,
     scale_parts,
 )
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.cue_models import Session
-from cuebench.models.errors import CuebenchError
-from cuebench.models.frames import product_of_gaussians
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.bayesian.cue_models import Session
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.frames import product_of_gaussians
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import stats
@@ -204,7 +204,7 @@ def _session(seed=3, n=4, T=30):
 
 
 def test_comparison_rows_carry_coverage_and_pit():
-    from cuebench.models.fusion import joint_cue
+    from cuebench.models.cues.fusion import joint_cue
 
     sim, prior = _session(), ShapePrior(np.array([-2.0, -1.5, -1.0, -0.5]))
     rows = compare_models(sim["x"], sim["time"], sim["cue"],

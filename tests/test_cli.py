@@ -42,7 +42,7 @@ def test_cues_command_annotates(tmp_path):
     demos, out = tmp_path / "d.nc", tmp_path / "c.nc"
     assert main(["demos", "--teacher", "naive", "--n", "2", "--seed", "3", "--out", str(demos)]) == 0
     assert main(["cues", str(demos), "--out", str(out), "--no-speech"]) == 0
-    from cuebench.models.data import load_demo_set
+    from cuebench.models.common.data import load_demo_set
     ds = load_demo_set(out)
     assert "p_gaze" in ds and "p_speech" not in ds
     assert abs(float(ds["p_gaze"].sum("object").mean()) - 1.0) < 1e-9

@@ -1,10 +1,10 @@
-"""cuebench.models.compat gives the same answers on PyMC 5 / ArviZ 0.x (Python 3.11) and on PyMC 6 /
+"""cuebench.models.common.compat gives the same answers on PyMC 5 / ArviZ 0.x (Python 3.11) and on PyMC 6 /
 ArviZ 1 (Python 3.12+): each test runs on whichever stack is installed and checks against numbers
 computed here without ArviZ (or known in closed form), so both stacks are held to the same values."""
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models import compat
+from cuebench.models.common import compat
 from scipy.special import logsumexp
 from scipy.stats import genpareto
 

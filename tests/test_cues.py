@@ -3,17 +3,17 @@
 The narrator and detector here are test stand-ins (``_standin_narrate``,
 ``_StandinDetector``): an amplitude-modulated tone whose loud parts sit at the
 stressed words, and an energy detector over the last 0.5 s. They check the
-plumbing and the clocks; the real ``cuebench.sim.teacher.voice`` / ``cuebench.models.prosody`` pair is
+plumbing and the clocks; the real ``cuebench.sim.teacher.voice`` / ``cuebench.models.cues.prosody`` pair is
 exercised by ``test_real_speech_pipeline`` when both are present.
 """
 import importlib.util
 
 import numpy as np
 import pytest
-from cuebench.models import gaze
-from cuebench.models.data import Recording, build_demo_set, load_demo_set, save_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import joint_cue_of_set
+from cuebench.models.cues import gaze
+from cuebench.models.common.data import Recording, build_demo_set, load_demo_set, save_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import joint_cue_of_set
 from cuebench.sim.teacher import cues
 
 CYL = np.array([0.25, -0.12, 0.03])
@@ -191,13 +191,13 @@ def test_bad_inputs(demo_set):
         cues.annotate({"hand": 1})
 
 
-_HAVE_SPEECH = importlib.util.find_spec("cuebench.models.prosody") is not None and importlib.util.find_spec("cuebench.sim.teacher.voice") is not None
-needs_speech = pytest.mark.skipif(not _HAVE_SPEECH, reason="cuebench.models.prosody / cuebench.sim.teacher.voice not present")
+_HAVE_SPEECH = importlib.util.find_spec("cuebench.models.cues.prosody") is not None and importlib.util.find_spec("cuebench.sim.teacher.voice") is not None
+needs_speech = pytest.mark.skipif(not _HAVE_SPEECH, reason="cuebench.models.cues.prosody / cuebench.sim.teacher.voice not present")
 
 
 @needs_speech
 def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
-    """cuebench.sim.teacher.voice.narrate + cuebench.models.prosody.default_detector: p^S is high just after THIS and THERE."""
+    """cuebench.sim.teacher.voice.narrate + cuebench.models.cues.prosody.default_detector: p^S is high just after THIS and THERE."""
     ds = demo_set.isel(demo=[0, 1])
     out = cues.annotate(ds, seed=0)
     swap = cues.annotate(ds, seed=0, speech_error="swap")

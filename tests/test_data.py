@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.data import (
+from cuebench.models.common.data import (
     Recording,
     build_demo_set,
     concat_demo_sets,
@@ -13,7 +13,7 @@ from cuebench.models.data import (
     select_demos,
     validate_demo_set,
 )
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 
 
 def recording(duration=6.0, n=None, seed=0, t0=1.0):

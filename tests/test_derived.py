@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json
 from cuebench.sim import derived, paths
 from cuebench.sim.derived import Derived, ensure, stale_reason
 
@@ -131,8 +131,10 @@ def test_a_failing_build_is_one_clear_error(data_root):
 
 
 def test_source_digest_follows_the_code(tmp_path):
-    a = derived.source_digest(["models/gmm.py"])
-    assert a == derived.source_digest(["models/gmm.py"]) and a != derived.source_digest(["models/gmr.py"])
+    a = derived.source_digest(["models/mixtures/gmm.py"])
+    assert a == derived.source_digest(["models/mixtures/gmm.py"]) and a != derived.source_digest(["models/mixtures/gmr.py"])
+    with pytest.raises(CuebenchError, match="models/gmm.py"):         # a stale name, not a silent empty digest
+        derived.source_digest(["models/gmm.py"])
 
 
 def _speech(args, env):

@@ -4,10 +4,10 @@ import warnings
 
 import numpy as np
 import pytest
-from cuebench.models import em_kernels
-from cuebench.models.em import fit_mixture, precision_cholesky
-from cuebench.models.errors import CuebenchError
-from cuebench.models.gmm import GMM
+from cuebench.models.kernels import em_kernels
+from cuebench.models.mixtures.em import fit_mixture, precision_cholesky
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.gmm import GMM
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from sklearn.exceptions import ConvergenceWarning
@@ -129,7 +129,7 @@ def sklearn_sweep(X, ks, n_effective=None, **kw):
 @pytest.fixture(scope="module")
 def demo_data():
     """The frames the skill model encodes: two sessions of a naive and an expert teacher."""
-    from cuebench.models.skill import SkillModel, object_names
+    from cuebench.models.mixtures.skill import SkillModel, object_names
     from cuebench.sim.loop.reproduce import CHANNELS, with_elevation
     from cuebench.sim.teacher.sessions import session_demos
 
@@ -257,7 +257,8 @@ def test_compiled_normalisation_equals_scipy_logsumexp(seed, k, n, ties):
 
 
 def test_warm_up_leaves_the_kernels_compiled():
-    from cuebench.models import em, em_kernels
+    from cuebench.models.mixtures import em
+    from cuebench.models.kernels import em_kernels
 
     em.warm_up()
     for name in ("run_em", "e_step_resp"):   # what fit_mixture calls: the iterations, then the final score

@@ -1,9 +1,9 @@
-"""The envelope model's compiled log density: PyMC's for cuebench.models.bayes.build_model, by specification."""
+"""The envelope model's compiled log density: PyMC's for cuebench.models.bayesian.bayes.build_model, by specification."""
 import numpy as np
 import pytest
-from cuebench.models import bayes as B
-from cuebench.models.envelope_kernel import _interpolation, expand, log_density_of, supports, user_data
-from cuebench.models.errors import CuebenchError
+from cuebench.models.bayesian import bayes as B
+from cuebench.models.kernels.envelope_kernel import _interpolation, expand, log_density_of, supports, user_data
+from cuebench.models.common.errors import CuebenchError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

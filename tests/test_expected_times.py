@@ -2,7 +2,7 @@
 import json
 
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.build_data import BUILDERS
 from cuebench.sim.workbench.report import discover, expected_times as et, scheduling
 from cuebench.sim.workbench.studies import ROOT

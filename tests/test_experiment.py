@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.errors import CuebenchError
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop import experiment as exp
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL
 from cuebench.sim.loop.protocol import (

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop import experiment as exp
 from cuebench.sim.teacher.sessions import new_situations, session_demos
 from cuebench.sim.workbench.cli import main

@@ -3,7 +3,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench import where_cues as wc
 
 
@@ -130,7 +130,7 @@ def _fake_fits(converged_at, calls):
 
 @pytest.mark.parametrize("converged_at,attempts,effect", [(1, 1, "helps"), (3, 3, "helps"), (None, 3, "unconverged")])
 def test_fit_curve_refits_longer_until_the_diagnostics_pass(monkeypatch, converged_at, attempts, effect):
-    from cuebench.models import success
+    from cuebench.models.success_analysis import success
 
     calls = []
     monkeypatch.setattr(success, "fit_success", _fake_fits(converged_at, calls))

@@ -1,8 +1,8 @@
 """Object frames and the product of Gaussians."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.frames import Frame, fuse_frames, product_of_gaussians, rotation_z
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.frames import Frame, fuse_frames, product_of_gaussians, rotation_z
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models import fusion
-from cuebench.models.data import Recording, build_demo_set
-from cuebench.models.errors import CuebenchError
+from cuebench.models.cues import fusion
+from cuebench.models.common.data import Recording, build_demo_set
+from cuebench.models.common.errors import CuebenchError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.data import load_demo_set
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.common.data import load_demo_set
+from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.sim.workbench.cli import main
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st

@@ -1,8 +1,8 @@
-"""The factored GaussianHMM (cuebench.models.gaussian_hmm) gives hmmlearn's numbers to the bit."""
+"""The factored GaussianHMM (cuebench.models.cues.gaussian_hmm) gives hmmlearn's numbers to the bit."""
 import numpy as np
 import pytest
-from cuebench.models.gaussian_hmm import cholesky_factors, factored_class, log_density_full
-from cuebench.models.prosody import _hmm, fit_hmm
+from cuebench.models.cues.gaussian_hmm import cholesky_factors, factored_class, log_density_full
+from cuebench.models.cues.prosody import _hmm, fit_hmm
 from hmmlearn.hmm import GaussianHMM
 from hmmlearn.stats import _log_multivariate_normal_density_full
 from hypothesis import given, settings

@@ -3,8 +3,8 @@ import warnings
 
 import numpy as np
 import pytest
-from cuebench.models import gaze
-from cuebench.models.errors import CuebenchError
+from cuebench.models.cues import gaze
+from cuebench.models.common.errors import CuebenchError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation

@@ -1,9 +1,9 @@
 """GMM encoding with BIC, and incremental learning."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.gmm import GMM
-from cuebench.models.incremental import (
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.gmm import GMM
+from cuebench.models.mixtures.incremental import (
     sample_conditional,
     update_direct,
     update_generative,
@@ -122,7 +122,7 @@ def test_skill_model_fits_the_same_with_the_memo(monkeypatch):
     from collections import OrderedDict
 
     import cuebench.sim.loop.run_cache as M
-    from cuebench.models.skill import SkillModel
+    from cuebench.models.mixtures.skill import SkillModel
 
     monkeypatch.setattr(M, "_FITS", OrderedDict())
     monkeypatch.delenv(M.RUN_CACHE_ENV, raising=False)

@@ -1,9 +1,9 @@
 """BIC with an effective sample size (GMM n_effective, SkillModel bic_points) against the paper's BIC."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.gmm import GMM
-from cuebench.models.skill import SkillModel
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.gmm import GMM
+from cuebench.models.mixtures.skill import SkillModel
 from scipy.stats import multivariate_normal
 
 

@@ -1,8 +1,8 @@
 """GMR (Table I) against independent computations."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.gmr import regress
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.gmr import regress
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import multivariate_normal

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cuebench.models import cue_models
-from cuebench.models.data import load_demo_set
+from cuebench.models.bayesian import cue_models
+from cuebench.models.common.data import load_demo_set
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher.session_folder import read_session
 from cuebench.sim.workbench import report
@@ -120,7 +120,7 @@ def test_cue_model_enters_reproduction_as_eq3(cue_model_run):
 
 def test_cue_model_registry_places_the_page_names():
     """Step 5 lists where a letter must go; those places hold exactly the registry's letters."""
-    from cuebench.models.bayes_compare import MODELS
+    from cuebench.models.bayesian.bayes_compare import MODELS
     from cuebench.sim.loop.protocol import CONDITIONS
 
     evaluate = build_parser()._subparsers._group_actions[0].choices["evaluate"]

@@ -1,7 +1,7 @@
 """Inverse kinematics: closed form with elbow elevation, and Jacobian/Lagrange tracking (Sec. II-B)."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot import ik
 from cuebench.sim.robot import kinematics as k
 from hypothesis import given, settings

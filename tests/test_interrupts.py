@@ -156,7 +156,7 @@ def test_train_speech_ctrl_c_leaves_no_detector(tmp_path):
     out = tmp_path / "det.npz"
     argv = ["train-speech", str(voice.CORPUS / "train" / "attentional"), str(voice.CORPUS / "train" / "neutral"),
             "--out", str(out)]
-    rc, stdout, stderr = signal_mid_run(start(argv, _env(), hook=("cuebench.models.prosody", "extract")),
+    rc, stdout, stderr = signal_mid_run(start(argv, _env(), hook=("cuebench.models.cues.prosody", "extract")),
                                         signal.SIGINT)
     assert (rc, stderr) == (130, "cuebench: interrupted\n") and "wrote" not in stdout
     assert list(tmp_path.iterdir()) == []
@@ -190,7 +190,7 @@ def test_concurrent_writers_and_readers_of_one_entry(tmp_path):
     code = textwrap.dedent(f"""
         import sys
         import numpy as np
-        from cuebench.models.io import write_npz
+        from cuebench.models.common.io import write_npz
         for i in range(int(sys.argv[1]), int(sys.argv[2])):
             write_npz({str(entry)!r}, weights=np.full(8, 1 / 8), means=np.full((8, 4), float(i)),
                       covariances=np.tile(np.eye(4), (8, 1, 1)) * (1 + i), bic_k=np.arange(1, 9),

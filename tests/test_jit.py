@@ -1,8 +1,8 @@
-"""models/jit.py's lazy kernels: stubs compiled together on the first call of any, with the options given."""
+"""models/kernels/jit.py's lazy kernels: stubs compiled together on the first call of any, with the options given."""
 import math
 
 import numpy as np
-from cuebench.models.jit import LazyKernels
+from cuebench.models.kernels.jit import LazyKernels
 
 _SOURCE = '''
 import math

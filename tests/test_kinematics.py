@@ -2,7 +2,7 @@
 import numpy as np
 import pybullet as p
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot import kinematics as k
 from cuebench.sim.robot import urdf_path
 from cuebench.sim.robot.urdf import build_urdf

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cuebench.models.bayes_compare import session_arrays
-from cuebench.models.data import load_demo_set
-from cuebench.models.fusion import cue_names, joint_cue_of_set
+from cuebench.models.bayesian.bayes_compare import session_arrays
+from cuebench.models.common.data import load_demo_set
+from cuebench.models.cues.fusion import cue_names, joint_cue_of_set
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher.session_folder import read_session, write_session
 

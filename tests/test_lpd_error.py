@@ -1,9 +1,9 @@
-"""Monte Carlo error of whole-demonstration lpd (models.bayes.log_mean_exp) and the best-model rule."""
+"""Monte Carlo error of whole-demonstration lpd (models.bayesian.bayes.log_mean_exp) and the best-model rule."""
 import numpy as np
 import pytest
-from cuebench.models.bayes import PARETO_K_MAX, log_mean_exp
-from cuebench.models.bayes_compare import BEST_MARGIN_SE, best_model
-from cuebench.models.errors import CuebenchError
+from cuebench.models.bayesian.bayes import PARETO_K_MAX, log_mean_exp
+from cuebench.models.bayesian.bayes_compare import BEST_MARGIN_SE, best_model
+from cuebench.models.common.errors import CuebenchError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import logsumexp

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.errors import CuebenchError
-from cuebench.models.skill import Generalization
-from cuebench.models.tpgmm import TPGMMSkill, scale_spatial
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.skill import Generalization
+from cuebench.models.mixtures.tpgmm import TPGMMSkill, scale_spatial
 from cuebench.sim.loop import experiment as exp
 from cuebench.sim.loop.bayes_priors import covariance_scale
 from cuebench.sim.loop.methods import METHODS, learn_paper, learn_tpgmm
@@ -90,8 +90,8 @@ def test_tpgmm_bayes_scales_with_the_papers_cue_factor(naive3, tpgmm):
     t = naive3["time"].values
     centres = tpgmm.means_[:, 0]
     scaled = np.stack([scale_spatial(c[j], np.interp(centres, t, want[j])) for j in range(2)])
-    from cuebench.models.gmr import regress
-    from cuebench.models.tpgmm import product_given_time
+    from cuebench.models.mixtures.gmr import regress
+    from cuebench.models.mixtures.tpgmm import product_given_time
     assert tpgmm.product == "given-time"
     mp, cp = product_given_time(tpgmm.task_frames(sit.objects()), m, scaled)
     np.testing.assert_allclose(g.mean, regress(tpgmm.weights_, mp, cp, t, [0], [1, 2, 3])[0], atol=1e-12)
@@ -139,7 +139,7 @@ def test_tpgmm_settings_are_the_recorded_development_choice():
 
 
 def test_primitive_peers_are_conditions_without_cue_priors():
-    from cuebench.models.primitives import SKILLS
+    from cuebench.models.mixtures.primitives import SKILLS
     for name in SKILLS:
         c = condition(name)
         assert (c.method, c.priors) == (name, "none") and not c.needs_cues and name in METHODS

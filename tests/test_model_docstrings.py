@@ -84,9 +84,19 @@ def _documented_parameters(doc: str) -> list[str]:
     return names
 
 
+def _module_files():
+    """Every module of ``cuebench.models`` and its sub-packages."""
+    return sorted(p for p in MODELS.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _module(path: Path) -> str:
+    """``mixtures/gmm.py`` -> ``mixtures.gmm`` (relative to models/)."""
+    return ".".join(path.relative_to(MODELS).with_suffix("").parts)
+
+
 def public_definitions():
     """(module, qualified name, node, arguments, returns something) for every public definition."""
-    for path in sorted(MODELS.glob("*.py")):
+    for path in _module_files():
         tree = ast.parse(path.read_text(encoding="utf-8"))
         listed = _all_names(tree)
         for node in tree.body:
@@ -95,12 +105,12 @@ def public_definitions():
             if listed is not None and node.name not in listed:
                 continue
             if isinstance(node, ast.FunctionDef):
-                yield path.stem, node.name, node, _arguments(node), _returns_something(node)
+                yield _module(path), node.name, node, _arguments(node), _returns_something(node)
                 continue
-            yield path.stem, node.name, node, _class_arguments(node), False
+            yield _module(path), node.name, node, _class_arguments(node), False
             for m in node.body:
                 if isinstance(m, ast.FunctionDef) and not m.name.startswith("_") and not _is_property(m):
-                    yield path.stem, f"{node.name}.{m.name}", m, _arguments(m), _returns_something(m)
+                    yield _module(path), f"{node.name}.{m.name}", m, _arguments(m), _returns_something(m)
 
 
 DEFINITIONS = list(public_definitions())
@@ -108,10 +118,11 @@ DEFINITIONS = list(public_definitions())
 
 def test_the_walk_finds_the_models_public_interface():
     names = {f"{mod}.{q}" for mod, q, *_ in DEFINITIONS}
-    assert {"gmm.GMM", "gmm.GMM.fit", "em.fit_mixture", "frames.fuse_frames", "skill.SkillModel.generalize",
-            "prosody.StreamingDetector.push", "success.fit_success", "bayes.fit_envelope"} <= names
+    assert {"mixtures.gmm.GMM", "mixtures.gmm.GMM.fit", "mixtures.em.fit_mixture", "mixtures.frames.fuse_frames",
+            "mixtures.skill.SkillModel.generalize", "cues.prosody.StreamingDetector.push",
+            "success_analysis.success.fit_success", "bayesian.bayes.fit_envelope"} <= names
     assert not any(q.split(".")[-1].startswith("_") for q in names)
-    assert "envelope_kernel.expand_into" not in names        # not in that module's __all__
+    assert "kernels.envelope_kernel.expand_into" not in names        # not in that module's __all__
     assert len(DEFINITIONS) > 200
 
 
@@ -119,24 +130,24 @@ def test_the_walk_finds_the_models_public_interface():
                          DEFINITIONS, ids=[f"{m}.{q}" for m, q, *_ in DEFINITIONS])
 def test_public_definition_has_numpydoc_sections(module, name, node, arguments, returns):
     doc = ast.get_docstring(node)
-    assert doc, f"models/{module}.py: {name} has no docstring"
+    assert doc, f"models/{module.replace('.', '/')}.py: {name} has no docstring"
     if arguments or returns:
-        assert SECTION.search(doc), (f"models/{module}.py: {name} takes {arguments or 'nothing'}"
+        assert SECTION.search(doc), (f"models/{module.replace('.', '/')}.py: {name} takes {arguments or 'nothing'}"
                                      f"{' and returns a value' if returns else ''} but its docstring has no "
                                      "Parameters/Returns section")
     documented = {p.lstrip("*") for p in _documented_parameters(doc)}
     stale = sorted(documented - {a.lstrip("*") for a in arguments})
-    assert not stale, f"models/{module}.py: {name} documents parameters it does not take: {stale}"
+    assert not stale, f"models/{module.replace('.', '/')}.py: {name} documents parameters it does not take: {stale}"
     missing = [a for a in arguments if a.lstrip("*") not in documented]
-    assert not missing, f"models/{module}.py: {name} does not document its parameters {missing}"
+    assert not missing, f"models/{module.replace('.', '/')}.py: {name} does not document its parameters {missing}"
 
 
-@pytest.mark.parametrize("path", sorted(MODELS.glob("*.py")), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", _module_files(), ids=_module)
 def test_module_docstring_is_a_few_lines(path):
     doc = ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")))
-    assert doc, f"{path.name}: no module docstring"
+    assert doc, f"{_module(path)}: no module docstring"
     assert len(doc.splitlines()) <= MAX_MODULE_DOC_LINES, (
-        f"{path.name}: module docstring of {len(doc.splitlines())} lines; say what the module is for in a few "
+        f"{_module(path)}: module docstring of {len(doc.splitlines())} lines; say what the module is for in a few "
         "and put reference material in the function docstrings or docs/")
 
 

@@ -16,8 +16,8 @@ ROOMS = ["workbench", "loop", "teacher", "world", "robot"]
 
 
 def _packages_on_disk():
-    out = {"cuebench.models"}
-    for init in (ROOT / "sim").rglob("__init__.py"):
+    out = set()
+    for init in [*(ROOT / "models").rglob("__init__.py"), *(ROOT / "sim").rglob("__init__.py")]:
         out.add("cuebench." + ".".join(init.parent.relative_to(ROOT).parts))
     return out
 
@@ -60,7 +60,7 @@ ALLOWED = {
 
 def test_imports_point_one_way():
     bad = []
-    for path in list((ROOT / "sim").rglob("*.py")) + list((ROOT / "models").glob("*.py")):
+    for path in list((ROOT / "sim").rglob("*.py")) + list((ROOT / "models").rglob("*.py")):
         rel = path.relative_to(ROOT).parts
         own = "models" if rel[0] == "models" else (rel[1] if rel[1] in ROOMS else "leaf")
         for mod in _imports(path):
@@ -71,7 +71,7 @@ def test_imports_point_one_way():
 
 
 def test_models_reads_no_environment_and_knows_no_paths():
-    for path in (ROOT / "models").glob("*.py"):
+    for path in (ROOT / "models").rglob("*.py"):
         text = path.read_text()
         assert "os.environ" not in text and "getenv" not in text, path.name
         assert "data/processed" not in text and "parents[1]" not in text, path.name
@@ -129,7 +129,7 @@ def _resolved_imports(path: Path, name: str):
 
 def test_no_import_circles():
     """No cycle among the project's modules, counting imports inside functions."""
-    files = list((ROOT / "sim").rglob("*.py")) + list((ROOT / "models").glob("*.py"))
+    files = list((ROOT / "sim").rglob("*.py")) + list((ROOT / "models").rglob("*.py"))
     names = {_module_name(p): p for p in files}
     graph = {n: {m for m in _resolved_imports(p, n) if m in names and m != n} for n, p in names.items()}
     for n in list(graph):           # a package's __init__ re-exporting its modules is not a cycle

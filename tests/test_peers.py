@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop import peer_experiments as pe
 from cuebench.sim.workbench import peers
 from cuebench.sim.workbench.build_data import BUILDERS

@@ -7,8 +7,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from cuebench.models import gaze  # noqa: E402
-from cuebench.models.errors import CuebenchError  # noqa: E402
+from cuebench.models.cues import gaze  # noqa: E402
+from cuebench.models.common.errors import CuebenchError  # noqa: E402
 from cuebench.sim.workbench import plots  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st

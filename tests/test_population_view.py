@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.derived import ensure, stale_reason
 from cuebench.sim.loop import population_experiments as pe
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED

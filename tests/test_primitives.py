@@ -1,13 +1,13 @@
-"""ProMP and DMP baselines (cuebench.models.primitives) on synthetic demonstrations."""
+"""ProMP and DMP baselines (cuebench.models.mixtures.primitives) on synthetic demonstrations."""
 import numpy as np
 import pytest
 import xarray as xr
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.frames import rotation_z
-from cuebench.models.primitives import (
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.frames import rotation_z
+from cuebench.models.mixtures.primitives import (
     ORACLE_ATTACHMENT,
     ContextualProMP,
     SegmentDMP,

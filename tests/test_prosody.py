@@ -5,10 +5,10 @@ import json
 
 import numpy as np
 import pytest
-from cuebench.models import prosody
-from cuebench.models.errors import CuebenchError
-from cuebench.models.prosody import SR, SpeechDetector, fit_hmm, pitch
-from cuebench.models.shr import shr_pitch
+from cuebench.models.cues import prosody
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.prosody import SR, SpeechDetector, fit_hmm, pitch
+from cuebench.models.cues.shr import shr_pitch
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher import detector
 from cuebench.sim.teacher.pitch_signals import contour, glottal, gross_error, harmonic
@@ -50,7 +50,7 @@ def test_shr_fine_accuracy_and_frame_grid():
 def test_shr_gates_computed_on_the_frames_they_can_pass_equal_the_rule_on_every_frame():
     """Sun's rule and the periodicity gate run only where the earlier gates left a frame voiced; the
     result equals the rule on every frame with the gates applied afterwards (a narration with pauses)."""
-    from cuebench.models import shr as shr_module
+    from cuebench.models.cues import shr as shr_module
     from cuebench.sim.teacher.voice import narrate
 
     x, sr = narrate(1.2, 3.6, 5.5, rng=np.random.default_rng(3))
@@ -82,7 +82,7 @@ def test_periodicity_summed_at_its_lags_equals_the_whole_autocorrelation_by_fft(
 
     Lags up to half the frame: the tracker's (sr / f0_min is half its 40 ms frame). Near the frame's
     length the window's autocorrelation tends to 0 and the FFT's rounding dominates the ratio."""
-    from cuebench.models import shr as shr_module
+    from cuebench.models.cues import shr as shr_module
 
     rng = np.random.default_rng(seed)
     frames = rng.standard_normal((m, seg)) * rng.uniform(1e-4, 1e2, (m, 1))

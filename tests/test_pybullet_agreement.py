@@ -33,7 +33,7 @@ def _outcomes(outs) -> dict:
 
 def record(path: Path = REF) -> None:
     """Plan the episodes, run them in the installed PyBullet, write plans and outcomes (NPZ)."""
-    from cuebench.models.io import write_npz
+    from cuebench.models.common.io import write_npz
     from cuebench.sim.loop.reproduce import learn, plan
     from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
     from cuebench.sim.world.stacking import StackingWorld

@@ -8,7 +8,7 @@ import shlex
 from pathlib import Path
 
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench import readme
 from cuebench.sim.workbench.cli import build_parser
 

@@ -13,7 +13,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench import report, studies
 from cuebench.sim.workbench.report import scheduling
 from PIL import Image
@@ -543,7 +543,7 @@ def test_critical_path_levels():
 
 
 def test_cores_per_task(monkeypatch):
-    from cuebench.models.compute import sampler_cores
+    from cuebench.models.common.compute import sampler_cores
     from cuebench.sim import cores
 
     monkeypatch.setenv(cores.CORES_ENV, "2")

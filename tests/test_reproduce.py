@@ -3,8 +3,8 @@ import json
 
 import numpy as np
 import pytest
-from cuebench.models.data import select_demos
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.data import select_demos
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop.evaluate import evaluate, run_situations, wilson
 from cuebench.sim.loop.reproduce import learn, plan, reproduce, with_elevation
 from cuebench.sim.robot.servo import rate_limit

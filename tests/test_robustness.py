@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop.robustness import (
     Condition,
     NoisyProsodyDetector,

@@ -6,9 +6,9 @@ import shutil
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.data import Recording, build_demo_set, load_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.skill import SkillModel
+from cuebench.models.common.data import Recording, build_demo_set, load_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.skill import SkillModel
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher.session_folder import read_session, write_session
 from cuebench.sim.workbench.cli import main

@@ -1,10 +1,10 @@
 """The object-frame skill model: encoding, cue priors, fusion for new situations, incremental updates."""
 import numpy as np
 import pytest
-from cuebench.models.data import Recording, build_demo_set, select_demos
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import joint_cue
-from cuebench.models.skill import SkillModel
+from cuebench.models.common.data import Recording, build_demo_set, select_demos
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import joint_cue
+from cuebench.models.mixtures.skill import SkillModel
 
 
 def synthetic_set(n=6, seed=0, spread=0.08, cues=True):
@@ -126,12 +126,12 @@ def test_situation_free_regressions_are_memoized_without_going_stale():
 @pytest.mark.parametrize("dims", [("demo", "time", "object"), ("demo", "time")])
 def test_an_uninformative_cue_leaves_reproduction_unchanged(dims):
     """The N-cue rule is the product of cue means: a cue constant at 1 (its neutral element,
-    cuebench.models.fusion.UNINFORMATIVE) changes no bit of the spotlight, of Eq. 3's covariances, of a
+    cuebench.models.cues.fusion.UNINFORMATIVE) changes no bit of the spotlight, of Eq. 3's covariances, of a
     model (d) factor or of the fused path; a constant below 1 is not neutral (it scales the spotlight)."""
-    from cuebench.models import cue_models
-    from cuebench.models.bayes_compare import session_arrays
-    from cuebench.models.bayes_shape import ShapePrior
-    from cuebench.models.fusion import UNINFORMATIVE, joint_cue_of_set
+    from cuebench.models.bayesian import cue_models
+    from cuebench.models.bayesian.bayes_compare import session_arrays
+    from cuebench.models.bayesian.bayes_shape import ShapePrior
+    from cuebench.models.cues.fusion import UNINFORMATIVE, joint_cue_of_set
 
     ds = synthetic_set(5, seed=2)
     shape = (5, 100, 2) if len(dims) == 3 else (5, 100)
@@ -155,7 +155,7 @@ def test_an_uninformative_cue_leaves_reproduction_unchanged(dims):
 
 def _session(model, ds):
     """(x, mean, cov, cue, time) of a fitted model's demonstrations, as the cue models take them."""
-    from cuebench.models.bayes_compare import session_arrays
+    from cuebench.models.bayesian.bayes_compare import session_arrays
 
     a = session_arrays(ds, model.objects_)
     mean, cov = model.local()

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.sim.teacher import voice
 from cuebench.sim.workbench.cli import main
 from scipy.io import wavfile

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from cuebench.models import prosody
-from cuebench.models.errors import CuebenchError
+from cuebench.models.cues import prosody
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher import real_corpus, speech_eval
 
 SPEAKERS = ("allison", "carlo", "june")

@@ -1,13 +1,13 @@
-"""Speaker normalisation, calibration of p^S and the reliability diagram (cuebench.models.prosody)."""
+"""Speaker normalisation, calibration of p^S and the reliability diagram (cuebench.models.cues.prosody)."""
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
-from cuebench.models import prosody
-from cuebench.models.errors import CuebenchError
-from cuebench.models.prosody import Features, SpeakerReference, SpeechDetector, fit_hmm
+from cuebench.models.cues import prosody
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.prosody import Features, SpeakerReference, SpeechDetector, fit_hmm
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import expit

@@ -1,9 +1,9 @@
 """The Bayesian analysis of paired success: recovery of known effects, the exact test, convergence flag, bad input."""
 import numpy as np
 import pytest
-from cuebench.models import compat
-from cuebench.models.errors import CuebenchError
-from cuebench.models.success import (
+from cuebench.models.common import compat
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.success_analysis.success import (
     check_outcomes,
     diagnostics,
     fit_success,
@@ -251,13 +251,13 @@ def test_bad_arguments_fail_before_sampling():
     ((0.01, 0.3), False, "not converged"), ((0.0, 0.3), True, "contains 0"),
 ])
 def test_hdi_rule_reads_where_the_interval_lies(hdi, converged, expected):
-    from cuebench.models.success import hdi_rule
+    from cuebench.models.success_analysis.success import hdi_rule
     assert hdi_rule(hdi, converged) == expected
 
 
 @pytest.mark.parametrize("hdi, converged", [((0.3, 0.1), True), ((np.nan, 0.1), True), ("ab", True),
                                             ((0.1, 0.2), "yes")])
 def test_hdi_rule_bad_input(hdi, converged):
-    from cuebench.models.success import hdi_rule
+    from cuebench.models.success_analysis.success import hdi_rule
     with pytest.raises(CuebenchError):
         hdi_rule(hdi, converged)

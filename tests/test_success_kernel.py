@@ -1,9 +1,9 @@
-"""The success model's compiled log density: equal to PyMC's for the model of cuebench.models.success."""
+"""The success model's compiled log density: equal to PyMC's for the model of cuebench.models.success_analysis.success."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
-from cuebench.models.success import BETA_SD, SIGMA_SD, build_model
-from cuebench.models.success_kernel import expand, log_density_of, user_data, zero_sum
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.success_analysis.success import BETA_SD, SIGMA_SD, build_model
+from cuebench.models.kernels.success_kernel import expand, log_density_of, user_data, zero_sum
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

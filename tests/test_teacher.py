@@ -1,8 +1,8 @@
 """The simulated teacher: sensors, demonstrations, gaze, profiles, kinesthetic teaching, CLI, physical replay."""
 import numpy as np
 import pytest
-from cuebench.models.data import load_demo_set, validate_demo_set
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.data import load_demo_set, validate_demo_set
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim import world as W
 from cuebench.sim.loop.replay import joints_for
 from cuebench.sim.robot import kinematics as k
@@ -148,7 +148,7 @@ def test_demo_set_format(tmp_path):
     assert ds["head_direction"].dims == ("demo", "time", "space")
     assert np.all(ds["grasp_time"] < ds["release_time"]) and float(ds["release_time"].max()) < 8.0
     assert ds.attrs["teacher"] == "naive"
-    from cuebench.models.data import save_demo_set
+    from cuebench.models.common.data import save_demo_set
 
     path = save_demo_set(ds, tmp_path / "d.nc")
     back = load_demo_set(path)
@@ -258,7 +258,7 @@ def test_replayed_demonstrations_stack():
 
 
 def test_kinesthetic_set_concatenates_with_observational(situation):
-    from cuebench.models.data import build_demo_set, concat_demo_sets
+    from cuebench.models.common.data import build_demo_set, concat_demo_sets
     from cuebench.sim.teacher.demonstrator import add_speech_times
 
     t = Teacher("expert", seed=6)

@@ -1,8 +1,8 @@
 """Teachers as a population: near-copies in every frame variable, --spread, presets, cue reliability."""
 import numpy as np
 import pytest
-from cuebench.models.data import load_demo_set
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.data import load_demo_set
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim import world as W
 from cuebench.sim.teacher.demonstrator import MAX_SPREAD, NAIVE_SPREAD, Teacher
 from cuebench.sim.teacher.population import (

@@ -1,8 +1,8 @@
 """Incremental teaching curve and kinesthetic scaffolding, on small cases."""
 import numpy as np
 import pytest
-from cuebench.models.data import build_demo_set
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.data import build_demo_set
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop.reproduce import learn, plan
 from cuebench.sim.loop.teaching import learning_curve, scaffolding, update
 from cuebench.sim.teacher.demonstrator import Teacher

@@ -1,7 +1,7 @@
 """The scaffold's observational control, the acceptance rule, paired curves and the conclusion rule."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop import teaching
 from cuebench.sim.loop.teaching import (
     accept_correction,

@@ -2,12 +2,12 @@
 plain GMM/GMR, a via-point carried by its frame, the cue scaling, and input errors."""
 import numpy as np
 import pytest
-from cuebench.models.data import Recording, build_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.frames import Frame
-from cuebench.models.gmm import GMM
-from cuebench.models.skill import SkillModel, frame_data
-from cuebench.models.tpgmm import (
+from cuebench.models.common.data import Recording, build_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.frames import Frame
+from cuebench.models.mixtures.gmm import GMM
+from cuebench.models.mixtures.skill import SkillModel, frame_data
+from cuebench.models.mixtures.tpgmm import (
     TPGMMSkill,
     extended_frame,
     fit_in_span,
@@ -234,7 +234,7 @@ def test_cue_scale_tightens_its_frame():
     mp, p1 = transformed_product(frames, m, c_scaled)
     for a, b in zip(p1, p0):    # a tighter factor makes every component's product tighter
         assert np.linalg.eigvalsh(b - a).min() > -1e-12
-    from cuebench.models.gmr import regress
+    from cuebench.models.mixtures.gmr import regress
     mean, _ = regress(tp.weights_, mp, p1, ds["time"].values, [0], [1, 2, 3])
     np.testing.assert_allclose(g1.mean, mean, atol=1e-12)
     # the fused path moves towards the cube frame's own GMR
@@ -254,7 +254,7 @@ def test_cue_scale_is_read_at_each_component_time_centre():
     centres = tp.means_[:, 0]
     c_hand = np.stack([scale_spatial(c[j], np.interp(centres, t, scale[j])) for j in range(2)])
     mp, pp = transformed_product(tp.task_frames(poses), m, c_hand)
-    from cuebench.models.gmr import regress
+    from cuebench.models.mixtures.gmr import regress
     np.testing.assert_allclose(g.mean, regress(tp.weights_, mp, pp, t, [0], [1, 2, 3])[0], atol=1e-12)
 
 
@@ -292,7 +292,7 @@ def test_bad_input_errors():
 
 
 def test_component_spread_is_the_conditional_covariance_of_each_frame():
-    from cuebench.models.gmr import Conditioner
+    from cuebench.models.mixtures.gmr import Conditioner
 
     ds = path_set(4, seed=9)
     tp = TPGMMSkill(k_range=range(3, 5)).fit(ds)
@@ -311,9 +311,9 @@ def test_component_spread_is_the_conditional_covariance_of_each_frame():
 
 def test_product_given_time_is_the_product_of_the_conditionals():
     """At every t, each component's output is the product of its frames' world-mapped conditionals."""
-    from cuebench.models.frames import product_of_gaussians
-    from cuebench.models.gmr import regress
-    from cuebench.models.tpgmm import product_given_time
+    from cuebench.models.mixtures.frames import product_of_gaussians
+    from cuebench.models.mixtures.gmr import regress
+    from cuebench.models.mixtures.tpgmm import product_given_time
 
     rng = np.random.default_rng(11)
     J, K = 3, 2
@@ -347,7 +347,7 @@ def test_given_time_with_one_component_is_the_papers_fusion():
     poses = {"cylinder": (np.array([0.2, -0.1, 0.0]), 0.0), "cube": (np.array([0.1, 0.2, 0.0]), 0.3)}
     tp = TPGMMSkill(k_range=[1], product="given-time", channels=()).fit(ds)
     g = tp.generalize(poses)
-    from cuebench.models.frames import fuse_frames
+    from cuebench.models.mixtures.frames import fuse_frames
     mean, cov = fuse_frames([Frame.from_pose(*poses[o]) for o in g.objects], g.local_mean, g.local_cov)
     np.testing.assert_allclose(g.mean, mean, atol=1e-10)
     np.testing.assert_allclose(g.cov, cov, atol=1e-12)

@@ -1,6 +1,6 @@
 """Files from other people: a session folder's entries stay inside it, sizes are checked from
 headers (NetCDF, WAV) or counted while reading (CSV) against the limits of
-:mod:`cuebench.models.limits`, and Ctrl-C ends a long import or annotation cleanly.
+:mod:`cuebench.models.common.limits`, and Ctrl-C ends a long import or annotation cleanly.
 
 Every refusal is one line naming the entry or the limit and its option, exit status 2, nothing
 written, and never a word of a file outside the folder (each outside file holds a marker that
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from cuebench.models.data import load_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.limits import DEFAULT, OPTIONS, Limits
+from cuebench.models.common.data import load_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.limits import DEFAULT, OPTIONS, Limits
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.workbench.cli import main
 from scipy.io import wavfile

@@ -5,8 +5,8 @@ import shutil
 
 import numpy as np
 import pytest
-from cuebench.models import prosody
-from cuebench.models.errors import CuebenchError
+from cuebench.models.cues import prosody
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher import detector, voice
 from scipy.io import wavfile
 

@@ -1,4 +1,4 @@
-"""The compiled streaming kernel (models/window_forward.py) against independent computations.
+"""The compiled streaming kernel (models/kernels/window_forward.py) against independent computations.
 
 From raw frames (pitch Hz with unvoiced frames, energy dB) cut into random chunks that straddle
 the window's blocks: the observations equal the running speaker estimate written from its
@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.special import expit
 
-from cuebench.models import window_forward
-from cuebench.models.errors import CuebenchError
-from cuebench.models.prosody import PRIOR_FRAMES, SpeakerReference, SpeechDetector, fit_hmm
+from cuebench.models.kernels import window_forward
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.prosody import PRIOR_FRAMES, SpeakerReference, SpeechDetector, fit_hmm
 
 
 @pytest.fixture(scope="module")
@@ -142,9 +142,9 @@ def test_bad_chunks_are_refused_and_leave_the_stream_untouched(hmms):
 
 def test_without_a_cache_location_the_kernel_compiles_per_process(monkeypatch):
     """A read-only install with no writable cache directory: numba refuses cache=True; we compile anyway
-    (:func:`cuebench.models.jit.njit_cached`, which every kernel module of ``models/`` compiles with)."""
+    (:func:`cuebench.models.kernels.jit.njit_cached`, which every kernel module of ``models/`` compiles with)."""
     import numba
-    from cuebench.models.jit import njit_cached
+    from cuebench.models.kernels.jit import njit_cached
     real = numba.njit
 
     def njit(**kw):
@@ -165,5 +165,5 @@ def test_importing_the_kernels_leaves_numba_unloaded():
     """Programs that import the speech models but never stream do not pay numba's import."""
     import subprocess
     import sys
-    code = "import sys, cuebench.models.prosody; print('numba' in sys.modules)"
+    code = "import sys, cuebench.models.cues.prosody; print('numba' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"

@@ -1,7 +1,7 @@
 """The PyBullet stacking world: situations, the constraint grasp, the stacking success check, rendering."""
 import numpy as np
 import pytest
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim import world as W
 from cuebench.sim.robot import kinematics as k
 from cuebench.sim.teacher.demonstrator import Teacher

@@ -1,6 +1,6 @@
 """Bayesian cue priors for reproduction: demonstrations + skill model -> covariance scale.
 
-Wires :mod:`cuebench.models.bayes` (envelope models (a) and (c)) and :mod:`cuebench.models.bayes_niw`
+Wires :mod:`cuebench.models.bayesian.bayes` (envelope models (a) and (c)) and :mod:`cuebench.models.bayesian.bayes_niw`
 (model (b)) into :func:`cuebench.sim.loop.reproduce.plan` (``priors="bayes"``): each returns a
 variance factor per object frame and time step that replaces Eq. 3's
 ``1 - alpha pbar^G pbar^S``.
@@ -12,7 +12,7 @@ variance factor per object frame and time step that replaces Eq. 3's
 * ``"b"``: Normal-inverse-Wishart cue-informed GMM components (MAP-EM), whose GMR
   covariances divided by the plain GMR's give the factor.
 * ``"d"``: the cue-tightness relation learned across expert sessions from the shape
-  of their envelopes (:mod:`cuebench.models.bayes_shape`); the factor ``E[exp(2 b cbar)]``
+  of their envelopes (:mod:`cuebench.models.bayesian.bayes_shape`); the factor ``E[exp(2 b cbar)]``
   multiplies the new session's GMR covariances (``data/processed/shape_prior.json``).
 """
 from __future__ import annotations
@@ -22,17 +22,17 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from cuebench.models import cue_models
-from cuebench.models.bayes import CuePrior, calibrate, prepare
-from cuebench.models.bayes_shape import (
+from cuebench.models.bayesian import cue_models
+from cuebench.models.bayesian.bayes import CuePrior, calibrate, prepare
+from cuebench.models.bayesian.bayes_shape import (
     ShapePrior,
     ShapeSession,
     calibrate_shape,
     save_calibration,
 )
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import cue_traces, joint_cue
-from cuebench.models.skill import SkillModel, frame_data
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import cue_traces, joint_cue
+from cuebench.models.mixtures.skill import SkillModel, frame_data
 from cuebench.sim.cores import available_cores
 from cuebench.sim.derived import Derived, RefusedBuild, ensure, source_digest
 from cuebench.sim.loop.reproduce import learn
@@ -51,7 +51,7 @@ DEFAULT_MODEL = "d"
 
 
 def envelope_inputs(ds: xr.Dataset, model: SkillModel):
-    """Arrays for :func:`cuebench.models.bayes.prepare`: x (demo, frame, time, 3), GMR mean/cov per frame, cue, time."""
+    """Arrays for :func:`cuebench.models.bayesian.bayes.prepare`: x (demo, frame, time, 3), GMR mean/cov per frame, cue, time."""
     _, cue = cue_traces(ds, model.objects_)
     x = np.stack([frame_data(ds, o) for o in model.objects_], axis=1)
     mean, cov = model.local()
@@ -113,7 +113,7 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
 
     Every ``stride``-th time step enters the fit: residuals are smooth in time, so the
     full grid mostly adds correlated copies (which make the posterior of ``b`` too
-    narrow, see :mod:`cuebench.models.bayes`) and sampling time, which grows with the steps
+    narrow, see :mod:`cuebench.models.bayesian.bayes`) and sampling time, which grows with the steps
     kept (stride 8 keeps 25 of 200 steps per demonstration and frame).
     """
     k = _check_stride(stride)
@@ -152,9 +152,9 @@ def tpgmm_shape_sessions(seeds=SHAPE_SEEDS, n_demos: int = 6, learn_skill=None) 
     """Model (d)'s calibration data from TP-GMM fits of the same expert sessions.
 
     Per session, object frame and component: ``y`` the component's log spread given time
-    (:meth:`cuebench.models.tpgmm.TPGMMSkill.component_spread`) relative to the frame's median over
+    (:meth:`cuebench.models.mixtures.tpgmm.TPGMMSkill.component_spread`) relative to the frame's median over
     components, and ``c`` the session's joint cue at the component's time centre. Calibrating
-    :func:`cuebench.models.bayes_shape.calibrate_shape` on them asks whether the cue-tightness
+    :func:`cuebench.models.bayesian.bayes_shape.calibrate_shape` on them asks whether the cue-tightness
     relation learned on the paper's GMR envelopes also holds for TP-GMM's components.
     ``learn_skill(ds, seed)`` fits the TP-GMM (default :func:`cuebench.sim.loop.methods.learn_tpgmm`).
     """
@@ -222,7 +222,7 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
                      part: str = "all", shape_prior=None, cue_prior=None, point: bool = False):
     """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
 
-    ``which`` is a letter of :data:`cuebench.models.cue_models.CUE_MODELS` (default :data:`DEFAULT_MODEL`).
+    ``which`` is a letter of :data:`cuebench.models.bayesian.cue_models.CUE_MODELS` (default :data:`DEFAULT_MODEL`).
     ``shape_prior`` (model d) and ``cue_prior`` (model c) default to the calibrations built
     into ``processed/`` (built on first use). ``point=True`` gives the same cue-strength
     relation at the posterior mean of its parameters, without posterior uncertainty:

@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 import xarray as xr
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import check_alpha
-from cuebench.models.io import write_json
-from cuebench.models.skill import SkillModel
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import check_alpha
+from cuebench.models.common.io import write_json
+from cuebench.models.mixtures.skill import SkillModel
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir

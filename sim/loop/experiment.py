@@ -26,10 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 import xarray as xr
 from cuebench.models import __version__
-from cuebench.models.data import cue_names, cue_variable
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import check_alpha
-from cuebench.models.success import fit_success
+from cuebench.models.common.data import cue_names, cue_variable
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import check_alpha
+from cuebench.models.success_analysis.success import fit_success
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
     MODELS,

@@ -1,6 +1,6 @@
 """Study 05's held-out comparison session by session, for the renormalised model (d).
 
-"(d) renormalised" (:class:`cuebench.models.bayes_compare.RenormalisedShapeFitted`) reproduces
+"(d) renormalised" (:class:`cuebench.models.bayesian.bayes_compare.RenormalisedShapeFitted`) reproduces
 (d)'s fused path; its one free number, the common variance factor, is chosen on development
 sessions (:data:`cuebench.sim.loop.protocol.DEVELOPMENT_SEEDS`) and the comparison is reported on
 evaluation sessions (:func:`cuebench.sim.loop.experiment.session_seeds` of
@@ -13,9 +13,9 @@ import argparse
 import json
 import sys
 
-from cuebench.models.bayes_compare import common_scale_statistics, compare_models, session_arrays
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json
+from cuebench.models.bayesian.bayes_compare import common_scale_statistics, compare_models, session_arrays
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json
 from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, TUNING_CELL
 from cuebench.sim.teacher.sessions import session_demos
@@ -48,7 +48,7 @@ def choose_common_scale(seeds=DEVELOPMENT_SEEDS[:4], shape_prior=None, rule: str
 
 
 def compare_sessions(seeds, models=SESSION_MODELS, shape_prior=None, fit_kwargs=None, **kwargs) -> list[dict]:
-    """:func:`cuebench.models.bayes_compare.compare_models` (LODO) on each session; rows carry ``session``."""
+    """:func:`cuebench.models.bayesian.bayes_compare.compare_models` (LODO) on each session; rows carry ``session``."""
     from cuebench.sim.loop.bayes_priors import ensure_shape_prior
 
     prior = shape_prior if shape_prior is not None else ensure_shape_prior()

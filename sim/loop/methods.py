@@ -1,19 +1,19 @@
 """Skill-learning methods the experiment compares, by name (a condition's ``method``).
 
 :data:`METHODS` maps a name to a function ``(ds, seed) -> skill``: ``ds`` a session's
-demonstration set (:mod:`cuebench.models.data`), ``seed`` the session's seed
+demonstration set (:mod:`cuebench.models.common.data`), ``seed`` the session's seed
 (:func:`cuebench.sim.teacher.sessions.seeds` derives the model's stream from it). The skill has
 ``generalize(poses, priors=..., alpha=..., cov_scale=...)`` returning a
-:class:`cuebench.models.skill.Generalization` with a hand path ``mean`` (T, 3), its ``cov``
+:class:`cuebench.models.mixtures.skill.Generalization` with a hand path ``mean`` (T, 3), its ``cov``
 (T, 3, 3) and the channels ``gripper`` and ``elevation`` (T,), which is everything
 :func:`cuebench.sim.loop.reproduce.plan` executes (the same IK, servo and physics for every
 method). A method learns from the demonstrations only, never from the simulator.
 
 * ``paper``: the paper's object-frame GMM/GMR (:func:`cuebench.sim.loop.reproduce.learn`).
-* ``tpgmm``: TP-GMM/GMR (:class:`cuebench.models.tpgmm.TPGMMSkill`) with the settings below
+* ``tpgmm``: TP-GMM/GMR (:class:`cuebench.models.mixtures.tpgmm.TPGMMSkill`) with the settings below
   (K 2-10 by BIC, ``reg_covar`` 1e-6, the cylinder and cube frames, the frames' product given time).
 * ``promp``, ``promp-via``, ``promp-oracle``, ``dmp``: the movement-primitive peers of
-  :mod:`cuebench.models.primitives` with their development-chosen defaults (``promp-oracle`` is
+  :mod:`cuebench.models.mixtures.primitives` with their development-chosen defaults (``promp-oracle`` is
   told which object matters at which event: an upper bound, never a peer). They take no cue priors.
 
 A new method is one more entry: a function of ``(ds, seed)``. Methods other than ``paper``
@@ -23,9 +23,9 @@ model whose factor depends on the cues alone, see :class:`cuebench.sim.loop.expe
 from __future__ import annotations
 
 import xarray as xr
-from cuebench.models.primitives import SKILLS as PRIMITIVES
-from cuebench.models.primitives import make_skill
-from cuebench.models.tpgmm import TPGMMSkill
+from cuebench.models.mixtures.primitives import SKILLS as PRIMITIVES
+from cuebench.models.mixtures.primitives import make_skill
+from cuebench.models.mixtures.tpgmm import TPGMMSkill
 from cuebench.sim.loop.reproduce import CHANNELS, learn, with_elevation
 from cuebench.sim.loop.run_cache import memo_fit
 from cuebench.sim.teacher.sessions import seeds
@@ -38,7 +38,7 @@ TPGMM_K_RANGE = range(2, 11)
 TPGMM_REG_COVAR = 1e-6
 #: Whether TP-GMM adds the fixed start frame (the hand's mean demonstrated start), chosen with the K range.
 TPGMM_START_FRAME = False
-#: How TP-GMM multiplies each component's frames (:data:`cuebench.models.tpgmm.PRODUCTS`): given time,
+#: How TP-GMM multiplies each component's frames (:data:`cuebench.models.mixtures.tpgmm.PRODUCTS`): given time,
 #: chosen on development sessions after the settings (``TPGMM_PRODUCT_CHOICE`` in :mod:`cuebench.sim.loop.protocol`).
 TPGMM_PRODUCT = "given-time"
 

@@ -22,8 +22,8 @@ import json
 from pathlib import Path
 
 import xarray as xr
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json, write_netcdf
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json, write_netcdf
 from cuebench.sim.cores import available_cores, count_from_env
 from cuebench.sim.derived import Derived, ensure, source_digest
 from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR

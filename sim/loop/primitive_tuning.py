@@ -1,7 +1,7 @@
 """Hyperparameters of the movement-primitive baselines, chosen on development sessions only.
 
 ``python -m cuebench.sim.loop.primitive_tuning`` learns every baseline of
-:mod:`cuebench.models.primitives` at every point of its grid (:data:`GRIDS`) from the
+:mod:`cuebench.models.mixtures.primitives` at every point of its grid (:data:`GRIDS`) from the
 demonstrations of development sessions (:data:`cuebench.sim.loop.protocol.DEVELOPMENT_SEEDS`),
 reproduces each in the session's test situations with :func:`cuebench.sim.loop.reproduce.reproduce`
 (the same IK, servo, physics and success rule as the paper's method, which runs beside them as
@@ -16,8 +16,8 @@ import json
 import sys
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
-from cuebench.models.primitives import make_skill
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.primitives import make_skill
 from cuebench.sim.loop.evaluate import run_situations
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS
 from cuebench.sim.loop.reproduce import learn, with_elevation

@@ -18,7 +18,7 @@ default model given the cue traces rolled in time by half the duration); ``tpgmm
 frames' component covariances are scaled by the default Bayesian model's factor, which must be a
 model of :data:`cuebench.sim.loop.experiment.SCALE_ANY_METHOD`); ``promp``, ``promp-via``,
 ``promp-oracle`` (an upper bound, told which object matters at which event) and ``dmp`` (the
-movement-primitive peers of :mod:`cuebench.models.primitives`, no cues; their hyperparameters
+movement-primitive peers of :mod:`cuebench.models.mixtures.primitives`, no cues; their hyperparameters
 chosen on development sessions by :mod:`cuebench.sim.loop.primitive_tuning`).
 """
 from __future__ import annotations
@@ -27,8 +27,8 @@ import argparse
 import json
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import check_alpha
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import check_alpha
 from cuebench.sim.loop.bayes_priors import MODELS, covariance_scale, ensure_calibration, ensure_shape_prior
 from cuebench.sim.loop.evaluate import run_episode
 from cuebench.sim.loop.experiment import Condition, run_experiment, session_seeds
@@ -76,7 +76,7 @@ TPGMM_GRID = tuple({"k_max": k, "reg_covar": r, "start_frame": f}
 #: and the start frame's tight Gaussian, multiplied with object frames that disagree, moves components
 #: in time (the tutorial's product includes the time dimension).
 TPGMM_CHOICE = {"k_max": 10, "reg_covar": 1e-6, "start_frame": False}
-#: The two products of :data:`cuebench.models.tpgmm.PRODUCTS` at the chosen settings (``--tpgmm-grid product``).
+#: The two products of :data:`cuebench.models.mixtures.tpgmm.PRODUCTS` at the chosen settings (``--tpgmm-grid product``).
 TPGMM_PRODUCT_GRID = tuple({**TPGMM_CHOICE, "product": p} for p in ("joint", "given-time"))
 #: The grid above ran with the joint product (the tutorial's Eq. 5). On near-copies it moved components
 #: in time (a naive development session: centres moved by up to 1.6 s, 3.1 s with the cue scale, so the
@@ -248,10 +248,10 @@ def check_cue_transfer(seed: int = 0) -> dict:
     stored one (learned on the paper's GMR envelopes): whether ``tpgmm-bayes`` may reuse it.
 
     The same hierarchical model and sampler settings as the stored calibration
-    (:func:`cuebench.models.bayes_shape.calibrate_shape`), on the TP-GMM components' spread given
+    (:func:`cuebench.models.bayesian.bayes_shape.calibrate_shape`), on the TP-GMM components' spread given
     time against the joint cue at their time centres (:func:`cuebench.sim.loop.bayes_priors.tpgmm_shape_sessions`).
     """
-    from cuebench.models.bayes_shape import calibrate_shape
+    from cuebench.models.bayesian.bayes_shape import calibrate_shape
     from cuebench.sim.cores import available_cores
     from cuebench.sim.loop.bayes_priors import tpgmm_shape_sessions
 

@@ -17,9 +17,9 @@ import sys
 import time
 
 import numpy as np
-from cuebench.models.data import Recording, resample
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json
+from cuebench.models.common.data import Recording, resample
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json
 from cuebench.sim.robot import ik
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.world.situations import sample_situations

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import xarray as xr
-from cuebench.models.data import validate_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.skill import Generalization, SkillModel
+from cuebench.models.common.data import validate_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.mixtures.skill import Generalization, SkillModel
 from cuebench.sim.loop.run_cache import memo_fit
 from cuebench.sim.robot import ik
 from cuebench.sim.robot.kinematics import JOINT_LIMITS, forward_batch
@@ -47,7 +47,7 @@ def learn(ds: xr.Dataset, *, k_range=range(2, 11), covariance: str = "paper", ra
     """Fit the object-frame skill model on a demonstration set (at least 2 demonstrations).
 
     ``bic_points``: effective independent points per demonstration for the BIC
-    (:class:`cuebench.models.skill.SkillModel`); None is the paper's BIC over all points.
+    (:class:`cuebench.models.mixtures.skill.SkillModel`); None is the paper's BIC over all points.
     """
     ds = validate_demo_set(ds, min_demos=2)
     return SkillModel(gmm_fit=memo_fit,

@@ -23,9 +23,9 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from cuebench.models.checks import as_float_array
-from cuebench.models.errors import CuebenchError
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.sim.loop.evaluate import evaluate, wilson
 from cuebench.sim.teacher.detector import default_detector
 from cuebench.sim.teacher.sessions import session_demos
@@ -42,13 +42,13 @@ def with_window(detector, window: float):
 class NoisyProsodyDetector:
     """A speech detector whose pitch track is corrupted between the pitch tracker and the HMMs.
 
-    Has the ``attention(audio, sr)`` contract of :class:`cuebench.models.prosody.SpeechDetector`, so it can
+    Has the ``attention(audio, sr)`` contract of :class:`cuebench.models.cues.prosody.SpeechDetector`, so it can
     be passed wherever a detector is (``cuebench.sim.teacher.cues.annotate(detector=...)``,
     ``cuebench.sim.teacher.sessions.session_demos(detector=...)``).
 
     Parameters
     ----------
-    detector : cuebench.models.prosody.SpeechDetector
+    detector : cuebench.models.cues.prosody.SpeechDetector
     pitch_sd : float
         Standard deviation (semitones) of independent Gaussian jitter on each voiced frame's f0.
     octave_rate : float
@@ -88,7 +88,7 @@ class NoisyProsodyDetector:
         return f0
 
     def attention(self, audio, sr, return_features: bool = False, running=None):
-        """p^S every 10 ms (see :meth:`cuebench.models.prosody.SpeechDetector.attention`) from the corrupted pitch
+        """p^S every 10 ms (see :meth:`cuebench.models.cues.prosody.SpeechDetector.attention`) from the corrupted pitch
         (``running``: the speaker estimate the listener starts from, as there)."""
         _, _, feats, _ = self.detector.attention(audio, sr, return_features=True)
         s = self.detector.stream(running=running)
@@ -158,7 +158,7 @@ def run_condition(cond: Condition, seeds, n_situations: int, *, teacher: str = "
         :func:`cuebench.sim.teacher.sessions.seeds`); the same seeds for every condition make the episodes paired.
     n_situations : int
         Test situations per session.
-    detector : cuebench.models.prosody.SpeechDetector, optional
+    detector : cuebench.models.cues.prosody.SpeechDetector, optional
         Default ``cuebench.sim.teacher.detector.default_detector()``.
     cache : dict, optional
         Demonstration sets keyed by :meth:`Condition.demo_key`, shared between conditions that

@@ -10,7 +10,7 @@ half-written one.
 
 The GMM memo is exact: EM from k-means with an integer seed is a
 deterministic function of the data and the settings
-(:meth:`cuebench.models.gmm.GMM.settings_key`), so a hit returns the
+(:meth:`cuebench.models.mixtures.gmm.GMM.settings_key`), so a hit returns the
 parameters a fresh fit would (tested).
 """
 from __future__ import annotations
@@ -22,8 +22,8 @@ from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.gmm import GMM
-from cuebench.models.io import write_npz
+from cuebench.models.mixtures.gmm import GMM
+from cuebench.models.common.io import write_npz
 
 RUN_CACHE_ENV = "CUEBENCH_RUN_CACHE"
 

@@ -39,10 +39,10 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from cuebench.models.data import build_demo_set, select_demos
-from cuebench.models.errors import CuebenchError
-from cuebench.models.success import hdi_rule
-from cuebench.models.skill import SkillModel
+from cuebench.models.common.data import build_demo_set, select_demos
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.success_analysis.success import hdi_rule
+from cuebench.models.mixtures.skill import SkillModel
 from cuebench.sim.loop.evaluate import run_situations, wilson
 from cuebench.sim.loop.reproduce import CHANNELS, execute, plan, with_elevation
 from cuebench.sim.loop.run_cache import memo_fit
@@ -299,7 +299,7 @@ VERDICTS = ("better", "worse", "undetermined", "not converged")
 
 
 def conclude(contrast: dict, diagnostics: dict) -> str:
-    """The rule stated before the data, applied to a contrast ``a - b`` of :func:`cuebench.models.success.fit_success`.
+    """The rule stated before the data, applied to a contrast ``a - b`` of :func:`cuebench.models.success_analysis.success.fit_success`.
 
     ``"better"`` when the 94% HDI of the population success difference lies above 0, ``"worse"``
     when below, ``"undetermined"`` when it contains 0; ``"not converged"`` whatever the numbers

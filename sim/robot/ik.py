@@ -21,8 +21,8 @@
 from __future__ import annotations
 
 import numpy as np
-from cuebench.models.checks import as_float_array, check_spd
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array, check_spd
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot.kinematics import (
     FOREARM,
     JOINT_LIMITS,

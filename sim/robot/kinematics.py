@@ -19,8 +19,8 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from cuebench.models.checks import as_float_array
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot import urdf_path
 from cuebench.sim.robot.urdf import (
     ARM_JOINTS,

@@ -14,7 +14,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.io import atomic_path
+from cuebench.models.common.io import atomic_path
 from cuebench.sim.robot.hoap3 import (  # noqa: F401  (re-exported: the URDF's own constants)
     ARM_JOINTS,
     ARM_LINK1,

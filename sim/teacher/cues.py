@@ -1,11 +1,11 @@
 """Annotate a demonstration set with the social-cue traces of Section III (Eqs. 1-2).
 
-:func:`annotate` adds to a set (``cuebench.models.data`` format) the trace ``p_<cue>`` of each
+:func:`annotate` adds to a set (``cuebench.models.common.data`` format) the trace ``p_<cue>`` of each
 registered cue it computes (:data:`cuebench.sim.teacher.cue_sources.CUES`), by default
 
 ``p_gaze``      (demo, time, object)  gaze saliency of each object (Table II, Eq. 1;
                 :mod:`cuebench.sim.teacher.cue_sources.gaze`)
-``gaze_flag``   (demo, time)          :mod:`cuebench.models.gaze` flag of each step (0 = elliptical cut)
+``gaze_flag``   (demo, time)          :mod:`cuebench.models.cues.gaze` flag of each step (0 = elliptical cut)
 ``p_speech``    (demo, time)          attention heard in the narration (Table III, Eq. 2;
                 :mod:`cuebench.sim.teacher.cue_sources.speech`)
 
@@ -16,9 +16,9 @@ which other cues are computed. The error models for robustness studies (``gaze_e
 from __future__ import annotations
 
 import xarray as xr
-from cuebench.models.checks import as_float_array
-from cuebench.models.data import cue_variable, object_names, validate_demo_set
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.data import cue_variable, object_names, validate_demo_set
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.cue_sources import CUES, get
 from cuebench.sim.teacher.cue_sources.gaze import DEFAULT_HALF_ANGLE, gaze_traces, table_height
 from cuebench.sim.teacher.cue_sources.speech import has_audio, recorded_speech_trace, speech_source, speech_traces
@@ -62,7 +62,7 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
         ``False`` annotates gaze only (no audio synthesis); ignored when ``cues`` is given.
     on_degenerate : {"uniform", "zero"}
         Gaze saliency on steps whose cut is not an ellipse ahead of the head
-        (:func:`cuebench.models.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
+        (:func:`cuebench.models.cues.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
     progress : bool
         A bar on stderr over the demonstrations while the speech traces are computed (the long part).
     cues : sequence of str, optional

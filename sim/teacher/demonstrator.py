@@ -60,9 +60,9 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from cuebench.models.checks import as_float_array, check_probability
-from cuebench.models.data import Recording, build_demo_set, resample, rescale_time
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array, check_probability
+from cuebench.models.common.data import Recording, build_demo_set, resample, rescale_time
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot import hoap3, ik
 from cuebench.sim.robot.kinematics import (
     JOINT_LIMITS,
@@ -494,7 +494,7 @@ class Teacher:
 
         Returns
         -------
-        cuebench.models.data.Recording at 100 Hz: hand = FK(joints from sensors), joints, gripper, objects (vision
+        cuebench.models.common.data.Recording at 100 Hz: hand = FK(joints from sensors), joints, gripper, objects (vision
         estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3).
         """
         plan = self.plan(situation)
@@ -616,7 +616,7 @@ class Teacher:
         return self.demonstrate(situation)
 
     def demo_set(self, n: int, situations=None, n_steps: int = 200, duration: float = 8.0) -> xr.Dataset:
-        """``n`` observational demonstrations as a :func:`cuebench.models.data.build_demo_set` Dataset.
+        """``n`` observational demonstrations as a :func:`cuebench.models.common.data.build_demo_set` Dataset.
 
         Adds ``this_time`` and ``there_time`` (demo,) on the rescaled axis, and attrs naming the teacher.
         """

@@ -9,7 +9,7 @@ espeak-ng training corpus, with
 * speaker normalisation (``norm="speaker"``): each training speaker's frames
   as z-scores against its neutral utterances; a recording analysed without an
   enrolment is normalised by the causal running estimate of its speaker's
-  baseline (:meth:`cuebench.models.prosody.StreamingDetector.normalise`),
+  baseline (:meth:`cuebench.models.cues.prosody.StreamingDetector.normalise`),
   which a listener who has heard the speaker before continues
   (``attention(..., running=...)``; the narration of the teaching loop is
   heard that way, :func:`cuebench.sim.teacher.voice.listened_state`);
@@ -24,7 +24,7 @@ espeak-ng training corpus, with
 ``speech_detector_paper.npz`` (:data:`PAPER_DETECTOR`, ``cuebench speech
 --model data/processed/speech_detector_paper.npz``) is the paper-structure
 baseline: Table III trained on ``raw/speech/train`` by
-:func:`cuebench.models.prosody.train_detector`, per-utterance normalisation,
+:func:`cuebench.models.cues.prosody.train_detector`, per-utterance normalisation,
 Eq. 2 uncalibrated (the baseline row of study 03).
 
 All files are keyed by their inputs (:mod:`cuebench.sim.derived`): the corpora
@@ -37,9 +37,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cuebench.models import prosody
-from cuebench.models.io import write_json
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.cues import prosody
+from cuebench.models.common.io import write_json
+from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.sim.derived import Derived, ensure, file_digest, source_digest
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher import real_corpus, speech_eval
@@ -48,7 +48,7 @@ from cuebench.sim.teacher import real_corpus, speech_eval
 # study 03 picks one per held-out speaker by the other speakers' leave-one-speaker-out AUC
 METHOD = "shr"
 RANDOM_STATE = speech_eval.RANDOM_STATE
-_CODE = ["models/prosody.py", "models/shr.py", "models/window_forward.py", "sim/teacher/detector.py",
+_CODE = ["models/cues/prosody.py", "models/cues/shr.py", "models/kernels/window_forward.py", "sim/teacher/detector.py",
          "sim/teacher/speech_eval.py"]
 
 
@@ -137,7 +137,7 @@ def _paper_inputs() -> dict:
     corpus = raw_dir("speech")
     return {"manifest_sha256": file_digest(corpus / "manifest.json"), "method": PAPER_METHOD,
             "random_state": RANDOM_STATE,
-            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "sim/teacher/detector.py"])}
+            "code_sha256": source_digest(["models/cues/prosody.py", "models/cues/shr.py", "sim/teacher/detector.py"])}
 
 
 def _paper_build(path: Path) -> None:

@@ -14,8 +14,8 @@ voiced; voicing recall is the fraction of frames it calls voiced.
 from __future__ import annotations
 
 import numpy as np
-from cuebench.models.checks import as_float_array
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.errors import CuebenchError
 from scipy.signal import lfilter
 
 SR = 16000

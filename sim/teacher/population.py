@@ -61,7 +61,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 
 __all__ = ["MotionStyle", "CONSISTENT", "INCONSISTENT", "CueReliability", "CuePopulation", "CUE_POPULATIONS",
            "check_cue_reliability"]

@@ -50,8 +50,8 @@ import wave
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path, write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path, write_json
 from cuebench.sim.derived import Derived, ensure, file_digest, source_digest
 from cuebench.sim.paths import raw_dir
 

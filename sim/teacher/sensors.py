@@ -22,8 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from cuebench.models.checks import as_float_array
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot.hoap3 import COUNTS_PER_DEGREE  # noqa: F401  (re-exported)
 from cuebench.sim.robot.kinematics import JOINT_LIMITS
 from scipy.spatial.transform import Rotation

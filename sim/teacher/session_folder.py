@@ -3,7 +3,7 @@
 A session folder holds ``session.json``, one CSV file per demonstration and
 optional WAV files of the teacher's speech (format in docs/session-folders.md).
 :func:`read_session` checks every file and builds the
-demonstration set of :mod:`cuebench.models.data` (each demonstration rescaled
+demonstration set of :mod:`cuebench.models.common.data` (each demonstration rescaled
 to T as Table I says); :func:`write_session` writes a set back as such a folder.
 
 Round trips: a folder written by :func:`write_session` reads back into the same
@@ -16,7 +16,7 @@ Every problem is a :class:`CuebenchError` naming the file and the line.
 
 Folders come from other people, so they are untrusted input: every file ``session.json``
 names must resolve (symlinks followed) to a regular file inside the folder, sizes are bounded by
-:class:`cuebench.models.limits.Limits` (CSV rows counted as they are read, WAV headers checked
+:class:`cuebench.models.common.limits.Limits` (CSV rows counted as they are read, WAV headers checked
 before their samples), and messages quote only ``session.json`` and the folder's own files, cut
 short.
 """
@@ -37,13 +37,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from cuebench.models.data import (CUE_PREFIX, DEFAULT_DURATION, DEFAULT_STEPS, Recording, build_demo_set,
+from cuebench.models.common.data import (CUE_PREFIX, DEFAULT_DURATION, DEFAULT_STEPS, Recording, build_demo_set,
                                   is_cue_variable, object_names, validate_demo_set)
-from cuebench.models.errors import CuebenchError
-from cuebench.models.limits import DEFAULT as DEFAULT_LIMITS
-from cuebench.models.limits import OPTIONS as LIMIT_OPTIONS
-from cuebench.models.limits import Limits
-from cuebench.models.prosody import SR, read_wav
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.limits import DEFAULT as DEFAULT_LIMITS
+from cuebench.models.common.limits import OPTIONS as LIMIT_OPTIONS
+from cuebench.models.common.limits import Limits
+from cuebench.models.cues.prosody import SR, read_wav
 
 SESSION_FILE = "session.json"
 FORMAT = "cuebench session folder"
@@ -357,7 +357,7 @@ def read_session(folder, n_steps: int | None = None, duration: float | None = No
     ----------
     folder : path of the folder holding ``session.json``.
     n_steps, duration : rescaling of Table I; default the folder's ``rescale`` entry, else 200 steps over 8 s.
-    limits : sizes accepted (:mod:`cuebench.models.limits`); CSV rows are counted as they are read.
+    limits : sizes accepted (:mod:`cuebench.models.common.limits`); CSV rows are counted as they are read.
     progress : show a bar over the demonstrations on stderr.
 
     Every file ``session.json`` names must be, symlinks followed, a regular file inside ``folder``;

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.cues import annotate
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.voice import narrate

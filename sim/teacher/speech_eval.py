@@ -54,9 +54,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from cuebench.models import prosody
-from cuebench.models.errors import CuebenchError
-from cuebench.models.prosody import Features, SpeakerReference, SpeechDetector
+from cuebench.models.cues import prosody
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.prosody import Features, SpeakerReference, SpeechDetector
 from cuebench.sim.derived import Derived, ensure
 from cuebench.sim.paths import raw_dir
 
@@ -354,14 +354,14 @@ def _inputs() -> dict:
     from cuebench.sim.teacher.real_corpus import REAL_CORPUS
     return {"real_corpus": REAL_CORPUS.key()["sha256"], "espeak_manifest": file_digest(raw_dir("speech", "manifest.json")),
             "enrol": ENROL, "n_iter": N_ITER, "quantile": QUANTILE,
-            "code_sha256": source_digest(["models/prosody.py", "models/shr.py", "models/window_forward.py",
+            "code_sha256": source_digest(["models/cues/prosody.py", "models/cues/shr.py", "models/kernels/window_forward.py",
                                          "sim/teacher/speech_eval.py"])}
 
 
 def _build(path) -> None:
     import sys
 
-    from cuebench.models.io import write_json
+    from cuebench.models.common.io import write_json
     from cuebench.sim.teacher.real_corpus import manifest
     res = evaluate(manifest(), say=lambda msg: print(f"data: speech_loso: {msg}", file=sys.stderr, flush=True))
     write_json(res, path)

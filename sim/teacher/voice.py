@@ -42,9 +42,9 @@ from math import gcd
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path, write_json
-from cuebench.models.prosody import extract, read_wav, running_state_of
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path, write_json
+from cuebench.models.cues.prosody import extract, read_wav, running_state_of
 from cuebench.sim.paths import raw_dir
 
 SR = 16000
@@ -317,7 +317,7 @@ def listened_state(voice: str | None = None, method: str = "ac", root: Path = CO
 
     A robot taught by this teacher has heard them speak before the demonstrations (the neutral
     sentences of ``raw/speech`` in that voice: 5 for the training voices, 3 for the held-out one);
-    pass the result as ``running`` to :meth:`cuebench.models.prosody.SpeechDetector.attention`.
+    pass the result as ``running`` to :meth:`cuebench.models.cues.prosody.SpeechDetector.attention`.
 
     Parameters
     ----------

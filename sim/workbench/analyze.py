@@ -3,16 +3,16 @@
 From a demonstration set (e.g. imported from a session folder): K by BIC per
 object frame and the GMR encoding with its envelopes (Fig. 2 style), the cue
 traces over time (Fig. 7 style), and the held-out comparison by whole
-demonstrations (:func:`cuebench.models.bayes_compare.compare_models`) of no
+demonstrations (:func:`cuebench.models.bayesian.bayes_compare.compare_models`) of no
 cues, Eq. 3 and the Bayesian cue models that need no other sessions, plus the
 calibrated ones when their calibration file is given. The result is one
 self-contained HTML page (figures embedded as PNG) and a JSON of the numbers.
 
 A Bayesian row whose fit fails the convergence checks (R-hat above
-:data:`cuebench.models.bayes.RHAT_MAX`, bulk ESS below
-:data:`cuebench.models.bayes.ESS_MIN`, or any divergence) is shown and marked
+:data:`cuebench.models.bayesian.bayes.RHAT_MAX`, bulk ESS below
+:data:`cuebench.models.bayesian.bayes.ESS_MIN`, or any divergence) is shown and marked
 "not converged", and is never named the best model. Nor is a model whose lead in lpd
-lies within the lpd's Monte Carlo error (:func:`cuebench.models.bayes_compare.best_model`).
+lies within the lpd's Monte Carlo error (:func:`cuebench.models.bayesian.bayes_compare.best_model`).
 """
 from __future__ import annotations
 
@@ -24,14 +24,14 @@ import time
 
 import numpy as np
 import xarray as xr
-from cuebench.models.bayes import ESS_MIN, RHAT_MAX, CuePrior
-from cuebench.models.bayes_compare import best_model, compare_models, fits_converged, session_arrays
-from cuebench.models.bayes_shape import ShapePrior
-from cuebench.models.data import cue_names, cue_variable, validate_demo_set
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import joint_cue
-from cuebench.models.gmm import GMM
-from cuebench.models.io import atomic_path, write_json
+from cuebench.models.bayesian.bayes import ESS_MIN, RHAT_MAX, CuePrior
+from cuebench.models.bayesian.bayes_compare import best_model, compare_models, fits_converged, session_arrays
+from cuebench.models.bayesian.bayes_shape import ShapePrior
+from cuebench.models.common.data import cue_names, cue_variable, validate_demo_set
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import joint_cue
+from cuebench.models.mixtures.gmm import GMM
+from cuebench.models.common.io import atomic_path, write_json
 from cuebench.sim.cores import available_cores
 
 #: Models needing no other sessions; the NUTS ones are skipped with ``nuts=False``.

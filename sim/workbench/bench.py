@@ -29,8 +29,8 @@ import time  # noqa: E402
 import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from cuebench.models.errors import CuebenchError  # noqa: E402
-from cuebench.models.io import atomic_path  # noqa: E402
+from cuebench.models.common.errors import CuebenchError  # noqa: E402
+from cuebench.models.common.io import atomic_path  # noqa: E402
 from cuebench.sim.paths import REPO as ROOT
 from cuebench.sim.workbench.report.metadata import (  # noqa: E402
     git_commit,

@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path
 
 CHROMIUM = os.environ.get("CUEBENCH_CHROMIUM", "/usr/bin/chromium")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",

@@ -17,7 +17,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
 from cuebench.sim.loop.peer_experiments import PEER_EXPERIMENT

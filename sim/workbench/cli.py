@@ -12,7 +12,7 @@ import pkgutil
 import sys
 
 from cuebench.models import __version__
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 
 
 def _command_modules():
@@ -55,7 +55,7 @@ def main(argv=None) -> int:
     """Run one subcommand; errors and interrupts end in one line on stderr.
 
     Exit status 0 on success, 2 for bad input (:class:`CuebenchError`, unreadable files), 130
-    after Ctrl-C. Every command writes its outputs atomically (:mod:`cuebench.models.io`), so
+    after Ctrl-C. Every command writes its outputs atomically (:mod:`cuebench.models.common.io`), so
     an interrupt, or ``kill -9``, leaves each output and run-cache entry as it was or absent,
     never half-written; a rerun starts afresh.
     """

@@ -1,7 +1,7 @@
 """Against today's methods (study 10): per-teacher fits, the tables, and the rule that reads them.
 
 The experiment (:mod:`cuebench.sim.loop.peer_experiments`) is one paired run per teacher, so each
-teacher gets its own hierarchical success model (:func:`cuebench.models.success.fit_success`) with
+teacher gets its own hierarchical success model (:func:`cuebench.models.success_analysis.success.fit_success`) with
 one condition per method, the session and situation effects shared by the methods.
 
 The rule, fixed before any data (:func:`contrast_effect`, study 08's
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.where_cues import ATTEMPTS, cue_effect
 
 #: The paper's method with the default cue model, the method every peer is contrasted against.
@@ -51,7 +51,7 @@ def contrast_effect(hdi, converged: bool) -> str:
 def tables(fit: dict, teacher: str) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Rates (one row per method) and contrasts (one row per pair) of one teacher's fit.
 
-    ``fit`` is what :func:`cuebench.models.success.fit_success` returns (``conditions``,
+    ``fit`` is what :func:`cuebench.models.success_analysis.success.fit_success` returns (``conditions``,
     ``contrasts``, ``diagnostics``); an unconverged fit's contrasts read ``unconverged``.
     """
     for key in ("conditions", "contrasts", "diagnostics"):
@@ -74,7 +74,7 @@ def fit_teacher(ds, teacher: str, methods=METHODS, draws: int = 1000, seed: int 
     ``ds``: one teacher's experiment (condition, session, situation). Returns ``rates``,
     ``contrasts`` (:func:`tables`) and ``diagnostics`` (with ``attempts``).
     """
-    from cuebench.models.success import fit_success
+    from cuebench.models.success_analysis.success import fit_success
     from cuebench.sim.cores import available_cores
 
     missing = [m for m in methods if m not in ds["condition"].values]

@@ -16,8 +16,8 @@ Nothing here computes a result of the paper: these functions draw what
 from __future__ import annotations
 
 import numpy as np
-from cuebench.models.checks import as_float_array, check_probability, check_spd
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array, check_probability, check_spd
+from cuebench.models.common.errors import CuebenchError
 
 #: Line styles of the two objects (Fig. 7: red cylinder solid, yellow cube dashed).
 OBJECT_STYLE = {

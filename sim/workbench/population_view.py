@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from cuebench.models.errors import CuebenchError
-from cuebench.models.success import hdi_rule
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.success_analysis.success import hdi_rule
 
 FINDINGS = ("better", "worse", "not distinguished", "no conclusion", "disagree")
 _PHRASE = {"better": "succeeds more often than", "worse": "succeeds less often than",

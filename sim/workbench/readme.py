@@ -18,8 +18,8 @@ import json
 import sys
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path
 from cuebench.sim.workbench.studies import format_value
 
 START = "<!-- results:start: written by `make readme` from reports/run.json; do not edit by hand -->"

@@ -1,6 +1,6 @@
 """Figures of the learned skill in the paper's style (Figs. 2, 3 and 5; matplotlib only).
 
-Draws what :mod:`cuebench.models.skill` and :mod:`cuebench.sim.loop.reproduce` computed: demonstrations
+Draws what :mod:`cuebench.models.mixtures.skill` and :mod:`cuebench.sim.loop.reproduce` computed: demonstrations
 and GMR envelopes relative to each object (mean +- ``n_std`` sd of one
 coordinate over time), GMM components as ellipses in (time, coordinate), and a
 top view of a situation with the fused path. Styles come from :mod:`cuebench.sim.workbench.plots`.

@@ -63,8 +63,8 @@ from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path, write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path, write_json
 
 #: Repository root (the directory holding ``models/``, ``sim/``, ``data/``).
 from cuebench.sim.paths import REPO as ROOT  # noqa: E402

@@ -4,7 +4,7 @@ A *curve* is a set of :func:`cuebench.sim.loop.experiment.run_experiment` datase
 point (a teacher spread, a cue reliability), run on the same session seeds and with the same
 conditions. Within a session every point is tested in the same situations (they come from the
 session seed alone), so a curve is one paired design: :func:`fit_curve` fits the hierarchical
-success model (:func:`cuebench.models.success.fit_success`) once per curve, with one condition
+success model (:func:`cuebench.models.success_analysis.success.fit_success`) once per curve, with one condition
 per (point, method) and the session and situation effects shared by all of them.
 
 The rule (:func:`cue_effect`), fixed before any data: cues *help* at a point when the 94% HDI
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from cuebench.models.errors import CuebenchError
-from cuebench.models.success import hdi_rule
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.success_analysis.success import hdi_rule
 from cuebench.sim.loop.experiment import novelty
 
 EFFECTS = ("helps", "hurts", "unclear", "unconverged")
@@ -72,7 +72,7 @@ def fit_curve(runs: dict, methods=("none", "alpha", "bayes"), draws: int = 1000,
     ``seed + 1``, ...); the returned ``diagnostics`` are those of the fit used, with ``attempts``, and
     an unconverged last attempt's contrasts read ``unconverged``.
     """
-    from cuebench.models.success import fit_success
+    from cuebench.models.success_analysis.success import fit_success
     from cuebench.sim.cores import available_cores
 
     y, names = curve_outcomes(runs, methods)

@@ -14,8 +14,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-from cuebench.models.checks import as_float_array
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.robot import ik
 from cuebench.sim.robot.kinematics import JOINT_LIMITS, shoulder_position
 

@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from cuebench.models.checks import as_float_array, check_probability
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path
+from cuebench.models.common.checks import as_float_array, check_probability
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path
 from cuebench.sim.robot import urdf_path
 from cuebench.sim.robot.hoap3 import (
     ARM_RADIUS,

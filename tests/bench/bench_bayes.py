@@ -25,7 +25,7 @@ from threadpoolctl import threadpool_limits
 
 
 def _session():
-    from cuebench.models import bayes as B
+    from cuebench.models.bayesian import bayes as B
 
     sim = B.simulate_session(np.random.default_rng(1), n_demos=5, n_frames=2, n_steps=200, b=-1.0)
     return sim, B.prepare(sim["x"], sim["mean"], sim["cov"], sim["cue"], sim["time"])
@@ -33,7 +33,7 @@ def _session():
 
 def _fit(data, spec, sampler="nutpie", low_rank=True):
     """End to end: model build, compile, sample (2 chains x 1000 + 1000), diagnostics."""
-    from cuebench.models import bayes as B
+    from cuebench.models.bayesian import bayes as B
 
     t0 = time.perf_counter()
     model = B.build_model(data, spec)
@@ -52,7 +52,7 @@ def _logp_grad_rows(data):
     """Whitened residuals vs a batched (T, 3, 3) Cholesky MvNormal: one logp+gradient."""
     import pymc as pm
     import pytensor.tensor as pt
-    from cuebench.models import bayes as B
+    from cuebench.models.bayesian import bayes as B
 
     spec = B.EnvelopeSpec(smooth="hsgp", n_basis=16)
     ours = B.build_model(data, spec)
@@ -84,7 +84,7 @@ def _logp_grad_rows(data):
 
 
 def _niw_row():
-    from cuebench.models.bayes_niw import CueNIWGMM
+    from cuebench.models.bayesian.bayes_niw import CueNIWGMM
     from sklearn.mixture import GaussianMixture
 
     rng = np.random.default_rng(0)
@@ -103,7 +103,7 @@ def _niw_row():
 
 
 def run() -> list[dict]:
-    from cuebench.models import bayes as B
+    from cuebench.models.bayesian import bayes as B
 
     warnings.simplefilter("ignore")
     sim, data = _session()

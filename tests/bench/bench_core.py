@@ -30,7 +30,7 @@ def _sklearn_sweep(X, ks):
 
 def _demonstration_frame() -> np.ndarray:
     """(time, hand in the first object's frame) of a naive session's 5 demonstrations, as the skill encodes it."""
-    from cuebench.models.skill import SkillModel, object_names
+    from cuebench.models.mixtures.skill import SkillModel, object_names
     from cuebench.sim.loop.reproduce import CHANNELS, with_elevation
     from cuebench.sim.teacher.sessions import session_demos
 
@@ -41,8 +41,8 @@ def _demonstration_frame() -> np.ndarray:
 
 
 def run() -> list[dict]:
-    from cuebench.models.gmm import GMM
-    from cuebench.models.gmr import regress
+    from cuebench.models.mixtures.gmm import GMM
+    from cuebench.models.mixtures.gmr import regress
     from gmr import GMM as PeerGMM
 
     rng = np.random.default_rng(0)

@@ -40,7 +40,7 @@ def _per_step(apex, d, theta, t2, axes, objs):
 
 
 def run() -> list[dict]:
-    from cuebench.models import fusion, gaze
+    from cuebench.models.cues import fusion, gaze
 
     rng = np.random.default_rng(0)
     theta = np.deg2rad(5.0)

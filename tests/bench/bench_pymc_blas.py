@@ -1,6 +1,6 @@
 """PyMC's own NUTS on study 05's envelope model, without and with a BLAS for PyTensor (issue 16).
 
-The model and data of study 05: model (a) (``cuebench.models.bayes.MODEL_A``) on
+The model and data of study 05: model (a) (``cuebench.models.bayesian.bayes.MODEL_A``) on
 the naive teacher's 5 demonstrations of seed 0 (GMR envelope of the skill
 model, gaze x speech cue), ``fit_envelope(..., sampler="pymc")`` with its
 defaults (2 chains x 1000 draws + 1000 tuning, 2 cores), end to end with
@@ -35,7 +35,7 @@ import tempfile
 CHILD = r'''
 import json, sys, time, warnings
 t0 = time.perf_counter()
-from cuebench.models import bayes as B
+from cuebench.models.bayesian import bayes as B
 from cuebench.sim.loop.bayes_priors import envelope_inputs
 from cuebench.sim.loop.reproduce import learn
 from cuebench.sim.teacher.sessions import session_demos

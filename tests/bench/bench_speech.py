@@ -46,7 +46,7 @@ def _load() -> str:
 
 _FIRST_CALL = """
 import time, numpy as np
-from cuebench.models.prosody import SpeechDetector
+from cuebench.models.cues.prosody import SpeechDetector
 k = 3
 det = SpeechDetector(np.full((2, k), 1 / k), np.full((2, k, k), 1 / k), np.zeros((2, k, 2)),
                      np.broadcast_to(np.eye(2), (2, k, 2, 2)), norm="speaker")
@@ -69,7 +69,7 @@ def _first_call_seconds() -> tuple[float, float]:
 
 
 def run() -> list[dict]:
-    from cuebench.models import prosody
+    from cuebench.models.cues import prosody
     from cuebench.sim.teacher import detector
     from cuebench.sim.teacher.voice import narrate
 

@@ -3,7 +3,7 @@
 A cue is a module with this small interface (:func:`check_cue` checks it):
 
 ``NAME``        str: the cue's name; its trace is the set variable ``p_<NAME>``
-                (:func:`cuebench.models.data.cue_variable`)
+                (:func:`cuebench.models.common.data.cue_variable`)
 ``DIMS``        ``("demo", "time", "object")`` for a cue that tells the objects apart, or
                 ``("demo", "time")`` for one that applies to every object
 ``STREAM``      int: its random stream, ``numpy.random.SeedSequence([seed, STREAM])``, distinct
@@ -14,14 +14,14 @@ A cue is a module with this small interface (:func:`check_cue` checks it):
 ``EXTRA_VARS``  tuple of str: set variables it writes besides its trace
 ``traces(ds, seed, **parameters) -> Traces``
                 from a demonstration set (head and hand traces, audio, event times, object
-                positions: :mod:`cuebench.models.data` format) the saliency of every object at every
+                positions: :mod:`cuebench.models.common.data` format) the saliency of every object at every
                 time step of every demonstration, in [0, 1]
 
 :data:`CUES` registers them by name, in the order :func:`cuebench.sim.teacher.cues.annotate` adds
 them. The pure saliency math a cue needs lives in ``cuebench.models`` (Table II's cone of vision in
-:mod:`cuebench.models.gaze`, Table III's prosody HMMs in :mod:`cuebench.models.prosody`); what a cue
+:mod:`cuebench.models.cues.gaze`, Table III's prosody HMMs in :mod:`cuebench.models.cues.prosody`); what a cue
 module adds is the teacher's side: which rays, which voice, which noise. Fusion
-(:mod:`cuebench.models.fusion`) finds the cues of a set by their ``p_<name>`` variables, so it
+(:mod:`cuebench.models.cues.fusion`) finds the cues of a set by their ``p_<name>`` variables, so it
 needs no registry and reads sets written before a cue existed.
 
 Adding a cue is one module here plus its entry in :data:`CUES` (docs/cues.md).
@@ -30,8 +30,8 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from cuebench.models.data import CUE_DIMS, cue_variable
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.data import CUE_DIMS, cue_variable
+from cuebench.models.common.errors import CuebenchError
 
 from cuebench.sim.teacher.cue_sources import gaze, speech
 from cuebench.sim.teacher.cue_sources.base import Traces

@@ -10,7 +10,7 @@ top, or at most an object's half height above it: saliency compares objects in
 plane coordinates, which do not depend on that height, but the ellipse then
 shrinks in proportion to the head's height over the plane). Steps whose cut is
 not an ellipse ahead of the head (looking up, grazing the table) get the uniform
-saliency of :mod:`cuebench.models.gaze` (or 0 with ``on_degenerate="zero"``).
+saliency of :mod:`cuebench.models.cues.gaze` (or 0 with ``on_degenerate="zero"``).
 
 The default half angle, 5 degrees, is a choice (the paper gives none): in the
 HOAP-3 scene of :mod:`cuebench.sim.teacher.demonstrator` (head about 0.3 m above the table, objects
@@ -24,16 +24,16 @@ after the fact; ``cuebench.sim.teacher.demonstrator.Teacher(gaze_error="swap"|"w
 changes where the simulated head actually looks).
 
 Its trace ``p_gaze`` (demo, time, object) comes with ``gaze_flag`` (demo, time), the
-:mod:`cuebench.models.gaze` flag of each step (0 = elliptical cut).
+:mod:`cuebench.models.cues.gaze` flag of each step (0 = elliptical cut).
 """
 from __future__ import annotations
 
 import numpy as np
 import xarray as xr
-from cuebench.models import gaze
-from cuebench.models.checks import as_float_array
-from cuebench.models.data import object_names
-from cuebench.models.errors import CuebenchError
+from cuebench.models.cues import gaze
+from cuebench.models.common.checks import as_float_array
+from cuebench.models.common.data import object_names
+from cuebench.models.common.errors import CuebenchError
 
 from cuebench.sim.teacher.cue_sources.base import Traces
 
@@ -127,7 +127,7 @@ def traces(ds: xr.Dataset, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE
         Error model (module docstring).
     on_degenerate : {"uniform", "zero"}
         Saliency on steps whose cut is not an ellipse ahead of the head
-        (:func:`cuebench.models.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
+        (:func:`cuebench.models.cues.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
 
     Returns
     -------

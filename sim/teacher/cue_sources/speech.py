@@ -9,7 +9,7 @@ and "there" (the set's ``this_time`` / ``there_time`` when present, as
 onto the demo's own clock (``t_own = t_rescaled * duration / set_duration``); the detector
 (``cuebench.sim.teacher.detector.default_detector()`` unless given) turns the audio into
 ``p^S`` every 10 ms, which is put onto the set's rescaled axis by
-:func:`cuebench.models.fusion.resample_cues_to`. A speaker-normalised detector
+:func:`cuebench.models.cues.fusion.resample_cues_to`. A speaker-normalised detector
 (``norm="speaker"``, the default one) hears the synthesized narration as a robot that has
 listened to this teacher before: its running speaker estimate starts from the narration
 voice's neutral corpus sentences (:func:`cuebench.sim.teacher.voice.listened_state`), not
@@ -30,8 +30,8 @@ import inspect
 
 import numpy as np
 import xarray as xr
-from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import resample_cues_to
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.cues.fusion import resample_cues_to
 from cuebench.sim.teacher.detector import default_detector
 from cuebench.sim.teacher.voice import listened_state
 from cuebench.sim.teacher.voice import narrate as voice_narrate

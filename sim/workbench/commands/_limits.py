@@ -1,4 +1,4 @@
-"""``--max-...`` options of the commands that read files from other people (:mod:`cuebench.models.limits`)."""
+"""``--max-...`` options of the commands that read files from other people (:mod:`cuebench.models.common.limits`)."""
 from __future__ import annotations
 
 #: What each option bounds, for its --help line.
@@ -11,7 +11,7 @@ AUDIO = ("audio_s", "sample_rate")
 
 def add_limit_options(parser, names=tuple(_HELP)) -> None:
     """One option per limit in ``names`` (default every limit), spelled as ``limits.OPTIONS`` says."""
-    from cuebench.models.limits import DEFAULT, OPTIONS   # small: no numerical libraries
+    from cuebench.models.common.limits import DEFAULT, OPTIONS   # small: no numerical libraries
 
     for name in names:
         kind = float if name == "audio_s" else int
@@ -20,8 +20,8 @@ def add_limit_options(parser, names=tuple(_HELP)) -> None:
 
 
 def limits_from_args(args):
-    """The :class:`~cuebench.models.limits.Limits` of the parsed ``--max-...`` options."""
-    from cuebench.models.limits import Limits
+    """The :class:`~cuebench.models.common.limits.Limits` of the parsed ``--max-...`` options."""
+    from cuebench.models.common.limits import Limits
 
     given = {name: getattr(args, f"max_{name}") for name in _HELP if getattr(args, f"max_{name}", None) is not None}
     return Limits(**given)

@@ -7,7 +7,7 @@ so every command accepts and refuses the same settings.
 """
 from __future__ import annotations
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.profiles import MAX_SPREAD, PROFILES
 
 

@@ -5,7 +5,7 @@ import sys
 import time
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._limits import SET, add_limit_options, limits_from_args
 
 NAME = "analyze"
@@ -31,7 +31,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
-    from cuebench.models.data import cue_names, load_demo_set
+    from cuebench.models.common.data import cue_names, load_demo_set
     from cuebench.sim.workbench.analyze import FAST, analyze, load_calibrations, write_analysis
 
     for name in FAST:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import sys
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._limits import SET, add_limit_options, limits_from_args
 
 NAME = "cues"
@@ -29,9 +29,9 @@ def configure(p):
 
 
 def run(args) -> int:
-    from cuebench.models.data import load_demo_set, save_demo_set
-    from cuebench.models.prosody import SpeechDetector
-    from cuebench.models.data import cue_variable
+    from cuebench.models.common.data import load_demo_set, save_demo_set
+    from cuebench.models.cues.prosody import SpeechDetector
+    from cuebench.models.common.data import cue_variable
     from cuebench.sim.teacher.cue_sources import parse_cues
     from cuebench.sim.teacher.cues import annotate
     from cuebench.sim.teacher.detector import default_detector

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.profiles import GAZE_ERRORS
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
@@ -24,7 +24,7 @@ def configure(parser) -> None:
 
 
 def run(args) -> int:
-    from cuebench.models.data import save_demo_set
+    from cuebench.models.common.data import save_demo_set
 
     if args.n < 1:
         raise CuebenchError(f"--n: need at least 1 demonstration, got {args.n}")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "evaluate"
@@ -36,7 +36,7 @@ def configure(p):
 
 
 def run(args) -> int:
-    from cuebench.models.io import write_json
+    from cuebench.models.common.io import write_json
     from cuebench.sim.loop.evaluate import evaluate
 
     if args.seed < 0:

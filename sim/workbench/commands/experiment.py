@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import sys
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "experiment"
@@ -37,7 +37,7 @@ def configure(p):
 
 def check_args(args):
     """Every argument checked before anything runs; returns (conditions, base seed)."""
-    from cuebench.models.fusion import check_alpha
+    from cuebench.models.cues.fusion import check_alpha
     from cuebench.sim.loop.experiment import check_design
     from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED, parse_conditions
     check_alpha(args.alpha)
@@ -61,7 +61,7 @@ def check_args(args):
 
 
 def run(args) -> int:
-    from cuebench.models.io import write_json, write_netcdf
+    from cuebench.models.common.io import write_json, write_netcdf
     from cuebench.sim.loop.experiment import summarize
     from cuebench.sim.loop.protocol import run_protocol_experiment
 

@@ -16,7 +16,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
-    from cuebench.models.data import load_demo_set
+    from cuebench.models.common.data import load_demo_set
     from cuebench.sim.teacher.session_folder import write_session
 
     ds = load_demo_set(args.demos, limits=limits_from_args(args))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
+from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._limits import add_limit_options, limits_from_args
 
 NAME = "import"
@@ -22,7 +22,7 @@ def configure(p) -> None:
 
 
 def run(args) -> int:
-    from cuebench.models.data import save_demo_set
+    from cuebench.models.common.data import save_demo_set
     from cuebench.sim.teacher.session_folder import read_session
 
     if args.out.suffix != ".nc":

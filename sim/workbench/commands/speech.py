@@ -34,19 +34,19 @@ def configure(parser) -> None:
 
 def run(args) -> int:
     import numpy as np
-    from cuebench.models.prosody import SpeechDetector, read_wav
+    from cuebench.models.cues.prosody import SpeechDetector, read_wav
     from cuebench.sim.teacher.detector import default_detector
 
     limits = limits_from_args(args)
     audio, sr = read_wav(args.wav, limits)
     det = SpeechDetector.load(args.model) if args.model else default_detector()
     if audio.size < 640:
-        from cuebench.models.errors import CuebenchError
+        from cuebench.models.common.errors import CuebenchError
         raise CuebenchError(f"{args.wav}: too short ({audio.size / sr * 1e3:.0f} ms, need at least 40 ms)")
     reference = None
     if args.enrol:
-        from cuebench.models.errors import CuebenchError
-        from cuebench.models.prosody import SpeakerReference, wav_features
+        from cuebench.models.common.errors import CuebenchError
+        from cuebench.models.cues.prosody import SpeakerReference, wav_features
         if det.norm != "speaker":
             raise CuebenchError("--enrol needs a speaker-normalised detector (the default one, without "
                                 "--model); this one normalises per utterance")
@@ -65,7 +65,7 @@ def run(args) -> int:
 
 def write_csv(path, t, f0, energy, p) -> Path:
     import numpy as np
-    from cuebench.models.io import atomic_path
+    from cuebench.models.common.io import atomic_path
 
     table = np.column_stack([t, f0, energy, p])
     with atomic_path(path, suffix=".csv") as tmp:
@@ -80,7 +80,7 @@ def plot(path, audio, sr, t, feats, p, window, title=""):
     import numpy as np
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from cuebench.models.io import atomic_path
+    from cuebench.models.common.io import atomic_path
 
     fig, ax = plt.subplots(4, 1, figsize=(8, 7), sharex=True)
     ta = np.arange(audio.size) / sr

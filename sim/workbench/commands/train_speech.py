@@ -23,8 +23,8 @@ def configure(parser) -> None:
 
 
 def run(args) -> int:
-    from cuebench.models.errors import CuebenchError
-    from cuebench.models.prosody import train_detector
+    from cuebench.models.common.errors import CuebenchError
+    from cuebench.models.cues.prosody import train_detector
 
     if args.out.suffix.lower() != ".npz":
         raise CuebenchError(f"--out {args.out}: the detector file must end in .npz")

@@ -24,8 +24,8 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path
 from cuebench.sim.workbench import pytensor_blas, studies
 from cuebench.sim.workbench.report.metadata import utc_now
 from cuebench.sim.workbench.report.rendering import export_html

@@ -17,8 +17,8 @@ import math
 import sys
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import write_json
 from cuebench.sim.paths import REPO
 
 #: The generated file's name, in the notebooks directory.

@@ -12,8 +12,8 @@ import html
 import re
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path
 from cuebench.sim.workbench import studies
 
 BUDGET_S = 900.0  # s: make report's budget on the 2-core machine

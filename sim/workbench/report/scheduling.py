@@ -31,8 +31,8 @@ from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from cuebench.models.errors import CuebenchError
-from cuebench.models.io import atomic_path, write_json
+from cuebench.models.common.errors import CuebenchError
+from cuebench.models.common.io import atomic_path, write_json
 from cuebench.sim.cores import CORES_ENV, available_cores
 from cuebench.sim.derived import stale_reason
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV
