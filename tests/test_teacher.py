@@ -270,3 +270,27 @@ def test_kinesthetic_set_concatenates_with_observational(situation):
     assert both.sizes["demo"] == 3 and float(both["this_time"][2]) < float(both["release_time"][2])
     with pytest.raises(CuebenchError, match="recordings"):
         add_speech_times(kin, [rec, rec])
+
+
+@pytest.mark.parametrize("profile, expected", [
+    ("expert", (9.319340014521922, -94.87283933735551, 0.022524016345373973, 11.552611974449006, 18.277229316297408)),
+    ("graded", (6.731337939422616, -96.56433134815762, -0.17305350803560898, 11.24926580330158, 18.70782465644521)),
+    ("naive", (11.7997254250405, -83.2520266505961, 0.23948381215427483, 11.0881029004365, 18.31213901770868)),
+    ("different", (10.356663383466215, -87.44257654263563, 0.041780261816910774, 11.173003522472854,
+                   18.90470203893086)),
+])
+def test_demo_sets_keep_their_numbers(profile, expected):
+    """Same seed, same numbers: pinned sums of a seeded teacher's sets. A change in the order or number of any
+    draw of the situation design, the motion or the cue behaviour moves them far beyond the tolerance."""
+    ds = Teacher(profile, seed=21).demo_set(3, n_steps=50)
+    got = tuple(float(ds[k].sum()) for k in ("hand", "head_direction", "position_cylinder", "this_time", "there_time"))
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_kinesthetic_keeps_its_numbers():
+    t = Teacher("naive", seed=21)
+    s = t.situations(1)[0]
+    k = t.kinesthetic(s, t.plan(s)["joints"][::4], 0.04, joints=(0, 1))
+    got = (float(k.hand.sum()), float(k.joints.sum()), k.events["this"], float(k.traces["head_direction"].sum()))
+    assert got == pytest.approx((17.704879103866634, -226.8674161519611, 2.9830916751861407, -123.95196381268613),
+                                rel=1e-9, abs=1e-9)

@@ -1,7 +1,7 @@
 """The HOAP-3 servos' rate limit: joint trajectories slowed to what the servos can follow.
 
 Used by reproduction (:mod:`cuebench.sim.loop.reproduce`) and by the teacher's
-kinesthetic guidance (:mod:`cuebench.sim.teacher.demonstrator`).
+kinesthetic guidance (:mod:`cuebench.sim.teacher.motion`).
 """
 from __future__ import annotations
 

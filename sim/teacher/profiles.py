@@ -3,7 +3,8 @@
 A leaf module (no NumPy, no physics) so that the command line can offer these
 settings, e.g. as ``choices=`` of ``--teacher``, without importing
 :mod:`cuebench.sim.teacher.demonstrator`, which uses them (its module docstring
-says what each profile and setting means).
+says what each profile and setting means; :mod:`cuebench.sim.teacher.situation_design`
+which situations each profile shows).
 """
 
 #: The teacher profiles (Sec. III): broad coverage, near-copies, progressive moves, too different.
