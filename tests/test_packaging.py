@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import ast
 import os
+import re
 import subprocess
 import sys
 import sysconfig
@@ -15,24 +16,60 @@ ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ["workbench", "loop", "teacher", "world", "robot"]
 
 
-def _packages_on_disk():
+MODELS_INIT = ROOT / "models" / "__init__.py"
+
+
+def _code_packages_on_disk():
+    """Every folder of models/ and sim/ with an __init__.py, as its installed dotted name."""
     out = set()
     for init in [*(ROOT / "models").rglob("__init__.py"), *(ROOT / "sim").rglob("__init__.py")]:
         out.add("cuebench." + ".".join(init.parent.relative_to(ROOT).parts))
     return out
 
 
-def test_every_package_folder_is_installed():
-    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+def _setuptools():
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+
+
+def _folder(package: str, package_dir: dict) -> Path:
+    """Where setuptools takes ``package`` from: its longest ``package-dir`` prefix, then one folder per part."""
+    base = max((p for p in package_dir if package == p or package.startswith(p + ".")), key=len)
+    return ROOT / package_dir[base] / Path(*package[len(base):].lstrip(".").split(".") if package != base else ())
+
+
+def test_every_package_folder_is_installed_and_every_listed_package_is_a_folder():
+    cfg = _setuptools()
     listed = set(cfg["packages"])
-    assert _packages_on_disk() <= listed
+    code = {p for p in listed if p.split(".")[:2] in (["cuebench", "models"], ["cuebench", "sim"])}
+    assert code == _code_packages_on_disk(), (sorted(_code_packages_on_disk() - code), sorted(code - _code_packages_on_disk()))
+    for p in listed:
+        folder = _folder(p, cfg["package-dir"])
+        assert folder.is_dir(), f"pyproject.toml lists {p}, but {folder.relative_to(ROOT)} is no folder"
+        if p in code:
+            assert (folder / "__init__.py").is_file(), f"{p}: no __init__.py in {folder.relative_to(ROOT)}"
     assert not any(p.split(".")[0] in ("models", "sim") for p in listed)   # nothing top-level but cuebench
 
 
+def _package_parts(path: Path) -> list[str]:
+    """The dotted package a file's relative imports start from (for __init__.py, its own folder)."""
+    return ["cuebench", *path.relative_to(ROOT).parts[:-1]]
+
+
 def _imports(path: Path):
+    """Every module a file imports, absolute or relative, at module level or inside functions.
+
+    ``from X import a`` gives ``X`` and ``X.a`` (``a`` may be a module); a relative import is
+    resolved against the file's package, so ``from ..sim import x`` counts as ``cuebench.sim.x``.
+    """
+    pkg = _package_parts(path)
     for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            yield node.module
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg[: len(pkg) - (node.level - 1)]
+                base = ".".join(up + ([base] if base else []))
+            yield base
+            yield from (f"{base}.{a.name}" for a in node.names if a.name != "*")
         elif isinstance(node, ast.Import):
             yield from (a.name for a in node.names)
 
@@ -41,8 +78,8 @@ def _room(module: str):
     parts = module.split(".")
     if parts[:2] == ["cuebench", "models"]:
         return "models"
-    if parts[:2] == ["cuebench", "sim"] and len(parts) > 2:
-        return parts[2] if parts[2] in ROOMS else "leaf"      # paths, derived
+    if parts[:2] == ["cuebench", "sim"]:
+        return parts[2] if len(parts) > 2 and parts[2] in ROOMS else "leaf"      # paths, derived, the package
     return None
 
 
@@ -58,16 +95,82 @@ ALLOWED = {
 }
 
 
-def test_imports_point_one_way():
+def _code_files(top: str):
+    return sorted(p for p in (ROOT / top).rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def _room_violations(files):
     bad = []
-    for path in list((ROOT / "sim").rglob("*.py")) + list((ROOT / "models").rglob("*.py")):
+    for path in files:
         rel = path.relative_to(ROOT).parts
         own = "models" if rel[0] == "models" else (rel[1] if rel[1] in ROOMS else "leaf")
         for mod in _imports(path):
             other = _room(mod)
             if other is not None and other != own and other not in ALLOWED[own]:
                 bad.append((str(path.relative_to(ROOT)), mod))
+    return bad
+
+
+def test_imports_point_one_way():
+    bad = _room_violations(_code_files("sim") + _code_files("models"))
     assert not bad, bad
+
+
+def models_layers() -> list[str]:
+    """The sub-packages of models/ in their import order, as models/__init__.py's docstring lists them."""
+    doc = ast.get_docstring(ast.parse(MODELS_INIT.read_text()))
+    return re.findall(r"^\d+\. ``(\w+)``", doc, re.M)
+
+
+def _layer(module: str):
+    parts = module.split(".")
+    return parts[2] if parts[:2] == ["cuebench", "models"] and len(parts) > 2 else None
+
+
+def _layer_violations(files, layers):
+    bad = []
+    for path in files:
+        own = path.relative_to(ROOT / "models").parts
+        if len(own) < 2:                      # models/__init__.py
+            continue
+        allowed = set(layers[: layers.index(own[0]) + 1])
+        for mod in _imports(path):
+            other = _layer(mod)
+            if other is not None and other in layers and other not in allowed:
+                bad.append((str(path.relative_to(ROOT)), mod))
+    return bad
+
+
+def test_models_docstring_lists_its_subpackages():
+    layers = models_layers()
+    on_disk = sorted(p.parent.name for p in (ROOT / "models").glob("*/__init__.py"))
+    assert sorted(layers) == on_disk and len(set(layers)) == len(layers), (layers, on_disk)
+    assert not [p.name for p in (ROOT / "models").glob("*.py") if p.name != "__init__.py"], \
+        "a module directly in models/: put it in the sub-package of its job"
+
+
+def test_models_subpackages_import_one_way():
+    """Each sub-package of models/ imports only those listed before it in models/__init__.py."""
+    layers = models_layers()
+    bad = _layer_violations(_code_files("models"), layers)
+    assert not bad, bad
+
+
+def test_the_import_checks_see_relative_and_function_level_imports(tmp_path, monkeypatch):
+    """A planted ``from ...sim import`` in models/ and an upward import between sub-packages are caught."""
+    monkeypatch.setitem(globals(), "ROOT", tmp_path)      # the checks read the module-level ROOT
+    for rel, text in {"models/__init__.py": MODELS_INIT.read_text(),
+                      "models/common/__init__.py": "", "models/common/io.py": "def f():\n    from ..bayesian import bayes\n",
+                      "models/cues/__init__.py": "", "models/cues/gaze.py": "from ...sim.teacher import cues\n",
+                      "models/cues/fusion.py": "from . import gaze\nfrom ..common import io\n",
+                      "models/bayesian/__init__.py": "", "models/bayesian/bayes.py": "from ..cues import fusion\n"}.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    files = _code_files("models")
+    assert _room_violations(files) == [("models/cues/gaze.py", "cuebench.sim.teacher"),
+                                       ("models/cues/gaze.py", "cuebench.sim.teacher.cues")]
+    assert _layer_violations(files, models_layers()) == [("models/common/io.py", "cuebench.models.bayesian"),
+                                                         ("models/common/io.py", "cuebench.models.bayesian.bayes")]
 
 
 def test_models_reads_no_environment_and_knows_no_paths():
