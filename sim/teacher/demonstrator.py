@@ -25,6 +25,9 @@ back to the cylinder's initial place. Gaze targets are the objects' footprints
 on the table plane (Table II intersects the gaze cone with that plane). The
 times at which the teacher says "this" (grasp) and "there" (release) are the
 events ``this`` and ``there`` (and ``this_time`` / ``there_time`` in a demo set).
+The free hand points at the cylinder before the grasp and at the cube before the
+release (traces ``pointing_position``, ``pointing_direction``;
+:mod:`cuebench.sim.teacher.pointing_motion`, a random stream of its own).
 
 Profiles (Sec. III), :data:`PROFILES`:
 
@@ -73,6 +76,7 @@ from cuebench.sim.robot.kinematics import (
 )
 from cuebench.sim.robot.servo import rate_limit
 from cuebench.sim.teacher import sensors
+from cuebench.sim.teacher.pointing_motion import POINTING_STREAM, FreeHand, pointing_traces
 from cuebench.sim.teacher.population import (
     CONSISTENT,
     CUE_POPULATIONS,
@@ -203,6 +207,9 @@ class Teacher:
         # motion do not depend on the cue reliability: sessions differing only in it are paired.
         self.cue_rng = (np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0E6])) if self.seed is not None
                         else self.rng.spawn(1)[0])
+        # The free hand that points (its quality too) draws from a third stream: nothing else changes with it.
+        self.free_hand = FreeHand(profile, np.random.default_rng(np.random.SeedSequence([int(seed), POINTING_STREAM]))
+                                  if self.seed is not None else self.rng.spawn(1)[0])
 
     # -- situations ------------------------------------------------------------------------------
     def situations(self, n: int, pool: int = 300) -> list[Situation]:
@@ -280,7 +287,9 @@ class Teacher:
         Returns
         -------
         dict with ``t`` (n,), ``hand`` (n, 3), ``joints`` (n, 4), ``elevation`` (n,), ``gripper`` (n,),
-        ``gaze_point`` (n, 3) on the table plane, ``events`` {grasp, release, this, there} (s).
+        ``gaze_point`` (n, 3) on the table plane, ``pointing_fingertip`` (n, 3) the free hand's fingertip
+        relative to its shoulder (:mod:`cuebench.sim.teacher.pointing_motion`), ``events`` {grasp, release,
+        this, there} (s).
         """
         check_situation(situation)
         rng = self.rng
@@ -343,7 +352,9 @@ class Teacher:
         ev["there"] = float(np.clip(ev["release"] + rng.normal(-0.15, 0.12), t[0], t[-1]))
         self._unreliable_speech(ev, t, self.cue_rng)
         gaze = self._gaze(t, ev, s, rng)
-        return dict(t=t, hand=X, joints=q, elevation=psi, gripper=np.clip(grip, 0, 1), gaze_point=gaze, events=ev)
+        tip = self.free_hand.fingertip(t, ev, s)
+        return dict(t=t, hand=X, joints=q, elevation=psi, gripper=np.clip(grip, 0, 1), gaze_point=gaze,
+                    pointing_fingertip=tip, events=ev)
 
     def _unreliable_speech(self, ev, t, rng):
         """Cue reliability of speech (in place): timing jitter, and words said at unrelated times."""
@@ -495,7 +506,8 @@ class Teacher:
         Returns
         -------
         cuebench.models.data.Recording at 100 Hz: hand = FK(joints from sensors), joints, gripper, objects (vision
-        estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3).
+        estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3),
+        pointing_position (n, 3), pointing_direction (n, 3).
         """
         plan = self.plan(situation)
         t, q = plan["t"], plan["joints"]
@@ -520,7 +532,8 @@ class Teacher:
         # Head: position from the measured torso orientation and the neck offset, direction = the head
         # sensor's x axis, both in the robot (world) frame.
         traces = dict(head_position=CHEST + np.einsum("nij,j->ni", R_t_meas, NECK),
-                      head_direction=sensors.gaze_direction(quats["head"]))
+                      head_direction=sensors.gaze_direction(quats["head"]),
+                      **pointing_traces(plan["pointing_fingertip"], R_t_meas))
         if raw_sensors:
             traces.update({f"quat_{k}": v for k, v in quats.items()})
         return Recording(t=t, hand=forward_batch(q_meas), joints=q_meas, gripper=plan["gripper"],
@@ -595,7 +608,8 @@ class Teacher:
         gaze = resample(tp, plan["gaze_point"], t)
         head = np.broadcast_to(CHEST + NECK, (n, 3)).copy()
         d = gaze - head
-        traces = dict(head_position=head, head_direction=d / np.linalg.norm(d, axis=1, keepdims=True))
+        traces = dict(head_position=head, head_direction=d / np.linalg.norm(d, axis=1, keepdims=True),
+                      **pointing_traces(resample(tp, plan["pointing_fingertip"], t)))
         return Recording(t=t, hand=forward_batch(q), joints=q, gripper=g, objects=self._seen(situation),
                          events=ev, traces=traces)
 
@@ -630,10 +644,13 @@ class Teacher:
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
             spread=-1.0 if self.spread is None else self.spread,
             **{f"cue_{k}": v for k, v in self.cue_reliability.as_dict().items()},
+            **{f"pointing_{k}": v for k, v in self.free_hand.reliability.as_dict().items()},
             source="cuebench.sim.teacher.demonstrator"))
         add_speech_times(ds, recs)
         ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
         ds["head_position"].attrs["long_name"] = "teacher's head position (m, robot frame)"
+        ds["pointing_position"].attrs["long_name"] = "teacher's pointing shoulder (m, robot frame)"
+        ds["pointing_direction"].attrs["long_name"] = "teacher's pointing ray, shoulder to fingertip (unit, robot frame)"
         return ds
 
 

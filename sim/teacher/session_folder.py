@@ -51,7 +51,7 @@ VERSION = 1
 REQUIRED = ("time", "hand_x", "hand_y", "hand_z", "gripper")
 UNITS = {"time": {"s": 1.0, "ms": 1e-3}, "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
          "angle": {"rad": 1.0, "deg": float(np.pi / 180)}}
-#: 3-D traces in length units (others, e.g. directions, are unitless).
+#: 3-D traces in length units: these and every ``<name>_position`` (others, e.g. directions, are unitless).
 LENGTH_TRACES = ("hand", "head_position")
 EVENT_VARS = {"grasp": "grasp_time", "release": "release_time", "this": "this_time", "there": "there_time"}
 #: Set variables rebuilt on import rather than stored as traces.
@@ -327,7 +327,7 @@ def _split(values, header, groups, objects, name, body_lines, units):
         raise CuebenchError(f"{name} line {body_lines[k]}: gripper {g[k]:g} outside 0..1")
     length = UNITS["length"][units["length"]]
     tri = lambda b: np.column_stack([col[f"{b}_{a}"] for a in "xyz"])
-    traces = {b: tri(b) * (length if b in LENGTH_TRACES else 1.0) for b in groups["triples"]}
+    traces = {b: tri(b) * (length if b in LENGTH_TRACES or b.endswith("_position") else 1.0) for b in groups["triples"]}
     traces.update({s: col[s] for s in groups["scalars"]})
     for var in groups["cues"]:
         traces[var] = np.column_stack([col[f"{var}_{o}"] for o in objects])

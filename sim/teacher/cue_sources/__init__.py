@@ -33,7 +33,7 @@ from types import ModuleType
 from cuebench.models.data import CUE_DIMS, cue_variable
 from cuebench.models.errors import CuebenchError
 
-from cuebench.sim.teacher.cue_sources import gaze, speech
+from cuebench.sim.teacher.cue_sources import gaze, pointing, speech
 from cuebench.sim.teacher.cue_sources.base import Traces
 
 
@@ -61,8 +61,9 @@ def _registry(*modules) -> dict:
     return cues
 
 
-#: The registered cues, name -> module (gaze: Table II, Eq. 1; speech: Table III, Eq. 2).
-CUES = _registry(gaze, speech)
+#: The registered cues, name -> module (gaze: Table II, Eq. 1; speech: Table III, Eq. 2; pointing: Table II's
+#: cone on the teacher's pointing arm).
+CUES = _registry(gaze, speech, pointing)
 
 
 def get(name: str) -> ModuleType:
