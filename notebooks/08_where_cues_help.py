@@ -19,7 +19,8 @@
 # demonstrated situations do the cues raise success in new situations, does that hold for the
 # inconsistent (`different`) and the incremental (`graded`) teacher, and does the cue strength
 # that model (d) learned from expert sessions still help when the new teacher's cues are less
-# reliable than the experts' -- or hurt, when the cues are no better than chance?
+# reliable than the experts' -- or hurt, when the cues are no better than chance? And does a third
+# cue, the teacher pointing with its free hand, add to gaze and speech?
 #
 # **Protocol.** `cuebench experiment` (paired: within a session `none`, `alpha` (Eq. 3, alpha 0.5)
 # and `bayes` (model (d)) learn from the same 5 demonstrations and are tested in the same new
@@ -36,6 +37,15 @@
 #   glance and the stress before each event mark the right object and time set to R = 0 (chance),
 #   0.5, 0.8, 1 (scripted), no timing jitter. The motion and the situations of a session are the
 #   same whatever R (the cues have a stream of their own), so the points are paired.
+#
+# * **a third cue**: the naive preset, paired within each session: `none`, model (d) learning from
+#   gaze and speech (`bayes`), and model (d) learning from gaze, speech and pointing
+#   (`bayes+pointing`: the free hand points at the cylinder before the grasp and at the cube
+#   before the release; its timing, aim and reliability drawn from a stream of its own, from the
+#   naive pointing population). Eq. 3's N-cue product is the joint cue; (d)'s cue-tightness
+#   relation for each cue set is calibrated by the same machinery on the same six expert
+#   sessions (`cuebench.sim.loop.bayes_priors.ensure_shape_prior(cues=...)`). Sessions of a base
+#   seed of their own; `make report` runs 10 sessions x 3 situations, `CUEBENCH_FULL=1` 10 x 10.
 #
 # **Novelty** of a test situation: its distance from the nearest demonstrated situation of its
 # session (cylinder x, y; cube x, y; 0.1 m times the cube yaw), computed from the experiment's
@@ -81,7 +91,19 @@ from cuebench.sim.loop.experiment import novelty, run_experiment, session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED, parse_conditions
 from cuebench.sim.teacher.demonstrator import NAIVE_SPREAD
 from cuebench.sim.workbench import studies
-from cuebench.sim.workbench.where_cues import band, fit_curve, novelty_table, pooled_novelty
+from cuebench.sim.loop.bayes_priors import ensure_shape_prior
+from cuebench.sim.loop.peer_experiments import size_name
+from cuebench.sim.workbench.where_cues import (
+    CUE_SET_SIZES,
+    CUE_SETS,
+    band,
+    cue_set_conditions,
+    cue_set_sentence,
+    fit_cue_sets,
+    fit_curve,
+    novelty_table,
+    pooled_novelty,
+)
 from IPython.display import display
 
 studies.start("08_where_cues_help")
@@ -94,7 +116,8 @@ CONDITIONS = parse_conditions(",".join(METHODS), alpha=0.5)
 # main naive/expert experiments (which use EVALUATION_BASE_SEED itself) nor each other's.
 SPREAD_SEED = studies.seed(EVALUATION_BASE_SEED + 801, name="spread curve base seed")
 RELIABILITY_SEED = studies.seed(EVALUATION_BASE_SEED + 802, name="reliability curve base seed")
-for base in (SPREAD_SEED, RELIABILITY_SEED):
+CUE_SET_SEED = studies.seed(EVALUATION_BASE_SEED + 803, name="cue set comparison base seed")
+for base in (SPREAD_SEED, RELIABILITY_SEED, CUE_SET_SEED):
     assert not set(session_seeds(base, N_SESSIONS)) & set(DEVELOPMENT_SEEDS)
     assert not set(session_seeds(base, N_SESSIONS)) & set(session_seeds(EVALUATION_BASE_SEED, 200))
 
@@ -229,6 +252,37 @@ studies.savefig(fig_nov, "novelty")
 plt.show()
 
 # %% [markdown]
+# ## Does pointing add to gaze and speech? (naive teacher, paired within each session)
+
+# %%
+SIZE = CUE_SET_SIZES["small"] if SMOKE else CUE_SET_SIZES[size_name()]
+N_CS, M_CS = (2, 1) if SMOKE else (SIZE["n_sessions"], SIZE["n_situations"])
+t0 = time.perf_counter()
+for name, names in CUE_SETS.items():   # each cue set's (d) calibration, on the same expert sessions
+    prior = ensure_shape_prior(cues=names)
+    print(f"{name}: model (d) with {', '.join(names)}: b_new {prior.summary['b_new_mean']:.2f} "
+          f"(sd {prior.summary['b_new_sd']:.2f})")
+cue_set_run = run_experiment("naive", N_DEMOS, cue_set_conditions(), session_seeds(CUE_SET_SEED, N_CS), M_CS,
+                             jobs=JOBS)
+write_netcdf(cue_set_run, studies.figure_dir() / "cue_sets.nc")
+cue_set_fit = fit_cue_sets(cue_set_run, draws=DRAWS, seed=CUE_SET_SEED)
+print(f"cue sets: {N_CS} sessions x {M_CS} situations x {cue_set_run.sizes['condition']} conditions, "
+      f"{time.perf_counter() - t0:.0f} s")
+display(pd.DataFrame([cue_set_fit["diagnostics"]]))
+display(cue_set_fit["rates"].round(3))
+display(cue_set_fit["contrasts"].round(3))
+cue_set_verdict = cue_set_sentence(cue_set_fit, N_CS, M_CS)
+print(cue_set_verdict)
+cs_rates = cue_set_fit["rates"].set_index("condition")
+for n in cs_rates.index:
+    r = cs_rates.loc[n]
+    _ = studies.headline(f"cue_sets_{n.replace('+', '_')}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
+                         scope=f"{N_CS} sessions x {M_CS} situations", description=f"population success, naive, {n}")
+third = cue_set_fit["contrasts"].iloc[0]
+_ = studies.headline("pointing_adds", third["mean"], fmt="+.2f", ci=(third["low"], third["high"]),
+                     scope=f"{N_CS} sessions x {M_CS} situations", description=f"p({third['contrast']}), naive")
+
+# %% [markdown]
 # ## Conclusions (computed with the rule stated above)
 
 # %%
@@ -289,8 +343,14 @@ if not_run:
     sentence = f"Not run (teacher could not demonstrate): {', '.join(not_run)}. " + sentence
 if unconverged:
     sentence = f"The {' and '.join(unconverged)} fit did not converge: no verdict there. " + sentence
+third_clause = (f" Pointing + gaze + speech vs gaze + speech for (d): {third['mean']:+.2f} "
+                f"[{third['low']:+.2f}, {third['high']:+.2f}].")
+if len(sentence + third_clause) <= 400:   # the front page takes one sentence of at most 400 characters
+    sentence += third_clause
 print(sentence)
+print(cue_set_verdict)
 _ = studies.verdict(
     question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
     sentence=sentence, key_figure="spread",
-    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_R0", "bayes_minus_none_R1", "success_expert_bayes"])
+    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_R0", "bayes_minus_none_R1", "success_expert_bayes",
+                 "pointing_adds"])

@@ -24,7 +24,14 @@ def test_help_and_version():
     (["evaluate", "--situations", "0"], "--situations"),
     (["evaluate", "--alpha", "1.5", "--priors", "alpha", "--situations", "1", "--demos", "2"], "alpha"),
     (["cues", "MISSING.nc"], "no such file"),
-    (["cues", "MISSING.nc", "--cues", "gaze,smell"], "--cues: cue: unknown 'smell'; registered cues are gaze, speech"),
+    (["cues", "MISSING.nc", "--cues", "gaze,smell"],
+     "--cues: cue: unknown 'smell'; registered cues are gaze, speech, pointing"),
+    (["cues", "MISSING.nc", "--cues", ","], "--cues: cues: name at least one cue"),
+    (["experiment", "--cues", "gaze,smell"], "--cues: cue: unknown 'smell'"),
+    (["experiment", "--cues", "pointing,pointing"], "--cues: cues: pointing, pointing names a cue twice"),
+    (["experiment", "--cues", "gaze,speech,pointing", "--no-cues"], "--cues: the sessions have no cue traces"),
+    (["experiment", "--conditions", "none,bayes-c", "--cues", "gaze,speech,pointing"],
+     "model (c)'s calibrated prior is for the cues gaze, speech only"),
     (["cues", "MISSING.nc", "--cues", "speech", "--no-speech"], "--cues: no cue left"),
 ])
 def test_errors_are_one_line_and_write_nothing(tmp_path, args, msg):

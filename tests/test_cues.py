@@ -248,12 +248,13 @@ def test_real_teacher_gives_fig7_like_cues():
 # ---------------------------------------------------------------- the cue registry
 
 
-def test_registry_lists_gaze_and_speech_with_the_cue_interface():
+def test_registry_lists_gaze_speech_and_pointing_with_the_cue_interface():
     from cuebench.sim.teacher.cue_sources import CUES, check_cue
     from cuebench.sim.teacher.cue_sources import gaze as gaze_cue
+    from cuebench.sim.teacher.cue_sources import pointing as pointing_cue
     from cuebench.sim.teacher.cue_sources import speech as speech_cue
 
-    assert CUES == {"gaze": gaze_cue, "speech": speech_cue}
+    assert CUES == {"gaze": gaze_cue, "speech": speech_cue, "pointing": pointing_cue}
     assert gaze_cue.DIMS == ("demo", "time", "object") and speech_cue.DIMS == ("demo", "time")
     assert len({c.STREAM for c in CUES.values()}) == len(CUES)
     for cue in CUES.values():
@@ -296,14 +297,14 @@ def test_each_cue_draws_from_its_own_stream(demo_set):
 def test_annotate_refuses_unknown_cues_and_parameters(demo_set):
     from cuebench.sim.teacher.cue_sources import parse_cues
 
-    with pytest.raises(CuebenchError, match="unknown 'smell'; registered cues are gaze, speech"):
+    with pytest.raises(CuebenchError, match="unknown 'smell'; registered cues are gaze, speech, pointing"):
         cues.annotate(demo_set, cues=("gaze", "smell"))
     with pytest.raises(CuebenchError, match=r"cue gaze: unknown parameters \['colour'\]"):
         cues.annotate(demo_set, cues=("gaze",), parameters={"gaze": {"colour": 1}})
     with pytest.raises(CuebenchError, match="not computed"):
         cues.annotate(demo_set, cues=("gaze",), parameters={"speech": {}})
     assert parse_cues(" gaze, speech ") == ("gaze", "speech")
-    for bad, match in (("", "at least one"), ("gaze,gaze", "twice"), ("gaze,pointing", "unknown 'pointing'")):
+    for bad, match in (("", "at least one"), ("gaze,gaze", "twice"), ("gaze,smell", "unknown 'smell'")):
         with pytest.raises(CuebenchError, match=match):
             parse_cues(bad)
 
@@ -313,6 +314,8 @@ def test_every_registered_cue_gives_traces_in_its_dims(demo_set):
 
     params = {"speech": {"detector": _StandinDetector(), "narrate": _standin_narrate}}
     sizes = {**demo_set.sizes, "object": 2}
+    # the stand-in teacher has no pointing arm: its head rays stand in for one
+    demo_set = demo_set.assign(pointing_position=demo_set["head_position"], pointing_direction=demo_set["head_direction"])
     for name, cue in CUES.items():
         tr = cue.traces(demo_set, 3, **params.get(name, {}))
         assert tr.values.shape == tuple(sizes[d] for d in cue.DIMS)

@@ -17,6 +17,7 @@ variance factor per object frame and time step that replaces Eq. 3's
 """
 from __future__ import annotations
 
+import functools
 import sys
 from pathlib import Path
 
@@ -133,19 +134,23 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
 
-def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6):
-    """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata."""
+def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6, cues=None):
+    """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata.
+
+    ``cues``: the registered cues whose N-cue product is the joint cue (default gaze and speech).
+    """
     path = Path(path)
     sessions = []
     for i, s in enumerate(seeds, 1):
-        ds = session_demos("expert", n_demos, int(s), cues=True)
+        ds = session_demos("expert", n_demos, int(s), cues=True if cues is None else tuple(cues))
         model = learn(ds, random_state=int(s))
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
         _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
-    prior, idata, _ = _gated("shape_prior", lambda draws, tune, acc: calibrate_shape(
+    prior, idata_data, _ = _gated(path.stem, lambda draws, tune, acc: calibrate_shape(
         sessions, seed=0, draws=draws, tune=tune, target_accept=acc, cores=available_cores()),
                              lambda res: res[2])
-    save_calibration(prior, idata, path, path.with_name(SHAPE_IDATA))
+    idata = path.with_name(SHAPE_IDATA if cues is None else f"shape_calibration_{'_'.join(cues)}.nc")
+    save_calibration(prior, idata_data, path, idata)
 
 
 def tpgmm_shape_sessions(seeds=SHAPE_SEEDS, n_demos: int = 6, learn_skill=None) -> list:
@@ -188,6 +193,37 @@ SHAPE_PRIOR = Derived(
     companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=70)
 
 
+#: The cues of model (d)'s stored calibration (:data:`SHAPE_PRIOR`): :func:`cuebench.sim.teacher.cues.annotate`'s default.
+DEFAULT_CUES = ("gaze", "speech")
+
+
+def cue_set(cues) -> tuple | None:
+    """``None`` for the default cues (or ``None``), else the registered cue names as a tuple (checked)."""
+    from cuebench.sim.teacher.cue_sources import parse_cues
+
+    if cues is None:
+        return None
+    names = parse_cues(",".join(cues) if not isinstance(cues, str) else cues)
+    return None if names == DEFAULT_CUES else names
+
+
+@functools.lru_cache(maxsize=None)
+def shape_prior_for(cues) -> Derived:
+    """Model (d)'s calibration for another set of cues: the same sessions, model and sampler as
+    :data:`SHAPE_PRIOR`, the joint cue being the N-cue product of ``cues`` (a tuple of names)."""
+    names = cue_set(cues)
+    if names is None:
+        return SHAPE_PRIOR
+    tag = "_".join(names)
+    return Derived(
+        f"shape_prior_{tag}", f"shape_prior_{tag}.json", check=lambda p: ShapePrior.load(p),
+        build=lambda path: build_shape_prior(path, cues=names),
+        inputs=lambda: {**SHAPE_PRIOR.inputs(), "cues": list(names)},
+        description=f"model (d) with the cues {', '.join(names)}: cue-tightness relation learned across "
+                    f"{len(SHAPE_SEEDS)} expert sessions (PyMC NUTS)",
+        companions=(f"shape_calibration_{tag}.nc",), needs=("speech_detector",), expected_s=SHAPE_PRIOR.expected_s)
+
+
 def _usable(name: str, prior):
     """A loaded calibration, refused when its recorded fit failed the convergence gate."""
     record = prior.extra if isinstance(prior, CuePrior) else prior.summary
@@ -208,9 +244,14 @@ def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION
     return _usable("cue_prior", CuePrior.load(ensure(CUE_PRIOR, path, force=force)))
 
 
-def ensure_shape_prior(path=None, force: bool = False) -> ShapePrior:
-    """Model (d)'s prior learned across expert sessions, built first when missing, stale or unreadable."""
-    return _usable("shape_prior", ShapePrior.load(ensure(SHAPE_PRIOR, path, force=force)))
+def ensure_shape_prior(path=None, force: bool = False, cues=None) -> ShapePrior:
+    """Model (d)'s prior learned across expert sessions, built first when missing, stale or unreadable.
+
+    ``cues``: the cue set whose joint cue it relates to the envelope (default gaze and speech,
+    :data:`SHAPE_PRIOR`); another set has a calibration of its own (:func:`shape_prior_for`).
+    """
+    derived = shape_prior_for(cue_set(cues))
+    return _usable(derived.name, ShapePrior.load(ensure(derived, path, force=force)))
 
 
 def calibration_idata_path(which: str) -> Path:

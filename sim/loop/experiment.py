@@ -32,6 +32,7 @@ from cuebench.models.fusion import check_alpha
 from cuebench.models.success import fit_success
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
+    DEFAULT_CUES,
     MODELS,
     covariance_scale,
     ensure_calibration,
@@ -39,6 +40,7 @@ from cuebench.sim.loop.bayes_priors import (
 )
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
+from cuebench.sim.teacher.cue_sources import CUES, parse_cues
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
@@ -58,7 +60,10 @@ class Condition:
 
     ``point``: the Bayesian model's cue-strength relation at its posterior mean;
     ``placebo``: the Bayesian model given the cue traces rolled in time by half the duration;
-    ``method``: a name of :data:`cuebench.sim.loop.methods.METHODS` (default the paper's).
+    ``method``: a name of :data:`cuebench.sim.loop.methods.METHODS` (default the paper's);
+    ``cues``: the registered cues whose N-cue product it learns from (``None``: gaze and speech).
+    Conditions of one session with other cue sets share its demonstrations: the session computes
+    every cue any of them names, and each condition sees only its own.
     """
 
     name: str
@@ -68,8 +73,18 @@ class Condition:
     point: bool = False
     placebo: bool = False
     method: str = "paper"
+    cues: tuple | None = None
 
     def __post_init__(self):
+        if self.cues is not None:
+            try:
+                object.__setattr__(self, "cues", parse_cues(",".join(self.cues) if not isinstance(self.cues, str)
+                                                            else self.cues))
+            except CuebenchError as exc:
+                raise CuebenchError(f"condition {self.name!r}: {exc}") from None
+            if self.bayes_model == "c" and self.cues != DEFAULT_CUES:
+                raise CuebenchError(f"condition {self.name!r}: model (c)'s calibrated prior is for the cues "
+                                    f"{', '.join(DEFAULT_CUES)} only, got {', '.join(self.cues)}")
         if self.method not in METHODS:
             raise CuebenchError(f"condition {self.name!r}: method must be one of {', '.join(METHODS)}, "
                                 f"got {self.method!r}")
@@ -93,6 +108,25 @@ class Condition:
     @property
     def needs_cues(self) -> bool:
         return self.priors != "none"
+
+    @property
+    def cue_names(self) -> tuple:
+        """The cues it learns from (:data:`DEFAULT_CUES` unless ``cues`` names others)."""
+        return DEFAULT_CUES if self.cues is None else tuple(self.cues)
+
+
+def session_cues(conditions) -> tuple:
+    """The cues a session computes for ``conditions``: every cue one of them learns from, in registry order."""
+    wanted = {n for c in conditions if c.needs_cues for n in c.cue_names} or set(DEFAULT_CUES)
+    return tuple(n for n in CUES if n in wanted)
+
+
+def only_cues(ds: xr.Dataset, cues) -> xr.Dataset:
+    """The demonstrations with the cue traces of ``cues`` only (the others' ``p_<cue>`` dropped)."""
+    missing = [n for n in cues if cue_variable(n) not in ds]
+    if missing:
+        raise CuebenchError(f"demonstration set: no cue trace for {', '.join(missing)}")
+    return ds.drop_vars([cue_variable(n) for n in cue_names(ds) if n not in cues])
 
 
 def session_seed(base: int, i: int) -> int:
@@ -126,6 +160,10 @@ def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_mode
     """
     kwargs = {"priors": cond.priors, "alpha": cond.alpha}
     skill = skills[cond.method]
+    if cond.needs_cues and set(cue_names(ds)) != set(cond.cue_names):
+        ds = only_cues(ds, cond.cue_names)   # the session computed more cues than this condition uses
+        skills = {**skills, "paper": learn_paper(ds, seed)}      # the same GMMs (memo), its own joint cue
+        skill = skills["paper"] if cond.method == "paper" else skill
     if cond.priors != "bayes":
         return skill, kwargs
     paper = skills["paper"]
@@ -134,7 +172,7 @@ def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_mode
         paper = learn_paper(ds, seed)      # the same GMMs (memo), other cues
         if cond.method == "paper":
             skill = paper
-    extra = priors_by_model.get(cond.bayes_model, {})
+    extra = priors_by_model.get((cond.bayes_model, cond.cue_names), priors_by_model.get(cond.bayes_model, {}))
     scale, _ = covariance_scale(ds, paper, which=cond.bayes_model, seed=seed, point=cond.point, **extra)
     kwargs["cov_scale"] = scale
     return skill, kwargs
@@ -144,7 +182,9 @@ def prepare_session(seed: int, teacher: str, n_demos: int, conditions, n_situati
                     priors_by_model: dict | None = None, *, spread: float | None = None, cue_reliability=None):
     """One session: its test situations, per condition the learned skill and reproduction kwargs, and what
     the teacher showed (:func:`demonstrated`). Each method named by a condition is fitted once."""
-    ds = session_demos(teacher, n_demos, seed, cues=cues, spread=spread, cue_reliability=cue_reliability)
+    names = session_cues(conditions)
+    ds = session_demos(teacher, n_demos, seed, cues=cues and (True if names == DEFAULT_CUES else names),
+                       spread=spread, cue_reliability=cue_reliability)
     skills = {"paper": learn_paper(ds, seed)}     # the cue factors read the paper's model too
     for c in conditions:
         if c.method not in skills:
@@ -221,6 +261,8 @@ def _shared_priors(conditions) -> dict:
     out = {}
     if "d" in used:
         out["d"] = {"shape_prior": ensure_shape_prior()}
+    for names in {c.cue_names for c in conditions if c.priors == "bayes" and c.bayes_model == "d"} - {DEFAULT_CUES}:
+        out[("d", names)] = {"shape_prior": ensure_shape_prior(cues=names)}   # (d) calibrated on these cues
     if "c" in used:
         out["c"] = {"cue_prior": ensure_calibration()}
     return out
@@ -287,6 +329,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     ds = with_demonstrated(ds, [p[2] for p in prep])
     rel = check_cue_reliability(cue_reliability)
     ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__,
+                    cue_names=",".join(session_cues(conditions)) if cues else "",
                     spread=-1.0 if spread is None else float(spread),
                     cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
                     cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),

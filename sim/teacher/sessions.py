@@ -25,11 +25,13 @@ def seeds(seed: int) -> dict:
     return {k: int(s.generate_state(1)[0]) for k, s in zip(("teacher", "situations", "cues", "model"), ss)}
 
 
-def session_demos(teacher: str, n_demos: int, seed: int, cues: bool = True, *, gaze_error=None,
+def session_demos(teacher: str, n_demos: int, seed: int, cues=True, *, gaze_error=None,
                   speech_error=None, sensor_noise: float = 1.0, detector=None, spread: float | None = None,
                   cue_reliability=None) -> xr.Dataset:
     """The teacher's demonstrations of one session, annotated with cue traces when ``cues``.
 
+    ``cues``: ``True`` for the default cues of :func:`cuebench.sim.teacher.cues.annotate` (gaze and
+    speech), ``False`` for none, or the names of the registered cues to compute.
     ``spread`` and ``cue_reliability`` go to :class:`cuebench.sim.teacher.demonstrator.Teacher`
     (near-copies with that spread; the session's cue quality, else drawn from the profile's population).
     """
@@ -40,8 +42,9 @@ def session_demos(teacher: str, n_demos: int, seed: int, cues: bool = True, *, g
     s = seeds(seed)
     ds = Teacher(teacher, seed=s["teacher"], gaze_error=gaze_error, sensor_noise=sensor_noise, spread=spread,
                  cue_reliability=cue_reliability).demo_set(int(n_demos))
-    if cues:
-        ds = annotate(ds, detector=detector, seed=s["cues"], speech_error=speech_error)
+    if cues is not False and cues is not None and (cues is True or len(cues)):
+        ds = annotate(ds, detector=detector, seed=s["cues"], speech_error=speech_error,
+                      cues=None if cues is True else tuple(cues))
     return ds
 
 

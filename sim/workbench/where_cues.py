@@ -151,5 +151,66 @@ def novelty_table(pooled: pd.DataFrame, edges, n_boot: int = 2000, seed: int = 0
     return pd.DataFrame(out).sort_values(["low_edge", "method"]).reset_index(drop=True)
 
 
-__all__ = ["ATTEMPTS", "EFFECTS", "band", "cue_effect", "curve_outcomes", "fit_curve", "novelty_table",
-           "pooled_novelty"]
+#: Does a third cue add to gaze and speech? Model (d) learning from the N-cue product of each cue set (each set
+#: with its own calibration on the same expert sessions), against ``none``, paired within each session.
+THIRD_CUE = "pointing"
+CUE_SETS = {"bayes": ("gaze", "speech"), f"bayes+{THIRD_CUE}": ("gaze", "speech", THIRD_CUE)}
+#: Sessions x situations of the comparison: ``small`` in ``make report``, ``full`` with ``CUEBENCH_FULL=1``.
+CUE_SET_SIZES = {"small": {"n_sessions": 10, "n_situations": 3}, "full": {"n_sessions": 10, "n_situations": 10}}
+
+
+def cue_set_conditions() -> list:
+    """``none`` and model (d) with each cue set of :data:`CUE_SETS` (one session's demonstrations for all)."""
+    from cuebench.sim.loop.experiment import Condition
+
+    return [Condition("none")] + [Condition(name, "bayes", bayes_model="d", cues=cues) for name, cues in CUE_SETS.items()]
+
+
+def fit_cue_sets(ds, draws: int = 1000, seed: int = 0) -> dict:
+    """The hierarchical success model on a :func:`cue_set_conditions` experiment: rates, the contrasts
+    ``bayes+<cue> - bayes`` (does the third cue add?) and each cue set ``- none``, and their verdicts.
+
+    Refitted longer with the next seed while the diagnostics fail (:data:`ATTEMPTS`), as :func:`fit_curve`.
+    """
+    from cuebench.models.success import fit_success
+    from cuebench.sim.cores import available_cores
+
+    names = ["none", *CUE_SETS]
+    y = np.stack([ds["success"].sel(condition=n).values for n in names])
+    third, pair = names[2], (names[2], names[1])
+    pairs = [pair, (names[1], "none"), (third, "none")]
+    for attempt, factor in enumerate(ATTEMPTS, start=1):
+        fit = fit_success(y, names, pairs=pairs, draws=factor * draws, tune=factor * draws, seed=seed + attempt - 1,
+                          cores=available_cores())
+        if fit["diagnostics"]["converged"]:
+            break
+    ok = bool(fit["diagnostics"]["converged"])
+    rates = pd.DataFrame([{"condition": n, "cues": ", ".join(CUE_SETS.get(n, ())) or "-", "rate": c["success_rate"],
+                           "mean": c["population"]["mean"], "low": c["population"]["hdi94"][0],
+                           "high": c["population"]["hdi94"][1]} for n, c in fit["conditions"].items()])
+    contrasts = pd.DataFrame([{"contrast": f"{r['a']} - {r['b']}", "mean": r["mean"], "low": r["hdi94"][0],
+                               "high": r["hdi94"][1], "p_better": r["p_a_better"], "sign_p": r["exact_p"],
+                               "verdict": hdi_rule(r["hdi94"], ok)} for r in fit["contrasts"]])
+    return {"rates": rates, "contrasts": contrasts, "diagnostics": {**fit["diagnostics"], "attempts": attempt}}
+
+
+_ADDS = {"above": "adds to", "below": "takes away from", "contains 0": "neither adds to nor takes away from "
+         "(94% HDI contains 0)", "not converged": "has no verdict on (the fit did not converge)"}
+
+
+def cue_set_sentence(fit: dict, n_sessions: int, n_situations: int) -> str:
+    """The computed verdict of :func:`fit_cue_sets` in one sentence."""
+    rates = fit["rates"].set_index("condition")
+    c = fit["contrasts"].set_index("contrast")
+    names = list(CUE_SETS)
+    add = c.loc[f"{names[1]} - {names[0]}"]
+    word = _ADDS[add["verdict"]]
+    fmt = lambda n: f"{rates.loc[n, 'mean']:.2f} [{rates.loc[n, 'low']:.2f}, {rates.loc[n, 'high']:.2f}]"  # noqa: E731
+    return (f"On {n_sessions} held-out naive sessions x {n_situations} situations, {THIRD_CUE} {word} gaze and speech "
+            f"for model (d): population success none {fmt('none')}, gaze+speech {fmt(names[0])}, "
+            f"gaze+speech+{THIRD_CUE} {fmt(names[1])}; difference {add['mean']:+.2f} "
+            f"[{add['low']:+.2f}, {add['high']:+.2f}] (94% HDI).")
+
+
+__all__ = ["ATTEMPTS", "CUE_SETS", "CUE_SET_SIZES", "EFFECTS", "THIRD_CUE", "band", "cue_effect", "cue_set_conditions",
+           "cue_set_sentence", "curve_outcomes", "fit_cue_sets", "fit_curve", "novelty_table", "pooled_novelty"]

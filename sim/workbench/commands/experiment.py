@@ -24,6 +24,9 @@ def configure(p):
                    help="base seed; session i's seed derives from it and i (default: the evaluation base seed)")
     p.add_argument("--alpha", type=float, default=0.5, help="Eq. 3 weight of the alpha condition, in [0, 1)")
     p.add_argument("--no-cues", action="store_true", help="teacher sessions without cue traces (only 'none' runs)")
+    p.add_argument("--cues", default=None,
+                   help="comma-separated registered cues the cue conditions learn from (default gaze,speech; e.g. "
+                        "gaze,speech,pointing); model (d) uses its calibration for that set")
     p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address: runs on that cluster, whose workers run this project's code and "
@@ -42,6 +45,17 @@ def check_args(args):
     from cuebench.sim.loop.protocol import EVALUATION_BASE_SEED, parse_conditions
     check_alpha(args.alpha)
     conditions = parse_conditions(args.conditions, args.alpha)
+    if args.cues is not None:
+        from dataclasses import replace
+
+        from cuebench.sim.teacher.cue_sources import parse_cues
+        if args.no_cues:
+            raise CuebenchError("--cues: the sessions have no cue traces with --no-cues")
+        try:
+            names = parse_cues(args.cues)
+            conditions = [replace(c, cues=names) if c.needs_cues else c for c in conditions]
+        except CuebenchError as exc:
+            raise CuebenchError(f"--cues: {exc}") from None
     seed = EVALUATION_BASE_SEED if args.seed is None else args.seed
     if seed < 0:
         raise CuebenchError(f"--seed: must be non-negative, got {seed}")
