@@ -77,7 +77,7 @@
 # check that it runs; its numbers mean nothing).
 
 # %%
-# needs: speech_detector shape_prior  (derived data in data/processed this study reads; the report builds it first)
+# needs: speech_detector shape_prior shape_prior_gaze_speech_pointing  (derived data in data/processed this study reads; the report builds it first)
 import os
 import time
 

@@ -117,3 +117,23 @@ def test_pointing_errors_are_clear(scripted):
         PointingReliability(right=1.5)
     swapped = pointing.traces(scripted, pointing_error="swap").values
     np.testing.assert_array_equal(swapped, pointing.traces(scripted).values[:, :, ::-1])
+
+
+def test_a_condition_learns_from_its_own_cues_only():
+    """A session computes every cue its conditions name; each condition's joint cue is its own set's."""
+    from cuebench.sim.loop import experiment as exp
+    from cuebench.sim.teacher.sessions import session_demos
+
+    both = session_demos("naive", 2, 7, cues=("gaze", "pointing"))
+    gaze_only = session_demos("naive", 2, 7, cues=("gaze",))
+    cond = exp.Condition("alpha", "alpha", 0.5, cues=("gaze",))
+    assert exp.session_cues([cond, exp.Condition("p", "alpha", 0.5, cues=("pointing", "gaze"))]) == ("gaze", "pointing")
+    assert exp.session_cues([exp.Condition("none")]) == ("gaze", "speech")
+    skills = {"paper": exp.learn_paper(both, 7)}
+    skill, kw = exp._condition_plan(cond, both, skills, 7, {})
+    np.testing.assert_array_equal(skill.joint_cue(), exp.learn_paper(gaze_only, 7).joint_cue())
+    assert not np.array_equal(skills["paper"].joint_cue(), skill.joint_cue())
+    with pytest.raises(CuebenchError, match="unknown 'smell'"):
+        exp.Condition("x", "alpha", cues=("smell",))
+    with pytest.raises(CuebenchError, match="model \\(c\\)"):
+        exp.Condition("x", "bayes", bayes_model="c", cues=("gaze", "pointing"))

@@ -19,19 +19,22 @@ from dataclasses import dataclass
 
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
-from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
+from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR, shape_prior_for
 from cuebench.sim.loop.peer_experiments import PEER_EXPERIMENT
 from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT
 from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
+from cuebench.sim.workbench.where_cues import CUE_SETS
 
 # Order is build order in the report: what the population experiments need (the default detector builds the
 # real-voice corpus and its calibration on the way), the experiments (they unblock studies 04-06), then the
 # calibration of model (c) (study 05) and the speech evaluation (study 03). The peer experiment (study 10) is
-# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments).
+# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments). Model (d) with the cue sets study 08
+# compares has a calibration per set (cuebench.sim.workbench.where_cues.CUE_SETS).
 BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PEER_EXPERIMENT, CUE_PRIOR,
-                                 REAL_CORPUS, LOSO, CALIBRATION, PAPER_DETECTOR)
+                                 REAL_CORPUS, LOSO, CALIBRATION, PAPER_DETECTOR,
+                                 *(shape_prior_for(c) for c in CUE_SETS.values() if shape_prior_for(c) is not SHAPE_PRIOR))
 
 
 @dataclass

@@ -8,7 +8,8 @@ from cuebench.models.errors import CuebenchError
 from cuebench.sim.workbench.commands._limits import SET, add_limit_options, limits_from_args
 
 NAME = "cues"
-HELP = "add cue traces p_<cue> (gaze: Table II, Eq. 1; speech: Table III, Eq. 2) to a demonstration set"
+HELP = ("add cue traces p_<cue> (gaze: Table II, Eq. 1; speech: Table III, Eq. 2; pointing: Table II on the "
+        "pointing arm) to a demonstration set")
 
 
 def configure(p):
