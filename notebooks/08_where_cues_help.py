@@ -73,7 +73,10 @@
 # (headlines `preparation_cpu_per_session` and `cpu_per_episode`). Three situations per session
 # rather than more because sessions, not situations, are the population unit (the teacher varies
 # between sessions), 10 sessions is the least the protocol allows per point, and the report must
-# fit in 15 minutes (at four situations it did not). `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1 situation (to
+# fit in 15 minutes (at four situations it did not). The cue-set comparison adds 10 sessions x 3
+# situations x 3 conditions = 90 episodes and 10 session preparations (each session computes the
+# three cues once; each condition sees its own), and its fit; `CUEBENCH_FULL=1` runs it at 10 x 10.
+# `CUEBENCH_STUDY08_SMOKE=1` shrinks the study to 2 sessions x 1 situation (to
 # check that it runs; its numbers mean nothing).
 
 # %%
