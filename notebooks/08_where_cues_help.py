@@ -281,9 +281,10 @@ for n in cs_rates.index:
     r = cs_rates.loc[n]
     _ = studies.headline(f"cue_sets_{n.replace('+', '_')}", r["mean"], fmt=".2f", ci=(r["low"], r["high"]),
                          scope=f"{N_CS} sessions x {M_CS} situations", description=f"population success, naive, {n}")
-third = cue_set_fit["contrasts"].iloc[0]
+THIRD_CONTRAST = " - ".join(reversed(list(CUE_SETS)))    # "bayes+pointing - bayes"
+third = cue_set_fit["contrasts"].set_index("contrast").loc[THIRD_CONTRAST]
 _ = studies.headline("pointing_adds", third["mean"], fmt="+.2f", ci=(third["low"], third["high"]),
-                     scope=f"{N_CS} sessions x {M_CS} situations", description=f"p({third['contrast']}), naive")
+                     scope=f"{N_CS} sessions x {M_CS} situations", description=f"p({THIRD_CONTRAST}), naive")
 
 # %% [markdown]
 # ## Conclusions (computed with the rule stated above)
