@@ -356,5 +356,4 @@ print(cue_set_verdict)
 _ = studies.verdict(
     question="At which teacher spread and cue reliability do gaze and speech cues raise success in new situations?",
     sentence=sentence, key_figure="spread",
-    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_R0", "bayes_minus_none_R1", "success_expert_bayes",
-                 "pointing_adds"])
+    key_numbers=["bayes_minus_none_2mm", "bayes_minus_none_R0", "bayes_minus_none_R1", "pointing_adds"])
