@@ -137,3 +137,22 @@ def test_a_condition_learns_from_its_own_cues_only():
         exp.Condition("x", "alpha", cues=("smell",))
     with pytest.raises(CuebenchError, match="model \\(c\\)"):
         exp.Condition("x", "bayes", bayes_model="c", cues=("gaze", "pointing"))
+
+
+def test_the_cue_set_verdict_follows_the_hdi_rule():
+    import pandas as pd
+    from cuebench.sim.workbench.where_cues import CUE_SETS, cue_set_conditions, cue_set_sentence
+
+    conds = cue_set_conditions()
+    assert [c.name for c in conds] == ["none", "bayes", "bayes+pointing"]
+    assert [c.cue_names for c in conds[1:]] == list(CUE_SETS.values()) and conds[2].cue_names[-1] == "pointing"
+    rates = pd.DataFrame([{"condition": n, "mean": m, "low": m - 0.1, "high": m + 0.1}
+                          for n, m in (("none", 0.2), ("bayes", 0.6), ("bayes+pointing", 0.4))])
+    for (low, high), word in (((-0.3, -0.1), "takes away from"), ((0.05, 0.2), "adds to"),
+                              ((-0.1, 0.1), "neither adds to nor takes away from")):
+        contrasts = pd.DataFrame([{"contrast": "bayes+pointing - bayes", "mean": (low + high) / 2, "low": low,
+                                   "high": high, "verdict": {"takes away from": "below", "adds to": "above"}.get(
+                                       word, "contains 0")}])
+        sentence = cue_set_sentence({"rates": rates, "contrasts": contrasts}, 10, 1)
+        assert f"situation, pointing {word}" in sentence and "gaze and speech for model (d)" in sentence
+        assert "gaze+speech+pointing 0.40 [0.30, 0.50]" in sentence

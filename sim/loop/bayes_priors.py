@@ -145,7 +145,7 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6, cues=None):
         ds = session_demos("expert", n_demos, int(s), cues=True if cues is None else tuple(cues))
         model = learn(ds, random_state=int(s))
         sessions.append(ShapeSession.from_envelope(model.local()[1], model.joint_cue().T))
-        _progress(f"shape_prior: expert session {i}/{len(seeds)} (seed {s}) encoded")
+        _progress(f"{path.stem}: expert session {i}/{len(seeds)} (seed {s}) encoded")
     prior, idata_data, _ = _gated(path.stem, lambda draws, tune, acc: calibrate_shape(
         sessions, seed=0, draws=draws, tune=tune, target_accept=acc, cores=available_cores()),
                              lambda res: res[2])

@@ -206,7 +206,9 @@ def cue_set_sentence(fit: dict, n_sessions: int, n_situations: int) -> str:
     add = c.loc[f"{names[1]} - {names[0]}"]
     word = _ADDS[add["verdict"]]
     fmt = lambda n: f"{rates.loc[n, 'mean']:.2f} [{rates.loc[n, 'low']:.2f}, {rates.loc[n, 'high']:.2f}]"  # noqa: E731
-    return (f"On {n_sessions} held-out naive sessions x {n_situations} situations, {THIRD_CUE} {word} gaze and speech "
+    plural = "s" if n_situations != 1 else ""
+    return (f"On {n_sessions} held-out naive sessions x {n_situations} situation{plural}, {THIRD_CUE} {word} gaze and "
+            f"speech "
             f"for model (d): population success none {fmt('none')}, gaze+speech {fmt(names[0])}, "
             f"gaze+speech+{THIRD_CUE} {fmt(names[1])}; difference {add['mean']:+.2f} "
             f"[{add['low']:+.2f}, {add['high']:+.2f}] (94% HDI).")
