@@ -18,7 +18,9 @@ Modalities (Fig. 4):
 Social cues for Sec. III: traces ``head_position`` and ``head_direction`` (robot
 frame, unit) following Fig. 7's gaze, and the times at which the teacher says "this" (grasp)
 and "there" (release), the events ``this`` and ``there`` (and ``this_time`` / ``there_time``
-in a demo set).
+in a demo set). The free hand points at the cylinder before the grasp and at the cube before the
+release (traces ``pointing_position``, ``pointing_direction``;
+:mod:`cuebench.sim.teacher.pointing_motion`, a random stream of its own).
 
 Profiles (Sec. III), :data:`PROFILES`: ``expert``, ``graded``, ``naive`` and ``different``
 choose their situations as :mod:`cuebench.sim.teacher.situation_design` says; ``different`` also
@@ -46,6 +48,7 @@ from cuebench.sim.robot import hoap3
 from cuebench.sim.robot.kinematics import arm_frames, forward_batch
 from cuebench.sim.teacher import cue_behaviour, motion, sensors, situation_design
 from cuebench.sim.teacher.motion import UnplannableSituation, minjerk
+from cuebench.sim.teacher.pointing_motion import POINTING_STREAM, FreeHand, pointing_traces
 from cuebench.sim.teacher.population import (
     CONSISTENT,
     CUE_POPULATIONS,
@@ -121,6 +124,9 @@ class Teacher:
         # motion do not depend on the cue reliability: sessions differing only in it are paired.
         self.cue_rng = (np.random.default_rng(np.random.SeedSequence([int(seed), 0xC0E6])) if self.seed is not None
                         else self.rng.spawn(1)[0])
+        # The free hand that points (its quality too) draws from a third stream: nothing else changes with it.
+        self.free_hand = FreeHand(profile, np.random.default_rng(np.random.SeedSequence([int(seed), POINTING_STREAM]))
+                                  if self.seed is not None else self.rng.spawn(1)[0])
 
     def situations(self, n: int, pool: int = 300) -> list[Situation]:
         """Situations for ``n`` demonstrations in teaching order.
@@ -140,7 +146,9 @@ class Teacher:
         Returns
         -------
         dict with ``t`` (n,), ``hand`` (n, 3), ``joints`` (n, 4), ``elevation`` (n,), ``gripper`` (n,),
-        ``gaze_point`` (n, 3) on the table plane, ``events`` {grasp, release, this, there} (s).
+        ``gaze_point`` (n, 3) on the table plane, ``pointing_fingertip`` (n, 3) the free hand's fingertip
+        relative to its shoulder (:mod:`cuebench.sim.teacher.pointing_motion`), ``events`` {grasp, release,
+        this, there} (s).
         """
         check_situation(situation)
         for _ in range(max_tries):
@@ -150,7 +158,8 @@ class Teacher:
                 gaze = cue_behaviour.gaze_points(m["t"], ev, situation, self.rng, self.cue_rng, self.gaze_error,
                                                  self.cue_reliability)
                 return dict(t=m["t"], hand=m["hand"], joints=m["joints"], elevation=m["elevation"],
-                            gripper=m["gripper"], gaze_point=gaze, events=ev)
+                            gripper=m["gripper"], gaze_point=gaze,
+                            pointing_fingertip=self.free_hand.fingertip(m["t"], ev, situation), events=ev)
         raise UnplannableSituation("teacher: could not plan a demonstration within the arm's joint ranges for "
                                    "this situation")
 
@@ -166,7 +175,8 @@ class Teacher:
         Returns
         -------
         cuebench.models.common.data.Recording at 100 Hz: hand = FK(joints from sensors), joints, gripper, objects
-        (vision estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3).
+        (vision estimates), events grasp/release/this/there, traces head_position (n, 3), head_direction (n, 3),
+        pointing_position (n, 3), pointing_direction (n, 3).
         """
         plan = self.plan(situation)
         t, q = plan["t"], plan["joints"]
@@ -189,7 +199,8 @@ class Teacher:
         # Head: position from the measured torso orientation and the neck offset, direction = the head
         # sensor's x axis, both in the robot (world) frame.
         traces = dict(head_position=CHEST + np.einsum("nij,j->ni", R_t_meas, NECK),
-                      head_direction=sensors.gaze_direction(quats["head"]))
+                      head_direction=sensors.gaze_direction(quats["head"]),
+                      **pointing_traces(plan["pointing_fingertip"], R_t_meas))
         if raw_sensors:
             traces.update({f"quat_{k}": v for k, v in quats.items()})
         return Recording(t=t, hand=forward_batch(q_meas), joints=q_meas, gripper=plan["gripper"],
@@ -231,7 +242,8 @@ class Teacher:
         k = motion.kinesthetic(self.plan(situation), q_robot, dt, joints, gripper, guide)
         head = np.broadcast_to(CHEST + NECK, (len(k["t"]), 3)).copy()
         d = k["gaze_point"] - head
-        traces = dict(head_position=head, head_direction=d / np.linalg.norm(d, axis=1, keepdims=True))
+        traces = dict(head_position=head, head_direction=d / np.linalg.norm(d, axis=1, keepdims=True),
+                      **pointing_traces(k["pointing_fingertip"]))
         return Recording(t=k["t"], hand=forward_batch(k["joints"]), joints=k["joints"], gripper=k["gripper"],
                          objects=self._seen(situation), events=k["events"], traces=traces)
 
@@ -266,10 +278,13 @@ class Teacher:
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
             spread=-1.0 if self.spread is None else self.spread,
             **{f"cue_{k}": v for k, v in self.cue_reliability.as_dict().items()},
+            **{f"pointing_{k}": v for k, v in self.free_hand.reliability.as_dict().items()},
             source="cuebench.sim.teacher.demonstrator"))
         add_speech_times(ds, recs)
         ds["head_direction"].attrs["long_name"] = "teacher's gaze direction (unit, robot frame)"
         ds["head_position"].attrs["long_name"] = "teacher's head position (m, robot frame)"
+        ds["pointing_position"].attrs["long_name"] = "teacher's pointing shoulder (m, robot frame)"
+        ds["pointing_direction"].attrs["long_name"] = "teacher's pointing ray, shoulder to fingertip (unit, robot frame)"
         return ds
 
 

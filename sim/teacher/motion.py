@@ -284,7 +284,7 @@ def kinesthetic(plan: dict, q_robot, dt: float, joints, gripper=None, guide: str
     Returns
     -------
     dict with ``t`` (n,), ``joints`` (n, 4), ``gripper`` (n,), ``events`` {grasp, release, this, there},
-    ``gaze_point`` (n, 3).
+    ``gaze_point`` (n, 3), ``pointing_fingertip`` (n, 3).
     """
     n = q_robot.shape[0]
     t = np.arange(n) * float(dt)
@@ -307,7 +307,8 @@ def kinesthetic(plan: dict, q_robot, dt: float, joints, gripper=None, guide: str
     ev = dict(grasp=float(t[up[0] + 1]), release=float(t[down[-1] + 1]))
     for k in ("this", "there"):
         ev[k] = float(np.clip(plan["events"][k] * t[-1] / plan["t"][-1], t[0], t[-1]))
-    return dict(t=t, joints=q, gripper=g, events=ev, gaze_point=resample(tp, plan["gaze_point"], t))
+    return dict(t=t, joints=q, gripper=g, events=ev, gaze_point=resample(tp, plan["gaze_point"], t),
+                pointing_fingertip=resample(tp, plan["pointing_fingertip"], t))
 
 
 def guide_hand(q_start, x_teacher, joints, dt):
