@@ -55,19 +55,28 @@ data: setup voices
 # regenerate the speech corpus in data/raw/speech (tests/test_voice.py checks it is reproducible; the
 # corpus is committed, so the report does not need it), and the recorded voices of the real-speech
 # corpus (cuebench.sim.teacher.real_corpus), which the report and the data builds read: Asterisk's IVR
-# prompts in five languages (/usr/share/asterisk/sounds/<lang>_<sex>_<speaker>/) and codec2's
-# example recordings (/usr/share/codec2/{wav,raw}/). One file each package installs marks it installed.
+# prompts in five languages (/usr/share/asterisk/sounds/<lang>_<sex>_<speaker>/, Menardi's Italian
+# set among them), codec2's example recordings (/usr/share/codec2/{wav,raw}/) and the Czech and Dutch
+# spoken dialogs of the game Fish Fillets NG with the dialog scripts that name each line's character
+# (/usr/share/games/fillets-ng/). One file each package installs marks it installed.
+# The game and Menardi sets are a 161 MB download (fillets-ng-data 71 MB, its Czech and Dutch sounds 39 and 33 MB,
+# Menardi's prompts 19 MB); they installed in 80 s here, besides the Asterisk and codec2 sets.
 # `make report` on a fresh machine installs the voices only (chromium and espeak-ng took 55 s here).
 CHROMIUM := /usr/bin/chromium
 ESPEAK := /usr/bin/espeak-ng
 VOICE_PACKAGES := asterisk-core-sounds-en-wav asterisk-core-sounds-es-wav asterisk-core-sounds-fr-wav \
-	asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav codec2-examples
+	asterisk-core-sounds-it-wav asterisk-core-sounds-ru-wav asterisk-prompt-it-menardi-wav codec2-examples \
+	fillets-ng-data fillets-ng-data-cs fillets-ng-data-nl
 VOICE_MARKERS := /usr/share/asterisk/sounds/en_US_f_Allison/hello-world.wav \
 	/usr/share/asterisk/sounds/es_MX_f_Allison/hello-world.wav \
 	/usr/share/asterisk/sounds/fr_CA_f_June/hello-world.wav \
 	/usr/share/asterisk/sounds/it_IT_m_Carlo/hello-world.wav \
 	/usr/share/asterisk/sounds/ru_RU_f_IvrvoiceRU/hello-world.wav \
-	/usr/share/codec2/wav/hts1a.wav
+	/usr/share/asterisk/sounds/it_IT_f_Menardi/hello-world.wav \
+	/usr/share/codec2/wav/hts1a.wav \
+	/usr/share/games/fillets-ng/script/start/dialogs_cs.lua \
+	/usr/share/games/fillets-ng/sound/start/cs/1st-m-cotobylo.ogg \
+	/usr/share/games/fillets-ng/sound/start/nl/1st-m-cotobylo.ogg
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 browser: $(CHROMIUM)
 espeak: $(ESPEAK)

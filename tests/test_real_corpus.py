@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ def selection():
     return rc.load_selection()
 
 
-def _subset(selection, n_per_speaker=1, speakers=("allison", "carlo", "codec2_vk5qi")):
+def _subset(selection, n_per_speaker=1, speakers=("allison", "carlo", "codec2_vk5qi", "fillets_nl_big")):
     out, seen = [], {}
     for it in selection["utterances"]:
         if it["speaker"] in speakers and seen.get(it["speaker"], 0) < n_per_speaker:
@@ -32,10 +33,39 @@ def test_selection_groups_by_speaker_not_language(selection):
     assert {x["sex"] for x in u if x["speaker"] == "carlo"} == {"m"}
     assert all(not any(bad in x["source"] for bad in ("pocketsphinx", "alsa")) for x in u)
     ev = {x["speaker"] for x in u if x["role"] == "evaluation"}
-    assert len(ev) >= 5
+    assert len(ev) >= 12
     for s in ev:
-        assert 4 <= sum(x["speaker"] == s for x in u) <= 15
+        assert 3 <= sum(x["speaker"] == s for x in u) <= rc.PER_SPEAKER
     assert len({x["id"] for x in u}) == len(u)
+
+
+def test_corpus_covers_speakers_languages_sexes_conditions(selection):
+    u = selection["utterances"]
+    speakers = {x["speaker"]: x for x in u}
+    assert len(speakers) >= 20
+    assert len({x["language"] for x in u}) >= 4
+    assert {x["sex"] for x in speakers.values()} == {"f", "m"}
+    assert {x["source_set"] for x in u} == {"asterisk", "codec2", "fillets"}
+    rates = {rc.read_source(x["source"], x["start"], x["start"] + 0.1)[1] for x in speakers.values()}
+    assert {8000, 16000, 22050} <= rates
+    for x in u:   # every label says how it was obtained; an f0-based sex says it is an estimate
+        assert all(x[k] for k in ("speaker_source", "language_source", "sex_source"))
+        assert x["sex"] in ("f", "m", "unknown")
+        assert "folder name" in x["sex_source"] or x["sex_source"].startswith("estimated")
+        assert ("pocketsphinx" not in x["source"]) and ("/alsa" not in x["source"])
+    dev = {x["speaker"] for x in u if x["split"] == "development"}
+    assert dev == set(rc.DEVELOPMENT) and dev <= {x["speaker"] for x in u if x["role"] == "evaluation"}
+    assert {x["source_set"] for x in u if x["split"] == "development"} == {"asterisk", "codec2", "fillets"}
+    # one speaker of the game is one character: the dialog script gives every chosen line that font
+    lines = {s: set(rc.fillets_lines(*spec)) for s, spec in rc.FILLETS_SPEAKERS.items()}
+    for x in u:
+        if x["source_set"] == "fillets":
+            assert Path(x["source"]) in lines[x["speaker"]]
+
+
+def test_selection_is_regenerated_exactly(selection):
+    """The committed selection is what ``--select`` makes from the installed packages."""
+    assert rc.select() == selection
 
 
 def test_build_is_deterministic_and_manifest_complete(tmp_path, selection):

@@ -2,18 +2,36 @@
 
 Sources (Debian packages the Makefile installs, read where ``dpkg -L`` puts them)
 --------------------------------------------------------------------------------
-* ``asterisk-core-sounds-{en,es,fr,it,ru}-wav``: professional IVR prompts, 8 kHz,
-  one folder per voice, ``/usr/share/asterisk/sounds/<lang>_<sex>_<name>/``.
-  en_US and es_MX are the same woman (Allison), so utterances are grouped by
-  *speaker*, not by language: allison (en, es), june (fr_CA), carlo (it_IT,
-  male), ivrvoice_ru (ru_RU).
-* ``codec2-examples``: codec2's test recordings (8 kHz), one speaker per file
-  name. The long radio recordings ``ve9qrp`` and ``vk5qi`` are cut at their
-  quietest moments into 2-4.5 s utterances and are speakers of the evaluation; the short
-  single-phrase clips (``hts1a``, ``hts2a``, ``forig``, ``morig``, ``mmt1``,
-  ``big_dog``) are extra training voices only. Codec outputs (``f2400``,
-  ``m2400``), concatenations (``all``) and files that name no speaker are not
-  used. Their sex is estimated from the median f0 (above 165 Hz: female).
+Every file is a human recording by its package's word: Asterisk prompt sets name
+their voice (``<lang>_<sex>_<name>`` folders; Menardi's copyright file names the
+woman who recorded it) and Fish Fillets NG's language packs are "spoken
+dialogs"; codec2's examples are its test recordings, named by radio call signs
+and first names (its documentation does not describe them).
+
+* ``asterisk-core-sounds-{en,es,fr,it,ru}-wav``, ``asterisk-prompt-it-menardi-wav``:
+  professional IVR prompts, 8 kHz, one folder per voice,
+  ``/usr/share/asterisk/sounds/<lang>_<sex>_<name>/``. en_US and es_MX are the same
+  woman (Allison), so utterances are grouped by *speaker*, not by language.
+  (``asterisk-prompt-es-co`` and ``asterisk-prompt-fr-armelle`` are human voices too
+  but install into the ``es`` and ``fr`` links of the core sets, so they are not used.)
+* ``codec2-examples``: codec2's test recordings (8 kHz; ``speech_orig_16k`` at
+  16 kHz), one speaker per file name. The long ones (``ve9qrp``, ``vk5qi``,
+  ``speech_orig_16k``) are cut at their quietest moments into 2-4.5 s utterances
+  and evaluated; single-phrase clips (``hts1a``, ``g3plx``, ...) are training
+  voices only. Codec outputs (``f2400``), concatenations (``all``) and files that
+  name no speaker are not used. Language: assumed English (the package does not say).
+* ``fillets-ng-data-{cs,nl}`` (with ``fillets-ng-data``'s dialog scripts): acted
+  Czech and Dutch game dialog, 22.05 kHz Ogg Vorbis. The scripts
+  ``script/<level>/dialogs_<lang>.lua`` name each line's character by its font;
+  a speaker is one character in one language (:data:`FILLETS_SPEAKERS`).
+
+Sex: from the folder name where it says, otherwise *estimated* from the speaker's
+median f0 (above :data:`FEMALE_F0`: female), and the manifest says which
+(``sex_source``, likewise ``speaker_source`` and ``language_source``). Each
+speaker has at most :data:`PER_SPEAKER` utterances. :data:`DEVELOPMENT` names the
+development speakers (one per source) on which design choices are made; the
+other evaluation speakers are ``heldout``. ``pocketsphinx-testdata`` and the
+``alsa-utils`` samples are reserved for an evaluation outside the project.
 
 The selection (which source file, or which stretch of it, is which utterance)
 is ``raw/real_speech/selection.json``, committed and regenerated
@@ -59,21 +77,43 @@ SR = 16000
 SEED = 20261216
 ASTERISK = Path("/usr/share/asterisk/sounds")
 CODEC2 = Path("/usr/share/codec2")
-#: speaker -> (sex, [(language, folder under ASTERISK)], utterances per folder)
+FILLETS = Path("/usr/share/games/fillets-ng")
+PER_SPEAKER = 8            # utterances per speaker at most (the build stays cheap)
+#: speaker -> (sex, [(language, folder under ASTERISK)], how the speaker and sex are known)
 ASTERISK_SPEAKERS = {
-    "allison": ("f", [("en", "en_US_f_Allison"), ("es", "es_MX_f_Allison")], 6),
-    "june": ("f", [("fr", "fr_CA_f_June")], 10),
-    "carlo": ("m", [("it", "it_IT_m_Carlo")], 10),
-    "ivrvoice_ru": ("f", [("ru", "ru_RU_f_IvrvoiceRU")], 10),
+    "allison": ("f", [("en", "en_US_f_Allison"), ("es", "es_MX_f_Allison")],
+                "folder names en_US_f_Allison, es_MX_f_Allison: one woman in two languages"),
+    "june": ("f", [("fr", "fr_CA_f_June")], "folder name fr_CA_f_June"),
+    "carlo": ("m", [("it", "it_IT_m_Carlo")], "folder name it_IT_m_Carlo"),
+    "ivrvoice_ru": ("f", [("ru", "ru_RU_f_IvrvoiceRU")], "folder name ru_RU_f_IvrvoiceRU"),
+    "menardi": ("f", [("it", "it_IT_f_Menardi")],
+                "folder name it_IT_f_Menardi; copyright file: recorded by Marco Menardi and Paola Dal Zot (the voice)"),
 }
 # cut into utterances; evaluated (david4 and vk2tpm_004, radio recordings too, have no 2-4.5 s stretch
 # that Praat calls 30 % voiced)
-CODEC2_LONG = ("ve9qrp", "vk5qi")
-CODEC2_SHORT = ("hts1a", "hts2a", "forig", "morig", "mmt1", "big_dog")  # one clip each; training only
-MAX_PER_LONG = 10
+CODEC2_LONG = ("wav/ve9qrp.wav", "wav/vk5qi.wav", "raw/speech_orig_16k.wav")
+# one clip each; training only
+CODEC2_SHORT = ("wav/hts1a.wav", "wav/hts2a.wav", "wav/forig.wav", "wav/morig.wav", "wav/mmt1.wav",
+                "wav/big_dog.wav", "raw/g3plx.raw", "raw/kristoff.raw")
+#: Fish Fillets NG dialog speakers: name -> (language, font of the dialog script, levels or None for all).
+#: The dialog scripts (script/<level>/dialogs_<lang>.lua) name each line's character by its font; one
+#: character is taken to be one actor per language (the same actor may voice several characters).
+FILLETS_SPEAKERS = {
+    "fillets_cs_small": ("cs", "font_small", None), "fillets_cs_big": ("cs", "font_big", None),
+    "fillets_nl_small": ("nl", "font_small", None), "fillets_nl_big": ("nl", "font_big", None),
+    "fillets_cs_god_cyan": ("cs", "font_cyan", ("gods",)), "fillets_cs_god_yellow": ("cs", "font_yellow", ("gods",)),
+}
+#: development speakers (one per source), for every design choice; the others are reported on
+DEVELOPMENT = ("june", "codec2_vk5qi", "fillets_nl_small")
+PACKAGES = ("asterisk-core-sounds-en-wav", "asterisk-core-sounds-es-wav", "asterisk-core-sounds-fr-wav",
+            "asterisk-core-sounds-it-wav", "asterisk-core-sounds-ru-wav", "asterisk-prompt-it-menardi-wav",
+            "codec2-examples", "fillets-ng-data", "fillets-ng-data-cs", "fillets-ng-data-nl")
+CONDITIONS = {"asterisk": "telephone band (8 kHz), professional IVR prompts, read",
+              "codec2": "codec2 test recordings (8 kHz telephone band, radio; one at 16 kHz)",
+              "fillets": "acted game dialog, 22.05 kHz"}
 DURATION = (1.2, 5.0)      # accepted utterance length (s)
 MIN_VOICED = 0.3           # fraction of voiced 10 ms frames an utterance needs
-FEMALE_F0 = 165.0          # median f0 above which a codec2 speaker is called female
+FEMALE_F0 = 165.0          # median f0 above which a speaker of no stated sex is estimated female
 #: uniform ranges of the attentional manipulation, per utterance
 BID_RANGES = {"shift_st": (2.0, 8.0), "range_factor": (1.3, 2.5), "slower": (0.05, 0.25), "gain_db": (3.0, 9.0)}
 PITCH_FLOOR, PITCH_CEILING = 75.0, 600.0
@@ -83,12 +123,16 @@ SELECTION = "real_speech/selection.json"
 # ----------------------------------------------------------------------------- reading sources
 
 def read_source(path, start: float = 0.0, end: float | None = None) -> tuple[np.ndarray, int]:
-    """A source recording (PCM WAV, or codec2 ``.raw`` 8 kHz s16le) as float64 at its own rate."""
+    """A source recording (PCM WAV, Ogg Vorbis, or codec2 ``.raw`` 8 kHz s16le) as float64 mono at its own rate."""
     path = Path(path)
     if not path.is_file():
         raise CuebenchError(f"{path}: missing source recording (run `make voices` to install the packages)")
     if path.suffix == ".raw":
         x, sr = np.fromfile(path, dtype="<i2").astype(float) / 32768.0, 8000
+    elif path.suffix == ".ogg":
+        import soundfile
+        x, sr = soundfile.read(str(path), dtype="float64", always_2d=True)
+        x = x.mean(axis=1)
     else:
         with wave.open(str(path)) as w:
             if w.getsampwidth() != 2:
@@ -100,6 +144,14 @@ def read_source(path, start: float = 0.0, end: float | None = None) -> tuple[np.
     i0 = int(round(start * sr))
     i1 = x.size if end is None else int(round(end * sr))
     return x[i0:i1], sr
+
+
+def _duration(path: Path) -> float:
+    if path.suffix == ".ogg":
+        import soundfile
+        return soundfile.info(str(path)).duration
+    with wave.open(str(path)) as w:
+        return w.getnframes() / w.getframerate()
 
 
 def _praat_pitch(x, sr):
@@ -137,56 +189,102 @@ def _voiced_ok(x, sr) -> bool:
     return np.mean(_praat_pitch(x, sr) > 0) >= MIN_VOICED
 
 
+def _draw_usable(cands: list[Path], k: int, rng, where: str) -> list[Path]:
+    """``k`` candidates in a seeded random order that are long enough and voiced enough, in listing order."""
+    cands = [c for c in cands if DURATION[0] <= _duration(c) <= DURATION[1]]
+    chosen = []
+    for i in rng.permutation(len(cands)):
+        if _voiced_ok(*read_source(cands[i])):
+            chosen.append(int(i))
+            if len(chosen) == k:
+                return [cands[i] for i in sorted(chosen)]
+    raise CuebenchError(f"{where}: only {len(chosen)} usable recordings, need {k}")
+
+
+def _estimated_sex(f0s) -> tuple[str, str]:
+    f0 = np.concatenate([f[f > 0] for f in f0s])
+    med = float(np.median(f0))
+    return ("f" if med > FEMALE_F0 else "m"), f"estimated from the median f0 ({med:.0f} Hz; above {FEMALE_F0:.0f}: f)"
+
+
 def _asterisk_items(rng) -> list[dict]:
     items = []
-    for speaker, (sex, folders, k) in ASTERISK_SPEAKERS.items():
+    for speaker, (sex, folders, how) in ASTERISK_SPEAKERS.items():
+        k = PER_SPEAKER // len(folders)
         for lang, folder in folders:
-            cands = []
-            for f in sorted((ASTERISK / folder).glob("*.wav")):
-                with wave.open(str(f)) as w:
-                    dur = w.getnframes() / w.getframerate()
-                if DURATION[0] <= dur <= DURATION[1] and _voiced_ok(*read_source(f)):
-                    cands.append(f)
-            if len(cands) < k:
-                raise CuebenchError(f"{folder}: only {len(cands)} usable prompts, need {k}")
-            for i in sorted(rng.choice(len(cands), size=k, replace=False)):
-                items.append({"speaker": speaker, "language": lang, "sex": sex, "sex_source": "folder name",
-                              "source": str(cands[i]), "start": 0.0, "end": None, "role": "evaluation"})
+            for f in _draw_usable(sorted((ASTERISK / folder).glob("*.wav")), k, rng, folder):
+                items.append({"speaker": speaker, "language": lang, "sex": sex, "source_set": "asterisk",
+                              "speaker_source": how, "language_source": f"folder name {folder}",
+                              "sex_source": how, "source": str(f), "start": 0.0, "end": None})
     return items
 
 
 def _codec2_items(rng) -> list[dict]:
     items = []
-    for name in CODEC2_LONG + CODEC2_SHORT:
-        path = CODEC2 / "wav" / f"{name}.wav"
+    for rel in CODEC2_LONG + CODEC2_SHORT:
+        path = CODEC2 / rel
         x, sr = read_source(path)
-        if name in CODEC2_SHORT:
+        if rel in CODEC2_SHORT:
             spans = [(0.0, None)]
         else:
             spans = [s for s in cut_points(x, sr) if _voiced_ok(*read_source(path, *s))]
-            if len(spans) > MAX_PER_LONG:
-                spans = [spans[i] for i in sorted(rng.choice(len(spans), size=MAX_PER_LONG, replace=False))]
-        f0 = _praat_pitch(x, sr)
-        med = float(np.median(f0[f0 > 0]))
+            if len(spans) > PER_SPEAKER:
+                spans = [spans[i] for i in sorted(rng.choice(len(spans), size=PER_SPEAKER, replace=False))]
+        sex, how = _estimated_sex([_praat_pitch(x, sr)])
         for a, b in spans:
-            items.append({"speaker": f"codec2_{name}", "language": "en", "sex": "f" if med > FEMALE_F0 else "m",
-                          "sex_source": f"estimated: median f0 {med:.0f} Hz", "source": str(path),
-                          "start": round(a, 3), "end": None if b is None else round(b, 3),
-                          "role": "training" if name in CODEC2_SHORT else "evaluation"})
+            items.append({"speaker": f"codec2_{path.stem}", "language": "en", "sex": sex, "source_set": "codec2",
+                          "speaker_source": f"file name {path.name} (one recording, one speaker)",
+                          "language_source": "assumed English: the package does not say", "sex_source": how,
+                          "source": str(path), "start": round(a, 3), "end": None if b is None else round(b, 3)})
+    return items
+
+
+def fillets_lines(language: str, font: str, levels=None) -> list[Path]:
+    """Sound files of one Fish Fillets NG character: the lines its dialog scripts give ``font``, sorted."""
+    import re
+    pat = re.compile(r'dialogId\("([^"]+)",\s*"([^"]*)"')
+    out = []
+    for script in sorted((FILLETS / "script").glob(f"*/dialogs_{language}.lua")):
+        level = script.parent.name
+        if levels is not None and level not in levels:
+            continue
+        for line_id, f in pat.findall(script.read_text(encoding="utf-8")):
+            path = FILLETS / "sound" / level / language / f"{line_id}.ogg"
+            if f == font and path.is_file():
+                out.append(path)
+    return sorted(set(out))
+
+
+def _fillets_items(rng) -> list[dict]:
+    items = []
+    for speaker, (lang, font, levels) in FILLETS_SPEAKERS.items():
+        files = _draw_usable(fillets_lines(lang, font, levels), PER_SPEAKER, rng, speaker)
+        sex, how = _estimated_sex([_praat_pitch(*read_source(f)) for f in files])
+        where = "" if levels is None else f" in level {', '.join(levels)}"
+        for f in files:
+            items.append({"speaker": speaker, "language": lang, "sex": sex, "source_set": "fillets",
+                          "speaker_source": f"dialog script dialogs_{lang}.lua: character of {font}{where}",
+                          "language_source": f"package fillets-ng-data-{lang} and folder sound/*/{lang}",
+                          "sex_source": how, "source": str(f), "start": 0.0, "end": None})
     return items
 
 
 def select(seed: int = SEED) -> dict:
     """The deterministic selection of source utterances from the installed packages."""
     rng = np.random.default_rng(seed)
-    items = _asterisk_items(rng) + _codec2_items(rng)
+    items = _asterisk_items(rng) + _codec2_items(rng) + _fillets_items(rng)
+    counts = {}
+    for it in items:
+        counts[it["speaker"]] = counts.get(it["speaker"], 0) + 1
     for i, it in enumerate(items):
         it["id"] = f"{it['speaker']}_{i:03d}"
+        it["condition"] = CONDITIONS[it["source_set"]]
+        it["role"] = "training" if counts[it["speaker"]] < 3 else "evaluation"
+        it["split"] = ("training" if it["role"] == "training" else
+                       "development" if it["speaker"] in DEVELOPMENT else "heldout")
     return {"seed": seed, "duration_range_s": list(DURATION), "min_voiced_fraction": MIN_VOICED,
-            "packages": ["asterisk-core-sounds-en-wav", "asterisk-core-sounds-es-wav",
-                         "asterisk-core-sounds-fr-wav", "asterisk-core-sounds-it-wav",
-                         "asterisk-core-sounds-ru-wav", "codec2-examples"],
-            "utterances": items}
+            "per_speaker": PER_SPEAKER, "development": list(DEVELOPMENT), "packages": list(PACKAGES),
+            "conditions": CONDITIONS, "utterances": items}
 
 
 def selection_path() -> Path:
@@ -307,8 +405,10 @@ def build(out, selection: dict | None = None, seed: int = SEED) -> dict:
             (tmp / it["speaker"]).mkdir(parents=True, exist_ok=True)
             _write_float_wav(tmp / rel, y)
             files.append({"file": rel, "id": it["id"], "label": label, "speaker": it["speaker"],
-                          "language": it["language"], "sex": it["sex"], "sex_source": it["sex_source"],
-                          "role": it["role"], "source": it["source"], "start": it["start"], "end": it["end"],
+                          "language": it["language"], "sex": it["sex"], "role": it["role"], "split": it["split"],
+                          "source_set": it["source_set"], "condition": it["condition"],
+                          **{k: it[k] for k in ("speaker_source", "language_source", "sex_source")},
+                          "source": it["source"], "start": it["start"], "end": it["end"],
                           "source_rate": sr, "rate": SR, "duration": round(y.size / SR, 3),
                           "speaker_median_f0": round(medians[it["speaker"]], 2),
                           "manipulation": params or {"identity": True}})
@@ -336,9 +436,9 @@ def _check(path: Path) -> None:
 
 
 REAL_CORPUS = Derived("real_speech", "real_speech", build=lambda p: build(p), inputs=_inputs, check=_check,
-                      expected_s=16,
-                      description="recorded speakers (Asterisk prompts, codec2 examples), neutral and PSOLA "
-                                  "attentional twins, 16 kHz float WAV")
+                      expected_s=20,
+                      description="recorded speakers (Asterisk prompts, codec2 examples, Fish Fillets NG dialog), "
+                                  "neutral and PSOLA attentional twins, 16 kHz float WAV")
 
 
 def ensure_corpus(path=None, force: bool = False) -> Path:
