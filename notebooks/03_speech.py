@@ -24,22 +24,23 @@
 # **Data.** The demonstration of study 02 (same teacher seed), its narration composed by
 # `cuebench.sim.teacher.voice.narrate` from the committed espeak-ng corpus (`data/raw/speech/`), the gaze saliency
 # of `cuebench.models.gaze` on the same clock; synthetic voiced signals of known f0 (`cuebench.sim.teacher.pitch_signals`);
-# held-out utterances (other voices and phrases); real recorded speakers (Asterisk IVR prompts in five languages,
-# codec2's example recordings; `cuebench.sim.teacher.real_corpus`) with attentional twins made by Praat PSOLA
-# resynthesis, evaluated leave-one-speaker-out (`cuebench.sim.teacher.speech_eval`).
+# held-out utterances (other voices and phrases); real recorded speakers (Asterisk IVR prompts, codec2's example
+# recordings, Czech and Dutch game dialog from Fish Fillets NG; `cuebench.sim.teacher.real_corpus`) with attentional
+# twins made by Praat PSOLA resynthesis, evaluated on speakers outside a development split, leaving one speaker
+# and one source out (`cuebench.sim.teacher.speech_eval`).
 #
 # **Model.** `cuebench.models.prosody` (Praat pitch by Parselmouth, Sun's SHR in `cuebench.models.shr`, Praat
 # intensity, hmmlearn Baum-Welch, the streaming forward procedure), `cuebench.models.gaze` (Eq. 1).
 
 # %%
-# needs: speech_detector speech_loso  (derived data in data/processed this study reads; the report builds it first)
+# needs: speech_detector speech_loso real_speech  (derived data in data/processed this study reads; the report builds it first)
 import time
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from cuebench.models import gaze, prosody
-from cuebench.sim.teacher import detector, pitch_signals, speech_eval
+from cuebench.sim.teacher import detector, pitch_signals, real_corpus, speech_eval
 from cuebench.sim.teacher.cues import DEFAULT_HALF_ANGLE
 from cuebench.sim.teacher.demonstrator import Teacher
 from cuebench.sim.teacher.voice import listened_state, manifest, narrate
@@ -294,76 +295,136 @@ for method in detectors:
                      description=f"attentional vs neutral AUC on held-out voices and phrases, pitch '{method}'")
 
 # %% [markdown]
-# ## Real voices, leave one speaker out
+# ## Real voices it never heard
 #
-# Six recorded speakers are held out in turn (Allison in English and Spanish, June in French, Carlo in
-# Italian, the Russian IVR voice, two codec2 radio recordings); the detectors train on the other five,
-# six short codec2 clips and the espeak voices. Every recorded utterance gives a neutral version
-# (identity PSOLA resynthesis) and an attentional twin (pitch +2..+8 st, range x1.3-2.5 around the
-# speaker's median, 5-25 % slower, +3..+9 dB). The held-out speaker's first two utterances are an
-# enrolment and are never tested. Rows:
+# The corpus: recorded speakers from Debian packages (`cuebench.sim.teacher.real_corpus`): Asterisk IVR prompts
+# (telephone band, read), codec2's test recordings (telephone band and radio; one at 16 kHz) and the acted Czech
+# and Dutch dialog of the game Fish Fillets NG (22.05 kHz), at most eight utterances per speaker. Every recorded
+# utterance gives a neutral version (identity PSOLA resynthesis) and an attentional twin (pitch +2..+8 st, range
+# x1.3-2.5 around the speaker's median, 5-25 % slower, +3..+9 dB). The table lists each speaker with how its
+# labels were obtained; a sex "estimated" comes from the median f0, not from the package.
+#
+# The development speakers (one per source) make every design choice (the pitch tracker); the numbers below
+# are on the other, **held-out** speakers only, in two leave-outs: one speaker at a time (training on all the
+# others), and one source at a time (training on the other sources and the espeak voices). A tested speaker's
+# first two utterances are its enrolment and are never tested. Rows:
 #
 # - **baseline**: the paper's structure (per-utterance normalisation, Eq. 2, Praat AC);
-# - **utterance+cal**: the same HMMs, window log-likelihood ratio calibrated (Platt, fitted on the
-#   other speakers' out-of-fold windows);
-# - **speaker+cal** (the improved detector): HMMs on speaker z-scores, the enrolment as the held-out
-#   speaker's reference, calibrated, the pitch tracker chosen per fold on the other speakers;
+# - **utterance+cal**: the same HMMs, window log-likelihood ratio calibrated (Platt, fitted on the other
+#   held-out speakers' out-of-fold windows);
+# - **speaker+cal**: HMMs on speaker z-scores, the enrolment as the tested speaker's reference, calibrated;
 # - **running+cal**: the same HMMs without an enrolment, the speaker's baseline estimated causally from
-#   everything heard so far (the default detector, `data/processed/speech_detector.npz`, is these HMMs
-#   trained on every speaker and calibrated this way; the teaching loop's narration is heard so).
+#   everything heard so far, the two enrolment utterances first (the default detector,
+#   `data/processed/speech_detector.npz`, is these HMMs trained on every speaker; the teaching loop hears so).
 #
-# Utterance score: the 90th percentile of the frames' $p^S$ (as a user reading `--csv` would); hits and false
-# alarms at 0.5; frame false alarms: neutral voiced windows with $p^S > 0.5$. A second score, the mean
-# $p^S$ over voiced windows, is shown beside it: it was added after the first run showed the 90th
-# percentile of calibrated windows firing on neutral speech, so it was not chosen blind. A third, **decision**,
-# is the utterance's own probability of being a bid: a Platt fit of the 90th-percentile window LLR on the
-# *other* speakers' out-of-fold utterances, so its 0.5 threshold is tuned without the held-out speaker
-# (added, like the mean, after seeing the false alarms of the first two).
+# Utterance score: the 90th percentile of the frames' $p^S$; **decision**: the utterance's own probability of
+# being a bid (Platt fit of the 90th-percentile window LLR on the other speakers' utterances). Frame numbers:
+# neutral voiced windows with $p^S > 0.5$ (false alarms) and attentional ones (hits; a whole-utterance bid is a
+# stressed event over its whole length). Intervals: 95 %, bootstrap over held-out speakers.
+
+# %%
+real = real_corpus.manifest()
+spk_rows = {}
+for f in real["files"]:
+    r = spk_rows.setdefault(f["speaker"], {"source": f["source_set"], "languages": set(), "sex": f["sex"],
+                                           "rate (Hz)": f["source_rate"], "split": f["split"], "utterances": 0,
+                                           "speaker label": f["speaker_source"], "sex label": f["sex_source"]})
+    r["languages"].add(f["language"])
+    r["utterances"] += f["label"] == "neutral"
+speakers_df = pd.DataFrame(spk_rows).T.assign(languages=lambda d: d["languages"].map(lambda v: ", ".join(sorted(v))))
+display(speakers_df)
+print(f"{len(speakers_df)} speakers, languages {sorted({f['language'] for f in real['files']})}, "
+      f"sexes {speakers_df['sex'].value_counts().to_dict()}, splits {speakers_df['split'].value_counts().to_dict()}")
 
 # %%
 loso = speech_eval.loso_results()
+held = loso["heldout"]
 DETS = ("baseline", "utterance+cal", "speaker+cal", "running+cal")
-SCORES = (("q90", "rows"), ("mean", "rows_mean"), ("decision", "rows_decision"))
-rows = []
-for d in DETS:
-    for stat, key in SCORES:
-        for spk, r in loso["detectors"][d][key].items():
-            rows.append({"detector": d, "score": stat, "speaker": spk, "AUC": r["auc"], "hits": r["hits"],
-                         "false alarms": r["false_alarms"], "frame FA": r["frame_false_alarms"],
-                         "n": r["n_attentional"] + r["n_neutral"]})
-table = pd.DataFrame(rows)
-wide_loso = table.pivot_table(index=["detector", "score"], columns="speaker", values="AUC", sort=False)
-display(wide_loso.style.format("{:.3f}").set_caption("AUC per held-out speaker and pooled"))
-pooled = table[table["speaker"] == "pooled"].set_index(["detector", "score"])[["AUC", "hits", "false alarms",
-                                                                               "frame FA", "n"]]
-display(pooled.style.format({"AUC": "{:.3f}", "hits": "{:.0%}", "false alarms": "{:.0%}", "frame FA": "{:.0%}"})
-        .set_caption("pooled over the held-out speakers' test utterances"))
-per_speaker_rates = table[table["speaker"] != "pooled"].pivot_table(
-    index=["detector", "score"], columns="speaker", values="false alarms", sort=False)
-display(per_speaker_rates.style.format("{:.0%}").set_caption("false alarms (neutral utterances above 0.5) per speaker"))
-trackers = pd.DataFrame({m: {f"{v} pooled AUC": r["q90"]["auc"] for v, r in res.items()}
-                         for m, res in loso["per_method_pooled"].items()}).T
-display(trackers.style.format("{:.3f}").set_caption("pitch trackers, all folds (the choice per fold used only the "
-                                                    "other speakers)"))
-choice_counts = pd.Series(loso["tracker_choice"]).value_counts()
-print("tracker chosen per held-out speaker (on the other speakers):", loso["tracker_choice"])
-print(f"most often chosen: {choice_counts.index[0]} ({choice_counts.iloc[0]} of {choice_counts.sum()} folds); "
-      f"the default detector (data/processed/speech_detector.npz) uses '{detector.METHOD}'")
-cal = pd.DataFrame({d: {s: f"a={c[0]:.4f}, b={c[1]:+.2f}" for s, c in loso["detectors"][d]["calibration"].items()}
-                    for d in DETS[1:]})
-display(cal.style.set_caption("Platt calibration fitted for each held-out speaker (on the others)"))
+dev_auc = pd.DataFrame(loso["development_auc"]).T
+display(dev_auc.style.format("{:.3f}").set_caption("development speakers: AUC of the enrolled detector per tracker "
+                                                   f"(chosen: {loso['tracker']})"))
+
+
+def pooled_table(block, dets, key="rows", ikey="intervals"):
+    """Pooled numbers of the named detectors with their speaker-bootstrap intervals."""
+    out = {}
+    for d in dets:
+        p, iv = loso[block][d][key]["pooled"], loso[block][d][ikey]
+        spk = [loso[block][d][key][s]["auc"] for s in held]
+        out[d] = {"AUC": f"{p['auc']:.3f} [{iv['auc'][0]:.3f}, {iv['auc'][1]:.3f}]",
+                  "worst speaker AUC": f"{min(spk):.3f}",
+                  "frame FA": f"{p['frame_false_alarms']:.1%} [{iv['frame_false_alarms'][0]:.1%}, "
+                              f"{iv['frame_false_alarms'][1]:.1%}]",
+                  "frame hits": f"{p['frame_hits']:.0%} [{iv['frame_hits'][0]:.0%}, {iv['frame_hits'][1]:.0%}]",
+                  "event hits": f"{p['event_hits']:.0%}",
+                  "utterance hits / FA": f"{p['hits']:.0%} / {p['false_alarms']:.0%}",
+                  "n": p["n_attentional"] + p["n_neutral"]}
+    return pd.DataFrame(out).T
+
+
+display(pooled_table("loso", DETS).style.set_caption(f"leave one speaker out, {len(held)} held-out speakers, "
+                                                     "90th-percentile score"))
+display(pooled_table("loso", DETS, "rows_decision", "intervals_decision").style.set_caption(
+    "leave one speaker out, decision score"))
+display(pooled_table("losource", ("speaker+cal", "running+cal")).style.set_caption(
+    "leave one source out (sources " + ", ".join(sorted(set(loso["sources"].values()))) + "), 90th-percentile score"))
+per_spk = pd.DataFrame({f"{blk}: {d}": {s: loso[blk][d]["rows"][s]["auc"] for s in held}
+                        for blk, dets in (("loso", DETS), ("losource", ("speaker+cal", "running+cal"))) for d in dets})
+display(per_spk.style.format("{:.3f}").set_caption("AUC per held-out speaker"))
+fa_spk = pd.DataFrame({f"{blk}: {d}": {s: loso[blk][d]["rows"][s]["frame_false_alarms"] for s in held}
+                       for blk, dets in (("loso", DETS), ("losource", ("speaker+cal", "running+cal"))) for d in dets})
+display(fa_spk.style.format("{:.1%}").set_caption("neutral frames above 0.5 per held-out speaker"))
+enrol_s = np.array(list(loso["enrol_seconds"].values()))
+print(f"the running detector hears {enrol_s.min():.1f}-{enrol_s.max():.1f} s (median {np.median(enrol_s):.1f} s) of "
+      "each held-out speaker's neutral speech (its two enrolment utterances) before the first test utterance")
+
+# %% [markdown]
+# ### The distribution over held-out speakers
+#
+# Each dot is one held-out speaker (colour: its source); the bars are the pooled value with its speaker-bootstrap
+# interval. Left: utterance AUC; right: the fraction of neutral voiced windows above 0.5.
+
+# %%
+cols = ["loso: baseline", "loso: speaker+cal", "loso: running+cal", "losource: speaker+cal", "losource: running+cal"]
+src_colour = {s: f"C{k}" for k, s in enumerate(sorted(set(loso["sources"].values())))}
+fig, axs = plt.subplots(1, 2, figsize=(13, 4.6))
+jit = np.random.default_rng(0).uniform(-0.15, 0.15, len(held))
+for ax, table_, name, ikey, scale in ((axs[0], per_spk, "auc", "auc", 1), (axs[1], fa_spk, "frame_false_alarms",
+                                                                         "frame_false_alarms", 100)):
+    for j, c in enumerate(cols):
+        blk, d = c.split(": ")
+        ax.scatter(j + jit, scale * table_.loc[held, c], c=[src_colour[loso["sources"][s]] for s in held], s=22,
+                   zorder=3)
+        p, iv = loso[blk][d]["rows"]["pooled"][name], loso[blk][d]["intervals"][ikey]
+        ax.errorbar(j + 0.3, scale * p, yerr=[[scale * (p - iv[0])], [scale * (iv[1] - p)]], fmt="s", color="k",
+                    capsize=4, ms=5)
+    ax.set_xticks(range(len(cols)), [c.replace(": ", "\n") for c in cols], fontsize=8)
+for s, c in src_colour.items():
+    axs[0].scatter([], [], c=c, label=s)
+axs[0].axhline(loso["goals"]["min_speaker_auc"], color="0.5", ls=":", lw=1, label="goal: no speaker below")
+axs[0].axhline(loso["goals"]["auc_enrolled"], color="0.5", ls="--", lw=1, label="goal: AUC enrolled")
+axs[0].set_ylabel("utterance AUC")
+axs[0].set_title("AUC per held-out speaker (pooled: black, 95 % interval)")
+axs[0].legend(fontsize=7, loc="lower left")
+axs[1].axhline(100 * loso["goals"]["frame_false_alarms"], color="0.5", ls="--", lw=1, label="goal")
+axs[1].set_ylabel("% of neutral voiced windows above 0.5")
+axs[1].set_title("Frame false alarms per held-out speaker")
+axs[1].legend(fontsize=7)
+fig.tight_layout()
+studies.savefig(fig, "speech_speakers")
+plt.show()
 
 # %% [markdown]
 # ### Reliability of $p^S$ on held-out speakers
 #
-# Voiced windows of the held-out speakers' test utterances, pooled; a window's class is its
+# Voiced windows of the held-out speakers' test utterances (leave one speaker out), pooled; a window's class is its
 # utterance's. Perfect calibration lies on the diagonal; the expected calibration error (ECE) is the
 # count-weighted mean distance from it.
 
 # %%
 fig, ax = plt.subplots(1, 2, figsize=(11, 4.4))
 for k, d in enumerate(DETS):
-    rel = loso["detectors"][d]["reliability"]
+    rel = loso["loso"][d]["reliability"]
     mp, fr, n = (np.array(rel[x], dtype=float) for x in ("mean_p", "frequency", "count"))
     ok = n > 0
     ax[0].plot(mp[ok], fr[ok], "o-", color=f"C{k}", label=f"{d} (ECE {rel['ece']:.3f})")
@@ -381,31 +442,53 @@ ax[1].legend(fontsize=8)
 fig.tight_layout()
 studies.savefig(fig, "speech_reliability")
 plt.show()
+
+# %% [markdown]
+# ### The issue's goals on held-out speakers
+#
+# Pooled utterance AUC (90th-percentile score) >= 0.95 enrolled and >= 0.9 without enrolment; neutral frames
+# above 0.5 <= 5 %; no held-out speaker below AUC 0.85. Each goal in both leave-outs; the gap is how far the
+# measured value is from the goal (positive: reached with that margin).
+
+# %%
 goals = loso["goals"]
 
 
-def goal_check(d, key):
-    rws = loso["detectors"][d][key]
-    spk = {s: r["auc"] for s, r in rws.items() if s != "pooled"}
-    p = rws["pooled"]
-    return {"pooled AUC": (p["auc"], p["auc"] >= goals["pooled_auc"]),
-            "worst speaker AUC": (min(spk.values()), min(spk.values()) >= goals["min_speaker_auc"]),
-            "false alarms": (p["false_alarms"], p["false_alarms"] <= goals["false_alarms"]),
-            "hits": (p["hits"], p["hits"] >= goals["hits"]), "worst speaker": min(spk, key=spk.get)}
+def goal_table():
+    """Every goal against the held-out numbers of both leave-outs."""
+    out = []
+    for blk, blk_name in (("loso", "leave one speaker out"), ("losource", "leave one source out")):
+        for d, kind in (("speaker+cal", "enrolled"), ("running+cal", "without enrolment")):
+            r = loso[blk][d]["rows"]
+            spk = {s: r[s]["auc"] for s in held}
+            worst = min(spk, key=spk.get)
+            auc_goal = goals["auc_enrolled"] if kind == "enrolled" else goals["auc_running"]
+            for goal, value, target, higher in (
+                    (f"pooled AUC {kind} >= {auc_goal}", r["pooled"]["auc"], auc_goal, True),
+                    (f"neutral frames above 0.5 <= {goals['frame_false_alarms']:.0%}", r["pooled"]["frame_false_alarms"],
+                     goals["frame_false_alarms"], False),
+                    (f"no speaker below {goals['min_speaker_auc']} (worst: {worst})", spk[worst],
+                     goals["min_speaker_auc"], True)):
+                gap = value - target if higher else target - value
+                out.append({"leave-out": blk_name, "detector": d, "goal": goal, "value": value, "reached": gap >= 0,
+                            "gap": gap})
+    return pd.DataFrame(out)
 
 
-checks = {(d, k): goal_check(d, k) for d in DETS for _, k in SCORES}
-for d in DETS:
-    for stat, k in SCORES:
-        p = loso["detectors"][d][k]["pooled"]
-        studies.headline(f"loso_auc_{d.replace('+', '_')}_{stat}", p["auc"], ".3f",
-                         description=f"pooled leave-one-speaker-out AUC on real voices, {d}, utterance score {stat}")
-        studies.headline(f"loso_fa_{d.replace('+', '_')}_{stat}", p["false_alarms"], ".0%",
-                         description=f"false alarms (neutral utterances above 0.5), {d}, utterance score {stat}")
-studies.headline("loso_ece_speaker_cal", loso["detectors"]["speaker+cal"]["reliability"]["ece"], ".3f",
-                 description="expected calibration error of p^S on held-out speakers, improved detector (enrolment)")
-studies.headline("loso_ece_running_cal", loso["detectors"]["running+cal"]["reliability"]["ece"], ".3f",
-                 description="expected calibration error of p^S on held-out speakers, default detector (running)");
+goal_df = goal_table()
+display(goal_df.style.format({"value": "{:.3f}", "gap": "{:+.3f}"}))
+for blk in ("loso", "losource"):
+    for d in ("speaker+cal", "running+cal"):
+        tag = f"{blk}_{d.replace('+', '_')}"
+        r = loso[blk][d]["rows"]
+        studies.headline(f"{tag}_auc", r["pooled"]["auc"], ".3f",
+                         description=f"pooled utterance AUC on held-out real speakers, {blk}, {d}")
+        studies.headline(f"{tag}_frame_fa", r["pooled"]["frame_false_alarms"], ".1%",
+                         description=f"neutral voiced windows above 0.5, held-out speakers, {blk}, {d}")
+        studies.headline(f"{tag}_worst_auc", min(r[s]["auc"] for s in held), ".3f",
+                         description=f"worst held-out speaker's AUC, {blk}, {d}")
+studies.headline("loso_baseline_auc", loso["loso"]["baseline"]["rows"]["pooled"]["auc"], ".3f",
+                 description="pooled utterance AUC on held-out real speakers, paper-structure baseline");
 
 # %% [markdown]
 # ## The streaming detector is the forward procedure
@@ -451,43 +534,32 @@ best_auc = max(auc, key=auc.get)
 
 
 def loso_text():
-    """The leave-one-speaker-out conclusion, from the numbers against the goals."""
-    def fmt(c):
-        return (f"pooled AUC {c['pooled AUC'][0]:.3f}, worst speaker {c['worst speaker']} "
-                f"{c['worst speaker AUC'][0]:.3f}, hits {c['hits'][0]:.0%}, false alarms {c['false alarms'][0]:.0%}")
+    """The held-out conclusion, from the numbers against the goals."""
+    def fmt(blk, d):
+        r, iv = loso[blk][d]["rows"], loso[blk][d]["intervals"]
+        worst = min(held, key=lambda s: r[s]["auc"])
+        return (f"AUC {r['pooled']['auc']:.3f} [{iv['auc'][0]:.3f}, {iv['auc'][1]:.3f}], worst speaker {worst} "
+                f"{r[worst]['auc']:.3f}, neutral frames above 0.5 {r['pooled']['frame_false_alarms']:.1%} "
+                f"[{iv['frame_false_alarms'][0]:.1%}, {iv['frame_false_alarms'][1]:.1%}], attentional frames above "
+                f"0.5 {r['pooled']['frame_hits']:.0%}")
 
-    def missed(c):
-        names = [k for k in ("pooled AUC", "worst speaker AUC", "false alarms", "hits") if not c[k][1]]
-        return "meets every goal" if not names else "misses: " + ", ".join(names)
-
-    out = (f"- Real voices, leave one speaker out ({len(loso['speakers'])} speakers; goals: pooled AUC >= "
-           f"{goals['pooled_auc']}, no speaker below {goals['min_speaker_auc']}, false alarms <= "
-           f"{goals['false_alarms']:.0%}, hits >= {goals['hits']:.0%}). With the 90th-percentile utterance score: ")
-    out += "; ".join(f"**{d}** {fmt(checks[(d, 'rows')])} ({missed(checks[(d, 'rows')])})" for d in DETS) + ".\n"
-    out += ("- With the mean over voiced windows (chosen after seeing the first run): "
-            + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_mean')])} ({missed(checks[(d, 'rows_mean')])})"
-                        for d in DETS) + ".\n")
-    out += ("- With the utterance decision calibrated on the other speakers (chosen after seeing the first run): "
-            + "; ".join(f"**{d}** {fmt(checks[(d, 'rows_decision')])} ({missed(checks[(d, 'rows_decision')])})"
-                        for d in DETS) + ".\n")
-    c = checks[("running+cal", "rows_decision")]
-    gaps = [f"{k} {c[k][0]:.3f} vs goal {goal}" for k, goal in
-            (("pooled AUC", goals["pooled_auc"]), ("worst speaker AUC", goals["min_speaker_auc"]),
-             ("false alarms", goals["false_alarms"]), ("hits", goals["hits"])) if not c[k][1]]
-    out += ("- The default detector (running+cal) with the utterance decision: "
-            + ("every goal met" if not gaps else "gap: " + "; ".join(gaps)) + ".\n")
-    fixed = loso["per_method_pooled"]
-    out += ("- For reference, one tracker in every fold (a choice that would use the test speakers, so not the "
-            "result): pooled AUC of speaker+cal with the 90th-percentile score "
-            + ", ".join(f"{m} {fixed[m]['speaker+cal']['q90']['auc']:.3f}" for m in fixed)
-            + "; false alarms " + ", ".join(f"{m} {fixed[m]['speaker+cal']['q90']['false_alarms']:.0%}"
-                                            for m in fixed)
-            + ". Within each speaker the improved detectors separate the classes almost perfectly; pooled over "
-              "speakers, whose scores come from different calibrations (and trackers), they separate less.\n")
-    eces = {d: loso["detectors"][d]["reliability"]["ece"] for d in DETS}
-    out += ("- Calibration on held-out speakers: expected calibration error "
-            + ", ".join(f"{d} {e:.3f}" for d, e in eces.items()) + ". Pitch tracker chosen per fold: "
-            + ", ".join(f"{s} {m}" for s, m in loso["tracker_choice"].items()) + ".\n")
+    n_src = len(set(loso["sources"].values()))
+    out = (f"- Real voices: {len(speakers_df)} recorded speakers; design choices on {len(loso['development'])} "
+           f"development speakers (tracker: {loso['tracker']}), numbers on the {len(held)} held-out ones "
+           f"(95 % intervals, bootstrap over speakers).\n")
+    for blk, name in (("loso", "leave one speaker out"), ("losource", f"leave one source out ({n_src} sources)")):
+        out += f"- {name.capitalize()}: " + "; ".join(f"**{d}** {fmt(blk, d)}" for d in ("speaker+cal", "running+cal"))
+        out += ".\n"
+    b0 = loso["loso"]["baseline"]["rows"]["pooled"]
+    out += (f"- Paper-structure baseline, leave one speaker out: AUC {b0['auc']:.3f}, neutral frames above 0.5 "
+            f"{b0['frame_false_alarms']:.1%}.\n")
+    missed = goal_df[~goal_df["reached"]]
+    out += ("- Goals: " + ("all reached" if missed.empty else
+                           f"{len(goal_df) - len(missed)} of {len(goal_df)} reached; missed: " + "; ".join(
+                               f"{r['detector']} ({r['leave-out']}) {r['goal']}: {r['value']:.3f}, short by "
+                               f"{-r['gap']:.3f}" for _, r in missed.iterrows())) + ".\n")
+    out += (f"- Without enrolment the detector has heard a median {np.median(enrol_s):.1f} s of the speaker's neutral "
+            "speech before the first test utterance, less than the goal's 10 s.\n")
     return out
 
 
@@ -520,12 +592,12 @@ display(Markdown(
 studies.verdict(
     question="Does the speech prior p^S (Eq. 2) light up at the stressed words and stay low elsewhere?",
     sentence=(f"Max p^S is {max_this:.2f} near THIS and {max_there:.2f} near THERE, mean {pS[far].mean():.3f} "
-              f"farther than 0.75 s from them. Real voices, one speaker held out at a time: the default detector "
-              f"reaches pooled AUC {checks[('running+cal', 'rows_decision')]['pooled AUC'][0]:.3f}, hits "
-              f"{checks[('running+cal', 'rows_decision')]['hits'][0]:.0%}, false alarms "
-              f"{checks[('running+cal', 'rows_decision')]['false alarms'][0]:.0%} (paper-structure baseline "
-              f"{checks[('baseline', 'rows')]['pooled AUC'][0]:.3f}, "
-              f"{checks[('baseline', 'rows')]['hits'][0]:.0%}, {checks[('baseline', 'rows')]['false alarms'][0]:.0%})."),
+              f"farther than 0.75 s from them. On {len(held)} real speakers it never heard (one held out at a time), "
+              f"the default detector (no enrolment) reaches AUC {loso['loso']['running+cal']['rows']['pooled']['auc']:.3f} "
+              f"with {loso['loso']['running+cal']['rows']['pooled']['frame_false_alarms']:.0%} of neutral frames above "
+              f"0.5 (enrolled {loso['loso']['speaker+cal']['rows']['pooled']['auc']:.3f}; paper-structure baseline "
+              f"{loso['loso']['baseline']['rows']['pooled']['auc']:.3f}); {int(goal_df['reached'].sum())} of "
+              f"{len(goal_df)} goal checks reached."),
     key_figure="fig7_speech_gaze",
-    key_numbers=["pS_max_this", "loso_auc_running_cal_decision", "loso_fa_running_cal_decision",
-                 "loso_auc_baseline_q90"])
+    key_numbers=["pS_max_this", "loso_running_cal_auc", "loso_running_cal_frame_fa", "loso_speaker_cal_auc",
+                 "loso_baseline_auc"])

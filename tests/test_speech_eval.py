@@ -90,3 +90,55 @@ def test_utterance_decision_is_fitted_on_the_other_speakers_only(small):
     dec = res["scores_decision"]
     neu = [k for k in dec if not by_key[k].attentional]
     assert res["rows_decision"]["pooled"]["false_alarms"] == pytest.approx(np.mean([dec[k] > 0.5 for k in neu]))
+
+
+def test_frame_metrics_match_their_definitions(small):
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    tr = tracks["speaker"]
+    res = speech_eval.assemble({s: tr for s in SPEAKERS}, True, by_key, SPEAKERS)
+    for s in SPEAKERS:
+        cal = res["calibration"][s]
+        mine = [k for k in tr if by_key[k].speaker == s]
+        p = {k: speech_eval.probabilities(*tr[k], cal)[tr[k][1] >= 3] for k in mine}
+        neu = np.concatenate([p[k] for k in mine if not by_key[k].attentional])
+        att = np.concatenate([p[k] for k in mine if by_key[k].attentional])
+        row = res["rows"][s]
+        assert row["frame_false_alarms"] == pytest.approx(np.mean(neu > 0.5))
+        assert row["frame_hits"] == pytest.approx(np.mean(att > 0.5))
+        assert row["n_neutral_frames"] == neu.size
+        assert row["event_hits"] == pytest.approx(np.mean([np.any(p[k] > 0.5) for k in mine if by_key[k].attentional]))
+
+
+def test_speaker_bootstrap_intervals(small):
+    """Resampling speakers: the intervals hold the pooled value's range over speakers, and with every
+    speaker's utterances identical they collapse onto the single value."""
+    items, _, tracks = small
+    by_key = {it.key: it for it in items}
+    res = speech_eval.assemble({s: tracks["speaker"] for s in SPEAKERS}, True, by_key, SPEAKERS)
+    iv = speech_eval.bootstrap(res["rows"], res["scores"], by_key, SPEAKERS, n_boot=300)
+    fa = [res["rows"][s]["frame_false_alarms"] for s in SPEAKERS]
+    assert min(fa) - 1e-12 <= iv["frame_false_alarms"][0] <= iv["frame_false_alarms"][1] <= max(fa) + 1e-12
+    assert iv["auc"][0] <= iv["auc"][1] <= 1.0
+    one = SPEAKERS[0]
+    same = speech_eval.bootstrap(res["rows"], res["scores"], by_key, [one], n_boot=50)
+    assert same["frame_false_alarms"] == pytest.approx([res["rows"][one]["frame_false_alarms"]] * 2)
+    assert same["auc"] == pytest.approx([res["rows"][one]["auc"]] * 2)
+    with pytest.raises(CuebenchError, match="no speakers"):
+        speech_eval.bootstrap(res["rows"], res["scores"], by_key, [])
+
+
+def test_leave_one_source_out_never_trains_on_the_tested_source(small, monkeypatch):
+    items, feats, _ = small
+    game = [it for it in speech_eval.real_items(real_corpus.manifest()) if it.speaker == "fillets_cs_big"]
+    items, feats = items + game, {**feats, **speech_eval.extract_all(game, "ac")}
+    seen = []
+    real_train = speech_eval.train
+    monkeypatch.setattr(speech_eval, "train", lambda trn, *a, **k: seen.append({it.source for it in trn})
+                        or real_train(trn, *a, **k))
+    tracks = speech_eval.loso_source_tracks(items, feats, "speaker", "ac", ["allison", "fillets_cs_big"])
+    assert seen == [{"fillets"}, {"asterisk"}]           # folds in source order: asterisk out, then fillets out
+    by_key = {it.key: it for it in items}
+    assert {by_key[k].speaker for k in tracks["speaker"]} == {"allison", "fillets_cs_big"}
+    with pytest.raises(CuebenchError, match="trains on a speaker it tests"):
+        speech_eval.fold_tracks(items, feats, "speaker", "ac", [(["allison"], items)])

@@ -1,35 +1,37 @@
-"""Leave-one-speaker-out evaluation of the speech detector on the real-voice corpus.
+"""Evaluation of the speech detector on real speakers it never heard: development choice, then held-out speakers.
 
 Speakers
 --------
 The evaluation speakers of :mod:`cuebench.sim.teacher.real_corpus` (role
-``"evaluation"``) are held out in turn. The training set of a fold is every
-other evaluation speaker, the training-only codec2 clips and the espeak-ng
-training corpus (``raw/speech/train``, one speaker per espeak voice). The
-first :data:`ENROL` utterances of the held-out speaker are its enrolment
-(their neutral versions give the speaker's :class:`SpeakerReference`); they
-are never tested, for any detector. Training speakers' references use all
-their neutral utterances.
+``"evaluation"``) are split: the *development* speakers
+(:data:`cuebench.sim.teacher.real_corpus.DEVELOPMENT`, one per source) make
+every design choice (here the pitch tracker: the best pooled AUC of the
+enrolled detector over their leave-one-speaker-out folds); only the others, the
+*held-out* speakers, are reported on. Two leave-outs over the held-out speakers:
+
+* leave-one-speaker-out: train on every other speaker (development, held-out,
+  the training-only clips and the espeak-ng corpus ``raw/speech/train``);
+* leave-one-source-out: train on every source set but one (Asterisk prompts,
+  codec2 recordings, game dialog; espeak always in), test that source's
+  held-out speakers.
+
+The first :data:`ENROL` utterances of a tested speaker are its enrolment
+(their neutral versions give its :class:`SpeakerReference`); they are never
+tested. Training speakers' references use all their neutral utterances.
 
 Scores
 ------
 Per frame, ``p^S`` from the streaming detector fed the whole-file features
 (window W = 0.5 s, Eq. 2 through the calibration); windows with fewer than
-``min_voiced`` voiced frames have ``p^S = 0``. The score of an utterance is
-the 90th percentile of its frames' ``p^S`` (what ``cuebench speech --csv``
-users look at). Hit: an attentional utterance scoring above 0.5; false alarm:
-a neutral one above 0.5; frame false alarms: neutral voiced windows (at least
-``min_voiced`` voiced frames) with ``p^S > 0.5``. A second utterance score,
-the mean ``p^S`` over the voiced windows (the expected fraction of
-attentional windows once ``p^S`` is a probability), is reported beside it
-(``rows_mean``); it was added after the first run showed the 90th percentile
-of calibrated windows firing on neutral speech, so it is not a choice made
-blind to the evaluation speakers. A third (``rows_decision``) answers the
-false alarms that both leave: the utterance's own probability of being a bid,
-a Platt fit of the 90th-percentile window LLR (:func:`llr_score`) on the
-*other* speakers' out-of-fold utterances, so that 0.5 is a decision threshold
-tuned without the held-out speaker (the AUC within a speaker is that of the
-90th-percentile score).
+``min_voiced`` voiced frames have ``p^S = 0``. Utterance score: the 90th
+percentile of its frames' ``p^S``; a second, ``rows_decision``, the
+utterance's own probability of being a bid (a Platt fit of the
+90th-percentile window LLR, :func:`llr_score`, on the utterances of the
+speakers outside the tested one's fold). Frame numbers (:func:`metrics`):
+neutral voiced windows above 0.5 (false alarms), attentional voiced windows
+above 0.5 (hits: a whole-utterance bid is a stressed event over its whole
+length), attentional utterances with a window above 0.5. Pooled numbers carry
+95 % intervals from a bootstrap over held-out speakers (:func:`bootstrap`).
 
 Detectors compared
 ------------------
@@ -37,17 +39,18 @@ Detectors compared
   uncalibrated, Praat AC), trained on the same folds.
 * ``utterance+cal``: the baseline's HMMs, window LLR calibrated (Platt).
 * ``speaker+cal``: speaker-normalised HMMs (enrolment reference), calibrated,
-  pitch tracker chosen by leave-one-speaker-out.
+  the development speakers' pitch tracker.
 * ``running+cal``: the same HMMs with no enrolment: the causal running
   estimate over the speaker's speech so far (the enrolment utterances, then
   the test utterances in corpus order), calibrated.
 
-Calibration and tracker choice never see the held-out speaker's scores: for
-held-out speaker ``s`` the Platt fit uses the out-of-fold windows of the
-other evaluation speakers, and the tracker is the one with the best pooled
-AUC over the other speakers. (Those out-of-fold scores come from folds whose
-training set included ``s``; a nested loop would remove that and cost five
-times the fits.)
+Calibration never sees the tested speaker's scores: the Platt fit for a
+held-out speaker uses the out-of-fold windows of the other held-out speakers
+(leave-one-source-out: of the other sources' held-out speakers). Those
+out-of-fold scores come from folds whose training set included the tested
+speaker; a nested loop would remove that and cost a fit per pair.
+The default detector's calibration (:mod:`cuebench.sim.teacher.detector`) is
+the Platt fit on the running windows of every evaluation speaker's fold.
 """
 from __future__ import annotations
 
@@ -64,7 +67,9 @@ ENROL = 2          # enrolment utterances per held-out speaker
 N_ITER = 30        # Baum-Welch iterations (the fits change little after 30 at tol 1e-2)
 QUANTILE = 0.9     # utterance score: this quantile of the frames' p^S
 RANDOM_STATE = 0
-GOALS = {"pooled_auc": 0.95, "min_speaker_auc": 0.85, "false_alarms": 0.10, "hits": 0.90}
+#: issue goals on held-out speakers: pooled utterance AUC enrolled / without enrolment, neutral frames above
+#: 0.5, the worst speaker's AUC
+GOALS = {"auc_enrolled": 0.95, "auc_running": 0.90, "frame_false_alarms": 0.05, "min_speaker_auc": 0.85}
 
 
 @dataclass(frozen=True)
@@ -77,6 +82,8 @@ class Item:
     role: str            # "evaluation" | "training"
     path: str
     order: int           # position of the utterance within its speaker
+    split: str = "training"     # "development" | "heldout" | "training" (real_corpus.DEVELOPMENT)
+    source: str = "espeak"      # source set: "asterisk" | "codec2" | "fillets" | "espeak"
 
     @property
     def attentional(self) -> bool:
@@ -91,7 +98,8 @@ def real_items(manifest: dict) -> list[Item]:
         pos = order.setdefault(f["speaker"], {})
         pos.setdefault(f["id"], len(pos))
         out.append(Item(f"{f['id']}_{f['label']}", f["id"], f["speaker"], f["label"], f["role"], f["path"],
-                        pos[f["id"]]))
+                        pos[f["id"]], f.get("split", "heldout" if f["role"] == "evaluation" else "training"),
+                        f.get("source_set", "unknown")))
     return out
 
 
@@ -164,26 +172,47 @@ def test_speaker(det, items, feats, speaker: str, ref=None, running: bool = Fals
     return out
 
 
-def loso_tracks(items, feats, norm: str, method: str) -> dict[str, dict]:
-    """Out-of-fold LLR tracks: {variant: {item key: (llr, count)}} for every evaluation speaker.
+def loso_tracks(items, feats, norm: str, method: str, speakers=None) -> dict[str, dict]:
+    """Out-of-fold LLR tracks: {variant: {item key: (llr, count)}}, one speaker held out per fold.
 
-    Variants: ``"utterance"`` for per-utterance HMMs; ``"speaker"`` (enrolment) and
-    ``"running"`` for speaker-normalised ones.
+    ``speakers``: the held-out speakers (default: every evaluation speaker). Variants:
+    ``"utterance"`` for per-utterance HMMs; ``"speaker"`` (enrolment) and ``"running"`` for
+    speaker-normalised ones.
     """
-    speakers = sorted({it.speaker for it in items if it.role == "evaluation"})
+    if speakers is None:
+        speakers = sorted({it.speaker for it in items if it.role == "evaluation"})
+    folds = [([s], [it for it in items if it.speaker != s]) for s in speakers]
+    return fold_tracks(items, feats, norm, method, folds)
+
+
+def loso_source_tracks(items, feats, norm: str, method: str, speakers) -> dict[str, dict]:
+    """Leave-one-source-out tracks of ``speakers``: each source set in turn is left out of training
+    (all its speakers and training clips) and its speakers among ``speakers`` are tested."""
+    by_source: dict[str, list] = {}
+    for it in items:
+        if it.speaker in speakers and it.speaker not in by_source.get(it.source, []):
+            by_source.setdefault(it.source, []).append(it.speaker)
+    folds = [(sorted(spk), [it for it in items if it.source != src]) for src, spk in sorted(by_source.items())]
+    return fold_tracks(items, feats, norm, method, folds)
+
+
+def fold_tracks(items, feats, norm: str, method: str, folds) -> dict[str, dict]:
+    """Out-of-fold LLR tracks of ``folds``, a list of (test speakers, training items)."""
     tracks: dict[str, dict] = {}
-    for s in speakers:
-        trn = [it for it in items if it.speaker != s]
+    for test, trn in folds:
+        if any(it.speaker in test for it in trn):
+            raise CuebenchError("a fold trains on a speaker it tests")
         if norm == "utterance":
             det = train(trn, feats, norm, method)
-            tracks.setdefault("utterance", {}).update(test_speaker(det, items, feats, s))
+            for s in test:
+                tracks.setdefault("utterance", {}).update(test_speaker(det, items, feats, s))
             continue
-        refs = references(trn, feats)
-        det = train(trn, feats, norm, method, refs)
-        enrol = {s: {it.uid for it in items if it.speaker == s and it.order < ENROL}}
-        ref_s = references([it for it in items if it.speaker == s], feats, enrol)[s]
-        tracks.setdefault("speaker", {}).update(test_speaker(det, items, feats, s, ref=ref_s))
-        tracks.setdefault("running", {}).update(test_speaker(det, items, feats, s, running=True))
+        det = train(trn, feats, norm, method, references(trn, feats))
+        for s in test:
+            enrol = {s: {it.uid for it in items if it.speaker == s and it.order < ENROL}}
+            ref_s = references([it for it in items if it.speaker == s], feats, enrol)[s]
+            tracks.setdefault("speaker", {}).update(test_speaker(det, items, feats, s, ref=ref_s))
+            tracks.setdefault("running", {}).update(test_speaker(det, items, feats, s, running=True))
     return tracks
 
 
@@ -223,15 +252,61 @@ def utterance_scores(tracks: dict, calibration) -> dict[str, float]:
 
 
 def metrics(keys, scores: dict, frame_p: dict, by_key: dict) -> dict:
-    """AUC, hits, false alarms (utterances, frames) of a set of test utterances."""
+    """AUC, hits, false alarms (utterances, frames) of a set of test utterances.
+
+    Frame numbers are over voiced windows: ``frame_false_alarms``, the fraction of a neutral
+    utterance's windows above 0.5; ``frame_hits``, the fraction of an attentional utterance's
+    windows above 0.5 (every window of a whole-utterance bid is within W of it);
+    ``event_hits``, the fraction of attentional utterances with some window above 0.5.
+    """
     from sklearn.metrics import roc_auc_score
     y = np.array([by_key[k].attentional for k in keys])
     sc = np.array([scores[k] for k in keys])
     neutral_frames = np.concatenate([frame_p[k] for k in keys if not by_key[k].attentional])
+    att_frames = np.concatenate([frame_p[k] for k in keys if by_key[k].attentional])
+    events = [bool(np.any(frame_p[k] > 0.5)) for k in keys if by_key[k].attentional]
     return {"n_attentional": int(y.sum()), "n_neutral": int((~y).sum()),
             "auc": float(roc_auc_score(y, sc)) if 0 < y.sum() < y.size else float("nan"),
             "hits": float(np.mean(sc[y] > 0.5)), "false_alarms": float(np.mean(sc[~y] > 0.5)),
-            "frame_false_alarms": float(np.mean(neutral_frames > 0.5))}
+            "frame_false_alarms": float(np.mean(neutral_frames > 0.5)),
+            "n_neutral_frames": int(neutral_frames.size), "n_attentional_frames": int(att_frames.size),
+            "frame_hits": float(np.mean(att_frames > 0.5)), "event_hits": float(np.mean(events))}
+
+
+def bootstrap(rows: dict, scores: dict, by_key: dict, speakers, n_boot: int = 2000, seed: int = 0,
+              level: float = 0.95) -> dict:
+    """Percentile intervals of the pooled numbers, resampling speakers with replacement.
+
+    ``rows`` are one detector's per-speaker :func:`metrics`, ``scores`` its utterance scores.
+    Returns ``{name: [low, high]}`` for the pooled AUC, utterance hits and false alarms, frame
+    false alarms and hits, event hits, and the median of the speakers' AUCs.
+    """
+    from sklearn.metrics import roc_auc_score
+    speakers = list(speakers)
+    if not speakers:
+        raise CuebenchError("bootstrap: no speakers")
+    per = {}
+    for s in speakers:
+        keys = [k for k in scores if by_key[k].speaker == s]
+        per[s] = (np.array([scores[k] for k in keys]), np.array([by_key[k].attentional for k in keys]))
+    rng = np.random.default_rng(seed)
+    draws: dict[str, list] = {k: [] for k in ("auc", "hits", "false_alarms", "frame_false_alarms", "frame_hits",
+                                               "event_hits", "median_speaker_auc")}
+    for _ in range(n_boot):
+        pick = [speakers[i] for i in rng.integers(len(speakers), size=len(speakers))]
+        sc = np.concatenate([per[s][0] for s in pick])
+        y = np.concatenate([per[s][1] for s in pick])
+        draws["auc"].append(roc_auc_score(y, sc) if 0 < y.sum() < y.size else np.nan)
+        draws["hits"].append(np.mean(sc[y] > 0.5))
+        draws["false_alarms"].append(np.mean(sc[~y] > 0.5))
+        for name, n in (("frame_false_alarms", "n_neutral_frames"), ("frame_hits", "n_attentional_frames")):
+            w = np.array([rows[s][n] for s in pick], dtype=float)
+            draws[name].append(np.sum(w * np.array([rows[s][name] for s in pick])) / max(w.sum(), 1.0))
+        w = np.array([rows[s]["n_attentional"] for s in pick], dtype=float)
+        draws["event_hits"].append(np.sum(w * np.array([rows[s]["event_hits"] for s in pick])) / max(w.sum(), 1.0))
+        draws["median_speaker_auc"].append(np.median([rows[s]["auc"] for s in pick]))
+    q = [(1 - level) / 2, (1 + level) / 2]
+    return {k: [float(x) for x in np.nanquantile(np.array(v, dtype=float), q)] for k, v in draws.items()}
 
 
 def llr_score(track, min_voiced: int = 3) -> float:
@@ -240,10 +315,10 @@ def llr_score(track, min_voiced: int = 3) -> float:
     return float(np.quantile(np.where(count >= min_voiced, llr, -np.inf), QUANTILE, method="higher"))
 
 
-def decision_scores(tracks: dict, by_key: dict, speaker: str) -> dict[str, float]:
+def decision_scores(tracks: dict, by_key: dict, speaker: str, exclude=()) -> dict[str, float]:
     """Utterance probabilities of ``speaker``'s test utterances: a Platt fit of :func:`llr_score` on the
-    other speakers' utterances in ``tracks`` (never the held-out speaker's)."""
-    others = [k for k in tracks if by_key[k].speaker != speaker]
+    other speakers' utterances in ``tracks`` (never the held-out speaker's, nor those of ``exclude``)."""
+    others = [k for k in tracks if by_key[k].speaker != speaker and by_key[k].speaker not in exclude]
     x = np.array([llr_score(tracks[k]) for k in others])
     ok = np.isfinite(x)
     a, b = prosody.fit_calibration(x[ok], np.array([by_key[k].attentional for k in others])[ok])
@@ -264,20 +339,23 @@ def llr_auc(tracks, keys, by_key, min_voiced: int = 3) -> float:
     return float(roc_auc_score([by_key[k].attentional for k in keys], sc))
 
 
-def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> dict:
+def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers, groups: dict | None = None) -> dict:
     """Rows of one detector: per held-out speaker and pooled.
 
     ``variant_tracks`` maps each held-out speaker to the LLR tracks used for it (the tracker
     choice is made by the caller); with ``calibrated``, speaker ``s``'s Platt fit uses the windows
-    of the other speakers' tracks.
+    of the tracks of speakers outside its group (``groups``: speaker -> group; default: each
+    speaker its own group, so the other speakers).
     """
+    groups = groups or {}
+    group = lambda spk: groups.get(spk, spk)  # noqa: E731
     rows, rows_mean, rows_dec, scores, scores_mean, scores_dec, frame_p, cals = {}, {}, {}, {}, {}, {}, {}, {}
     for s in speakers:
         tr = variant_tracks[s]
         mine = [k for k in tr if by_key[k].speaker == s]
         cal = (1.0, 0.0)
         if calibrated:
-            others = [k for k in tr if by_key[k].speaker != s]
+            others = [k for k in tr if group(by_key[k].speaker) != group(s)]
             cal = prosody.fit_calibration(*window_data(tr, by_key, others))
         cals[s] = cal
         for k in mine:      # voiced windows only (silent ones are 0 by construction)
@@ -285,7 +363,7 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
             frame_p[k] = probabilities(llr, count, cal)[count >= 3]
             scores_mean[k] = float(frame_p[k].mean()) if frame_p[k].size else 0.0
         scores.update(utterance_scores({k: tr[k] for k in mine}, cal))
-        scores_dec.update(decision_scores(tr, by_key, s))
+        scores_dec.update(decision_scores(tr, by_key, s, {x for x in speakers if group(x) == group(s)}))
         rows[s] = metrics(mine, scores, frame_p, by_key)
         rows_mean[s] = metrics(mine, scores_mean, frame_p, by_key)
         rows_dec[s] = metrics(mine, scores_dec, frame_p, by_key)
@@ -299,52 +377,70 @@ def assemble(variant_tracks: dict, calibrated: bool, by_key: dict, speakers) -> 
             "scores": scores, "scores_mean": scores_mean, "scores_decision": scores_dec, "reliability": {k: np.asarray(v).tolist() for k, v in rel.items()}}
 
 
-def choose_tracker(tracks_by_method: dict, by_key: dict, speakers) -> dict[str, str]:
-    """For each held-out speaker, the tracker with the best pooled AUC over the *other* speakers
-    (:func:`llr_auc`: the same for every calibration)."""
-    out = {}
-    for s in speakers:
-        auc = {m: llr_auc(tr, [k for k in tr if by_key[k].speaker != s], by_key) for m, tr in tracks_by_method.items()}
-        out[s] = max(sorted(auc), key=auc.get)
-    return out
+def choose_tracker(tracks_by_method: dict, by_key: dict, speakers) -> str:
+    """The tracker with the best pooled AUC (:func:`llr_auc`, the same for every calibration) over
+    the named (development) speakers' out-of-fold tracks."""
+    auc = {m: llr_auc(tr, [k for k in tr if by_key[k].speaker in speakers], by_key)
+           for m, tr in tracks_by_method.items()}
+    return max(sorted(auc), key=auc.get)
+
+
+def _summary(res: dict, by_key: dict, speakers, seed: int) -> dict:
+    """One detector's rows (q90 and decision scores) with speaker-bootstrap intervals of the pooled numbers."""
+    return {"rows": res["rows"], "rows_decision": res["rows_decision"], "calibration": res["calibration"],
+            "scores": res["scores"], "scores_decision": res["scores_decision"], "reliability": res["reliability"],
+            "intervals": bootstrap({s: res["rows"][s] for s in speakers}, res["scores"], by_key, speakers, seed=seed),
+            "intervals_decision": bootstrap({s: res["rows_decision"][s] for s in speakers}, res["scores_decision"],
+                                            by_key, speakers, seed=seed)}
 
 
 def evaluate(manifest: dict, methods=prosody.METHODS, say=None) -> dict:
-    """The leave-one-speaker-out table (see module docstring); a JSON-ready dict."""
+    """The development choice and the held-out evaluations (see module docstring); a JSON-ready dict."""
     say = say or (lambda msg: None)
     items = real_items(manifest) + espeak_items()
     check_items(items)
     by_key = {it.key: it for it in items}
-    speakers = sorted({it.speaker for it in items if it.role == "evaluation"})
+    dev = sorted({it.speaker for it in items if it.role == "evaluation" and it.split == "development"})
+    held = sorted({it.speaker for it in items if it.role == "evaluation" and it.split == "heldout"})
+    if not dev or len(held) < 2:
+        raise CuebenchError(f"need development and at least two held-out speakers ({len(dev)}, {len(held)})")
     feats = {}
     for m in sorted(set(methods) | {"ac"}):
         say(f"features ({m})")
         feats[m] = extract_all(items, m)
-    say("baseline folds")
-    base = loso_tracks(items, feats["ac"], "utterance", "ac")["utterance"]
-    spk, run = {}, {}
+    dev_tracks = {}
     for m in methods:
-        say(f"speaker-normalised folds ({m})")
-        t = loso_tracks(items, feats[m], "speaker", m)
-        spk[m], run[m] = t["speaker"], t["running"]
-    chosen = choose_tracker(spk, by_key, speakers)
-    per = lambda tr: {s: tr for s in speakers}  # noqa: E731
-    detectors = {
-        "baseline": assemble(per(base), False, by_key, speakers),
-        "utterance+cal": assemble(per(base), True, by_key, speakers),
-        "speaker+cal": assemble({s: spk[chosen[s]] for s in speakers}, True, by_key, speakers),
-        "running+cal": assemble({s: run[chosen[s]] for s in speakers}, True, by_key, speakers),
-    }
-    per_method = {}
-    for m in methods:
-        for v, tr in (("speaker+cal", spk), ("running+cal", run)):
-            a = assemble(per(tr[m]), True, by_key, speakers)
-            per_method.setdefault(m, {})[v] = {"q90": a["rows"]["pooled"], "mean": a["rows_mean"]["pooled"],
-                                               "auc_by_speaker": {s: a["rows"][s]["auc"] for s in speakers}}
-    return {"speakers": speakers, "enrol": ENROL, "quantile": QUANTILE, "n_iter": N_ITER, "goals": GOALS,
-            "tracker_choice": chosen, "per_method_pooled": per_method, "detectors": detectors,
-            "items": {k: {"speaker": it.speaker, "label": it.label, "uid": it.uid} for k, it in by_key.items()
-                      if k in detectors["baseline"]["scores"]}}
+        say(f"development folds ({m})")
+        dev_tracks[m] = loso_tracks(items, feats[m], "speaker", m, dev)
+    chosen = choose_tracker({m: t["speaker"] for m, t in dev_tracks.items()}, by_key, dev)
+    say(f"held-out speaker folds (baseline, {chosen})")
+    base = loso_tracks(items, feats["ac"], "utterance", "ac", held)["utterance"]
+    spk = loso_tracks(items, feats[chosen], "speaker", chosen, held)
+    say("held-out source folds")
+    src = loso_source_tracks(items, feats[chosen], "speaker", chosen, held)
+    per = lambda tr: {s: tr for s in held}  # noqa: E731
+    source_of = {s: by_key[next(k for k in by_key if by_key[k].speaker == s)].source for s in held}
+    loso = {"baseline": assemble(per(base), False, by_key, held),
+            "utterance+cal": assemble(per(base), True, by_key, held),
+            "speaker+cal": assemble(per(spk["speaker"]), True, by_key, held),
+            "running+cal": assemble(per(spk["running"]), True, by_key, held)}
+    losource = {"speaker+cal": assemble(per(src["speaker"]), True, by_key, held, groups=source_of),
+                "running+cal": assemble(per(src["running"]), True, by_key, held, groups=source_of)}
+    # the default detector's calibration: every evaluation speaker's out-of-fold running windows
+    running_all = {**dev_tracks[chosen]["running"], **spk["running"]}
+    default_cal = prosody.fit_calibration(*window_data(running_all, by_key, sorted(running_all)))
+    dev_auc = {m: {s: llr_auc(t["speaker"], [k for k in t["speaker"] if by_key[k].speaker == s], by_key)
+                   for s in dev} for m, t in dev_tracks.items()}
+    return {"development": dev, "heldout": held, "sources": source_of, "enrol": ENROL, "quantile": QUANTILE,
+            "n_iter": N_ITER, "goals": GOALS, "tracker": chosen, "development_auc": dev_auc,
+            "default_calibration": list(default_cal),
+            "loso": {d: _summary(r, by_key, held, seed=k) for k, (d, r) in enumerate(loso.items())},
+            "losource": {d: _summary(r, by_key, held, seed=10 + k) for k, (d, r) in enumerate(losource.items())},
+            "enrol_seconds": {s: float(sum(feats["ac"][it.key].voiced.size * prosody.STEP for it in items
+                                           if it.speaker == s and it.label == "neutral" and it.order < ENROL))
+                              for s in held},
+            "items": {k: {"speaker": it.speaker, "label": it.label, "uid": it.uid, "source": it.source}
+                      for k, it in by_key.items() if k in loso["baseline"]["scores"]}}
 
 
 # ----------------------------------------------------------------------------- derived data
@@ -371,14 +467,14 @@ def _check(path) -> None:
     import json
     from pathlib import Path
     r = json.loads(Path(path).read_text())
-    if "detectors" not in r or "baseline" not in r["detectors"]:
+    if "loso" not in r or "baseline" not in r["loso"] or "losource" not in r:
         raise CuebenchError("not a leave-one-speaker-out result")
 
 
 LOSO = Derived("speech_loso", "speech_loso.json", build=_build, inputs=_inputs, check=_check,
-               needs=("real_speech",), expected_s=99,
-               description="leave-one-speaker-out evaluation of the speech detectors on the real-voice corpus "
-                           "(study 03)")
+               needs=("real_speech",), expected_s=200,
+               description="leave-one-speaker-out and leave-one-source-out evaluation of the speech detectors on "
+                           "the real-voice corpus's held-out speakers (study 03)")
 
 
 def loso_results(path=None) -> dict:
