@@ -343,6 +343,11 @@ DETS = ("baseline", "utterance+cal", "speaker+cal", "running+cal")
 dev_auc = pd.DataFrame(loso["development_auc"]).T
 display(dev_auc.style.format("{:.3f}").set_caption("development speakers: AUC of the enrolled detector per tracker "
                                                    f"(chosen: {loso['tracker']})"))
+same = np.allclose(det.calibration, loso["default_calibration"])
+print(f"development choice of tracker: {loso['tracker']}; the default detector uses '{detector.METHOD}' "
+      f"({'the same' if loso['tracker'] == detector.METHOD else 'NOT the same: set cuebench.sim.teacher.detector.METHOD'})"
+      f", its calibration a={det.calibration[0]:.4f}, b={det.calibration[1]:+.2f} "
+      f"({'equal to' if same else 'different from'} the Platt fit on this run's out-of-fold running windows)")
 
 
 def pooled_table(block, dets, key="rows", ikey="intervals"):

@@ -14,12 +14,13 @@ espeak-ng training corpus, with
   (``attention(..., running=...)``; the narration of the teaching loop is
   heard that way, :func:`cuebench.sim.teacher.voice.listened_state`);
 * the calibration ``(a, b)`` of the window log-likelihood ratio, a Platt fit
-  on the out-of-fold windows of study 03's leave-one-speaker-out run
-  (:mod:`cuebench.sim.teacher.speech_eval`, every evaluation speaker) in which
-  each held-out speaker is heard with that running estimate carried over its
-  speech so far (:data:`CALIBRATION`, ``speech_calibration.json``);
-* the pitch tracker :data:`METHOD`, the one the development speakers choose
-  in that run (the calibration's build checks that they still do).
+  on the out-of-fold windows of a leave-one-speaker-out run in which each
+  held-out speaker is heard with that running estimate carried over its
+  speech so far (:func:`primed_tracks`; :data:`CALIBRATION`,
+  ``speech_calibration.json``);
+* the pitch tracker :data:`METHOD`, the one study 03's development speakers
+  choose (:func:`cuebench.sim.teacher.speech_eval.evaluate`; the study checks that
+  they still do, and that this calibration equals the one of its own folds).
 
 ``speech_detector_paper.npz`` (:data:`PAPER_DETECTOR`, ``cuebench speech
 --model data/processed/speech_detector_paper.npz``) is the paper-structure
@@ -44,7 +45,7 @@ from cuebench.sim.derived import Derived, ensure, file_digest, source_digest
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher import real_corpus, speech_eval
 
-# pitch tracker of the real-voice detector: the one with the best leave-one-speaker-out AUC over the
+# pitch tracker of the real-voice detector: the one with the best leave-one-speaker-out AUC over study 03's
 # development speakers (speech_eval.evaluate's "tracker")
 METHOD = "shr"
 RANDOM_STATE = speech_eval.RANDOM_STATE
@@ -64,16 +65,27 @@ def _items_and_features():
     return items, speech_eval.extract_all(items, METHOD)
 
 
+def primed_tracks(items, feats) -> dict:
+    """Out-of-fold LLR tracks of every evaluation speaker's test utterances, heard with the running
+    speaker estimate carried over that speaker's speech so far (its enrolment utterances, then its test
+    utterances in corpus order): how the narration of a demonstration is heard by a robot that has
+    listened to this teacher, and the ``running`` variant of :func:`cuebench.sim.teacher.speech_eval.loso_tracks`."""
+    tracks = {}
+    for s in sorted({it.speaker for it in items if it.role == "evaluation"}):
+        trn = [it for it in items if it.speaker != s]
+        det = speech_eval.train(trn, feats, "speaker", METHOD, speech_eval.references(trn, feats))
+        tracks.update(speech_eval.test_speaker(det, items, feats, s, running=True))
+    return tracks
+
+
 def _build_calibration(path: Path) -> None:
-    from cuebench.models.errors import CuebenchError
-    loso = speech_eval.loso_results()
-    if loso["tracker"] != METHOD:
-        raise CuebenchError(f"the development speakers now choose the pitch tracker {loso['tracker']!r}, "
-                            f"the default detector uses {METHOD!r}: set cuebench.sim.teacher.detector.METHOD")
-    write_json({"method": METHOD, "calibration": loso["default_calibration"],
-                "source": "Platt fit on out-of-fold windows, leave-one-speaker-out over every evaluation speaker, "
-                          "each held-out speaker heard with the running speaker estimate carried over its speech "
-                          "so far (speech_loso.json)"}, path)
+    items, feats = _items_and_features()
+    tracks = primed_tracks(items, feats)
+    by_key = {it.key: it for it in items}
+    a, b = prosody.fit_calibration(*speech_eval.window_data(tracks, by_key, sorted(tracks)))
+    write_json({"method": METHOD, "calibration": [a, b], "n_utterances": len(tracks),
+                "source": "Platt fit on out-of-fold windows, leave-one-speaker-out, each held-out speaker "
+                          "heard with the running speaker estimate carried over its speech so far"}, path)
 
 
 def _check_calibration(path: Path) -> None:
@@ -83,8 +95,7 @@ def _check_calibration(path: Path) -> None:
 
 
 CALIBRATION = Derived("speech_calibration", "speech_calibration.json", build=_build_calibration,
-                      inputs=lambda: {"loso": speech_eval.LOSO.key()["sha256"], "method": METHOD},
-                      check=_check_calibration, needs=("speech_loso",), expected_s=1,
+                      inputs=_corpus_inputs, check=_check_calibration, needs=("real_speech",), expected_s=75,
                       description="calibration (a, b) of the default speech detector's window log-likelihood "
                                   "ratio (leave-one-speaker-out)")
 
