@@ -9,6 +9,7 @@ import pytest
 from cuebench.models import prosody
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.teacher import real_corpus as rc
+from cuebench.sim.teacher import word_stress
 
 
 @pytest.fixture(scope="module")
@@ -138,3 +139,48 @@ def test_bad_inputs(tmp_path):
         rc.resynthesize(np.zeros(8000), 8000, -1.0)
     with pytest.raises(CuebenchError, match="selection"):
         rc.load_selection(tmp_path / "none.json")
+
+
+def test_word_emphasis_changes_the_word_only(selection):
+    """Word-level stress on [0.5, 0.8] s of a June prompt: pitch +5 st and level +6 dB inside the
+    (moved) word, the word 30 % longer, the rest as the identity resynthesis (tolerances: median
+    shift within 0.7 st inside; outside, more than 0.1 s from the word, within 0.5 st: Praat's
+    tracker is still pulled a few tenths of a semitone by the raised word next to it; level within 1.5 dB)."""
+    it = _subset(selection, 1, ("june",))["utterances"][0]
+    x, sr = rc.read_source(it["source"], it["start"], it["end"])
+    start, end, ramp = 0.5, 0.8, 0.02
+    y, (a, b) = word_stress.emphasise_word(x, sr, 200.0, start, end, shift_st=5.0, slower=0.3, gain_db=6.0, ramp=ramp)
+    ref = rc.resynthesize(x, sr, 200.0)
+    assert y.size / sr - ref.size / sr == pytest.approx(0.3 * (end - start + ramp), abs=0.015)
+    assert b - a == pytest.approx(1.3 * (end - start)) and a == pytest.approx(start + 0.3 * ramp / 2)
+    tr, fr = prosody.pitch(ref, sr)
+    ty, fy = prosody.pitch(y, sr)
+    _, er = prosody.energy(ref, sr)
+    _, ey = prosody.energy(y, sr)
+    to_input = np.interp(ty, [0, a, b, ty[-1] + 10], [0, start, end, ty[-1] + 10 - (b - a - (end - start)) - (a - start)])
+
+    def shift(sel):
+        j = np.clip(np.round(to_input[sel] / prosody.STEP).astype(int), 0, tr.size - 1)
+        ok = (fy[sel] > 0) & (fr[j] > 0)
+        return (np.median(12 * np.log2(fy[sel][ok] / fr[j][ok])), np.median(ey[sel][ok] - er[j][ok]), ok.sum())
+
+    inside = (ty > a + 0.03) & (ty < b - 0.03)
+    outside = (ty < start - ramp - 0.1) | (ty > b + ramp + 0.1)
+    st_in, db_in, n_in = shift(inside)
+    st_out, db_out, n_out = shift(outside)
+    assert n_in >= 10 and n_out >= 20
+    assert st_in == pytest.approx(5.0, abs=0.7) and db_in == pytest.approx(6.0, abs=1.5)
+    assert abs(st_out) <= 0.5 and abs(db_out) <= 1.5
+    with pytest.raises(CuebenchError, match="must lie within"):
+        word_stress.emphasise_word(x, sr, 200.0, 0.0, 0.3)
+
+
+def test_stress_labels_from_the_word_time():
+    t = np.arange(300) / 100                      # interval edges off the 10 ms grid: no ties
+    near, far = word_stress.stress_labels(t, (1.005, 1.405), 0.5)
+    assert not np.any(near & far)
+    k = np.arange(300)
+    np.testing.assert_array_equal(near, (k >= 101) & (k <= 190))
+    np.testing.assert_array_equal(far, (k <= 50) | (k >= 191))
+    with pytest.raises(CuebenchError, match="interval"):
+        word_stress.stress_labels(t, (1.0, 1.0), 0.5)

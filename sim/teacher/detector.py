@@ -47,7 +47,7 @@ from cuebench.sim.teacher import real_corpus, speech_eval
 
 # pitch tracker of the real-voice detector: the one with the best leave-one-speaker-out AUC over study 03's
 # development speakers (speech_eval.evaluate's "tracker")
-METHOD = "shr"
+METHOD = "shs"
 RANDOM_STATE = speech_eval.RANDOM_STATE
 _CODE = ["models/prosody.py", "models/shr.py", "models/window_forward.py", "sim/teacher/detector.py",
          "sim/teacher/speech_eval.py"]
