@@ -304,7 +304,8 @@ for method in detectors:
 # x1.3-2.5 around the speaker's median, 5-25 % slower, +3..+9 dB). The table lists each speaker with how its
 # labels were obtained; a sex "estimated" comes from the median f0, not from the package.
 #
-# The development speakers (one per source) make every design choice (the pitch tracker); the numbers below
+# The development speakers (one per source) make every design choice (the pitch tracker, by the pooled AUC over
+# their utterances: within each of them all three trackers separate the classes perfectly); the numbers below
 # are on the other, **held-out** speakers only, in two leave-outs: one speaker at a time (training on all the
 # others), and one source at a time (training on the other sources and the espeak voices). A tested speaker's
 # first two utterances are its enrolment and are never tested. Rows:
@@ -604,5 +605,4 @@ studies.verdict(
               f"{loso['loso']['baseline']['rows']['pooled']['auc']:.3f}); {int(goal_df['reached'].sum())} of "
               f"{len(goal_df)} goal checks reached."),
     key_figure="fig7_speech_gaze",
-    key_numbers=["pS_max_this", "loso_running_cal_auc", "loso_running_cal_frame_fa", "loso_speaker_cal_auc",
-                 "loso_baseline_auc"])
+    key_numbers=["pS_max_this", "loso_running_cal_auc", "loso_running_cal_frame_fa", "loso_speaker_cal_auc"])
