@@ -316,7 +316,8 @@ for method in detectors:
 # - **speaker+cal**: HMMs on speaker z-scores, the enrolment as the tested speaker's reference, calibrated;
 # - **running+cal**: the same HMMs without an enrolment, the speaker's baseline estimated causally from
 #   everything heard so far, the two enrolment utterances first (the default detector,
-#   `data/processed/speech_detector.npz`, is these HMMs trained on every speaker; the teaching loop hears so).
+#   `data/processed/speech_detector.npz`, is these HMMs trained on every speaker, with the tracker named below;
+#   the teaching loop hears so).
 #
 # Utterance score: the 90th percentile of the frames' $p^S$; **decision**: the utterance's own probability of
 # being a bid (Platt fit of the 90th-percentile window LLR on the other speakers' utterances). Frame numbers:
@@ -344,11 +345,13 @@ DETS = ("baseline", "utterance+cal", "speaker+cal", "running+cal")
 dev_auc = pd.DataFrame(loso["development_auc"]).T
 display(dev_auc.style.format("{:.3f}").set_caption("development speakers: AUC of the enrolled detector per tracker "
                                                    f"(chosen: {loso['tracker']})"))
-same = np.allclose(det.calibration, loso["default_calibration"])
+same_tracker = loso["tracker"] == detector.METHOD
 print(f"development choice of tracker: {loso['tracker']}; the default detector uses '{detector.METHOD}' "
-      f"({'the same' if loso['tracker'] == detector.METHOD else 'NOT the same: set cuebench.sim.teacher.detector.METHOD'})"
-      f", its calibration a={det.calibration[0]:.4f}, b={det.calibration[1]:+.2f} "
-      f"({'equal to' if same else 'different from'} the Platt fit on this run's out-of-fold running windows)")
+      + ("(the same; its calibration a={:.4f}, b={:+.2f} {} the Platt fit on this run's out-of-fold running windows)"
+         .format(*det.calibration, "equals" if np.allclose(det.calibration, loso["default_calibration"]) else
+                 "differs from") if same_tracker else
+         "(not the same: the numbers below are the development choice's, not the default detector's; see "
+         "cuebench.sim.teacher.detector.METHOD for why)"))
 
 
 def pooled_table(block, dets, key="rows", ikey="intervals"):

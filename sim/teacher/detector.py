@@ -18,9 +18,9 @@ espeak-ng training corpus, with
   held-out speaker is heard with that running estimate carried over its
   speech so far (:func:`primed_tracks`; :data:`CALIBRATION`,
   ``speech_calibration.json``);
-* the pitch tracker :data:`METHOD`, the one study 03's development speakers
-  choose (:func:`cuebench.sim.teacher.speech_eval.evaluate`; the study checks that
-  they still do, and that this calibration equals the one of its own folds).
+* the pitch tracker :data:`METHOD` (SHR; study 03 says whether its development
+  speakers choose the same, :func:`cuebench.sim.teacher.speech_eval.evaluate`, and
+  the comment at :data:`METHOD` why the default may differ).
 
 ``speech_detector_paper.npz`` (:data:`PAPER_DETECTOR`, ``cuebench speech
 --model data/processed/speech_detector_paper.npz``) is the paper-structure
@@ -45,9 +45,12 @@ from cuebench.sim.derived import Derived, ensure, file_digest, source_digest
 from cuebench.sim.paths import raw_dir
 from cuebench.sim.teacher import real_corpus, speech_eval
 
-# pitch tracker of the real-voice detector: the one with the best leave-one-speaker-out AUC over study 03's
-# development speakers (speech_eval.evaluate's "tracker")
-METHOD = "shs"
+# pitch tracker of the real-voice detector: Sun's SHR. Study 03's development speakers choose Praat SHS
+# (speech_eval.evaluate's "tracker", by pooled AUC; within each of them all three trackers separate the classes
+# perfectly), but trained on the recorded corpus with SHS the detector loses most of the contrast between the
+# stressed and unstressed words of the espeak narration the teaching loop hears (tests/test_voice.py,
+# tests/test_cues.py); study 03's held-out numbers are those of the development choice
+METHOD = "shr"
 RANDOM_STATE = speech_eval.RANDOM_STATE
 _CODE = ["models/prosody.py", "models/shr.py", "models/window_forward.py", "sim/teacher/detector.py",
          "sim/teacher/speech_eval.py"]
