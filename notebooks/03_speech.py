@@ -602,7 +602,8 @@ studies.verdict(
     question="Does the speech prior p^S (Eq. 2) light up at the stressed words and stay low elsewhere?",
     sentence=(f"Max p^S is {max_this:.2f} near THIS and {max_there:.2f} near THERE, mean {pS[far].mean():.3f} "
               f"farther than 0.75 s from them. On {len(held)} real speakers it never heard (one held out at a time), "
-              f"the default detector (no enrolment) reaches AUC {loso['loso']['running+cal']['rows']['pooled']['auc']:.3f} "
+              f"the speaker-normalised detector without enrolment (tracker {loso['tracker']}) reaches AUC "
+              f"{loso['loso']['running+cal']['rows']['pooled']['auc']:.3f} "
               f"with {loso['loso']['running+cal']['rows']['pooled']['frame_false_alarms']:.0%} of neutral frames above "
               f"0.5 (enrolled {loso['loso']['speaker+cal']['rows']['pooled']['auc']:.3f}; paper-structure baseline "
               f"{loso['loso']['baseline']['rows']['pooled']['auc']:.3f}); {int(goal_df['reached'].sum())} of "
