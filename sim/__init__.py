@@ -1,7 +1,8 @@
 """cuebench's world side, in rooms that import one way: workbench -> loop -> teacher/world -> robot -> models.
 
-- :mod:`cuebench.sim.robot`: the HOAP-3 right arm (URDF, forward kinematics and
-  Jacobians, geometric and Jacobian IK, the servo rate limit).
+- :mod:`cuebench.sim.robot`: the arms behind one interface (:mod:`cuebench.sim.robot.arm`):
+  the HOAP-3 right arm (URDF, forward kinematics and Jacobians, geometric and Jacobian IK,
+  the servo rate limit) and the Franka Panda.
 - :mod:`cuebench.sim.world`: situations of the stacking task (geometry, the
   reachable table, sampling) and the PyBullet world that plays them out.
 - :mod:`cuebench.sim.teacher`: the simulated teacher (observational and

@@ -28,6 +28,7 @@ from cuebench.models.skill import SkillModel
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
+from cuebench.sim.robot.arm import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import Situation, cube_z, cylinder_z, nearest_distance, situation_features
@@ -50,10 +51,10 @@ def wilson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
 _WORLDS: dict = {}
 
 
-def _world() -> StackingWorld:
-    key = (os.getpid(), threading.get_ident())
+def _world(robot: str = "hoap3") -> StackingWorld:
+    key = (os.getpid(), threading.get_ident(), robot)
     if key not in _WORLDS:
-        _WORLDS[key] = StackingWorld()
+        _WORLDS[key] = StackingWorld(robot=robot)
     return _WORLDS[key]
 
 
@@ -62,7 +63,7 @@ def run_episode(model, situation, kwargs: dict) -> dict:
     # The world rebuilds its scene (resetSimulation) before every episode after its first, so an
     # episode's outcome does not depend on what ran before (tested equal to a fresh client's, to
     # the bit) and the client's start-up is paid once per worker.
-    r = reproduce(model, situation, _world(), **kwargs)
+    r = reproduce(model, situation, _world(kwargs.get("robot", "hoap3")), **kwargs)
     d = r.as_dict()
     d.update(cylinder=situation.cylinder.tolist(), cube=situation.cube.tolist(),
              cylinder_yaw=situation.cylinder_yaw, cube_yaw=situation.cube_yaw)
@@ -161,7 +162,8 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
              gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None,
-             spread: float | None = None, cue_reliability=None, bic_points: float | None = None) -> dict:
+             spread: float | None = None, cue_reliability=None, bic_points: float | None = None,
+             robot: str = "hoap3") -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
 
     When ``$CUEBENCH_RUN_CACHE`` names a directory (``python -m cuebench.sim.workbench.report`` sets a fresh one per
@@ -176,11 +178,15 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     :func:`cuebench.sim.world.situations.situation_features`) and each outcome's ``novelty``
     (distance to the nearest demonstrated situation, m). ``bic_points`` selects K by the BIC with
     an effective sample size (:func:`cuebench.sim.loop.reproduce.learn`); None is the paper's BIC.
+    ``robot`` is the arm that reproduces (:data:`cuebench.sim.robot.arm.ROBOTS`; HOAP-3 the paper's).
     """
 
     # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
     if priors not in PRIORS:
         raise CuebenchError(f"priors: expected one of {PRIORS}, got {priors!r}")
+    check_robot(robot)
+    if ik_method not in get_arm(robot).ik_methods:
+        raise CuebenchError(f"ik: expected one of {get_arm(robot).ik_methods} for the {robot} arm, got {ik_method!r}")
     if priors == "alpha":
         check_alpha(alpha)
     if isinstance(n_situations, bool) or not isinstance(n_situations, (int, np.integer)) or n_situations < 1:
@@ -205,6 +211,8 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     if bic_points is not None:
         SkillModel(bic_points=bic_points)  # a clear error for a bad value
         key.update(bic_points=float(bic_points))
+    if robot != "hoap3":  # old keys unchanged for the paper's arm
+        key.update(robot=robot)
     cached = _cache_file(key) if demos is None else None
     hit = _read_cached(cached) if cached is not None else None
     if hit is not None:
@@ -213,7 +221,8 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
                     ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
                     progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
-                    bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability, bic_points=bic_points)
+                    bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability, bic_points=bic_points,
+                    robot=robot)
     if cached is not None:
 
         cached.parent.mkdir(parents=True, exist_ok=True)
@@ -235,7 +244,7 @@ def _demonstrated(demos: xr.Dataset):
 
 def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
               scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs, spread, cue_reliability,
-              bic_points) -> dict:
+              bic_points, robot) -> dict:
     t0 = time.perf_counter()
     if demos is None:
         demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
@@ -243,6 +252,8 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
     t_demo = time.perf_counter()
     model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31), bic_points=bic_points)
     kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
+    if robot != "hoap3":
+        kwargs["robot"] = robot
     bayes_info = None
     if priors == "bayes":
         scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed, **(bayes_kwargs or {}))
@@ -260,7 +271,7 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
     return {
         "teacher": demos.attrs.get("teacher", teacher), "demos": int(demos.sizes["demo"]), "priors": priors,
         "alpha": alpha if priors == "alpha" else None, "bayes_model": bayes_info, "covariance": covariance,
-        "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
+        "ik": ik_method, "robot": robot, "seed": int(seed), "situations": len(rows), "successes": k,
         "success_rate": k / len(rows), "ci95": [lo, hi],
         "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
         "bic_points": bic_points, "spread": demos.attrs.get("spread"), "demonstrated": None if demonstrated is None

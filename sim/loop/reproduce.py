@@ -22,7 +22,7 @@ from cuebench.models.errors import CuebenchError
 from cuebench.models.skill import Generalization, SkillModel
 from cuebench.sim.loop.run_cache import memo_fit
 from cuebench.sim.robot import ik
-from cuebench.sim.robot.kinematics import JOINT_LIMITS, forward_batch
+from cuebench.sim.robot.arm import get_arm
 from cuebench.sim.robot.servo import rate_limit
 from cuebench.sim.world.situations import Situation, check_situation
 from cuebench.sim.world.stacking import StackingWorld
@@ -60,7 +60,7 @@ class Plan:
     """What the robot will execute: the fused skill, joint trajectory and gripper command."""
 
     generalization: Generalization
-    q: np.ndarray            # (T, 4) rad
+    q: np.ndarray            # (T, n_joints) rad
     gripper: np.ndarray      # (T,) 0 open / 1 closed
     reachable: np.ndarray    # (T,) bool: IK reached the fused target
     ik_error: np.ndarray     # (T,) |FK(q) - target| (m)
@@ -69,24 +69,19 @@ class Plan:
 
 
 def plan(model: SkillModel, situation: Situation, *, priors: str = "none", alpha: float = 0.5,
-         cov_scale=None, ik_method: str = "geometric") -> Plan:
-    """Generalize the skill to ``situation`` and solve IK along the fused path."""
-    if ik_method not in IK_METHODS:
-        raise CuebenchError(f"ik: must be one of {IK_METHODS}, got {ik_method!r}")
+         cov_scale=None, ik_method: str = "geometric", robot: str = "hoap3") -> Plan:
+    """Generalize the skill to ``situation`` and solve ``robot``'s IK along the fused path."""
+    arm = get_arm(robot)
+    if ik_method not in arm.ik_methods:
+        raise CuebenchError(f"ik: must be one of {arm.ik_methods} for the {robot} arm, got {ik_method!r}")
     check_situation(situation)
     kind = {"bayes": "scale"}.get(priors, priors)
     g = model.generalize(situation.objects(), priors=kind, alpha=alpha, cov_scale=cov_scale)
     target = g.mean
-    elev = g.channels["elevation"]
-    q, ok = ik.geometric(target, elev, strict=False)
-    if ik_method == "jacobian":
-        # Task constraint weighted by the inverse fused covariance; the geometric solution with the
-        # demonstrated elevation is the (weak) joint-space constraint that resolves the redundancy.
-        q = ik.track(target, g.cov, q_targets=q, q_weights=np.full(4, 1e-4), q0=q[0])
-    q = np.clip(q, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+    q, ok = arm.solve(target, g.channels, g.cov, ik_method)
     dt = float(g.times[1] - g.times[0])
-    q, sat = rate_limit(q, dt)
-    err = np.linalg.norm(forward_batch(q) - target, axis=1)
+    q, sat = rate_limit(q, dt, 0.95 * arm.velocity)
+    err = np.linalg.norm(arm.forward(q) - target, axis=1)
     grip = (g.channels["gripper"] >= 0.5).astype(float)
     return Plan(g, q, grip, ok & (err < 1e-3), err, dt, sat)
 
@@ -113,10 +108,13 @@ class Result:
         return d
 
 
-def execute(p: Plan, situation: Situation, world: StackingWorld | None = None, **render) -> tuple:
+def execute(p: Plan, situation: Situation, world: StackingWorld | None = None, robot: str = "hoap3",
+            **render) -> tuple:
     """Run a plan in PyBullet; returns (world outcome, failure reason)."""
     own = world is None
-    world = world or StackingWorld()
+    world = world or StackingWorld(robot=robot)
+    if world.arm_spec.name != robot:
+        raise CuebenchError(f"world: holds the {world.arm_spec.name} arm, the plan is for {robot}")
     try:
         out = world.run_episode(p.q, p.gripper, p.dt, situation, **render)
     finally:
@@ -135,11 +133,11 @@ def execute(p: Plan, situation: Situation, world: StackingWorld | None = None, *
 
 def reproduce(model: SkillModel, situation: Situation, world: StackingWorld | None = None, *,
               priors: str = "none", alpha: float = 0.5, cov_scale=None, ik_method: str = "geometric",
-              keep_plan: bool = False, **render) -> Result:
+              robot: str = "hoap3", keep_plan: bool = False, **render) -> Result:
     """Plan and execute one reproduction; record success, grasp and drop errors, IK quality."""
     t0 = time.perf_counter()
-    p = plan(model, situation, priors=priors, alpha=alpha, cov_scale=cov_scale, ik_method=ik_method)
-    out, reason = execute(p, situation, world, **render)
+    p = plan(model, situation, priors=priors, alpha=alpha, cov_scale=cov_scale, ik_method=ik_method, robot=robot)
+    out, reason = execute(p, situation, world, robot, **render)
     return Result(success=bool(out.success), grasped=bool(out.grasped),
                   grasp_error=float(out.grasp_error), drop_error=float(out.drop_error),
                   reachable_fraction=float(p.reachable.mean()), max_ik_error=float(p.ik_error.max()),

@@ -1,4 +1,6 @@
-"""The simulated HOAP-3 right arm: a URDF generated from the manual's DH table (see :mod:`cuebench.sim.robot.urdf`)."""
+"""The robot room: the arm interface (:mod:`.arm`), the simulated HOAP-3 right arm (the paper's; a URDF
+generated from the manual's DH table, see :mod:`.urdf`, behind the interface in :mod:`.hoap3_arm`) and
+the Franka Panda of ``pybullet_data`` (:mod:`.panda`)."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -49,3 +49,18 @@ POSITION_GAIN = 0.3
 COUNTS_PER_DEGREE = 209
 # Head: the neck joint above the chest centre (m), where the teacher's gaze is measured from.
 NECK = (0.0, 0.0, 0.12)
+
+# The gripper in the PyBullet world: the finger's open and closed targets (deg) and its force (N m).
+FINGER_OPEN_DEG = 40.0
+FINGER_CLOSED_DEG = -5.0
+FINGER_FORCE = 0.5
+# Servo velocity gain (PyBullet position control) alongside POSITION_GAIN.
+VELOCITY_GAIN = 1.0
+# The arm's pose before an episode's trajectory is known (rad): raised forward, elbow bent.
+REST_POSE = (1.2, -0.25, 0.0, -1.4)
+# Clearance (m) from an object centre for a step to count as touching nothing: the arm's collision
+# shapes lie within 0.013 m of its shoulder-elbow and elbow-hand segments, each object within
+# 0.035 m of its centre, plus 0.012 m for tracking lag.
+CLEARANCE = 0.06
+# Where the Jacobian IK starts when its first target is out of the closed form's reach (rad).
+TRACK_START = (0.3, -0.3, 0.0, -1.2)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from cuebench.models.checks import as_float_array, check_spd
 from cuebench.models.errors import CuebenchError
+from cuebench.sim.robot import hoap3
 from cuebench.sim.robot.kinematics import (
     FOREARM,
     JOINT_LIMITS,
@@ -250,7 +251,7 @@ def track(x_targets, x_covs=None, q_targets=None, q_weights=None, q0=None, *, it
     lo, hi = JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]
     if q0 is None:
         q0, ok = geometric(X[:1], DEFAULT_ELEVATION, strict=False)
-        q = q0[0] if ok[0] else np.array([0.3, -0.3, 0.0, -1.2])
+        q = q0[0] if ok[0] else np.array(hoap3.TRACK_START)
     else:
         q = as_float_array(q0, "q0", shape=(4,))
     q = np.clip(q, lo, hi)

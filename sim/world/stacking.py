@@ -36,16 +36,8 @@ import numpy as np
 from cuebench.models.checks import as_float_array, check_probability
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path
-from cuebench.sim.robot import urdf_path
-from cuebench.sim.robot.hoap3 import (
-    ARM_RADIUS,
-    EFFORT,
-    FINGER_JOINT,
-    HAND_LINK,
-    POSITION_GAIN,
-    VELOCITY,
-)
-from cuebench.sim.robot.kinematics import JOINT_NAMES, arm_frames, check_joint_trajectory
+from cuebench.sim.robot import hoap3
+from cuebench.sim.robot.arm import Arm, get_arm
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -65,7 +57,7 @@ __all__ = [
     "FINGER_CLOSED", "COARSE",
 ]
 
-FINGER_OPEN, FINGER_CLOSED = np.radians(40.0), np.radians(-5.0)
+FINGER_OPEN, FINGER_CLOSED = np.radians(hoap3.FINGER_OPEN_DEG), np.radians(hoap3.FINGER_CLOSED_DEG)  # HOAP-3's
 
 @dataclass
 class Outcome:
@@ -117,27 +109,35 @@ SETTLE = 1.5              # s after the trajectory before the success check
 # Ending an episode at rest (StackingWorld.run_episode): after the release, both objects slower than
 # REST_SPEED and turning slower than REST_SPIN (rim speed under 1 mm/s) at every check (each REST_EVERY
 # steps) for REST_TIME, and the arm either holding its last command with every joint slower than
-# REST_SPIN, or, now and along the rest of its commanded path, at least ARM_CLEARANCE from the object
-# centres: the arm's collision shapes lie within 0.013 m of its shoulder-elbow and elbow-hand
-# segments, each object within 0.035 m of its centre, plus 0.012 m for tracking lag.
+# REST_SPIN, or, now and along the rest of its commanded path, at least its clearance
+# (:attr:`cuebench.sim.robot.arm.Arm.clearance`; HOAP-3's is ARM_CLEARANCE) from the object centres.
 REST_SPEED = 1e-3         # m/s, a tenth of the success check's speed limit
 REST_SPIN = 0.05          # rad/s
 REST_TIME = 0.25          # s
 REST_EVERY = 4            # physics steps between rest checks
-ARM_CLEARANCE = 0.06      # m
+ARM_CLEARANCE = hoap3.CLEARANCE
 # Coarse steps (the production episode, _ProductionEpisode): COARSE physics steps merged into one where the commanded
-# arm keeps ARM_CLEARANCE from the objects and LAG (tracking lag) plus its radius above the table,
+# arm keeps its clearance from the objects and LAG (tracking lag) plus its radius above the table,
 # and the held cylinder LAG above the table and clear of the cube; every step within FINE_AROUND
 # steps of a gripper change is simulated.
 COARSE = 8
 FINE_START = 8            # the objects' sleep takes hold after step 0 and is first polled at step 4
 FINE_AROUND = 24
 LAG = 0.012               # m
-# Position control closes POSITION_GAIN of the error per step (kp); a coarse step closes
-# kc = 1 - (1 - kp)^COARSE of it, and its command is the path COARSE_DELAY steps before the block's
-# end, which gives the single steps' lag along a steady motion, (1 - kp) / kp steps behind.
-_KC = 1.0 - (1.0 - POSITION_GAIN) ** COARSE
-COARSE_DELAY = (1.0 - POSITION_GAIN) / POSITION_GAIN - (1.0 - _KC) * COARSE / _KC
+
+
+def coarse_gain(kp: float) -> tuple[float, float]:
+    """The coarse step's servo gain and command delay (steps) for an arm with position gain ``kp``.
+
+    Position control closes kp of the error per step; a coarse step closes kc = 1 - (1 - kp)^COARSE
+    of it, and its command is the path ``delay`` steps before the block's end, which gives the
+    single steps' lag along a steady motion, (1 - kp) / kp steps behind.
+    """
+    kc = 1.0 - (1.0 - kp) ** COARSE
+    return kc, (1.0 - kp) / kp - (1.0 - kc) * COARSE / kc
+
+
+_KC, COARSE_DELAY = coarse_gain(hoap3.POSITION_GAIN)   # HOAP-3's
 
 
 
@@ -163,7 +163,7 @@ def _pybullet():
 
 
 class StackingWorld:
-    """PyBullet scene: fixed-base HOAP-3 right arm, table, red cylinder, yellow cube.
+    """PyBullet scene: a fixed-base arm (HOAP-3's right arm by default), table, red cylinder, yellow cube.
 
     Parameters
     ----------
@@ -173,9 +173,13 @@ class StackingWorld:
         Open the PyBullet GUI instead of DIRECT mode (needs a display).
     timestep : float
         Physics step (s).
+    robot : str
+        The arm (one of :data:`cuebench.sim.robot.arm.ROBOTS`; ``"hoap3"`` the paper's).
     """
 
-    def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP):
+    def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP,
+                 robot: str = "hoap3"):
+        self.arm_spec: Arm = get_arm(robot)
         p = _pybullet()
         self.p = p
         self.timestep = float(timestep)
@@ -197,14 +201,23 @@ class StackingWorld:
         p.setGravity(0, 0, -9.81, **c)
         p.setTimeStep(self.timestep, **c)
         p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, **c)
-        self.robot = p.loadURDF(str(urdf_path()), useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
+        spec = self.arm_spec
+        self.robot = p.loadURDF(str(spec.urdf()), list(spec.base_position), list(spec.base_orientation),
+                                useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, **c)
         info = [p.getJointInfo(self.robot, j, **c) for j in range(p.getNumJoints(self.robot, **c))]
         jidx = {i[1].decode(): i[0] for i in info}
         lidx = {i[12].decode(): i[0] for i in info}
-        self.arm = [jidx[n] for n in JOINT_NAMES]
-        self.finger = jidx[FINGER_JOINT]
-        self.hand = lidx[HAND_LINK]
+        self.arm = [jidx[n] for n in spec.joint_names]
+        self.fingers = [jidx[n] for n in spec.finger_joints]
+        self.hand = lidx[spec.hand_link]
+        self.wraps = [lidx[n] for n in spec.wrap_links]
         self.links = list(lidx.values())
+        gain = spec.position_gain
+        n = spec.n_joints
+        # Motor settings of single and coarse steps (_ProductionEpisode, _ReferenceEpisode).
+        kc, self.coarse_delay = coarse_gain(gain)
+        self.motor = dict(targetVelocities=[0.0] * n, forces=list(spec.effort), velocityGains=[spec.velocity_gain] * n)
+        self.gains = {1: [gain] * n, COARSE: [kc] * n}
         for link in self.links:
             p.changeDynamics(self.robot, link, lateralFriction=FRICTION, restitution=0.0, **c)
         self._build_objects(m)
@@ -234,14 +247,14 @@ class StackingWorld:
             p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
                              spinningFriction=ROLLING_FRICTION, **c)
         # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
-        for link in (self.hand, self.finger, self.arm[3]):
+        for link in self.wraps:
             p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
         self._grasp = None
         self._dirty = False
 
     # -- episode ---------------------------------------------------------------------------------
     def reset(self, situation: Situation, q0=None) -> None:
-        """Place the objects for ``situation`` and the arm at ``q0`` (4,) (default: a rest pose)."""
+        """Place the objects for ``situation`` and the arm at ``q0`` (n_joints,) (default: its rest pose)."""
         p, c = self.p, dict(physicsClientId=self.cid)
         # Overlapping objects, or objects off the reachable table area, are errors; any layout that
         # leaves the task possible is allowed (a learner may be tested on unusual situations).
@@ -256,15 +269,24 @@ class StackingWorld:
                 p.removeBody(body, **c)
             self._build_objects(dict(useMaximalCoordinates=True, **c))
         self.situation = situation
-        q0 = np.array([1.2, -0.25, 0.0, -1.4]) if q0 is None else q0
+        spec = self.arm_spec
+        q0 = np.array(spec.rest_pose) if q0 is None else q0
         for j, v in zip(self.arm, q0):
             p.resetJointState(self.robot, j, float(v), 0.0, **c)
-        p.resetJointState(self.robot, self.finger, float(FINGER_OPEN), 0.0, **c)
-        p.setJointMotorControl2(self.robot, self.finger, p.POSITION_CONTROL, float(FINGER_OPEN), force=0.5, **c)
+        for j, v in zip(self.fingers, spec.finger_open):
+            p.resetJointState(self.robot, j, float(v), 0.0, **c)
+        self.set_gripper(closed=False)
         for body, pos, yaw in ((self.cylinder, situation.cylinder, situation.cylinder_yaw),
                                (self.cube, situation.cube, situation.cube_yaw)):
             p.resetBasePositionAndOrientation(body, pos.tolist(), p.getQuaternionFromEuler([0, 0, yaw]), **c)
             p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], **c)
+
+    def set_gripper(self, closed: bool) -> None:
+        """Drive the fingers to their closed or open targets (position control, the arm's finger force)."""
+        p, spec = self.p, self.arm_spec
+        for j, v in zip(self.fingers, spec.finger_closed if closed else spec.finger_open):
+            p.setJointMotorControl2(self.robot, j, p.POSITION_CONTROL, float(v), force=spec.finger_force,
+                                    physicsClientId=self.cid)
 
     def hand_pose(self):
         """Hand link centre-of-mass frame: position (3,), quaternion (4,) (the constraint's parent frame)."""
@@ -315,7 +337,7 @@ class StackingWorld:
             p, c = self.p, dict(physicsClientId=self.cid)
             p.removeConstraint(self._grasp[0], **c)
             for link in self.links:
-                if link not in (self.hand, self.finger, self.arm[3]):
+                if link not in self.wraps:
                     p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 1, **c)
             self._grasp = None
 
@@ -326,8 +348,8 @@ class StackingWorld:
 
         Parameters
         ----------
-        q : ndarray of shape (n, 4)
-            Joint angles (rad) at times ``0, dt, ..., (n-1) dt``, inside the HOAP-3 ranges; the arm
+        q : ndarray of shape (n, n_joints)
+            Joint angles (rad) at times ``0, dt, ..., (n-1) dt``, inside the arm's ranges; the arm
             starts at ``q[0]``. Position control follows the linear interpolation at the physics rate.
         gripper : ndarray of shape (n,)
             Gripper command, 0 open .. 1 closed. Rising through 0.5 tries the grasp (it takes only if the
@@ -358,8 +380,8 @@ class StackingWorld:
             FINE_AROUND steps after it, away from gripper changes and while the objects sleep,
             Bullet takes one step of COARSE timesteps, its servo gain and command matched to the
             single steps'; and after the release the episode ends once both objects have been at
-            rest for ``REST_TIME`` while the rest of the commanded arm path passes at least
-            ``ARM_CLEARANCE`` from them (``stopped="at rest"``; the final poses are those at that
+            rest for ``REST_TIME`` while the rest of the commanded arm path passes at least the
+            arm's clearance (HOAP-3's ``ARM_CLEARANCE``) from them (``stopped="at rest"``; the final poses are those at that
             moment, ``tracking_error`` covers the trajectory up to it). Rendering simulates to the
             end either way. Success agrees on >= 99% of a fixed set of situations (tested).
 
@@ -389,10 +411,10 @@ class StackingWorld:
     def _commands(self, q, gripper, dt, situation, settle):
         """Check an episode's commands, reset the scene and resample them at the physics rate.
 
-        Returns the joint targets (n_all, 4), the gripper closed flags (n_all,) and the number of
+        Returns the joint targets (n_all, n_joints), the gripper closed flags (n_all,) and the number of
         steps of the trajectory proper (the rest holds its last command while settling).
         """
-        q = check_joint_trajectory(q, "q")
+        q = self.arm_spec.check_joints(q, "q")
         n = q.shape[0]
         if n < 2:
             raise CuebenchError("q: need at least 2 samples")
@@ -401,8 +423,8 @@ class StackingWorld:
         if not dt > 0:
             raise CuebenchError(f"dt: must be positive, got {dt}")
         speed = np.abs(np.diff(q, axis=0)).max() / dt
-        if speed > VELOCITY:
-            raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {VELOCITY} rad/s")
+        if speed > self.arm_spec.velocity:
+            raise CuebenchError(f"q: joint speed {speed:.2f} rad/s exceeds the servo limit {self.arm_spec.velocity} rad/s")
         if situation is None and self.situation is None:
             raise CuebenchError("situation: the world has no situation; pass one")
         self.reset(self.situation if situation is None else situation, q[0])
@@ -412,7 +434,7 @@ class StackingWorld:
         n_all = n_run + int(np.ceil(settle / self.timestep))
         ts = np.minimum(np.arange(n_all) * self.timestep, T)
         src = np.arange(n) * dt
-        Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(4)], -1)
+        Qc = np.stack([np.interp(ts, src, q[:, j]) for j in range(q.shape[1])], -1)
         return Qc, np.interp(ts, src, g) >= 0.5, n_run
 
     def _set_sleeping(self, body, asleep: bool) -> None:
@@ -530,8 +552,7 @@ class _Episode:
         """Move the finger; try the grasp at the first closing, release at an opening. True if the grasp missed."""
         w, p = self.w, self.w.p
         c = dict(physicsClientId=w.cid)
-        p.setJointMotorControl2(w.robot, w.finger, p.POSITION_CONTROL, float(FINGER_CLOSED if closed else FINGER_OPEN),
-                                force=0.5, **c)
+        w.set_gripper(closed)
         if closed and w._grasp is None and np.isnan(self.grasp_error):
             self.grasp_error = w._try_grasp()
             self.grasped = self.grasped or w._grasp is not None
@@ -586,19 +607,20 @@ class _Episode:
         along its commanded path from step ``i`` to the end. Only the upper arm can touch the
         released cylinder (the hand, finger and forearm never collide with it); anything can touch
         the cube."""
-        w = self.w
+        w, spec = self.w, self.w.arm_spec
         if self._path is None:
-            f = arm_frames(self.Qc[self.released:self.n_run])
-            self._path = f["shoulder"], f["elbow"], f["hand"]
-        shoulder, elbow, hand = self._path
-        k = min(i - self.released, len(elbow) - 1)
-        now = arm_frames(w.joint_positions()[None])
-        elbow, hand = np.vstack([now["elbow"], elbow[k:]]), np.vstack([now["hand"], hand[k:]])
+            self._path = spec.capsules(self.Qc[self.released:self.n_run])
+        path = self._path
+        k = min(i - self.released, len(path.hand) - 1)
+        now = spec.capsules(w.joint_positions()[None])
+        # Each moving segment end: the measured one, then the commanded path from step i on.
+        segments = [tuple(e if np.ndim(e) == 1 else np.vstack([n, e[k:]]) for e, n in zip(seg, seg_now))
+                    for seg, seg_now in zip(path.segments, now.segments)]
         pos = {b: np.array(w.p.getBasePositionAndOrientation(b, physicsClientId=w.cid)[0]) for b in (w.cylinder, w.cube)}
-        if _segment_distance(pos[w.cylinder], shoulder, elbow).min() < ARM_CLEARANCE:
+        if min(_segment_distance(pos[w.cylinder], a, b).min()
+               for (a, b), wraps in zip(segments, path.wraps) if not wraps) < spec.clearance:
             return False
-        return min(_segment_distance(pos[w.cube], shoulder, elbow).min(),
-                   _segment_distance(pos[w.cube], elbow, hand).min()) >= ARM_CLEARANCE
+        return min(_segment_distance(pos[w.cube], a, b).min() for a, b in segments) >= spec.clearance
 
     def _hold(self, grasp) -> None:
         """Move the grasp constraint with the hand: :meth:`StackingWorld._update_grasp` in fewer calls.
@@ -631,8 +653,7 @@ class _ReferenceEpisode(_Episode):
         w, p, Qc = self.w, self.w.p, self.Qc
         c = dict(physicsClientId=w.cid)
         targets = Qc.tolist()
-        motor = dict(targetVelocities=[0.0] * 4, forces=[EFFORT] * 4, positionGains=[POSITION_GAIN] * 4,
-                     velocityGains=[1.0] * 4, **c)
+        motor = dict(positionGains=w.gains[1], **w.motor, **c)
         closed, images, grasp = False, [], None
         for i in range(len(Qc)):
             p.setJointMotorControlArray(w.robot, w.arm, p.POSITION_CONTROL, targetPositions=targets[i], **motor)
@@ -652,23 +673,29 @@ class _ReferenceEpisode(_Episode):
         return images
 
 
-def _clear_steps(f: dict, cylinder, cube, offset=None) -> np.ndarray:
+def _clear_steps(f, clearance: float, cylinder, cube, offset=None) -> np.ndarray:
     """Per physics step, whether the commanded arm, and the cylinder it holds, touch nothing.
 
-    ``f``: :func:`arm_frames` of the commanded joints (n steps). Before the grasp (``offset``
-    None): the upper arm at least ARM_CLEARANCE from the resting ``cylinder`` centre (the hand,
-    finger and forearm never collide with it), the whole arm from the ``cube`` centre, and both
-    segments' ends above the table by their radius plus LAG. Holding: the same for the cube and
-    the table, and the held cylinder, upright at ``offset`` (3,) from the hand point in the
-    forearm frame, with its bottom LAG above the table and either LAG above the cube top or
-    horizontally clear of the cube by LAG.
+    ``f``: the arm's :class:`cuebench.sim.robot.arm.Capsules` along the commanded joints (n
+    steps). Before the grasp (``offset`` None): the segments that do not wrap the grasped
+    cylinder at least ``clearance`` from the resting ``cylinder`` centre (HOAP-3: the upper arm;
+    its hand, finger and forearm never collide with it), every segment from the ``cube`` centre,
+    and every segment's moving ends above the table by its radius plus LAG. Holding: the same
+    for the cube and the table, and the held cylinder, upright at ``offset`` (3,) from the hand
+    point in the hand frame (``hand_rot``), with its bottom LAG above the table and either LAG
+    above the cube top or horizontally clear of the cube by LAG.
     """
-    shoulder, elbow, hand = f["shoulder"], f["elbow"], f["hand"]
-    ok = np.minimum(_segment_distance(cube, shoulder, elbow), _segment_distance(cube, elbow, hand)) >= ARM_CLEARANCE
-    ok &= np.minimum(elbow[:, 2], hand[:, 2]) >= TABLE_Z + ARM_RADIUS + LAG
+    ok = np.ones(len(f.hand), bool)
+    for (a, b), radius in zip(f.segments, f.radii):
+        ok &= _segment_distance(cube, a, b) >= clearance
+        ok &= np.min([e[:, 2] for e in (a, b) if np.ndim(e) == 2], axis=0) >= TABLE_Z + radius + LAG
     if offset is None:
-        return ok & (_segment_distance(cylinder, shoulder, elbow) >= ARM_CLEARANCE)
-    centre = hand + np.einsum("nij,j->ni", f["R4"], offset)
+        for (a, b), wraps in zip(f.segments, f.wraps):
+            if not wraps:
+                ok &= _segment_distance(cylinder, a, b) >= clearance
+        return ok
+    hand = f.hand
+    centre = hand + np.einsum("nij,j->ni", f.hand_rot, offset)
     bottom = centre[:, 2] - CYL_HEIGHT / 2
     above_cube = bottom >= cube[2] + CUBE_SIZE / 2 + LAG
     beside_cube = np.linalg.norm(centre[:, :2] - cube[:2], axis=1) >= CYL_RADIUS + CUBE_SIZE / np.sqrt(2) + LAG
@@ -713,14 +740,14 @@ class _ProductionEpisode(_Episode):
         # Clear over the block and FINE_AROUND steps after it: the arm's small lead or lag after
         # coarse steps dies out (by (1 - kp)^FINE_AROUND) before anything can touch.
         ahead = min(hi + FINE_AROUND, n)
-        clear = _clear_steps(arm_frames(self.Qc[lo:ahead]), cyl, cube, offset)
+        clear = _clear_steps(w.arm_spec.capsules(self.Qc[lo:ahead]), w.arm_spec.clearance, cyl, cube, offset)
         clear = np.r_[clear, np.ones(hi + FINE_AROUND - ahead, bool)]
         m = (hi - lo) // K
         window = np.lib.stride_tricks.sliding_window_view(clear, K + FINE_AROUND)[:m * K:K]
         first = lo + K * np.flatnonzero(window.all(axis=1))
         # The command aimed at: the path COARSE_DELAY steps before the block's last step, so that
         # along a steady motion the arm lags its command as much as with single steps.
-        t = first + K - 1 - COARSE_DELAY
+        t = first + K - 1 - w.coarse_delay
         a = (t - np.floor(t))[:, None]
         aim = (1 - a) * self.Qc[np.floor(t).astype(int)] + a * self.Qc[np.floor(t).astype(int) + 1]
         for i, q in zip(first.tolist(), aim.tolist()):
@@ -743,8 +770,7 @@ class _ProductionEpisode(_Episode):
         targets, gc = Qc.tolist(), self.Gc.tolist()
         starts = self._coarse_starts()
         control, step, joint_states = p.setJointMotorControlArray, p.stepSimulation, p.getJointStates
-        mode, zero, forces, kd = p.POSITION_CONTROL, [0.0] * 4, [EFFORT] * 4, [1.0] * 4
-        gains = {1: [POSITION_GAIN] * 4, K: [_KC] * 4}
+        mode, motor, gains = p.POSITION_CONTROL, w.motor, w.gains
         closed, images, grasp, k_now, sent = False, [], None, 1, None
         stop_at_rest, n_run, n, i = self.stop_at_rest, self.n_run, len(targets), 0
         # The clearance assumes the objects where they rest: an object woken by a touch (or a
@@ -758,8 +784,7 @@ class _ProductionEpisode(_Episode):
                 k_now, sent = k, None
             aim = starts[i] if k > 1 else targets[i]
             if sent != aim:
-                control(robot, arm, mode, targetPositions=aim, targetVelocities=zero, forces=forces,
-                        positionGains=gains[k], velocityGains=kd, physicsClientId=cid)
+                control(robot, arm, mode, targetPositions=aim, positionGains=gains[k], **motor, physicsClientId=cid)
                 sent = aim
             if gc[i] != closed:
                 closed = gc[i]
@@ -787,11 +812,11 @@ class _ProductionEpisode(_Episode):
         return images
 
     def _held_offset(self) -> np.ndarray:
-        """The held cylinder's centre from the hand point in the forearm frame (3,), as measured now."""
+        """The held cylinder's centre from the hand point in the hand frame (3,), as measured now."""
         w = self.w
-        f = arm_frames(w.joint_positions()[None])
+        f = w.arm_spec.capsules(w.joint_positions()[None])
         cyl = np.array(w.p.getBasePositionAndOrientation(w.cylinder, physicsClientId=w.cid)[0])
-        return f["R4"][0].T @ (cyl - f["hand"][0])
+        return f.hand_rot[0].T @ (cyl - f.hand[0])
 
 
 def _conjugate(q) -> tuple:
