@@ -39,6 +39,7 @@ from cuebench.sim.loop.bayes_priors import (
 )
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
+from cuebench.sim.robot.arm import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
@@ -242,7 +243,7 @@ def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
 
 def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
                    cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False,
-                   spread: float | None = None, cue_reliability=None) -> xr.Dataset:
+                   spread: float | None = None, cue_reliability=None, robot: str = "hoap3") -> xr.Dataset:
     """Run every condition in every session on the same situations; the outcomes as a Dataset.
 
     Parameters
@@ -259,6 +260,8 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     spread : near-copies of one situation with this spread (m) whatever the profile (None: the profile's)
     cue_reliability : None (drawn per session from the profile's population), a number in [0, 1]
         (gaze and stress probabilities, no jitter) or a :class:`CueReliability`
+    robot : the arm that reproduces (:data:`cuebench.sim.robot.arm.ROBOTS`), with its own IK;
+        HOAP-3 (the paper's) by default
     """
     from joblib import delayed
 
@@ -269,6 +272,8 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
                               cue_reliability=cue_reliability)
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
+    # The paper's arm reproduces with the defaults of reproduce(); another arm with its own IK.
+    arm = {} if check_robot(robot) == "hoap3" else dict(robot=robot, ik_method=get_arm(robot).ik_methods[0])
     t0 = time.perf_counter()
     shared = _shared_priors(conditions)
     with backend(scheduler):
@@ -277,7 +282,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
                            for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
         prep, prep_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
         t_prep = time.perf_counter()
-        tasks = [delayed(_cpu_timed)(run_episode, model, sit, kw)
+        tasks = [delayed(_cpu_timed)(run_episode, model, sit, dict(kw, **arm))
                  for sits, plans, _ in prep for model, kw in plans for sit in sits]
         timed = _parallel(tasks, len(tasks), int(jobs), scheduler, progress, "episodes")
         rows, episodes_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
@@ -286,7 +291,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     ds = to_dataset(rows, [c.name for c in conditions], sess, [p[0] for p in prep])
     ds = with_demonstrated(ds, [p[2] for p in prep])
     rel = check_cue_reliability(cue_reliability)
-    ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__,
+    ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__, robot=robot,
                     spread=-1.0 if spread is None else float(spread),
                     cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
                     cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),

@@ -6,6 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 URDF_NAME = "hoap3_right_arm.urdf"
+#: The arms, by the name the commands take (``--robot``); the first (the paper's) is the default.
+ROBOTS = ("hoap3", "panda")
 
 
 def urdf_path() -> Path:

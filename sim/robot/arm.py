@@ -17,9 +17,7 @@ from pathlib import Path
 import numpy as np
 from cuebench.models.checks import as_float_array
 from cuebench.models.errors import CuebenchError
-
-#: The arms, by the name the commands take (``--robot``); the first is the default.
-ROBOTS = ("hoap3", "panda")
+from cuebench.sim.robot import ROBOTS
 
 
 @dataclass(frozen=True)

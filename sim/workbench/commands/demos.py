@@ -5,6 +5,7 @@ from pathlib import Path
 
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.teacher.profiles import GAZE_ERRORS
+from cuebench.sim.workbench.commands._robot_option import add_robot_argument
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "demos"
@@ -21,6 +22,28 @@ def configure(parser) -> None:
     parser.add_argument("--gaze-error", default=None,
                         help=f"robustness option: {', '.join(g for g in GAZE_ERRORS if g)} (default: none)")
     parser.add_argument("--sensor-noise", type=float, default=1.0, help="scale of the orientation-sensor errors (default 1)")
+    add_robot_argument(parser, "the set is for: the teacher demonstrates on HOAP-3's body (joints), another arm's "
+                               "joint angles along each demonstrated hand path (its IK) are added as robot_joints")
+
+
+def with_robot_joints(ds, robot: str):
+    """``ds`` with ``robot_joints (demo, time, robot_joint)``: ``robot``'s IK along each demonstrated hand path.
+
+    Raises :class:`CuebenchError` if a demonstration leaves the arm's reach (IK error over 1 mm).
+    """
+    import numpy as np
+    from cuebench.sim.robot.arm import get_arm
+
+    arm = get_arm(robot)
+    hand = ds["hand"].transpose("demo", "time", "space").values
+    q = np.empty(hand.shape[:2] + (arm.n_joints,))
+    for d, path in enumerate(hand):
+        q[d], ok = arm.solve(path, {}, None, arm.ik_methods[0])
+        if not ok.all():
+            raise CuebenchError(f"--robot: demonstration {d} leaves the {robot} arm's reach")
+    out = ds.assign(robot_joints=(("demo", "time", "robot_joint"), q)).assign_coords(robot_joint=list(arm.joint_names))
+    out.attrs["robot"] = robot
+    return out
 
 
 def run(args) -> int:
@@ -44,7 +67,9 @@ def run(args) -> int:
     teacher = teacher_from_args(args, seed=args.seed, gaze_error=args.gaze_error,
                                 sensor_noise=args.sensor_noise)
     ds = teacher.demo_set(args.n, n_steps=args.steps, duration=args.duration)
+    if args.robot != "hoap3":
+        ds = with_robot_joints(ds, args.robot)
     save_demo_set(ds, out)
     print(f"wrote {out}: {args.n} demonstrations by the {args.teacher} teacher (seed {args.seed}), "
-          f"{args.steps} steps over {args.duration:g} s")
+          f"{args.steps} steps over {args.duration:g} s" + ("" if args.robot == "hoap3" else f", for the {args.robot}"))
     return 0

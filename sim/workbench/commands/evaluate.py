@@ -5,6 +5,7 @@ import json
 import sys
 
 from cuebench.models.errors import CuebenchError
+from cuebench.sim.workbench.commands._robot_option import add_robot_argument
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "evaluate"
@@ -25,7 +26,9 @@ def configure(p):
     p.add_argument("--bic-points", type=float, default=None,
                    help="select K by the BIC with this many independent points per demonstration "
                         "(default: the paper's BIC over all points)")
-    p.add_argument("--ik", choices=("geometric", "jacobian"), default="geometric")
+    add_robot_argument(p, "that reproduces the skill")
+    p.add_argument("--ik", choices=("geometric", "jacobian", "nullspace"), default=None,
+                   help="IK: HOAP-3 geometric (default) or jacobian; the Panda nullspace (its only one, default)")
     p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address: runs the sweep on that cluster, whose workers run this project's "
@@ -33,6 +36,18 @@ def configure(p):
                         "local worker processes, which open no port)")
     p.add_argument("--json", required=True, help="output JSON file (written atomically)")
     p.add_argument("--no-progress", action="store_true")
+
+
+def _ik_option(robot: str, ik):
+    """``--ik`` checked against the arm (None: its first IK)."""
+    from cuebench.sim.robot.arm import get_arm
+
+    methods = get_arm(robot).ik_methods
+    if ik is None:
+        return methods[0]
+    if ik not in methods:
+        raise CuebenchError(f"--ik: the {robot} arm has {', '.join(methods)}, got {ik!r}")
+    return ik
 
 
 def run(args) -> int:
@@ -46,11 +61,12 @@ def run(args) -> int:
     if args.bayes_model and args.priors != "bayes":
         raise CuebenchError("--bayes-model goes with --priors bayes")
     teacher_from_args(args)  # bad teacher settings fail here, named by option
+    ik = _ik_option(args.robot, args.ik)
     if args.bic_points is not None and not args.bic_points >= 1:
         raise CuebenchError(f"--bic-points: need at least 1 independent point per demonstration, got {args.bic_points}")
     res = evaluate(args.teacher, args.demos, args.priors, args.situations, args.seed, alpha=args.alpha,
                    spread=args.spread, cue_reliability=args.cue_reliability, bic_points=args.bic_points,
-                   covariance=args.covariance, ik_method=args.ik, bayes_model=args.bayes_model, jobs=args.jobs,
+                   covariance=args.covariance, ik_method=ik, robot=args.robot, bayes_model=args.bayes_model, jobs=args.jobs,
                    scheduler=args.scheduler, progress=not args.no_progress and sys.stderr.isatty())
     write_json(res, args.json)
     lo, hi = res["ci95"]

@@ -5,6 +5,7 @@ import json
 import sys
 
 from cuebench.models.errors import CuebenchError
+from cuebench.sim.workbench.commands._robot_option import add_robot_argument
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "experiment"
@@ -23,6 +24,7 @@ def configure(p):
     p.add_argument("--seed", type=int, default=None,
                    help="base seed; session i's seed derives from it and i (default: the evaluation base seed)")
     p.add_argument("--alpha", type=float, default=0.5, help="Eq. 3 weight of the alpha condition, in [0, 1)")
+    add_robot_argument(p, "that reproduces the skill in every condition")
     p.add_argument("--no-cues", action="store_true", help="teacher sessions without cue traces (only 'none' runs)")
     p.add_argument("--jobs", type=int, default=1, help="parallel worker processes")
     p.add_argument("--scheduler", default=None,
@@ -73,7 +75,7 @@ def run(args) -> int:
     ds = run_protocol_experiment(args.teacher, args.demos, conditions, args.sessions, args.situations, seed,
                                  alpha=args.alpha, cues=not args.no_cues, jobs=args.jobs,
                                  scheduler=args.scheduler, progress=progress, spread=args.spread,
-                                 cue_reliability=args.cue_reliability)
+                                 cue_reliability=args.cue_reliability, robot=args.robot)
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
     write_netcdf(ds, args.out)
     if summary is not None:
