@@ -39,7 +39,7 @@
 # Learning curves and kinesthetic scaffolding over sessions are in study 09.
 
 # %%
-# needs: experiment_naive experiment_expert  (derived data in data/processed this study reads; the report builds it first)
+# needs: experiment_naive experiment_expert experiment_panda  (derived data in data/processed this study reads; the report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 from cuebench.sim.loop import population_experiments
@@ -102,6 +102,37 @@ for name, (ds, _) in runs.items():
                      "episodes with a grasp error > 20 mm": float((e["grasp_error"] > 0.02).mean()),
                      "median drop error (mm)": 1e3 * float(e["drop_error"].median(skipna=True))})
 display(pd.DataFrame(rows).round(3))
+
+# %% [markdown]
+# ## A second arm: the Franka Panda
+# The skill is learned in task space (object frames), so another arm reproduces the same
+# demonstrations through its own IK (`cuebench experiment --robot panda`): the Panda of
+# `pybullet_data`, mounted behind the table so that the situations (their HOAP-3 size) lie in its
+# workspace, its redundancy resolved in the null space toward a comfortable posture. The design is
+# small (the expert design's first sessions, 5 new situations each: the Panda's episodes cost about
+# twice HOAP-3's); HOAP-3's numbers beside it are from the expert design's same sessions.
+
+# %%
+panda_ds, panda_s = population_experiments.load("panda")
+hoap_ds = runs["expert"][0].isel(session=slice(0, panda_ds.sizes["session"]))
+rows = []
+for robot, e_ds, summ in (("HOAP-3", hoap_ds, None), ("Panda", panda_ds, panda_s)):
+    for cond in e_ds["condition"].values:
+        e = e_ds["success"].sel(condition=cond)
+        k, n = int(e.sum()), int(e.size)
+        row = {"arm": robot, "condition": str(cond), "sessions x situations": f"{e_ds.sizes['session']} x "
+               f"{e_ds.sizes['situation']}", "success": k / n}
+        if summ is not None:
+            pop = summ["conditions"][str(cond)]["population"]
+            row.update({"new session (mean)": pop["mean"], "94% HDI": tuple(round(v, 2) for v in pop["hdi94"])})
+        rows.append(row)
+display(pd.DataFrame(rows).round(3))
+print(f"Panda success model converged: {panda_s['diagnostics']['converged']}")
+for cond, c in panda_s["conditions"].items():
+    studies.headline(f"success_panda_expert6_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
+                     ci=c["population"]["hdi94"], scope=f"{panda_ds.sizes['session']} evaluation sessions",
+                     description=f"the Franka Panda, expert teacher, 6 demos, {cond}: population success in a new "
+                                 f"session (94% HDI; {panda_ds.sizes['session']} sessions x {panda_ds.sizes['situation']})")
 
 # %% [markdown]
 # ## One reproduction, animated

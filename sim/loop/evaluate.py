@@ -26,7 +26,7 @@ from cuebench.models.fusion import check_alpha
 from cuebench.models.io import write_json
 from cuebench.models.skill import SkillModel
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
-from cuebench.sim.loop.reproduce import learn, reproduce
+from cuebench.sim.loop.reproduce import learn, learn_joint_prior, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
 from cuebench.sim.robot.arm import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
@@ -254,6 +254,8 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
     kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
     if robot != "hoap3":
         kwargs["robot"] = robot
+    if ik_method == "jacobian":   # the joint-space constraint, from the same demonstrations
+        kwargs["joint_prior"] = learn_joint_prior(demos, random_state=seeds(seed)["model"] % (2 ** 31))
     bayes_info = None
     if priors == "bayes":
         scale, bayes_info = covariance_scale(demos, model, which=bayes_model, seed=seed, **(bayes_kwargs or {}))

@@ -6,7 +6,9 @@ the development sessions the constants were tuned on):
 
 - ``naive``: the naive teacher, 5 demonstrations, the conditions ``none, alpha,
   alpha-tuned, bayes, bayes-point, bayes-placebo``, 20 sessions x 20 new situations;
-- ``expert``: the expert teacher, 6 demonstrations, ``none, alpha``, 20 sessions x 10.
+- ``expert``: the expert teacher, 6 demonstrations, ``none, alpha``, 20 sessions x 10;
+- ``panda``: the expert design's first 4 sessions (the same demonstrations), 5 new situations
+  each, reproduced by the Franka Panda (:mod:`cuebench.sim.robot.panda`) instead of HOAP-3.
 
 Each is derived data (:class:`cuebench.sim.derived.Derived`): the outcomes as NetCDF
 (``experiment_<name>.nc``, :func:`cuebench.sim.loop.experiment.to_dataset`) and the
@@ -45,6 +47,9 @@ DESIGNS = {
     # 10 situations: the expert question needs sessions (>= 20), and its episodes are the dearest
     "expert": {"teacher": "expert", "n_demos": 6, "n_sessions": 20, "n_situations": 10,
                "conditions": "none,alpha", "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED},
+    # The second arm, small: its episodes cost about twice HOAP-3's (seven joints, a heavier scene).
+    "panda": {"teacher": "expert", "n_demos": 6, "n_sessions": 4, "n_situations": 5,
+              "conditions": "none,alpha", "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED, "robot": "panda"},
 }
 #: Everything an episode or a session's preparation runs through.
 CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
@@ -52,7 +57,7 @@ CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/deri
 JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
 #: Expected build time (s) on one core, the report scheduler's last fallback
 #: (:mod:`cuebench.sim.workbench.report.expected_times`).
-EXPECTED_S = {"naive": 336.0, "expert": 135.0}
+EXPECTED_S = {"naive": 336.0, "expert": 135.0, "panda": 90.0}
 #: Posterior draws per chain of the success model.
 DRAWS = 1000
 
@@ -81,7 +86,8 @@ def run_design(name: str, jobs: int = 1, progress: bool = False) -> xr.Dataset:
         raise CuebenchError(f"unknown experiment design {name!r}; known: {', '.join(DESIGNS)}")
     d = DESIGNS[name]
     return run_protocol_experiment(d["teacher"], d["n_demos"], d["conditions"], d["n_sessions"], d["n_situations"],
-                                   d["base_seed"], alpha=d["alpha"], jobs=jobs, progress=progress)
+                                   d["base_seed"], alpha=d["alpha"], jobs=jobs, progress=progress,
+                                   **({"robot": d["robot"]} if "robot" in d else {}))
 
 
 def _builder(name: str):
@@ -113,12 +119,14 @@ def _derived(name: str) -> Derived:
                    inputs=lambda: _inputs(name), check=_check, companions=(f"experiment_{name}.json",),
                    needs=_needs(name), expected_s=EXPECTED_S[name],
                    description=f"{d['teacher']} teacher, {d['n_demos']} demos, {d['conditions']}: "
-                               f"{d['n_sessions']} evaluation sessions x {d['n_situations']} situations")
+                               f"{d['n_sessions']} evaluation sessions x {d['n_situations']} situations"
+                               + (f", the {d['robot']} arm" if "robot" in d else ""))
 
 
 NAIVE_EXPERIMENT = _derived("naive")
 EXPERT_EXPERIMENT = _derived("expert")
-EXPERIMENTS = {"naive": NAIVE_EXPERIMENT, "expert": EXPERT_EXPERIMENT}
+PANDA_EXPERIMENT = _derived("panda")
+EXPERIMENTS = {"naive": NAIVE_EXPERIMENT, "expert": EXPERT_EXPERIMENT, "panda": PANDA_EXPERIMENT}
 
 
 def load(name: str) -> tuple[xr.Dataset, dict]:

@@ -5,9 +5,11 @@ relative to the object) with a GMM (K by BIC), and the robot channels (time,
 gripper command, elbow elevation) with another; generalize with GMR; for a new
 situation map each frame to the world, fuse by the product of Gaussians, take
 the gripper command and the elbow elevation from their GMR, solve IK (the
-paper's geometric method with the elevation, or the Jacobian/Lagrange method
-weighting hand targets by the inverse of the fused covariance) and execute in
-PyBullet. Priors on the covariances: ``"none"``, ``"alpha"`` (Eq. 3) or
+paper's geometric method with the elevation, or the Jacobian/Lagrange method of
+its reference [10]: the fused hand targets weighted by the inverse of their
+covariance and the GMR of the demonstrated joint angles, :func:`learn_joint_prior`,
+by the inverse of its) and execute in PyBullet, on HOAP-3 or another arm
+(:mod:`cuebench.sim.robot.arm`). Priors on the covariances: ``"none"``, ``"alpha"`` (Eq. 3) or
 ``"scale"``/``"bayes"`` (a Bayesian model's posterior covariance scale).
 """
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import xarray as xr
 from cuebench.models.data import validate_demo_set
 from cuebench.models.errors import CuebenchError
+from cuebench.models.gmm import GMM
 from cuebench.models.skill import Generalization, SkillModel
 from cuebench.sim.loop.run_cache import memo_fit
 from cuebench.sim.robot import ik
@@ -56,6 +59,29 @@ def learn(ds: xr.Dataset, *, k_range=range(2, 11), covariance: str = "paper", ra
 
 
 @dataclass
+class JointPrior:
+    """The joint-space constraint of the Jacobian IK: a GMM over (time, joint angles) of the demonstrations."""
+
+    gmm: GMM
+
+    def at(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """GMR of the joint angles at ``times`` (T,): means (T, 4) and covariances (T, 4, 4) (rad, rad^2)."""
+        t = np.asarray(times, float).reshape(-1, 1)
+        return self.gmm.regress(t, [0], [1, 2, 3, 4])
+
+
+def learn_joint_prior(ds: xr.Dataset, *, k_range=range(2, 11), random_state: int = 0) -> JointPrior:
+    """Fit :class:`JointPrior` on the demonstrations' HOAP-3 joint angles (``joints``; K by BIC, as the skill's GMMs)."""
+    ds = validate_demo_set(ds, min_demos=2)
+    if "joints" not in ds:
+        raise CuebenchError("demonstration set: missing variable 'joints' (needed for the joint-space constraint)")
+    q = ds["joints"].transpose("demo", "time", "joint").values
+    t = ds["time"].values
+    X = np.hstack([np.tile(t, q.shape[0])[:, None], q.reshape(-1, q.shape[2])])
+    return JointPrior(memo_fit(GMM(k_range, random_state=random_state), X))
+
+
+@dataclass
 class Plan:
     """What the robot will execute: the fused skill, joint trajectory and gripper command."""
 
@@ -69,8 +95,12 @@ class Plan:
 
 
 def plan(model: SkillModel, situation: Situation, *, priors: str = "none", alpha: float = 0.5,
-         cov_scale=None, ik_method: str = "geometric", robot: str = "hoap3") -> Plan:
-    """Generalize the skill to ``situation`` and solve ``robot``'s IK along the fused path."""
+         cov_scale=None, ik_method: str = "geometric", robot: str = "hoap3",
+         joint_prior: JointPrior | None = None) -> Plan:
+    """Generalize the skill to ``situation`` and solve ``robot``'s IK along the fused path.
+
+    ``joint_prior`` (:func:`learn_joint_prior`) is the joint-space constraint ``ik_method="jacobian"`` needs.
+    """
     arm = get_arm(robot)
     if ik_method not in arm.ik_methods:
         raise CuebenchError(f"ik: must be one of {arm.ik_methods} for the {robot} arm, got {ik_method!r}")
@@ -78,7 +108,12 @@ def plan(model: SkillModel, situation: Situation, *, priors: str = "none", alpha
     kind = {"bayes": "scale"}.get(priors, priors)
     g = model.generalize(situation.objects(), priors=kind, alpha=alpha, cov_scale=cov_scale)
     target = g.mean
-    q, ok = arm.solve(target, g.channels, g.cov, ik_method)
+    joints = None
+    if ik_method == "jacobian":
+        if joint_prior is None:
+            raise CuebenchError("ik: the Jacobian IK needs the joint-space constraint (joint_prior, learn_joint_prior)")
+        joints = joint_prior.at(g.times)
+    q, ok = arm.solve(target, g.channels, g.cov, ik_method, joints=joints)
     dt = float(g.times[1] - g.times[0])
     q, sat = rate_limit(q, dt, 0.95 * arm.velocity)
     err = np.linalg.norm(arm.forward(q) - target, axis=1)
@@ -133,10 +168,12 @@ def execute(p: Plan, situation: Situation, world: StackingWorld | None = None, r
 
 def reproduce(model: SkillModel, situation: Situation, world: StackingWorld | None = None, *,
               priors: str = "none", alpha: float = 0.5, cov_scale=None, ik_method: str = "geometric",
-              robot: str = "hoap3", keep_plan: bool = False, **render) -> Result:
+              robot: str = "hoap3", joint_prior: JointPrior | None = None, keep_plan: bool = False,
+              **render) -> Result:
     """Plan and execute one reproduction; record success, grasp and drop errors, IK quality."""
     t0 = time.perf_counter()
-    p = plan(model, situation, priors=priors, alpha=alpha, cov_scale=cov_scale, ik_method=ik_method, robot=robot)
+    p = plan(model, situation, priors=priors, alpha=alpha, cov_scale=cov_scale, ik_method=ik_method, robot=robot,
+             joint_prior=joint_prior)
     out, reason = execute(p, situation, world, robot, **render)
     return Result(success=bool(out.success), grasped=bool(out.grasped),
                   grasp_error=float(out.grasp_error), drop_error=float(out.drop_error),

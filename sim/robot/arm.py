@@ -86,7 +86,7 @@ class Arm(ABC):
         """The collision envelope of configurations ``Q`` (n, n_joints) (:class:`Capsules`)."""
 
     @abstractmethod
-    def solve(self, target, channels: dict, cov=None, ik_method: str = "geometric"):
+    def solve(self, target, channels: dict, cov=None, ik_method: str = "geometric", joints=None):
         """IK along a fused hand path.
 
         Parameters
@@ -99,6 +99,8 @@ class Arm(ABC):
             The fused covariance of the targets (used by ``ik_method="jacobian"``).
         ik_method : str
             One of the arm's :attr:`ik_methods`.
+        joints : tuple of ndarray (T, n_joints) and (T, n_joints, n_joints), or None
+            A joint-space constraint: means and covariances (the GMR of demonstrated joint angles).
 
         Returns
         -------

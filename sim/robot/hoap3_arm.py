@@ -51,12 +51,18 @@ class Hoap3(Arm):
         return Capsules(segments=((f["shoulder"], f["elbow"]), (f["elbow"], f["hand"])), radii=(r, r),
                         wraps=(False, True), hand=f["hand"], hand_rot=f["R4"])
 
-    def solve(self, target, channels: dict, cov=None, ik_method: str = "geometric"):
+    def solve(self, target, channels: dict, cov=None, ik_method: str = "geometric", joints=None):
+        """``geometric``: the closed form with the skill's elbow elevation channel. ``jacobian`` (the
+        paper's [10]): :func:`cuebench.sim.robot.ik.track` with the task constraint weighted by the inverse
+        fused covariance ``cov`` and the joint-space constraint ``joints`` (the GMR of the demonstrated
+        joint angles, means and covariances) by the inverse of its covariance, started from the
+        closed form's first configuration."""
         if ik_method not in self.ik_methods:
             raise CuebenchError(f"ik: must be one of {self.ik_methods}, got {ik_method!r}")
         q, ok = ik.geometric(target, channels["elevation"], strict=False)
         if ik_method == "jacobian":
-            # Task constraint weighted by the inverse fused covariance; the geometric solution with the
-            # demonstrated elevation is the (weak) joint-space constraint that resolves the redundancy.
-            q = ik.track(target, cov, q_targets=q, q_weights=np.full(4, 1e-4), q0=q[0])
+            if joints is None:
+                raise CuebenchError("ik: the Jacobian IK needs a joint-space constraint (joints)")
+            q_mean, q_cov = joints
+            q = ik.track(target, cov, q_targets=q_mean, q_weights=np.linalg.inv(q_cov), q0=q[0])
         return np.clip(q, JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1]), ok

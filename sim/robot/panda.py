@@ -181,7 +181,7 @@ class Panda(Arm):
         return Capsules(segments=segments, radii=(LINK_RADIUS,) * 3 + (HAND_RADIUS,),
                         wraps=(False, False, False, True), hand=f[HAND_LINK], hand_rot=f["hand_rot"])
 
-    def solve(self, target, channels: dict, cov=None, ik_method: str = "nullspace"):
+    def solve(self, target, channels: dict, cov=None, ik_method: str = "nullspace", joints=None):
         if ik_method not in self.ik_methods:
             raise CuebenchError(f"ik: must be one of {self.ik_methods} for the Panda, got {ik_method!r}")
         q, err = track(target)
