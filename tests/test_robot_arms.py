@@ -118,3 +118,36 @@ def test_robot_option_errors_are_one_line(tmp_path, monkeypatch, capsys, args, m
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("cuebench: error:") and msg in lines[0], lines
     assert list(tmp_path.iterdir()) == []
+
+
+def test_hoap3_jacobian_ik_weighs_task_and_joint_constraints_by_their_covariances():
+    """The paper's [10]: a tight joint-space constraint wins over a loose task one, and the other way round."""
+    arm = get_arm("hoap3")
+    rng = np.random.default_rng(4)
+    Q = np.linspace([0.9, -0.3, 0.1, -1.2], [1.1, -0.5, 0.2, -1.0], 15)
+    X = forward_batch(Q)
+    elev = {"elevation": np.zeros(15)}
+    other = Q + rng.uniform(-0.05, 0.05, Q.shape)      # a joint target away from the path's configurations
+    tight, loose = np.broadcast_to(1e-10 * np.eye(4), (15, 4, 4)), np.broadcast_to(1e2 * np.eye(4), (15, 4, 4))
+    task_loose, task_tight = np.broadcast_to(1e2 * np.eye(3), (15, 3, 3)), np.broadcast_to(1e-10 * np.eye(3), (15, 3, 3))
+    q, _ = arm.solve(X, elev, task_loose, "jacobian", joints=(other, tight))
+    assert np.allclose(q, other, atol=1e-4)
+    q, _ = arm.solve(X, elev, task_tight, "jacobian", joints=(other, loose))
+    assert np.allclose(forward_batch(q), X, atol=1e-4)
+    with pytest.raises(CuebenchError, match="joint-space constraint"):
+        arm.solve(X, elev, task_tight, "jacobian")
+
+
+def test_joint_prior_follows_the_demonstrated_joints():
+    from cuebench.sim.loop.reproduce import learn_joint_prior
+    from cuebench.sim.teacher.demonstrator import Teacher
+
+    ds = Teacher("expert", seed=5).demo_set(4, n_steps=60, duration=8.0)
+    prior = learn_joint_prior(ds)
+    mean, cov = prior.at(ds["time"].values)
+    q = ds["joints"].transpose("demo", "time", "joint").values
+    assert mean.shape == (60, 4) and cov.shape == (60, 4, 4)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    # the regression stays within the demonstrations' spread (plus a margin for the mixture's smoothing)
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    assert np.all((mean > lo - 0.15) & (mean < hi + 0.15))
