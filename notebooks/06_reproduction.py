@@ -113,6 +113,8 @@ display(pd.DataFrame(rows).round(3))
 # twice HOAP-3's); HOAP-3's numbers beside it are from the expert design's same sessions.
 
 # %%
+from cuebench.sim.loop.evaluate import wilson  # noqa: E402
+
 panda_ds, panda_s = population_experiments.load("panda")
 hoap_ds = runs["expert"][0].isel(session=slice(0, panda_ds.sizes["session"]))
 rows = []
@@ -121,7 +123,8 @@ for robot, e_ds, summ in (("HOAP-3", hoap_ds, None), ("Panda", panda_ds, panda_s
         e = e_ds["success"].sel(condition=cond)
         k, n = int(e.sum()), int(e.size)
         row = {"arm": robot, "condition": str(cond), "sessions x situations": f"{e_ds.sizes['session']} x "
-               f"{e_ds.sizes['situation']}", "success": k / n}
+               f"{e_ds.sizes['situation']}", "success": k / n,
+               "pooled 95% (Wilson)": tuple(round(v, 2) for v in wilson(k, n))}
         if summ is not None:
             pop = summ["conditions"][str(cond)]["population"]
             row.update({"new session (mean)": pop["mean"], "94% HDI": tuple(round(v, 2) for v in pop["hdi94"])})
