@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.robot import panda
-from cuebench.sim.robot.arm import ROBOTS, get_arm
+from cuebench.sim.robot import ROBOTS
+from cuebench.sim.robot.arms import get_arm
 from cuebench.sim.robot.kinematics import arm_frames, forward_batch
 from hypothesis import given, settings
 from hypothesis import strategies as st

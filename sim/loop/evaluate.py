@@ -28,7 +28,7 @@ from cuebench.models.skill import SkillModel
 from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, learn_joint_prior, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
-from cuebench.sim.robot.arm import check_robot, get_arm
+from cuebench.sim.robot.arms import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import Situation, cube_z, cylinder_z, nearest_distance, situation_features
@@ -178,7 +178,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     :func:`cuebench.sim.world.situations.situation_features`) and each outcome's ``novelty``
     (distance to the nearest demonstrated situation, m). ``bic_points`` selects K by the BIC with
     an effective sample size (:func:`cuebench.sim.loop.reproduce.learn`); None is the paper's BIC.
-    ``robot`` is the arm that reproduces (:data:`cuebench.sim.robot.arm.ROBOTS`; HOAP-3 the paper's).
+    ``robot`` is the arm that reproduces (:data:`cuebench.sim.robot.ROBOTS`; HOAP-3 the paper's).
     """
 
     # inputs are checked before they form the cache key, so bad ones fail with the same clear errors

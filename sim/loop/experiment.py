@@ -39,7 +39,7 @@ from cuebench.sim.loop.bayes_priors import (
 )
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
-from cuebench.sim.robot.arm import check_robot, get_arm
+from cuebench.sim.robot.arms import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
@@ -260,7 +260,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     spread : near-copies of one situation with this spread (m) whatever the profile (None: the profile's)
     cue_reliability : None (drawn per session from the profile's population), a number in [0, 1]
         (gaze and stress probabilities, no jitter) or a :class:`CueReliability`
-    robot : the arm that reproduces (:data:`cuebench.sim.robot.arm.ROBOTS`), with its own IK;
+    robot : the arm that reproduces (:data:`cuebench.sim.robot.ROBOTS`), with its own IK;
         HOAP-3 (the paper's) by default
     """
     from joblib import delayed

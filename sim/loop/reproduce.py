@@ -25,7 +25,7 @@ from cuebench.models.gmm import GMM
 from cuebench.models.skill import Generalization, SkillModel
 from cuebench.sim.loop.run_cache import memo_fit
 from cuebench.sim.robot import ik
-from cuebench.sim.robot.arm import get_arm
+from cuebench.sim.robot.arms import get_arm
 from cuebench.sim.robot.servo import rate_limit
 from cuebench.sim.world.situations import Situation, check_situation
 from cuebench.sim.world.stacking import StackingWorld

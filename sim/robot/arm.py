@@ -1,8 +1,8 @@
 """The robot interface: what the stacking world and reproduction need from an arm.
 
 Every arm (:mod:`cuebench.sim.robot.hoap3_arm`, the paper's HOAP-3 and the default;
-:mod:`cuebench.sim.robot.panda`, the Franka Panda of ``pybullet_data``) implements
-:class:`Arm`: its URDF and where it stands in the world frame (robot base of HOAP-3's
+:mod:`cuebench.sim.robot.panda`, the Franka Panda of ``pybullet_data``; by name in
+:mod:`cuebench.sim.robot.arms`) implements :class:`Arm`: its URDF and where it stands in the world frame (robot base of HOAP-3's
 waist, x forward, y left, z up, m), its joints and their ranges, forward kinematics of
 the hand point, IK along a fused hand path, the gripper, the servo gains, and the
 capsules the world checks for clearance. The skill is learned in task space (object
@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 from cuebench.models.checks import as_float_array
 from cuebench.models.errors import CuebenchError
-from cuebench.sim.robot import ROBOTS
 
 
 @dataclass(frozen=True)
@@ -120,26 +119,3 @@ class Arm(ABC):
             raise CuebenchError(f"{name}: configuration {i} {np.degrees(Q[i]).round(1).tolist()} deg is outside the "
                                 f"{self.title} joint ranges {np.degrees(self.joint_limits).round(0).tolist()}")
         return Q
-
-
-def check_robot(name: str) -> str:
-    """``name`` if it is one of :data:`ROBOTS`, else a :class:`CuebenchError` naming the choices."""
-    if name not in ROBOTS:
-        raise CuebenchError(f"robot: expected one of {', '.join(ROBOTS)}, got {name!r}")
-    return name
-
-
-_ARMS: dict = {}
-
-
-def get_arm(name: str = "hoap3") -> Arm:
-    """The arm named ``name`` (one of :data:`ROBOTS`), one instance per process."""
-    check_robot(name)
-    if name not in _ARMS:
-        if name == "hoap3":
-            from cuebench.sim.robot.hoap3_arm import Hoap3
-            _ARMS[name] = Hoap3()
-        else:
-            from cuebench.sim.robot.panda import Panda
-            _ARMS[name] = Panda()
-    return _ARMS[name]

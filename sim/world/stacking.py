@@ -37,7 +37,8 @@ from cuebench.models.checks import as_float_array, check_probability
 from cuebench.models.errors import CuebenchError
 from cuebench.models.io import atomic_path
 from cuebench.sim.robot import hoap3
-from cuebench.sim.robot.arm import Arm, get_arm
+from cuebench.sim.robot.arm import Arm
+from cuebench.sim.robot.arms import get_arm
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -174,7 +175,7 @@ class StackingWorld:
     timestep : float
         Physics step (s).
     robot : str
-        The arm (one of :data:`cuebench.sim.robot.arm.ROBOTS`; ``"hoap3"`` the paper's).
+        The arm (one of :data:`cuebench.sim.robot.ROBOTS`; ``"hoap3"`` the paper's).
     """
 
     def __init__(self, situation: Situation | None = None, gui: bool = False, timestep: float = TIMESTEP,

@@ -32,7 +32,7 @@ def with_robot_joints(ds, robot: str):
     Raises :class:`CuebenchError` if a demonstration leaves the arm's reach (IK error over 1 mm).
     """
     import numpy as np
-    from cuebench.sim.robot.arm import get_arm
+    from cuebench.sim.robot.arms import get_arm
 
     arm = get_arm(robot)
     hand = ds["hand"].transpose("demo", "time", "space").values

@@ -40,7 +40,7 @@ def configure(p):
 
 def _ik_option(robot: str, ik):
     """``--ik`` checked against the arm (None: its first IK)."""
-    from cuebench.sim.robot.arm import get_arm
+    from cuebench.sim.robot.arms import get_arm
 
     methods = get_arm(robot).ik_methods
     if ik is None:
