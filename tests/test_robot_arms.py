@@ -152,3 +152,17 @@ def test_joint_prior_follows_the_demonstrated_joints():
     # the regression stays within the demonstrations' spread (plus a margin for the mixture's smoothing)
     lo, hi = q.min(axis=0), q.max(axis=0)
     assert np.all((mean > lo - 0.15) & (mean < hi + 0.15))
+
+
+def test_evaluate_on_the_panda_uses_the_hoap3_session(tmp_path, monkeypatch):
+    """The same seed gives the same demonstrations and situations whichever arm reproduces; only the arm differs."""
+    from cuebench.sim.loop.evaluate import evaluate
+
+    monkeypatch.delenv("CUEBENCH_RUN_CACHE", raising=False)
+    h = evaluate("expert", 2, "none", 1, seed=7)
+    p = evaluate("expert", 2, "none", 1, seed=7, robot="panda", ik_method="nullspace")
+    assert (h["robot"], h["ik"], p["robot"], p["ik"]) == ("hoap3", "geometric", "panda", "nullspace")
+    assert p["demonstrated"] == h["demonstrated"] and p["components"] == h["components"]
+    assert [o["cylinder"] for o in p["outcomes"]] == [o["cylinder"] for o in h["outcomes"]]
+    with pytest.raises(CuebenchError, match="ik: expected one of"):
+        evaluate("expert", 2, "none", 1, seed=7, robot="panda")      # HOAP-3's geometric IK is not the Panda's

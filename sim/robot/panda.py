@@ -4,7 +4,7 @@ A second arm that proves the robot room: the skill is learned in task space, so 
 Panda reproduces the HOAP-3 demonstrations through its own IK. Mounting: the base
 stands on its own pedestal at the table's height, behind the table edge and facing
 +x, so that the situations' stacking area (kept at its HOAP-3 size, see
-:mod:`cuebench.sim.world.situations`) lies 0.42-0.55 m in front of it, where a
+:mod:`cuebench.sim.world.situations`) lies 0.46-0.53 m from its axis, where a
 top-down grasp is comfortable. The hand point is ``panda_grasptarget`` (between the
 fingertips). IK (:func:`track`): per time step, damped Gauss-Newton on the task
 "hand point at the target, fingers pointing down" (position and the two tilt angles,
@@ -33,7 +33,9 @@ READY = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
 BASE_POSITION = (-0.35, -0.11, -0.03)   # m, world frame (HOAP-3's base); z = the table top
 HAND_LINK = "panda_grasptarget"
 FINGERS = ("panda_finger_joint1", "panda_finger_joint2")
-FINGER_OPEN, FINGER_CLOSED = 0.04, 0.01   # m per finger (travel 0 .. 0.04)
+# Open only as wide as the cylinder needs (its radius 0.015 m plus 1 cm): fully open (0.04 m per
+# finger) the pads sweep 5 cm from the hand point and push a cube standing beside the cylinder.
+FINGER_OPEN, FINGER_CLOSED = 0.025, 0.01   # m per finger (travel 0 .. 0.04)
 FINGER_FORCE = 10.0       # N
 # Collision envelope (m): links 2-6 lie within 0.07 m of the shoulder-elbow-wrist-flange chain, the
 # hand and fingers within 0.11 m of the flange-grasp point segment; objects within 0.035 m of their
