@@ -136,12 +136,14 @@ def test_same_seed_same_traces_and_netcdf_round_trip(demo_set, annotated, tmp_pa
     cues.annotate(back, speech=False)
 
 
-def test_gaze_error_models(demo_set, annotated):
-    swap = cues.annotate(demo_set, speech=False, gaze_error="swap")
-    np.testing.assert_allclose(swap["p_gaze"].values, annotated["p_gaze"].values[:, :, ::-1])
-    a = cues.annotate(demo_set, speech=False, gaze_error=0.02, seed=1)
-    b = cues.annotate(demo_set, speech=False, gaze_error=0.02, seed=1)
-    c = cues.annotate(demo_set, speech=False, gaze_error=0.4, seed=1)
+def _noisy(ds, s, **kw):
+    return cues.annotate(ds, speech=False, parameters={"gaze": {"angular_noise": s}}, **kw)
+
+
+def test_gaze_angular_noise(demo_set, annotated):
+    a = _noisy(demo_set, 0.02, seed=1)
+    b = _noisy(demo_set, 0.02, seed=1)
+    c = _noisy(demo_set, 0.4, seed=1)
     np.testing.assert_array_equal(a["p_gaze"].values, b["p_gaze"].values)
     clean = annotated["p_gaze"].values
     agree = lambda x: np.mean(np.argmax(x["p_gaze"].values, -1) == np.argmax(clean, -1))  # noqa: E731
@@ -150,16 +152,16 @@ def test_gaze_error_models(demo_set, annotated):
     assert "p_speech" not in a
 
 
-def test_speech_error_is_passed_to_the_narrator(demo_set, annotated):
+def test_speech_fault_is_passed_to_the_narrator(demo_set, annotated):
     swapped = cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate_err,
-                            speech_error="swap", seed=3)
+                            cue_fault="swap-speech", seed=3)
     tt = annotated["time"].values
     g = float(demo_set["grasp_time"][0])
     near = np.abs(tt - g - 0.2) < 0.3
     assert swapped["p_speech"].values[0, near].mean() < 0.5 * annotated["p_speech"].values[0, near].mean()
-    assert swapped.attrs["speech_error"] == "swap"
+    assert swapped.attrs["cue_fault"] == "swap-speech" and swapped["p_speech"].attrs["stress"] == "swap"
     with pytest.raises(CuebenchError, match="takes no 'stress' argument"):
-        cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, speech_error="swap")
+        cues.annotate(demo_set, detector=_StandinDetector(), narrate=_standin_narrate, cue_fault="speech-off")
 
 
 def test_table_height_from_attrs_or_objects(demo_set):
@@ -177,10 +179,12 @@ def test_table_height_from_attrs_or_objects(demo_set):
 def test_bad_inputs(demo_set):
     with pytest.raises(CuebenchError, match="missing trace 'head_direction'"):
         cues.annotate(demo_set.drop_vars("head_direction"), speech=False)
-    with pytest.raises(CuebenchError, match="gaze_error"):
-        cues.annotate(demo_set, speech=False, gaze_error="blink")
-    with pytest.raises(CuebenchError, match="gaze_error"):
-        cues.annotate(demo_set, speech=False, gaze_error=-0.1)
+    with pytest.raises(CuebenchError, match="angular_noise"):
+        _noisy(demo_set, "blink")
+    with pytest.raises(CuebenchError, match="angular_noise"):
+        _noisy(demo_set, -0.1)
+    with pytest.raises(CuebenchError, match="cue fault"):
+        cues.annotate(demo_set, speech=False, cue_fault="blink")
     with pytest.raises(CuebenchError, match="half_angle"):
         cues.annotate(demo_set, speech=False, half_angle=2.0)
     bad = demo_set.copy()
@@ -200,8 +204,8 @@ def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
     """cuebench.sim.teacher.voice.narrate + cuebench.models.prosody.default_detector: p^S is high just after THIS and THERE."""
     ds = demo_set.isel(demo=[0, 1])
     out = cues.annotate(ds, seed=0)
-    swap = cues.annotate(ds, seed=0, speech_error="swap")
-    none = cues.annotate(ds, seed=0, speech_error="none")
+    swap = cues.annotate(ds, seed=0, cue_fault="swap-speech")
+    none = cues.annotate(ds, seed=0, cue_fault="speech-off")
     tt = out["time"].values
     for k in range(2):
         ps = out["p_speech"].values[k]
@@ -220,7 +224,7 @@ def test_real_speech_pipeline_hears_the_stress_at_the_events(demo_set):
         assert min(hits) > 0.8 and np.mean(ps[quiet]) < 0.2
         assert none["p_speech"].values[k].mean() < ps.mean()
     with pytest.raises(CuebenchError, match="stress"):
-        cues.annotate(ds, speech_error="mumble")
+        cues.annotate(ds, parameters={"speech": {"stress": "mumble"}})
 
 
 @needs_speech
@@ -281,16 +285,17 @@ def test_check_cue_names_what_is_missing():
 
 def test_each_cue_draws_from_its_own_stream(demo_set):
     """A cue's trace does not depend on which other cues are computed (noisy gaze, seeded narration)."""
-    kw = dict(detector=_StandinDetector(), narrate=_standin_narrate, seed=4, gaze_error=0.02)
-    both = cues.annotate(demo_set, **kw)
-    gaze_only = cues.annotate(demo_set, cues=("gaze",), **kw)
+    kw = dict(detector=_StandinDetector(), narrate=_standin_narrate, seed=4)
+    noisy = {"gaze": {"angular_noise": 0.02}}
+    both = cues.annotate(demo_set, parameters=noisy, **kw)
+    gaze_only = cues.annotate(demo_set, cues=("gaze",), parameters=noisy, **kw)
     speech_only = cues.annotate(demo_set, cues=("speech",), **kw)
     np.testing.assert_array_equal(gaze_only["p_gaze"].values, both["p_gaze"].values)
     np.testing.assert_array_equal(speech_only["p_speech"].values, both["p_speech"].values)
     assert "p_speech" not in gaze_only and "p_gaze" not in speech_only and "gaze_flag" not in speech_only
-    assert "speech_source" not in gaze_only.attrs and "gaze_error" not in speech_only.attrs
+    assert "speech_source" not in gaze_only.attrs and "gaze_angular_noise" not in speech_only.attrs
     # re-annotating with fewer cues drops the traces of the others
-    assert "p_speech" not in cues.annotate(both, cues=("gaze",), **kw)
+    assert "p_speech" not in cues.annotate(both, cues=("gaze",), parameters=noisy, **kw)
 
 
 def test_annotate_refuses_unknown_cues_and_parameters(demo_set):

@@ -1,4 +1,4 @@
-"""cuebench.sim.loop.robustness: detectors with another window or corrupted pitch, cue summaries, paired changes."""
+"""cuebench.sim.loop.robustness: detectors with another window or corrupted pitch, cue summaries, study 07's design."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,13 +6,19 @@ import pytest
 import xarray as xr
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.loop.robustness import (
-    Condition,
+    CONDITIONS,
+    SAME_MOTION,
+    SIZES,
+    VARIANTS,
     NoisyProsodyDetector,
+    contrast_table,
     cue_summary,
-    paired_changes,
-    run_condition,
+    design,
+    settings,
+    variant_detector,
     with_window,
 )
+from cuebench.sim.teacher.faults import CUE_FAULTS
 from cuebench.sim.teacher.detector import default_detector
 from cuebench.sim.teacher.voice import listened_state, narrate
 
@@ -87,14 +93,34 @@ def test_cue_summary_on_a_known_set():
     assert s["pG_attended"] == pytest.approx(0.7)
 
 
-def test_paired_changes_and_bad_inputs(det):
-    assert paired_changes({"outcomes": [1, 0, 1, 0]}, {"outcomes": [0, 0, 1, 1]}) == {"gained": 1, "lost": 1}
-    with pytest.raises(CuebenchError, match="not paired"):
-        paired_changes({"outcomes": [1]}, {"outcomes": [1, 0]})
+def test_bad_detector_settings(det):
     with pytest.raises(CuebenchError, match="pitch_sd"):
         NoisyProsodyDetector(det, pitch_sd=-1)
     with pytest.raises(CuebenchError, match="octave_rate"):
         NoisyProsodyDetector(det, octave_rate=1.5)
-    with pytest.raises(CuebenchError, match="seeds"):
-        run_condition(Condition("g", "x"), [], 3, detector=det)
-    assert Condition("a", "0", alpha=0.0).demo_key(1) == Condition("a", "1", alpha=0.9).demo_key(1)
+
+
+def test_the_study_design(det):
+    assert set(CUE_FAULTS) - {"none"} <= set(VARIANTS) and CONDITIONS[0] == "none"
+    assert all(s["n_sessions"] >= 10 for s in SIZES.values()) and SIZES["full"]["n_situations"] >= 10
+    # none reads no cue: it is shared exactly where the motion is the same (every variant but sensor noise)
+    assert sorted(set(VARIANTS) - set(SAME_MOTION)) == ["correct cues", "sensor noise x0.5", "sensor noise x2.5"]
+    assert settings("swap-gaze")["cue_fault"] == "swap-gaze" and settings("sensor noise x2.5")["sensor_noise"] == 2.5
+    assert variant_detector("correct cues") is None and variant_detector("shift") is None
+    assert variant_detector("W = 0.2 s", det).window == 0.2
+    noisy = variant_detector("octave errors 20%", det)
+    assert noisy.octave_rate == 0.2 and noisy.window == det.window
+    with pytest.raises(CuebenchError, match="robustness variant"):
+        settings("W = 3 s")
+    with pytest.raises(CuebenchError, match="size"):
+        design("huge")
+
+
+def test_contrast_table_reads_each_variants_contrast_to_none():
+    pop = lambda m: {"population": {"mean": m, "hdi94": [m - 0.1, m + 0.1]}}  # noqa: E731
+    fit = {"conditions": {"shift | none": pop(0.5), "shift | bayes": pop(0.2)},
+           "contrasts": [{"a": "shift | bayes", "b": "shift | none", "mean": -0.3, "hdi94": [-0.45, -0.15]}],
+           "diagnostics": {"converged": True}}
+    row = contrast_table({"naive": fit}).iloc[0].to_dict()
+    assert row == {"teacher": "naive", "variant": "shift", "condition": "bayes", "success": 0.2, "none": 0.5,
+                   "contrast": -0.3, "hdi_low": -0.45, "hdi_high": -0.15, "converged": True}

@@ -117,11 +117,14 @@ def test_gaze_follows_fig7(situation):
         assert np.median(angle_to(rec, situation.cube)[before_grasp]) > 6.0
 
 
-def test_gaze_error_swap(situation):
-    rec = Teacher("expert", seed=0, gaze_error="swap").demonstrate(situation)
+def test_cue_fault_swap_gaze_moves_the_head_not_the_hand(situation):
+    rec = Teacher("expert", seed=0, cue_fault="swap-gaze").demonstrate(situation)
     g, r = rec.events["grasp"], rec.events["release"]
     assert np.median(angle_to(rec, situation.cube)[(rec.t > g - 0.6) & (rec.t < g)]) < 4.0
     assert np.median(angle_to(rec, situation.cylinder)[(rec.t > r - 0.6) & (rec.t < r)]) < 4.0
+    plain = Teacher("expert", seed=0).demonstrate(situation)
+    np.testing.assert_array_equal(rec.hand, plain.hand)
+    np.testing.assert_array_equal(rec.t, plain.t)
 
 
 def test_graded_covers_progressively_naive_repeats():
@@ -201,8 +204,8 @@ def test_kinesthetic_hand_guidance(situation):
 def test_teacher_bad_input(situation):
     with pytest.raises(CuebenchError, match="profile"):
         Teacher("sloppy")
-    with pytest.raises(CuebenchError, match="gaze_error"):
-        Teacher(gaze_error="left")
+    with pytest.raises(CuebenchError, match="cue fault"):
+        Teacher(cue_fault="left")
     with pytest.raises(CuebenchError, match="sensor_noise"):
         Teacher(sensor_noise=-1)
     t = Teacher(seed=0)
@@ -230,7 +233,7 @@ def test_cli_demos(tmp_path, capsys):
 
 @pytest.mark.parametrize("args, msg", [
     (["--teacher", "lazy"], "--teacher"), (["--n", "0"], "--n"), (["--out", "x.txt"], "--out"),
-    (["--gaze-error", "up"], "--gaze-error"), (["--steps", "1"], "--steps"),
+    (["--cue-fault", "up"], "--cue-fault"), (["--steps", "1"], "--steps"),
 ])
 def test_cli_demos_bad_args(tmp_path, capsys, args, msg):
     from cuebench.sim.workbench.cli import main

@@ -29,6 +29,7 @@ from cuebench.sim.loop.bayes_priors import DEFAULT_MODEL, covariance_scale
 from cuebench.sim.loop.reproduce import learn, reproduce
 from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
+from cuebench.sim.teacher.faults import check_cue_fault
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import Situation, cube_z, cylinder_z, nearest_distance, situation_features
 from cuebench.sim.world.stacking import StackingWorld
@@ -160,7 +161,7 @@ def _read_cached(path):
 def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_situations: int = 100,
              seed: int = 0, *, alpha: float = 0.5, covariance: str = "paper", ik_method: str = "geometric",
              bayes_model: str | None = None, jobs: int = 1, scheduler=None, progress: bool = False,
-             gaze_error=None, speech_error=None, demos: xr.Dataset | None = None, bayes_kwargs=None,
+             cue_fault: str = "none", demos: xr.Dataset | None = None, bayes_kwargs=None,
              spread: float | None = None, cue_reliability=None, bic_points: float | None = None) -> dict:
     """One evaluation session; returns the JSON-ready result (see ``cuebench evaluate``).
 
@@ -176,6 +177,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
     :func:`cuebench.sim.world.situations.situation_features`) and each outcome's ``novelty``
     (distance to the nearest demonstrated situation, m). ``bic_points`` selects K by the BIC with
     an effective sample size (:func:`cuebench.sim.loop.reproduce.learn`); None is the paper's BIC.
+    ``cue_fault`` is the session's cue fault (:mod:`cuebench.sim.teacher.faults`), recorded in the result.
     """
 
     # inputs are checked before they form the cache key, so bad ones fail with the same clear errors
@@ -195,11 +197,14 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
         cue_reliability = None if cue_reliability is None else t_check.cue_reliability.as_dict()
     if priors == "bayes" and bayes_model is None:
         bayes_model = DEFAULT_MODEL
+    cue_fault = check_cue_fault(cue_fault)
     # arguments that do not matter for these priors are left out, so equal sessions share a key
     key = dict(teacher=teacher, n_demos=int(n_demos), priors=priors, n_situations=int(n_situations),
                seed=int(seed), alpha=float(alpha) if priors == "alpha" else None, covariance=covariance,
                ik_method=ik_method, bayes_model=bayes_model if priors == "bayes" else None,
-               gaze_error=gaze_error, speech_error=speech_error, bayes_kwargs=bayes_kwargs)
+               bayes_kwargs=bayes_kwargs)
+    if cue_fault != "none":   # old keys unchanged for the teacher without a fault
+        key.update(cue_fault=cue_fault)
     if spread is not None or cue_reliability is not None:  # old keys unchanged for the default teachers
         key.update(spread=spread, cue_reliability=cue_reliability)
     if bic_points is not None:
@@ -212,7 +217,7 @@ def evaluate(teacher: str = "expert", n_demos: int = 6, priors: str = "none", n_
         return hit
     out = _evaluate(teacher, n_demos, priors, n_situations, seed, alpha=alpha, covariance=covariance,
                     ik_method=ik_method, bayes_model=bayes_model, jobs=jobs, scheduler=scheduler,
-                    progress=progress, gaze_error=gaze_error, speech_error=speech_error, demos=demos,
+                    progress=progress, cue_fault=cue_fault, demos=demos,
                     bayes_kwargs=bayes_kwargs, spread=spread, cue_reliability=cue_reliability, bic_points=bic_points)
     if cached is not None:
 
@@ -234,12 +239,12 @@ def _demonstrated(demos: xr.Dataset):
 
 
 def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance, ik_method, bayes_model, jobs,
-              scheduler, progress, gaze_error, speech_error, demos, bayes_kwargs, spread, cue_reliability,
+              scheduler, progress, cue_fault, demos, bayes_kwargs, spread, cue_reliability,
               bic_points) -> dict:
     t0 = time.perf_counter()
     if demos is None:
-        demos = session_demos(teacher, n_demos, seed, cues=priors != "none", gaze_error=gaze_error,
-                              speech_error=speech_error, spread=spread, cue_reliability=cue_reliability)
+        demos = session_demos(teacher, n_demos, seed, cues=priors != "none", cue_fault=cue_fault,
+                              spread=spread, cue_reliability=cue_reliability)
     t_demo = time.perf_counter()
     model = learn(demos, covariance=covariance, random_state=seeds(seed)["model"] % (2 ** 31), bic_points=bic_points)
     kwargs = dict(priors=priors, alpha=alpha, ik_method=ik_method)
@@ -263,7 +268,8 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
         "ik": ik_method, "seed": int(seed), "situations": len(rows), "successes": k,
         "success_rate": k / len(rows), "ci95": [lo, hi],
         "components": {o: int(g.n_components_) for o, g in model.frame_gmms_.items()},
-        "bic_points": bic_points, "spread": demos.attrs.get("spread"), "demonstrated": None if demonstrated is None
+        "bic_points": bic_points, "spread": demos.attrs.get("spread"),
+        "cue_fault": str(demos.attrs.get("cue_fault", cue_fault)), "demonstrated": None if demonstrated is None
         else situation_features(demonstrated).tolist(),
         "cue_reliability": {k[4:]: float(v) for k, v in demos.attrs.items() if k.startswith("cue_") and k != "cue_seed"},
         "outcomes": rows,

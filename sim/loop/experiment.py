@@ -28,7 +28,7 @@ import xarray as xr
 from cuebench.models import __version__
 from cuebench.models.data import cue_names, cue_variable
 from cuebench.models.errors import CuebenchError
-from cuebench.models.fusion import check_alpha
+from cuebench.models.fusion import UNINFORMATIVE, check_alpha
 from cuebench.models.success import fit_success
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
@@ -40,6 +40,7 @@ from cuebench.sim.loop.bayes_priors import (
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
+from cuebench.sim.teacher.faults import check_cue_fault, rolled_cues
 from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import YAW_LEVER
@@ -58,6 +59,9 @@ class Condition:
 
     ``point``: the Bayesian model's cue-strength relation at its posterior mean;
     ``placebo``: the Bayesian model given the cue traces rolled in time by half the duration;
+    ``only_cue``: the Bayesian model given that cue alone, every other cue replaced by the
+    constant 1 (:data:`cuebench.models.fusion.UNINFORMATIVE`, the joint cue's neutral element, so
+    the model's joint cue is that cue's trace; the same stored calibration);
     ``method``: a name of :data:`cuebench.sim.loop.methods.METHODS` (default the paper's).
     """
 
@@ -68,6 +72,7 @@ class Condition:
     point: bool = False
     placebo: bool = False
     method: str = "paper"
+    only_cue: str | None = None
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -87,8 +92,8 @@ class Condition:
             check_alpha(self.alpha)
         if self.priors == "bayes" and self.bayes_model not in MODELS:
             raise CuebenchError(f"condition {self.name!r}: bayes model must be one of {MODELS}")
-        if (self.point or self.placebo) and self.priors != "bayes":
-            raise CuebenchError(f"condition {self.name!r}: point and placebo go with a Bayesian model")
+        if (self.point or self.placebo or self.only_cue) and self.priors != "bayes":
+            raise CuebenchError(f"condition {self.name!r}: point, placebo and one cue go with a Bayesian model")
 
     @property
     def needs_cues(self) -> bool:
@@ -109,13 +114,14 @@ def session_seeds(base: int, n: int) -> list[int]:
     return [session_seed(base, i) for i in range(int(n))]
 
 
-def rolled_cues(ds: xr.Dataset) -> xr.Dataset:
-    """The demonstrations with their cue traces rolled in time by half the duration (the placebo)."""
-    cues = [cue_variable(n) for n in cue_names(ds)]
-    if not cues:
-        raise CuebenchError("placebo: the demonstrations carry no cue traces (p_gaze, p_speech, ...)")
-    shift = ds.sizes["time"] // 2
-    return ds.assign({v: ds[v].roll(time=shift, roll_coords=False) for v in cues})
+def one_cue(ds: xr.Dataset, name: str) -> xr.Dataset:
+    """The demonstrations with cue ``name`` alone: every other cue trace the constant 1
+    (:data:`cuebench.models.fusion.UNINFORMATIVE`), so the joint cue is ``name``'s trace."""
+    names = cue_names(ds)
+    if name not in names:
+        raise CuebenchError(f"one cue: the demonstrations carry no {cue_variable(name)} (cues: {', '.join(names)})")
+    return ds.assign({cue_variable(n): xr.full_like(ds[cue_variable(n)], UNINFORMATIVE, dtype=float)
+                      for n in names if n != name})
 
 
 def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_model: dict):
@@ -129,8 +135,8 @@ def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_mode
     if cond.priors != "bayes":
         return skill, kwargs
     paper = skills["paper"]
-    if cond.placebo:
-        ds = rolled_cues(ds)
+    if cond.placebo or cond.only_cue:
+        ds = rolled_cues(ds) if cond.placebo else one_cue(ds, cond.only_cue)
         paper = learn_paper(ds, seed)      # the same GMMs (memo), other cues
         if cond.method == "paper":
             skill = paper
@@ -141,10 +147,14 @@ def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_mode
 
 
 def prepare_session(seed: int, teacher: str, n_demos: int, conditions, n_situations: int, cues: bool = True,
-                    priors_by_model: dict | None = None, *, spread: float | None = None, cue_reliability=None):
+                    priors_by_model: dict | None = None, *, spread: float | None = None, cue_reliability=None,
+                    cue_fault: str = "none", sensor_noise: float = 1.0, detector=None):
     """One session: its test situations, per condition the learned skill and reproduction kwargs, and what
-    the teacher showed (:func:`demonstrated`). Each method named by a condition is fitted once."""
-    ds = session_demos(teacher, n_demos, seed, cues=cues, spread=spread, cue_reliability=cue_reliability)
+    the teacher showed (:func:`demonstrated`). Each method named by a condition is fitted once.
+    ``cue_fault``, ``sensor_noise`` and ``detector`` go to
+    :func:`cuebench.sim.teacher.sessions.session_demos` (the same demonstrations for every condition)."""
+    ds = session_demos(teacher, n_demos, seed, cues=cues, spread=spread, cue_reliability=cue_reliability,
+                       cue_fault=cue_fault, sensor_noise=sensor_noise, detector=detector)
     skills = {"paper": learn_paper(ds, seed)}     # the cue factors read the paper's model too
     for c in conditions:
         if c.method not in skills:
@@ -242,7 +252,8 @@ def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
 
 def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
                    cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False,
-                   spread: float | None = None, cue_reliability=None) -> xr.Dataset:
+                   spread: float | None = None, cue_reliability=None, cue_fault: str = "none",
+                   sensor_noise: float = 1.0, detector=None) -> xr.Dataset:
     """Run every condition in every session on the same situations; the outcomes as a Dataset.
 
     Parameters
@@ -259,6 +270,10 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     spread : near-copies of one situation with this spread (m) whatever the profile (None: the profile's)
     cue_reliability : None (drawn per session from the profile's population), a number in [0, 1]
         (gaze and stress probabilities, no jitter) or a :class:`CueReliability`
+    cue_fault : the sessions' cue fault (:data:`cuebench.sim.teacher.faults.CUE_FAULTS`), seen by every
+        condition; recorded in the attrs
+    sensor_noise : scale of the teacher's orientation-sensor errors (1 = default)
+    detector : the speech detector of the cue traces (default the trained one); picklable
     """
     from joblib import delayed
 
@@ -267,13 +282,17 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
         seeds(s)
     conditions = check_design(teacher, n_demos, conditions, len(sess), n_situations, cues, spread=spread,
                               cue_reliability=cue_reliability)
+    cue_fault = check_cue_fault(cue_fault)
+    Teacher(teacher, seed=0, sensor_noise=sensor_noise)   # a clear error for a bad sensor noise
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
     t0 = time.perf_counter()
     shared = _shared_priors(conditions)
     with backend(scheduler):
         timed = _parallel([delayed(_cpu_timed)(prepare_session, s, teacher, n_demos, conditions, n_situations,
-                                               cues, shared, spread=spread, cue_reliability=cue_reliability)
+                                               cues, shared, spread=spread, cue_reliability=cue_reliability,
+                                               cue_fault=cue_fault, sensor_noise=float(sensor_noise),
+                                               detector=detector)
                            for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
         prep, prep_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
         t_prep = time.perf_counter()
@@ -287,7 +306,8 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     ds = with_demonstrated(ds, [p[2] for p in prep])
     rel = check_cue_reliability(cue_reliability)
     ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__,
-                    spread=-1.0 if spread is None else float(spread),
+                    spread=-1.0 if spread is None else float(spread), cue_fault=cue_fault,
+                    sensor_noise=float(sensor_noise),
                     cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
                     cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),
                     conditions_json=_conditions_json(conditions), preparation_s=t_prep - t0,
@@ -378,8 +398,8 @@ def contrast_pairs(names) -> list[tuple[str, str]]:
     names = list(names)
     pairs = [(c, "none") for c in names if c != "none" and "none" in names]
     if "bayes" in names:
-        pairs += [("bayes", c) for c in ("alpha", "alpha-tuned", "bayes-point", "bayes-placebo", "tpgmm",
-                                         "tpgmm-bayes", *PEER_PRIMITIVES) if c in names]
+        pairs += [("bayes", c) for c in ("alpha", "alpha-tuned", "bayes-point", "bayes-placebo", "bayes-gaze",
+                                         "bayes-speech", "tpgmm", "tpgmm-bayes", *PEER_PRIMITIVES) if c in names]
     if "tpgmm-bayes" in names and "tpgmm" in names:
         pairs.append(("tpgmm-bayes", "tpgmm"))
     if not pairs:

@@ -1,34 +1,45 @@
-"""Robustness of the teaching loop to its settings and to wrong cues (study 07; Eqs. 2-3, Table III).
+"""Study 07's experiment: the working cue models under wrong cues, noisy sensors, another W, a poorer pitch tracker.
 
-What the study varies, and how:
+One paired ``cuebench experiment`` per (variant, teacher) on evaluation sessions, the conditions
+:data:`CONDITIONS` (``none``, tuned Eq. 3, the default cue model (d)). A variant (:data:`VARIANTS`)
+changes one thing from the default session:
 
-* ``alpha`` of Eq. 3: passed to :func:`cuebench.sim.loop.evaluate.evaluate` (the demonstrations stay the same).
+* a cue fault of :mod:`cuebench.sim.teacher.faults` (the teacher's cues wrong, every condition
+  learning from the same faulty session);
+* sensor noise: ``sensor_noise`` of :class:`cuebench.sim.teacher.demonstrator.Teacher` (x0.5, x2.5);
 * the window ``W`` of Table III: :func:`with_window` gives the same trained HMM pair scored on
-  another window; the demonstrations' ``p^S`` traces are recomputed with it.
-* sensor noise: ``sensor_noise`` of :class:`cuebench.sim.teacher.demonstrator.Teacher` (1 = the default X-Sens-like
-  model, 0 = perfect sensors).
-* pitch noise: :class:`NoisyProsodyDetector` perturbs the pitch track *after* the pitch tracker
-  and before the HMMs -- Gaussian jitter in semitones on every voiced frame and/or octave errors
-  (a fraction of voiced frames halved or doubled, the typical gross error of a tracker).
-* wrong cues: ``gaze_error="swap"`` (the teacher looks at the cube before the grasp and at the
-  cylinder before the release), ``speech_error="swap"`` (stress on "take" and "put it", just
-  before each event) or ``"none"`` (no stress).
+  another window, the demonstrations' ``p^S`` recomputed with it;
+* the pitch tracker: :class:`NoisyProsodyDetector` perturbs the pitch track between the tracker and
+  the HMMs (Gaussian jitter in semitones on every voiced frame, or octave errors on a fraction of
+  them, the typical gross error of a tracker).
 
-:func:`run_condition` runs one condition over several sessions (seeds) and pools the outcomes:
-every condition sees the same teachers (seeds) and the same test situations, so conditions are
-compared on paired episodes (:func:`paired_changes`).
+Only sensor noise changes the demonstrations' motion; the other variants change cue traces only, so
+``none`` (which reads no cue) is run once per motion and shared (:data:`SAME_MOTION`): its outcomes
+are those episodes exactly. Two sizes (:data:`SIZES`) as :mod:`cuebench.sim.loop.peer_experiments`
+(``CUEBENCH_FULL=1``: ``make report-full``); the file holds ``success`` over (variant, teacher,
+condition, session, situation) and, beside it as JSON, one hierarchical success fit per teacher.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import json
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import xarray as xr
 from cuebench.models.checks import as_float_array
 from cuebench.models.errors import CuebenchError
+from cuebench.models.io import write_json, write_netcdf
 from cuebench.models.prosody import SpeechDetector
-from cuebench.sim.loop.evaluate import evaluate, wilson
-from cuebench.sim.teacher.detector import default_detector
-from cuebench.sim.teacher.sessions import session_demos
+from cuebench.models.success import fit_success
+from cuebench.sim.cores import available_cores, count_from_env
+from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR
+from cuebench.sim.loop.peer_experiments import size_name
+from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV
+from cuebench.sim.loop.protocol import DEFAULT_BAYES_MODEL, EVALUATION_BASE_SEED, TUNED_ALPHA, run_protocol_experiment
+from cuebench.sim.teacher.detector import DETECTOR, default_detector
+from cuebench.sim.teacher.faults import CUE_FAULTS
 
 
 def with_window(detector, window: float):
@@ -98,26 +109,6 @@ class NoisyProsodyDetector:
         return s.times, s.p
 
 
-@dataclass(frozen=True)
-class Condition:
-    """One setting of the robustness study (defaults = the paper's setting and the default teacher)."""
-
-    group: str
-    label: str
-    alpha: float = 0.5
-    window: float | None = None      # W (s); None = the detector's own (0.5 s)
-    sensor_noise: float = 1.0
-    pitch_sd: float = 0.0
-    octave_rate: float = 0.0
-    gaze_error: str | None = None
-    speech_error: str | None = None
-
-    def demo_key(self, seed: int) -> tuple:
-        """What the demonstrations depend on (alpha does not: it acts at reproduction)."""
-        return (seed, self.window, self.sensor_noise, self.pitch_sd, self.octave_rate, self.gaze_error,
-                self.speech_error)
-
-
 def cue_summary(ds) -> dict:
     """How clear the cues of an annotated set are around the events.
 
@@ -146,69 +137,190 @@ def cue_summary(ds) -> dict:
             "pG_attended": float(np.concatenate(att).mean())}
 
 
-def run_condition(cond: Condition, seeds, n_situations: int, *, teacher: str = "naive", n_demos: int = 5,
-                  detector=None, jobs: int = 1, cache: dict | None = None) -> dict:
-    """Evaluate one condition on each seed's session (priors ``"alpha"``) and pool the outcomes.
+#: The conditions: no cue, Eq. 3 at the tuned alpha, the default cue model.
+CONDITIONS = ("none", "alpha-tuned", "bayes")
+#: The teachers (profiles), 5 demonstrations each.
+TEACHERS = ("naive", "graded")
+N_DEMOS = 5
+#: What a variant sets: the cue fault, the sensor-noise scale, W (s, None = the detector's own) and the
+#: pitch tracker's corruption (jitter sd in semitones, fraction of octave errors).
+_DEFAULT = {"cue_fault": "none", "sensor_noise": 1.0, "window": None, "pitch_sd": 0.0, "octave_rate": 0.0}
+#: label -> (group, settings that differ from the default session).
+VARIANTS = {
+    "correct cues": ("reference", {}),
+    **{f: ("cue fault", {"cue_fault": f}) for f in CUE_FAULTS if f != "none"},
+    "sensor noise x0.5": ("sensor noise", {"sensor_noise": 0.5}),
+    "sensor noise x2.5": ("sensor noise", {"sensor_noise": 2.5}),
+    "W = 0.2 s": ("speech window", {"window": 0.2}),
+    "W = 1 s": ("speech window", {"window": 1.0}),
+    "pitch jitter 3 st": ("pitch tracker", {"pitch_sd": 3.0}),
+    "octave errors 20%": ("pitch tracker", {"octave_rate": 0.2}),
+}
+#: The variants whose motion is another one's (only cue traces differ): variant -> the one whose
+#: ``none`` episodes it shares.
+SAME_MOTION = {v: "correct cues" for v, (_, kw) in VARIANTS.items()
+               if v != "correct cues" and "sensor_noise" not in kw}
+#: Sessions x new situations per (variant, teacher, condition) cell; ``small`` is what ``make report`` runs.
+SIZES = {"small": {"n_sessions": 10, "n_situations": 3}, "full": {"n_sessions": 10, "n_situations": 10}}
+#: Expected build time (s) on one core per size, the report scheduler's last fallback.
+EXPECTED_S = {"small": 300.0, "full": 900.0}
+#: Posterior draws per chain of the success model.
+DRAWS = 1000
 
-    Parameters
-    ----------
-    cond : Condition
-    seeds : sequence of int
-        One teaching session per seed (teacher, cues and test situations from
-        :func:`cuebench.sim.teacher.sessions.seeds`); the same seeds for every condition make the episodes paired.
-    n_situations : int
-        Test situations per session.
-    detector : cuebench.models.prosody.SpeechDetector, optional
-        Default ``cuebench.sim.teacher.detector.default_detector()``.
-    cache : dict, optional
-        Demonstration sets keyed by :meth:`Condition.demo_key`, shared between conditions that
-        differ only in ``alpha``.
 
-    Returns
-    -------
-    dict
-        The condition's fields, ``successes``, ``situations``, ``success_rate``, ``ci95`` (Wilson,
-        pooled over seeds), ``outcomes`` (bool per episode, seeds in order), ``per_seed`` rates and
-        ``cues`` (:func:`cue_summary` averaged over seeds).
-    """
+def settings(variant: str) -> dict:
+    """A variant's full settings (:data:`VARIANTS` over the default session)."""
+    if variant not in VARIANTS:
+        raise CuebenchError(f"robustness variant: expected one of {', '.join(VARIANTS)}, got {variant!r}")
+    return {**_DEFAULT, **VARIANTS[variant][1]}
 
-    seeds = [int(s) for s in seeds]
-    if not seeds:
-        raise CuebenchError("seeds: need at least one session")
-    base = detector if detector is not None else default_detector()
-    cache = {} if cache is None else cache
-    outcomes, per_seed, cues = [], [], []
-    for seed in seeds:
-        key = cond.demo_key(seed)
-        if key not in cache:
-            det = with_window(base, cond.window) if cond.window is not None else base
-            if cond.pitch_sd > 0 or cond.octave_rate > 0:
-                det = NoisyProsodyDetector(det, cond.pitch_sd, cond.octave_rate,
-                                           rng=np.random.SeedSequence([seed, 7]))
-            cache[key] = session_demos(teacher, n_demos, seed, cues=True, gaze_error=cond.gaze_error,
-                                       speech_error=cond.speech_error, sensor_noise=cond.sensor_noise,
-                                       detector=det)
-        demos = cache[key]
-        res = evaluate(teacher, n_demos, "alpha", n_situations, seed, alpha=cond.alpha, demos=demos, jobs=jobs)
-        ok = [bool(r["success"]) for r in res["outcomes"]]
-        outcomes += ok
-        per_seed.append(float(np.mean(ok)))
-        cues.append(cue_summary(demos))
-    k, n = int(sum(outcomes)), len(outcomes)
-    out = asdict(cond)
-    out.update(successes=k, situations=n, success_rate=k / n, ci95=list(wilson(k, n)), outcomes=outcomes,
-               per_seed=per_seed, cues={name: float(np.mean([c[name] for c in cues])) for name in cues[0]})
+
+def variant_detector(variant: str, base=None):
+    """The speech detector a variant hears the narration with (None: the default detector, unchanged)."""
+    s = settings(variant)
+    if s["window"] is None and s["pitch_sd"] == 0 and s["octave_rate"] == 0:
+        return None
+    det = base if base is not None else default_detector()
+    if s["window"] is not None:
+        det = with_window(det, s["window"])
+    if s["pitch_sd"] > 0 or s["octave_rate"] > 0:
+        det = NoisyProsodyDetector(det, s["pitch_sd"], s["octave_rate"], rng=np.random.SeedSequence([EVALUATION_BASE_SEED, 7]))
+    return det
+
+
+def design(size: str) -> dict:
+    """The design of one size: variants, teachers, conditions, demonstrations, sessions, situations, base seed."""
+    if size not in SIZES:
+        raise CuebenchError(f"robustness experiment size: expected one of {', '.join(SIZES)}, got {size!r}")
+    return {"variants": {v: settings(v) for v in VARIANTS}, "teachers": list(TEACHERS),
+            "conditions": ",".join(CONDITIONS), "n_demos": N_DEMOS, **SIZES[size],
+            "base_seed": EVALUATION_BASE_SEED, "size": size}
+
+
+def run_variant(variant: str, teacher: str, n_sessions: int, n_situations: int, jobs: int = 1,
+                progress: bool = False) -> xr.Dataset:
+    """One (variant, teacher) experiment; ``none`` left out where :data:`SAME_MOTION` shares it."""
+    s = settings(variant)
+    conds = [c for c in CONDITIONS if not (c == "none" and variant in SAME_MOTION)]
+    return run_protocol_experiment(teacher, N_DEMOS, ",".join(conds), n_sessions, n_situations,
+                                   EVALUATION_BASE_SEED, jobs=jobs, progress=progress, cue_fault=s["cue_fault"],
+                                   sensor_noise=s["sensor_noise"], detector=variant_detector(variant))
+
+
+def run_robustness(size: str, jobs: int = 1, progress: bool = False) -> xr.Dataset:
+    """Every variant and teacher at ``size``: ``success`` over (variant, teacher, condition, session, situation)."""
+    d = design(size)
+    runs, costs = {}, {}
+    for teacher in TEACHERS:
+        for variant in VARIANTS:
+            ds = run_variant(variant, teacher, d["n_sessions"], d["n_situations"], jobs, progress)
+            costs[f"{variant}|{teacher}"] = {k: float(ds.attrs[k]) for k in (
+                "preparation_cpu_s", "episodes_cpu_s", "preparation_s", "episodes_s")}
+            costs[f"{variant}|{teacher}"]["episodes"] = int(ds["success"].size)
+            runs[(variant, teacher)] = ds["success"]
+    cells = []
+    for variant in VARIANTS:
+        per_teacher = []
+        for teacher in TEACHERS:
+            y = runs[(variant, teacher)]
+            if variant in SAME_MOTION:
+                y = xr.concat([runs[(SAME_MOTION[variant], teacher)].sel(condition=["none"]), y], dim="condition")
+            per_teacher.append(y.sel(condition=list(CONDITIONS)))
+        cells.append(xr.concat(per_teacher, dim=pd.Index(list(TEACHERS), name="teacher")))
+    success = xr.concat(cells, dim=pd.Index(list(VARIANTS), name="variant"))
+    out = xr.Dataset({"success": success.astype(np.int8)})
+    out["success"].attrs["description"] = "1 when the cylinder ended stacked on the cube"
+    out.attrs.update(size=size, n_sessions=d["n_sessions"], n_situations=d["n_situations"], demos=N_DEMOS,
+                     base_seed=d["base_seed"], conditions=d["conditions"], tuned_alpha=TUNED_ALPHA,
+                     bayes_default=DEFAULT_BAYES_MODEL, variants_json=json.dumps(d["variants"]),
+                     groups_json=json.dumps({v: g for v, (g, _) in VARIANTS.items()}), costs_json=json.dumps(costs))
     return out
 
 
-def paired_changes(result: dict, baseline: dict) -> dict:
-    """Episodes that changed outcome against the baseline (same seeds and situations).
+def cell_name(variant: str, condition: str) -> str:
+    """The name of a (variant, condition) row in a teacher's success fit."""
+    return f"{variant} | {condition}"
 
-    Returns ``{"gained": int, "lost": int}``: episodes failed by the baseline and won by this
-    condition, and the reverse.
-    """
-    a = np.asarray(result["outcomes"], bool)
-    b = np.asarray(baseline["outcomes"], bool)
-    if a.shape != b.shape:
-        raise CuebenchError(f"outcomes: {a.size} episodes against {b.size} for the baseline (not paired)")
-    return {"gained": int((a & ~b).sum()), "lost": int((~a & b).sum())}
+
+def summarize_robustness(ds: xr.Dataset, draws: int = DRAWS, seed: int = 0) -> dict:
+    """One hierarchical success fit per teacher over every (variant, condition), with each variant's
+    conditions contrasted with its ``none`` (:func:`cuebench.models.success.fit_success`); a fit that
+    fails its checks is refitted once with twice the draws (as :func:`cuebench.sim.loop.experiment.summarize`)."""
+    out = {}
+    for teacher in ds["teacher"].values:
+        sub = ds["success"].sel(teacher=teacher)
+        names = [cell_name(v, c) for v in sub["variant"].values for c in sub["condition"].values]
+        y = sub.transpose("variant", "condition", "session", "situation").values
+        y = y.reshape(-1, *y.shape[2:])
+        pairs = [(cell_name(v, c), cell_name(v, "none")) for v in sub["variant"].values
+                 for c in sub["condition"].values if c != "none"]
+        fit = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed, cores=available_cores())
+        if not fit["diagnostics"]["converged"]:
+            fit = fit_success(y, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed,
+                              target_accept=0.95, cores=available_cores())
+        out[str(teacher)] = fit
+    return out
+
+
+def contrast_table(summary: dict) -> pd.DataFrame:
+    """Rows (teacher, variant, condition): the population contrast to ``none`` (mean, 94% HDI) and both rates."""
+    rows = []
+    for teacher, fit in summary.items():
+        conds = fit["conditions"]
+        for c in fit["contrasts"]:
+            variant, condition = c["a"].split(" | ")
+            rows.append({"teacher": teacher, "variant": variant, "condition": condition,
+                         "success": conds[c["a"]]["population"]["mean"],
+                         "none": conds[c["b"]]["population"]["mean"], "contrast": c["mean"],
+                         "hdi_low": c["hdi94"][0], "hdi_high": c["hdi94"][1],
+                         "converged": bool(fit["diagnostics"]["converged"])})
+    return pd.DataFrame(rows)
+
+
+def _inputs(size: str) -> dict:
+    return {"design": design(size), "tuned_alpha": TUNED_ALPHA, "bayes_default": DEFAULT_BAYES_MODEL,
+            "shape_prior": SHAPE_PRIOR.key()["sha256"], "speech_detector": DETECTOR.key()["sha256"],
+            "draws": DRAWS, "code_sha256": source_digest(CODE)}
+
+
+def summary_path(path: Path) -> Path:
+    return Path(path).with_suffix(".json")
+
+
+def _check(path: Path) -> None:
+    with xr.open_dataset(path) as ds:
+        if "success" not in ds or ds["success"].dims != ("variant", "teacher", "condition", "session", "situation"):
+            raise CuebenchError(f"{path}: not a robustness experiment file (no 5-d 'success')")
+    json.loads(summary_path(path).read_text())
+
+
+def _builder(size: str):
+    def build(path: Path) -> None:
+        jobs = count_from_env(JOBS_ENV, available_cores(), "worker processes")
+        ds = run_robustness(size, jobs=jobs, progress=True)
+        write_json(summarize_robustness(ds, seed=EVALUATION_BASE_SEED), summary_path(path))   # the summary first
+        write_netcdf(ds, path)
+    return build
+
+
+def robustness_derived(size: str) -> Derived:
+    """The derived file of one size (its own file name and key)."""
+    d = design(size)
+    return Derived("experiment_robustness", f"experiment_robustness_{size}.nc", build=_builder(size),
+                   inputs=lambda: _inputs(size), check=_check, companions=(f"experiment_robustness_{size}.json",),
+                   needs=("speech_detector", "shape_prior"), expected_s=EXPECTED_S[size],
+                   description=f"{len(VARIANTS)} variants x {', '.join(TEACHERS)} teachers, {N_DEMOS} demos, "
+                               f"{d['conditions']}: {d['n_sessions']} evaluation sessions x {d['n_situations']} "
+                               f"situations ({size} size)")
+
+
+#: The derivative of the size the environment selects (``CUEBENCH_FULL``, read once at import).
+ROBUSTNESS_EXPERIMENT = robustness_derived(size_name())
+
+
+def load() -> tuple[xr.Dataset, dict]:
+    """The robustness experiment of the selected size and its success fits (built first when missing or stale)."""
+    path = ensure(ROBUSTNESS_EXPERIMENT)
+    with xr.open_dataset(path) as ds:
+        out = ds.load()
+    return out, json.loads(summary_path(path).read_text())

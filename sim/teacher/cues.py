@@ -10,8 +10,8 @@ registered cue it computes (:data:`cuebench.sim.teacher.cue_sources.CUES`), by d
                 :mod:`cuebench.sim.teacher.cue_sources.speech`)
 
 Each cue draws its noise from its own stream of the seed, so a cue's trace does not depend on
-which other cues are computed. The error models for robustness studies (``gaze_error``,
-``speech_error``) are described in the cue modules.
+which other cues are computed. A session's cue fault (``cue_fault``, :mod:`cuebench.sim.teacher.faults`)
+acts here on the traces (or, for ``swap-gaze``, already in the teacher's head traces).
 """
 from __future__ import annotations
 
@@ -22,13 +22,14 @@ from cuebench.models.errors import CuebenchError
 from cuebench.sim.teacher.cue_sources import CUES, get
 from cuebench.sim.teacher.cue_sources.gaze import DEFAULT_HALF_ANGLE, gaze_traces, table_height
 from cuebench.sim.teacher.cue_sources.speech import has_audio, recorded_speech_trace, speech_source, speech_traces
+from cuebench.sim.teacher.faults import check_cue_fault, narration_stress, set_fault, with_fault
 
 __all__ = ["DEFAULT_HALF_ANGLE", "annotate", "gaze_traces", "has_audio", "recorded_speech_trace", "speech_source",
            "speech_traces", "table_height"]
 
 
 def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE,
-             gaze_error=None, speech_error=None, voice=None, narrate=None, speech: bool = True,
+             cue_fault=None, voice=None, narrate=None, speech: bool = True,
              on_degenerate: str = "uniform", use_audio: bool = True, progress: bool = False,
              cues=None, parameters=None) -> xr.Dataset:
     """Return a copy of ``ds`` with the traces of the registered cues, by default ``p_gaze``,
@@ -50,9 +51,10 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
         Seeds the gaze noise and the narration (same seed, same traces).
     half_angle : float
         Cone of vision half angle, radians (default 5 degrees).
-    gaze_error, speech_error
-        Error models, see :mod:`cuebench.sim.teacher.cue_sources.gaze` and
-        :mod:`cuebench.sim.teacher.cue_sources.speech`.
+    cue_fault : str, optional
+        The session's cue fault (:data:`cuebench.sim.teacher.faults.CUE_FAULTS`); default the one
+        the set was recorded with (``attrs["cue_fault"]``, else ``"none"``). ``"swap-gaze"`` lives
+        in the head traces, so it must be the set's own; it is recorded in ``attrs["cue_fault"]``.
     voice : optional
         Passed to the narrator.
     narrate : callable, optional
@@ -74,8 +76,9 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
     ds = validate_demo_set(ds)
     half_angle = float(as_float_array(half_angle, "half_angle", ndim=0))
     names = tuple(cues) if cues is not None else (("gaze", "speech") if speech else ("gaze",))
-    own = {"gaze": dict(half_angle=half_angle, gaze_error=gaze_error, on_degenerate=on_degenerate),
-           "speech": dict(detector=detector, speech_error=speech_error, voice=voice, narrate=narrate,
+    fault = _fault(ds, cue_fault)
+    own = {"gaze": dict(half_angle=half_angle, on_degenerate=on_degenerate),
+           "speech": dict(detector=detector, stress=narration_stress(fault), voice=voice, narrate=narrate,
                           use_audio=use_audio, progress=progress)}
     params = _cue_parameters(names, own, parameters)
     made = {name: get(name).traces(ds, seed, **params[name]) for name in names}
@@ -96,7 +99,17 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
     for name, tr in made.items():
         out.attrs.update(tr.set_attrs)
     out.attrs.update(cue_seed=int(seed))
-    return validate_demo_set(out)
+    return validate_demo_set(with_fault(out, fault))
+
+
+def _fault(ds: xr.Dataset, cue_fault) -> str:
+    """The fault to apply: ``cue_fault``, else the set's; ``swap-gaze`` only on (and always on) a set recorded with it."""
+    recorded = set_fault(ds)
+    fault = recorded if cue_fault is None else check_cue_fault(cue_fault)
+    if (fault == "swap-gaze") != (recorded == "swap-gaze"):
+        raise CuebenchError(f"cue fault {fault!r}: this set was recorded with {recorded!r}, and swap-gaze lives in "
+                            "the teacher's head traces (record the set with that fault, cuebench demos --cue-fault)")
+    return fault
 
 
 def _cue_parameters(names, own: dict, parameters) -> dict:

@@ -50,11 +50,10 @@ the naive profile is ``spread=0.003``. Cue quality (:class:`cuebench.sim.teacher
 is drawn per session from the profile's population (expert and graded: reliable; naive and
 different: less so) unless ``cue_reliability`` fixes it.
 
-Robustness options: ``gaze_error="swap"`` makes the teacher look at the cube
-before grasping and at the cylinder before releasing (the wrong object each
-time); ``gaze_error="wander"`` makes the gaze uninformative (random table
-points throughout). ``sensor_noise`` scales the orientation-sensor errors
-(0 = perfect sensors).
+Robustness options: ``cue_fault`` (:mod:`cuebench.sim.teacher.faults`) is recorded in the set's
+attrs; of the faults only ``"swap-gaze"`` acts here: the teacher looks at the cube before
+grasping and at the cylinder before releasing (the wrong object each time), the hand's motion
+unchanged. ``sensor_noise`` scales the orientation-sensor errors (0 = perfect sensors).
 """
 from __future__ import annotations
 
@@ -80,7 +79,8 @@ from cuebench.sim.teacher.population import (
     CueReliability,
     check_cue_reliability,
 )
-from cuebench.sim.teacher.profiles import GAZE_ERRORS, MAX_SPREAD, NAIVE_SPREAD, PROFILES
+from cuebench.sim.teacher.faults import check_cue_fault
+from cuebench.sim.teacher.profiles import MAX_SPREAD, NAIVE_SPREAD, PROFILES
 from cuebench.sim.world.situations import (
     CUBE_SIZE,
     CYL_HEIGHT,
@@ -152,8 +152,9 @@ class Teacher:
     profile : {"expert", "naive", "graded", "different"}
         See the module docstring.
     seed : int, numpy.random.Generator or None
-    gaze_error : {None, "swap", "wander"}
-        Wrong or uninformative gaze for robustness studies (module docstring).
+    cue_fault : str
+        One of :data:`cuebench.sim.teacher.faults.CUE_FAULTS` (default ``"none"``); the session's
+        cue fault, kept as ``cue_fault`` (module docstring).
     sensor_noise : float
         Scale of the orientation-sensor errors (1 = default X-Sens-like model, 0 = none).
     vision_noise : float
@@ -169,19 +170,17 @@ class Teacher:
         cues); else the settings themselves. Kept as ``cue_reliability``.
     """
 
-    def __init__(self, profile: str = "expert", seed=None, *, gaze_error: str | None = None,
+    def __init__(self, profile: str = "expert", seed=None, *, cue_fault: str = "none",
                  sensor_noise: float = 1.0, vision_noise: float = 0.001, spread: float | None = None,
                  cue_reliability=None):
         if profile not in PROFILES:
             raise CuebenchError(f"profile: expected one of {', '.join(PROFILES)}, got {profile!r}")
-        if gaze_error not in GAZE_ERRORS:
-            raise CuebenchError(f"gaze_error: expected None, 'swap' or 'wander', got {gaze_error!r}")
         if not (np.isfinite(sensor_noise) and sensor_noise >= 0):
             raise CuebenchError(f"sensor_noise: must be a non-negative number, got {sensor_noise}")
         if not (np.isfinite(vision_noise) and vision_noise >= 0):
             raise CuebenchError(f"vision_noise: must be a non-negative number, got {vision_noise}")
         self.profile = profile
-        self.gaze_error = gaze_error
+        self.cue_fault = check_cue_fault(cue_fault)
         self.sensor_noise = float(sensor_noise)
         self.vision_noise = float(vision_noise)
         if spread is not None:
@@ -411,7 +410,7 @@ class Teacher:
         """Gaze points (n, 3) on the table plane: fixations joined by 0.2 s minimum-jerk shifts (Fig. 7)."""
         foot = lambda p: np.r_[p[:2], TABLE_Z]  # noqa: E731
         cyl, cube = foot(s.cylinder), foot(s.cube)
-        first, second = (cube, cyl) if self.gaze_error == "swap" else (cyl, cube)
+        first, second = (cube, cyl) if self.cue_fault == "swap-gaze" else (cyl, cube)
 
         def wander(g=rng):
             rr = g.uniform(*REGION_RADIUS)
@@ -424,31 +423,25 @@ class Teacher:
             first, second = (a if crng.random() < rel.gaze else (a, b)[int(crng.integers(0, 2))] for a, b in right)
         fix = [(0.0, wander())]
         t_look = rng.uniform(0.1, 0.5)
-        if self.gaze_error == "wander":
-            tk = t_look
-            while tk < t[-1]:
-                fix.append((tk, wander()))
-                tk += rng.uniform(0.5, 1.2)
-        else:
-            fix.append((t_look, first))
-            if rng.random() < 0.3 and ev["grasp"] - t_look > 1.5:  # a glance at the other object while reaching
-                tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
-                fix += [(tgl, second), (tgl + 0.3, first)]
-            fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
-            n_pre = len(fix)
-            tk = ev["release"] + rng.uniform(0.1, 0.3)
-            # Half the time one of the first two fixations after the release is the cylinder's initial place.
-            k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
-            k = 0
-            while tk < t[-1]:
-                fix.append((tk, cyl if k == k_back else wander()))
-                tk += rng.uniform(0.4, 1.0)
-                k += 1
+        fix.append((t_look, first))
+        if rng.random() < 0.3 and ev["grasp"] - t_look > 1.5:  # a glance at the other object while reaching
+            tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
+            fix += [(tgl, second), (tgl + 0.3, first)]
+        fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
+        n_pre = len(fix)
+        tk = ev["release"] + rng.uniform(0.1, 0.3)
+        # Half the time one of the first two fixations after the release is the cylinder's initial place.
+        k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
+        k = 0
+        while tk < t[-1]:
+            fix.append((tk, cyl if k == k_back else wander()))
+            tk += rng.uniform(0.4, 1.0)
+            k += 1
         noise = np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
         fix = [(tt, p + e) for (tt, p), e in zip(fix, noise)]
-        if self.gaze_error != "wander":  # the cues' randomness after the motion's, from the cue stream
-            t_leave = fix[n_pre][0] if len(fix) > n_pre else float(t[-1])
-            fix = self._unreliable_glances(fix[:n_pre], t_leave, t, crng, wander) + fix[n_pre:]
+        # the cues' randomness after the motion's, from the cue stream
+        t_leave = fix[n_pre][0] if len(fix) > n_pre else float(t[-1])
+        fix = self._unreliable_glances(fix[:n_pre], t_leave, t, crng, wander) + fix[n_pre:]
         fix.sort(key=lambda f: f[0])
         times = np.array([f[0] for f in fix])
         pts = np.array([f[1] for f in fix])
@@ -626,7 +619,7 @@ class Teacher:
             raise CuebenchError(f"situations: got {len(sits)} for n = {n}")
         recs = [self._demonstrate_chosen(s) if chosen else self.demonstrate(s) for s in sits]
         ds = build_demo_set(recs, n_steps=n_steps, duration=duration, attrs=dict(
-            teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
+            teacher=self.profile, cue_fault=self.cue_fault, modality="observational",
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
             spread=-1.0 if self.spread is None else self.spread,
             **{f"cue_{k}": v for k, v in self.cue_reliability.as_dict().items()},
@@ -675,4 +668,4 @@ def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:
     return ds
 
 
-__all__ = ["add_speech_times", "Teacher", "PROFILES", "NAIVE_SPREAD", "MAX_SPREAD", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]
+__all__ = ["add_speech_times", "Teacher", "PROFILES", "NAIVE_SPREAD", "MAX_SPREAD", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]

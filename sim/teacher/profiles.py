@@ -12,5 +12,5 @@ PROFILES = ("expert", "naive", "graded", "different")
 NAIVE_SPREAD = 0.003
 #: Largest ``spread`` accepted (m): beyond it the reachable annulus (about 4 cm deep) truncates the jitter.
 MAX_SPREAD = 0.05
-#: Robustness options of the teacher's gaze: none, the wrong object at each event, uninformative.
-GAZE_ERRORS = (None, "swap", "wander")
+#: Cue faults of a session (:mod:`cuebench.sim.teacher.faults` says what each does).
+CUE_FAULTS = ("none", "swap-gaze", "swap-speech", "shift", "gaze-off", "speech-off")

@@ -25,23 +25,25 @@ def seeds(seed: int) -> dict:
     return {k: int(s.generate_state(1)[0]) for k, s in zip(("teacher", "situations", "cues", "model"), ss)}
 
 
-def session_demos(teacher: str, n_demos: int, seed: int, cues: bool = True, *, gaze_error=None,
-                  speech_error=None, sensor_noise: float = 1.0, detector=None, spread: float | None = None,
+def session_demos(teacher: str, n_demos: int, seed: int, cues: bool = True, *, cue_fault: str = "none",
+                  sensor_noise: float = 1.0, detector=None, spread: float | None = None,
                   cue_reliability=None) -> xr.Dataset:
     """The teacher's demonstrations of one session, annotated with cue traces when ``cues``.
 
     ``spread`` and ``cue_reliability`` go to :class:`cuebench.sim.teacher.demonstrator.Teacher`
-    (near-copies with that spread; the session's cue quality, else drawn from the profile's population).
+    (near-copies with that spread; the session's cue quality, else drawn from the profile's population),
+    and ``cue_fault`` (:mod:`cuebench.sim.teacher.faults`) to the teacher and the cues: a property of the
+    session, the same demonstrations for every condition.
     """
     if teacher not in PROFILES:
         raise CuebenchError(f"teacher: expected one of {PROFILES}, got {teacher!r}")
     if int(n_demos) < 2:
         raise CuebenchError(f"demos: need at least 2 demonstrations to learn from, got {n_demos}")
     s = seeds(seed)
-    ds = Teacher(teacher, seed=s["teacher"], gaze_error=gaze_error, sensor_noise=sensor_noise, spread=spread,
+    ds = Teacher(teacher, seed=s["teacher"], cue_fault=cue_fault, sensor_noise=sensor_noise, spread=spread,
                  cue_reliability=cue_reliability).demo_set(int(n_demos))
     if cues:
-        ds = annotate(ds, detector=detector, seed=s["cues"], speech_error=speech_error)
+        ds = annotate(ds, detector=detector, seed=s["cues"])
     return ds
 
 

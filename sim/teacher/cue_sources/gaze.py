@@ -17,11 +17,10 @@ HOAP-3 scene of :mod:`cuebench.sim.teacher.demonstrator` (head about 0.3 m above
 7-16 cm apart) the attended object then gets a mean saliency of about 0.98
 (0.78-0.83 at 10 degrees, 0.59 at 20), measured on an expert set (seed 1).
 
-``gaze_error``: ``None``; a float ``s`` = independent angular noise of ``s``
-radians (standard deviation per axis) on the head direction at every step;
-``"swap"`` = the teacher attends to the wrong object (saliency columns reversed,
-after the fact; ``cuebench.sim.teacher.demonstrator.Teacher(gaze_error="swap"|"wander")`` instead
-changes where the simulated head actually looks).
+``angular_noise``: ``s`` = independent angular noise of ``s`` radians (standard deviation
+per axis) on the head direction at every step (0: none). Wrong gaze is a session's cue fault
+(:mod:`cuebench.sim.teacher.faults`): the teacher looking at the other object is in the head
+traces themselves, a uniform saliency is applied by :func:`cuebench.sim.teacher.cues.annotate`.
 
 Its trace ``p_gaze`` (demo, time, object) comes with ``gaze_flag`` (demo, time), the
 :mod:`cuebench.models.gaze` flag of each step (0 = elliptical cut).
@@ -40,7 +39,7 @@ from cuebench.sim.teacher.cue_sources.base import Traces
 NAME = "gaze"
 DIMS = ("demo", "time", "object")
 STREAM = 0
-SET_ATTRS = ("gaze_error",)
+SET_ATTRS = ("gaze_angular_noise",)
 EXTRA_VARS = ("gaze_flag",)
 
 DEFAULT_HALF_ANGLE = float(np.deg2rad(5.0))
@@ -65,18 +64,16 @@ def _perturb(direction, sigma, rng):
     return d + np.tan(w[:, :1]) * e1 + np.tan(w[:, 1:]) * e2
 
 
-def _check_gaze_error(gaze_error):
-    if gaze_error is None or (isinstance(gaze_error, str) and gaze_error == "swap"):
-        return gaze_error
-    if isinstance(gaze_error, str):
-        raise CuebenchError(f"gaze_error: expected None, 'swap' or an angle in radians, got {gaze_error!r}")
-    s = float(as_float_array(gaze_error, "gaze_error", ndim=0))
+def _check_angular_noise(angular_noise) -> float:
+    if isinstance(angular_noise, str):
+        raise CuebenchError(f"angular_noise: expected an angle in radians, got {angular_noise!r}")
+    s = float(as_float_array(angular_noise, "angular_noise", ndim=0))
     if s < 0:
-        raise CuebenchError(f"gaze_error: angular noise must be >= 0 rad, got {s}")
+        raise CuebenchError(f"angular_noise: must be >= 0 rad, got {s}")
     return s
 
 
-def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_error=None, rng=None,
+def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, angular_noise: float = 0.0, rng=None,
                 on_degenerate: str = "uniform"):
     """Gaze saliency of every demonstration: ``(p (demo, time, object), flags (demo, time))``."""
     for name in ("head_position", "head_direction"):
@@ -84,7 +81,7 @@ def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_err
             raise CuebenchError(f"demonstration set: missing trace '{name}' (demo, time, space) needed for gaze")
         if set(ds[name].dims) != {"demo", "time", "space"}:
             raise CuebenchError(f"demonstration set: '{name}' has dims {ds[name].dims}, expected (demo, time, space)")
-    gaze_error = _check_gaze_error(gaze_error)
+    angular_noise = _check_angular_noise(angular_noise)
     rng = np.random.default_rng(rng)
     names = object_names(ds)
     origin, axes = gaze.table_plane(table_height(ds))
@@ -96,22 +93,20 @@ def gaze_traces(ds: xr.Dataset, half_angle: float = DEFAULT_HALF_ANGLE, gaze_err
     flags = np.empty((n_demo, n_t), dtype=np.int8)
     for k in range(n_demo):                    # per demonstration: its own object positions
         d = look[k]
-        if isinstance(gaze_error, float) and gaze_error > 0:
-            d = _perturb(d, gaze_error, rng)
+        if angular_noise > 0:
+            d = _perturb(d, angular_noise, rng)
         try:
             p[k], flags[k] = gaze.saliency(head[k], d, half_angle, origin, axes, objs[k],
                                            on_degenerate=on_degenerate, return_flags=True)
         except CuebenchError as exc:
             raise CuebenchError(f"demo {k}: {exc}") from None
-    if gaze_error == "swap":
-        p = p[:, :, ::-1]
     return p, flags
 
 
-PARAMETERS = {"half_angle": DEFAULT_HALF_ANGLE, "gaze_error": None, "on_degenerate": "uniform"}
+PARAMETERS = {"half_angle": DEFAULT_HALF_ANGLE, "angular_noise": 0.0, "on_degenerate": "uniform"}
 
 
-def traces(ds: xr.Dataset, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE, gaze_error=None,
+def traces(ds: xr.Dataset, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE, angular_noise: float = 0.0,
            on_degenerate: str = "uniform"):
     """Gaze saliency of every object (Eq. 1) with its parameters, flags and the table height.
 
@@ -120,11 +115,11 @@ def traces(ds: xr.Dataset, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE
     ds : xarray.Dataset
         Demonstration set with ``head_position``, ``head_direction`` (demo, time, space).
     seed : int
-        Seeds the angular noise of ``gaze_error`` (stream :data:`STREAM`).
+        Seeds the angular noise (stream :data:`STREAM`).
     half_angle : float
         Cone of vision half angle, radians (default 5 degrees).
-    gaze_error : None, float or "swap"
-        Error model (module docstring).
+    angular_noise : float
+        Standard deviation (rad, per axis) of noise on the head direction (module docstring).
     on_degenerate : {"uniform", "zero"}
         Saliency on steps whose cut is not an ellipse ahead of the head
         (:func:`cuebench.models.gaze.saliency`): ``1/M`` per object, or 0 (no spotlight).
@@ -136,10 +131,10 @@ def traces(ds: xr.Dataset, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE
     """
     half_angle = float(as_float_array(half_angle, "half_angle", ndim=0))
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), STREAM]))
-    p, flags = gaze_traces(ds, half_angle, gaze_error, rng, on_degenerate)
+    p, flags = gaze_traces(ds, half_angle, angular_noise, rng, on_degenerate)
     flag_attrs = dict(long_name="gaze cut flag", flag_values=np.arange(len(gaze.FLAG_NAMES)),
                       flag_meanings=" ".join(gaze.FLAG_NAMES))
     return Traces(p, attrs=dict(long_name="gaze saliency (Eq. 1)", half_angle=half_angle, on_degenerate=on_degenerate),
                   extra={"gaze_flag": (("demo", "time"), flags, flag_attrs)},
                   set_attrs={"table_height": table_height(ds),
-                             "gaze_error": "none" if gaze_error is None else str(gaze_error)})
+                             "gaze_angular_noise": _check_angular_noise(angular_noise)})

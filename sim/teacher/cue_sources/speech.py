@@ -16,10 +16,11 @@ voice's neutral corpus sentences (:func:`cuebench.sim.teacher.voice.listened_sta
 from the narration's first frame (a 1-10 s narration alone is too short a baseline: its
 stressed words would raise the estimate they are compared with).
 
-``speech_error``: passed to the narrator as ``narrate(..., stress=speech_error)``:
-``"swap"`` stresses "take" and "put it" (the wrong words, heard just before each
-event), ``"none"`` stresses nothing (see :func:`cuebench.sim.teacher.voice.narrate`). A narrator
-without a ``stress`` keyword raises :class:`CuebenchError` for any value but ``None``.
+``stress``: passed to the narrator as ``narrate(..., stress=stress)``: ``"correct"``
+(default) stresses "this" and "there", ``"swap"`` "take" and "put it" (the wrong words, heard
+just before each event), ``"none"`` nothing (see :func:`cuebench.sim.teacher.voice.narrate`); the
+session's cue faults ``swap-speech`` and ``speech-off`` (:mod:`cuebench.sim.teacher.faults`) set it.
+A narrator without a ``stress`` keyword raises :class:`CuebenchError` for any value but ``"correct"``.
 
 Its trace ``p_speech`` is (demo, time): what is heard applies to every object frame.
 ``attrs["speech_source"]`` of the set says where it was heard (:func:`speech_source`).
@@ -41,9 +42,9 @@ from cuebench.sim.teacher.cue_sources.base import Traces
 NAME = "speech"
 DIMS = ("demo", "time")
 STREAM = 1
-SET_ATTRS = ("speech_source", "speech_error")
+SET_ATTRS = ("speech_source",)
 EXTRA_VARS = ()
-PARAMETERS = {"detector": None, "speech_error": None, "voice": None, "narrate": None, "use_audio": True,
+PARAMETERS = {"detector": None, "stress": "correct", "voice": None, "narrate": None, "use_audio": True,
               "progress": False}
 
 
@@ -90,7 +91,7 @@ def _narration_listener(detector, narrate, voice) -> dict:
     return {"running": listened_state(voice, detector.method)}
 
 
-def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, narrate=None, seed=0,
+def speech_traces(ds: xr.Dataset, detector=None, stress: str = "correct", voice=None, narrate=None, seed=0,
                   use_audio: bool = True, progress: bool = False):
     """Speech attention of every demonstration on the set's axis, ``(demo, time)``.
 
@@ -100,20 +101,22 @@ def speech_traces(ds: xr.Dataset, detector=None, speech_error=None, voice=None, 
     narrate = narrate or voice_narrate
     detector = detector or default_detector()
     recorded = has_audio(ds) if use_audio else np.zeros(ds.sizes["demo"], bool)
-    if speech_error is not None and recorded.any():
-        raise CuebenchError(f"speech_error={speech_error!r} changes the synthesized narration, but this set carries "
+    if stress not in ("correct", "swap", "none"):
+        raise CuebenchError(f"stress: expected 'correct', 'swap' or 'none', got {stress!r}")
+    if stress != "correct" and recorded.any():
+        raise CuebenchError(f"stress={stress!r} changes the synthesized narration, but this set carries "
                             "the teacher's recorded audio (ignore it to synthesize instead)")
     if recorded.all():
         return np.stack([recorded_speech_trace(ds, k, detector) for k in _bar(ds.sizes["demo"], progress)])
     kwargs = {}
-    if speech_error is not None:
+    if stress != "correct":
         try:
             accepts = "stress" in inspect.signature(narrate).parameters
         except (TypeError, ValueError):
             accepts = False
         if not accepts:
-            raise CuebenchError(f"speech_error={speech_error!r}: the narrator takes no 'stress' argument")
-        kwargs["stress"] = str(speech_error)
+            raise CuebenchError(f"stress={stress!r}: the narrator takes no 'stress' argument")
+        kwargs["stress"] = stress
     set_duration = float(ds.attrs.get("duration", ds["time"].values[-1]))
     say_this, say_there = ("this_time", "there_time") if {"this_time", "there_time"} <= set(ds) \
         else ("grasp_time", "release_time")
@@ -160,7 +163,7 @@ def speech_source(recorded) -> str:
             + ", synthesized narration for the others")
 
 
-def traces(ds: xr.Dataset, seed: int = 0, detector=None, speech_error=None, voice=None, narrate=None,
+def traces(ds: xr.Dataset, seed: int = 0, detector=None, stress: str = "correct", voice=None, narrate=None,
            use_audio: bool = True, progress: bool = False):
     """Speech attention of every demonstration (Eq. 2) and where it was heard.
 
@@ -173,8 +176,8 @@ def traces(ds: xr.Dataset, seed: int = 0, detector=None, speech_error=None, voic
         Seeds the narration (stream :data:`STREAM`).
     detector : object with ``attention(audio, sr) -> (times (m,), p (m,))``, optional
         Default ``cuebench.sim.teacher.detector.default_detector()``.
-    speech_error : None, "swap" or "none"
-        Error model (module docstring).
+    stress : {"correct", "swap", "none"}
+        Which words the narration stresses (module docstring).
     voice : optional
         Passed to the narrator.
     narrate : callable, optional
@@ -190,8 +193,7 @@ def traces(ds: xr.Dataset, seed: int = 0, detector=None, speech_error=None, voic
     cuebench.sim.teacher.cue_sources.Traces
         ``values`` (demo, time) in [0, 1].
     """
-    p = speech_traces(ds, detector, speech_error, voice, narrate, seed, use_audio, progress)
+    p = speech_traces(ds, detector, stress, voice, narrate, seed, use_audio, progress)
     heard = has_audio(ds) if use_audio else np.zeros(ds.sizes["demo"], bool)
-    return Traces(p, attrs=dict(long_name="speech attention (Eq. 2)"),
-                  set_attrs={"speech_source": speech_source(heard),
-                             "speech_error": "none" if speech_error is None else str(speech_error)})
+    return Traces(p, attrs=dict(long_name="speech attention (Eq. 2)", stress=stress),
+                  set_attrs={"speech_source": speech_source(heard)})

@@ -1,4 +1,5 @@
-"""``--teacher``, ``--spread`` and ``--cue-reliability``: defined once for ``demos``, ``evaluate`` and ``experiment``.
+"""``--teacher``, ``--spread``, ``--cue-reliability`` and ``--cue-fault``: defined once for ``demos``, ``evaluate``
+and ``experiment`` (``--cue-fault`` also for ``cues``).
 
 Not a command (the leading underscore keeps :mod:`cuebench.sim.workbench.cli` from listing it).
 The options are built from :mod:`cuebench.sim.teacher.profiles` so that help does not import the
@@ -8,7 +9,7 @@ so every command accepts and refuses the same settings.
 from __future__ import annotations
 
 from cuebench.models.errors import CuebenchError
-from cuebench.sim.teacher.profiles import MAX_SPREAD, PROFILES
+from cuebench.sim.teacher.profiles import CUE_FAULTS, MAX_SPREAD, PROFILES
 
 
 def add_teacher_arguments(parser, default: str = "expert") -> None:
@@ -27,6 +28,22 @@ def add_teacher_arguments(parser, default: str = "expert") -> None:
                         help="probability in [0, 1] that the glance and the stress before each event mark the "
                              "right object and time, no timing jitter; 1 scripted, 0 chance (default: drawn "
                              "for the session from the profile's population)")
+    add_cue_fault_argument(parser)
+
+
+def add_cue_fault_argument(parser) -> None:
+    """Add ``--cue-fault`` (one of :data:`cuebench.sim.teacher.profiles.CUE_FAULTS`, default none)."""
+    parser.add_argument("--cue-fault", default="none", metavar="FAULT",
+                        help=f"the session's cue fault, one of {', '.join(CUE_FAULTS)} (default none): the "
+                             "teacher looks at the other object before each event, stresses the other words, "
+                             "gives both cues half the demonstration late, no gaze information, no stress")
+
+
+def cue_fault_from_args(args) -> str:
+    """``--cue-fault`` checked; a bad value raises :class:`CuebenchError` naming the option."""
+    if args.cue_fault not in CUE_FAULTS:
+        raise CuebenchError(f"--cue-fault: expected one of {', '.join(CUE_FAULTS)}, got {args.cue_fault!r}")
+    return args.cue_fault
 
 
 #: The first word of a :class:`Teacher` error and the option it is about.
@@ -39,6 +56,7 @@ def teacher_from_args(args, **kwargs):
     from cuebench.sim.teacher.demonstrator import Teacher
 
     kwargs.setdefault("seed", 0)
+    kwargs.setdefault("cue_fault", cue_fault_from_args(args))
     try:
         return Teacher(args.teacher, spread=args.spread, cue_reliability=args.cue_reliability, **kwargs)
     except CuebenchError as exc:

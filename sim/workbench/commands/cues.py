@@ -6,6 +6,7 @@ import sys
 
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.workbench.commands._limits import SET, add_limit_options, limits_from_args
+from cuebench.sim.workbench.commands._teacher_options import add_cue_fault_argument, cue_fault_from_args
 
 NAME = "cues"
 HELP = "add cue traces p_<cue> (gaze: Table II, Eq. 1; speech: Table III, Eq. 2) to a demonstration set"
@@ -17,9 +18,7 @@ def configure(p):
     p.add_argument("--half-angle", type=float, default=5.0, help="cone of vision half angle (degrees)")
     p.add_argument("--seed", type=int, default=0, help="seeds the narration and gaze noise")
     p.add_argument("--model", default=None, help="speech detector (NPZ); default: the trained default")
-    p.add_argument("--gaze-error", choices=("swap",), default=None, help="robustness: swap the gaze targets")
-    p.add_argument("--speech-error", choices=("swap", "none"), default=None,
-                   help="robustness: stress on the wrong words (swap) or no stress (none)")
+    add_cue_fault_argument(p)
     p.add_argument("--cues", default="gaze,speech",
                    help="comma-separated registered cues to compute (cuebench.sim.teacher.cue_sources.CUES)")
     p.add_argument("--no-speech", action="store_true", help="leave speech out of --cues")
@@ -36,6 +35,7 @@ def run(args) -> int:
     from cuebench.sim.teacher.cues import annotate
     from cuebench.sim.teacher.detector import default_detector
 
+    fault = cue_fault_from_args(args)
     if not (0 < args.half_angle < 90):
         raise CuebenchError(f"--half-angle: must lie in (0, 90) degrees, got {args.half_angle}")
     try:
@@ -49,7 +49,7 @@ def run(args) -> int:
     if "speech" in cues:
         det = SpeechDetector.load(args.model) if args.model else default_detector()
     out = annotate(ds, detector=det, seed=args.seed, half_angle=math.radians(args.half_angle),
-                   gaze_error=args.gaze_error, speech_error=args.speech_error, cues=cues,
+                   cue_fault=fault, cues=cues,
                    use_audio=not args.ignore_audio, progress=sys.stderr.isatty())
     save_demo_set(out, args.out)
     what = " and ".join(cue_variable(n) for n in cues)

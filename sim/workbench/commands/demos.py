@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from cuebench.models.errors import CuebenchError
-from cuebench.sim.teacher.profiles import GAZE_ERRORS
 from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
 
 NAME = "demos"
@@ -18,8 +17,6 @@ def configure(parser) -> None:
     parser.add_argument("--out", required=True, help="output file (.nc)")
     parser.add_argument("--steps", type=int, default=200, help="time steps per demonstration after rescaling (default 200)")
     parser.add_argument("--duration", type=float, default=8.0, help="rescaled duration T in seconds (default 8)")
-    parser.add_argument("--gaze-error", default=None,
-                        help=f"robustness option: {', '.join(g for g in GAZE_ERRORS if g)} (default: none)")
     parser.add_argument("--sensor-noise", type=float, default=1.0, help="scale of the orientation-sensor errors (default 1)")
 
 
@@ -34,17 +31,15 @@ def run(args) -> int:
         raise CuebenchError(f"--steps: need at least 2, got {args.steps}")
     if not args.duration > 0:
         raise CuebenchError(f"--duration: must be positive, got {args.duration}")
-    if args.gaze_error not in GAZE_ERRORS:
-        raise CuebenchError(f"--gaze-error: expected one of {', '.join(g for g in GAZE_ERRORS if g)}, got {args.gaze_error!r}")
     out = Path(args.out)
     if out.suffix != ".nc":
         raise CuebenchError(f"--out: expected a .nc file name, got {out.name!r}")
     if out.exists() and out.is_dir():
         raise CuebenchError(f"--out: {out} is a directory")
-    teacher = teacher_from_args(args, seed=args.seed, gaze_error=args.gaze_error,
-                                sensor_noise=args.sensor_noise)
+    teacher = teacher_from_args(args, seed=args.seed, sensor_noise=args.sensor_noise)
     ds = teacher.demo_set(args.n, n_steps=args.steps, duration=args.duration)
     save_demo_set(ds, out)
-    print(f"wrote {out}: {args.n} demonstrations by the {args.teacher} teacher (seed {args.seed}), "
+    fault = "" if args.cue_fault == "none" else f", cue fault {args.cue_fault}"
+    print(f"wrote {out}: {args.n} demonstrations by the {args.teacher} teacher (seed {args.seed}{fault}), "
           f"{args.steps} steps over {args.duration:g} s")
     return 0

@@ -49,7 +49,8 @@ def run(args) -> int:
     if args.bic_points is not None and not args.bic_points >= 1:
         raise CuebenchError(f"--bic-points: need at least 1 independent point per demonstration, got {args.bic_points}")
     res = evaluate(args.teacher, args.demos, args.priors, args.situations, args.seed, alpha=args.alpha,
-                   spread=args.spread, cue_reliability=args.cue_reliability, bic_points=args.bic_points,
+                   spread=args.spread, cue_reliability=args.cue_reliability, cue_fault=args.cue_fault,
+                   bic_points=args.bic_points,
                    covariance=args.covariance, ik_method=args.ik, bayes_model=args.bayes_model, jobs=args.jobs,
                    scheduler=args.scheduler, progress=not args.no_progress and sys.stderr.isatty())
     write_json(res, args.json)

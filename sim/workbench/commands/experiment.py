@@ -16,7 +16,7 @@ def configure(p):
     p.add_argument("--demos", type=int, default=5, help="demonstrations per session (>= 2)")
     p.add_argument("--conditions", default="none,alpha,bayes",
                    help="comma-separated: none, alpha, alpha-tuned, bayes, bayes-a..bayes-d, bayes-point, "
-                        "bayes-placebo (the paper's method); tpgmm, tpgmm-bayes (TP-GMM/GMR, without and "
+                        "bayes-placebo, bayes-gaze, bayes-speech (the paper's method); tpgmm, tpgmm-bayes (TP-GMM/GMR, without and "
                         "with the default Bayesian cue model)")
     p.add_argument("--sessions", type=int, default=20, help="teacher sessions (>= 2)")
     p.add_argument("--situations", type=int, default=20, help="test situations per session (>= 1)")
@@ -73,7 +73,7 @@ def run(args) -> int:
     ds = run_protocol_experiment(args.teacher, args.demos, conditions, args.sessions, args.situations, seed,
                                  alpha=args.alpha, cues=not args.no_cues, jobs=args.jobs,
                                  scheduler=args.scheduler, progress=progress, spread=args.spread,
-                                 cue_reliability=args.cue_reliability)
+                                 cue_reliability=args.cue_reliability, cue_fault=args.cue_fault)
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
     write_netcdf(ds, args.out)
     if summary is not None:
