@@ -1,7 +1,7 @@
 """Study 07's experiment: the working cue models under wrong cues, noisy sensors, another W, a poorer pitch tracker.
 
 One paired ``cuebench experiment`` per (variant, teacher) on evaluation sessions, the conditions
-:data:`CONDITIONS` (``none``, tuned Eq. 3, the default cue model (d)). A variant (:data:`VARIANTS`)
+:data:`CONDITIONS` (``none``, tuned Eq. 3, the default cue model (d), and (d) with one cue only). A variant (:data:`VARIANTS`)
 changes one thing from the default session:
 
 * a cue fault of :mod:`cuebench.sim.teacher.faults` (the teacher's cues wrong, every condition
@@ -137,8 +137,9 @@ def cue_summary(ds) -> dict:
             "pG_attended": float(np.concatenate(att).mean())}
 
 
-#: The conditions: no cue, Eq. 3 at the tuned alpha, the default cue model.
-CONDITIONS = ("none", "alpha-tuned", "bayes")
+#: The conditions: no cue, Eq. 3 at the tuned alpha, the default cue model, and that model with one cue
+#: only (which cue carries the effect, and whether a fault of the other cue reaches it).
+CONDITIONS = ("none", "alpha-tuned", "bayes", "bayes-gaze", "bayes-speech")
 #: The teachers (profiles), 5 demonstrations each.
 TEACHERS = ("naive", "graded")
 N_DEMOS = 5

@@ -22,6 +22,7 @@ from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR
 from cuebench.sim.loop.peer_experiments import PEER_EXPERIMENT
 from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT
+from cuebench.sim.loop.robustness import ROBUSTNESS_EXPERIMENT
 from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
@@ -29,9 +30,10 @@ from cuebench.sim.teacher.speech_eval import LOSO
 # Order is build order in the report: what the population experiments need (the default detector builds the
 # real-voice corpus and its calibration on the way), the experiments (they unblock studies 04-06), then the
 # calibration of model (c) (study 05) and the speech evaluation (study 03). The peer experiment (study 10) is
-# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments).
-BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PEER_EXPERIMENT, CUE_PRIOR,
-                                 REAL_CORPUS, LOSO, CALIBRATION, PAPER_DETECTOR)
+# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments), as is study 07's robustness
+# experiment (cuebench.sim.loop.robustness).
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PEER_EXPERIMENT,
+                                 ROBUSTNESS_EXPERIMENT, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION, PAPER_DETECTOR)
 
 
 @dataclass
