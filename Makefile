@@ -101,8 +101,9 @@ bench: setup
 report: setup voices
 	$(PY) -m cuebench.sim.workbench.report --out reports
 
-# The same report with study 10's peer experiment at its full size (cuebench.sim.loop.peer_experiments.SIZES;
-# its own derived file, so `make report` afterwards reuses the small one): over the 15-minute budget.
+# The same report with study 10's peer experiment and study 07's robustness experiment at their full sizes
+# (cuebench.sim.loop.peer_experiments.SIZES, cuebench.sim.loop.robustness.SIZES; their own derived files, so
+# `make report` afterwards reuses the small ones): over the 15-minute budget.
 report-full: setup voices
 	CUEBENCH_FULL=1 $(PY) -m cuebench.sim.workbench.report --out reports
 

@@ -11,227 +11,181 @@
 # ---
 
 # %% [markdown]
-# # Robustness: alpha, the window W, sensor and pitch noise, wrong cues
+# # Robustness of the working cue model: wrong cues, noisy sensors, the window W, the pitch tracker
 #
-# **Question.** The paper sets $\alpha = 0.5$ in Eq. 3 and $W = 0.5$ s in Table III "empirically",
-# and evaluates the cues on one teacher. How sensitive is the robot's success to these choices,
-# to noisier sensors and a poorer pitch tracker, and to cues that point to the wrong place
-# (the teacher looking at the wrong object, stressing the wrong word)? Does the success rate
-# degrade gracefully, i.e. stay near what the robot achieves with no cue at all ($\alpha = 0$),
-# rather than collapse?
+# **Question.** The default cue model (d) lifts a naive teacher's success well above no cues
+# (study 06). What does it do when the teacher's cues are wrong, when the sensors are noisier or
+# cleaner, when the speech window W of Table III changes, or when the pitch tracker errs? Is it ever
+# worse than ignoring the cues? And which cue carries its effect?
 #
-# **Setting.** The naive teacher (Fig. 5: five demonstrations in nearly the same situation), cue
-# priors by the alpha rule (Eq. 3), reproduction in new situations in PyBullet
-# (`cuebench.sim.loop.evaluate.evaluate`). Every condition uses the same teaching sessions (seeds) and the same
-# test situations, so conditions are compared episode by episode. One factor changes at a time
-# from the paper's setting; `cuebench.sim.loop.robustness` holds the machinery (detectors with another window
-# or a corrupted pitch track, pooled Wilson intervals, paired changes).
+# **Setting.** `cuebench.sim.loop.robustness`: one paired `cuebench experiment` per (variant, teacher)
+# on evaluation sessions (never the development sessions the constants were tuned on), naive and
+# graded teachers, 5 demonstrations. Conditions: `none` (no cue), `alpha-tuned` (Eq. 3 at the tuned
+# alpha), `bayes` (model (d)), and (d) with one cue only (`bayes-gaze`, `bayes-speech`: the other cue
+# the constant 1, the joint cue's neutral element). A variant changes one thing from the default
+# session:
+#
+# - a **cue fault**, a property of the session seen by every condition (`--cue-fault`):
+#   `swap-gaze` (the teacher looks at the other object before each event), `swap-speech` (the
+#   stress on "take" and "put it" instead of "this" and "there"), `shift` (both cue traces late by
+#   half the demonstration, the teacher-side twin of `bayes-placebo`), `gaze-off` (saliency uniform),
+#   `speech-off` (no stress);
+# - **sensor noise** x0.5 and x2.5 (the orientation sensors; this changes the demonstrations'
+#   motion too, so those variants have their own `none`);
+# - the **speech window** W = 0.2 s and 1 s (the paper's is 0.5 s);
+# - the **pitch tracker**: its track corrupted before the HMMs, 3 semitones of jitter on every
+#   voiced frame, or octave errors on 20% of them.
+#
+# Every other variant changes cue traces only, so its `none` is exactly the correct-cue session's.
+#
+# **Rule (fixed before the data, as in studies 04-06).** Per teacher, one hierarchical logistic
+# success model (`models/success.py`) over every (variant, condition), with session and
+# situation-within-session effects; each condition is contrasted with `none` of its variant, the
+# population difference with its 94% HDI: "above" when the HDI lies above 0, "below" when below,
+# "not told apart" otherwise; an unconverged fit concludes nothing. A condition *degrades
+# gracefully* under a variant when its contrast's mean is >= -0.02 and its HDI's lower end above
+# -0.08 (the goal of the issue on wrong cues).
 
 # %%
-# needs: speech_detector  (derived data in data/processed this study reads; the report builds it first)
-import time
+# needs: experiment_robustness  (derived data in data/processed this study reads; the report builds it first)
+import json
 
 import matplotlib.pyplot as plt
 import numpy as np
-import pandas as pd
-from cuebench.sim.cores import available_cores
-from cuebench.sim.loop.robustness import Condition, paired_changes, run_condition
-from cuebench.sim.teacher.detector import default_detector
-from cuebench.sim.workbench import plots, studies
+from cuebench.models.success import hdi_rule
+from cuebench.sim.loop import robustness
+from cuebench.sim.workbench import studies
 from IPython.display import Markdown, display
 
 studies.start("07_robustness")
-SEEDS = [studies.seed(s, name=f"session_{k}") for k, s in enumerate((0, 1))]
-N_SITUATIONS = 10            # test situations per session; 2 sessions -> 20 episodes per condition
-N_DEMOS = 5
-detector = default_detector()
-print(f"naive teacher, {N_DEMOS} demonstrations, priors='alpha'; sessions (seeds) {SEEDS}, "
-      f"{N_SITUATIONS} test situations each; detector window W = {detector.window} s, pitch '{detector.method}'")
+ds, summary = robustness.load()
+S, M = ds.sizes["session"], ds.sizes["situation"]
+teachers = [str(t) for t in ds["teacher"].values]
+variants = [str(v) for v in ds["variant"].values]
+groups = json.loads(ds.attrs["groups_json"])
+costs = json.loads(ds.attrs["costs_json"])
+print(f"size '{ds.attrs['size']}': {len(variants)} variants x {', '.join(teachers)} teachers x "
+      f"{ds.sizes['condition']} conditions, {S} evaluation sessions x {M} situations per cell, "
+      f"{ds.attrs['demos']} demonstrations; tuned alpha {ds.attrs['tuned_alpha']}, default model "
+      f"({ds.attrs['bayes_default']})")
+for t, fit in summary.items():
+    d = fit["diagnostics"]
+    print(f"{t}: success model R-hat max {d['r_hat_max']:.3f}, bulk ESS min {d['ess_bulk_min']:.0f}, "
+          f"divergences {d['divergences']}, converged: {d['converged']}")
 
 # %% [markdown]
-# ## The conditions
-#
-# - **alpha** of Eq. 3, $\Sigma' = \Sigma(1 - \alpha\,\bar p^G \bar p^S)$; $\alpha = 0$ is the robot
-#   without cues (the covariances are unchanged).
-# - **W**, the speech window of Table III: the same trained HMMs scored on a shorter or longer window.
-# - **sensor noise**: the scale of the simulated orientation-sensor errors (1 = default, 0 = perfect).
-#   Noise changes the demonstrations themselves, not only the cues, so each noise level is also run
-#   without cues ($\alpha = 0$) as its own reference.
-# - **pitch noise**: the pitch track corrupted between the tracker and the HMMs: Gaussian jitter in
-#   semitones on every voiced frame, or octave errors on a fraction of the frames.
-# - **wrong cues**: the teacher looks at the cube before the grasp and at the cylinder before the
-#   release (gaze swap); stresses "take" and "put it" instead of "this" and "there" (speech swap);
-#   stresses nothing; or both swaps.
+# ## What it costs
+# CPU seconds measured in the worker processes (a busy machine inflates them less than wall time);
+# what the other size would cost follows from them.
 
 # %%
-base = Condition("baseline", "paper setting (α=0.5, W=0.5 s)")
-conditions = [base]
-conditions += [Condition("alpha", f"α = {a:g}", alpha=a) for a in (0.0, 0.25, 0.75, 0.9)]
-conditions += [Condition("window W", f"W = {w:g} s", window=w) for w in (0.2, 1.0)]
-conditions += [Condition("sensor noise", f"sensor noise × {s:g}", sensor_noise=s) for s in (0.0, 2.5)]
-# sensor noise changes the demonstrations themselves, so each noise level gets its own no-cue reference
-conditions += [Condition("sensor noise", f"sensor noise × {s:g}, α = 0", sensor_noise=s, alpha=0.0) for s in (0.0, 2.5)]
-conditions += [Condition("pitch noise", "pitch jitter 3 st", pitch_sd=3.0),
-               Condition("pitch noise", "octave errors 20%", octave_rate=0.2)]
-conditions += [Condition("wrong cues", "gaze swapped", gaze_error="swap"),
-               Condition("wrong cues", "stress swapped", speech_error="swap"),
-               Condition("wrong cues", "no stress", speech_error="none"),
-               Condition("wrong cues", "gaze + stress swapped", gaze_error="swap", speech_error="swap")]
-print(f"{len(conditions)} conditions x {len(SEEDS)} sessions x {N_SITUATIONS} situations")
-
-# %%
-t0 = time.perf_counter()
-cache = {}                                  # demonstrations shared by conditions that differ only in alpha
-results = []
-for cond in conditions:
-    results.append(run_condition(cond, SEEDS, N_SITUATIONS, teacher="naive", n_demos=N_DEMOS,
-                                 detector=detector, jobs=available_cores(), cache=cache))
-print(f"{len(results) * len(SEEDS)} evaluations in {time.perf_counter() - t0:.0f} s")
+prep = sum(c["preparation_cpu_s"] for c in costs.values())
+epis = sum(c["episodes_cpu_s"] for c in costs.values())
+n_prep = len(costs) * S
+n_epis = sum(c["episodes"] for c in costs.values())
+per_prep, per_epis = prep / n_prep, epis / n_epis
+print(f"{n_prep} session preparations: {per_prep:.2f} CPU s each; {n_epis} episodes: {per_epis:.3f} CPU s each")
+for name, size in robustness.SIZES.items():
+    n_e = n_epis / (S * M) * size["n_sessions"] * size["n_situations"]
+    n_p = len(costs) * size["n_sessions"]
+    print(f"size {name} ({size['n_sessions']} sessions x {size['n_situations']} situations): about "
+          f"{n_p * per_prep + n_e * per_epis:.0f} CPU s of sessions and episodes")
+studies.headline("cpu_per_episode", per_epis, ".3f", unit="s", description="CPU per episode (worker processes)")
+studies.headline("cpu_per_session", per_prep, ".2f", unit="s", description="CPU per session preparation")
 
 # %% [markdown]
-# ## Success rates (Wilson 95 % intervals, pooled over the sessions)
-#
-# "gained" / "lost" count the episodes whose outcome changed against the baseline (same teacher,
-# same situation); the cue columns say how clear the cues were in the demonstrations:
-# $p^S$ near the spoken "this"/"there" (within 0.25 s) and elsewhere (farther than 0.5 s), and the
-# gaze saliency of the attended object in the 0.5 s before the grasp and the release.
+# ## Contrast to no cues, per variant, condition and teacher
 
 # %%
-ref = results[0]
-rows = []
-for r in results:
-    ch = paired_changes(r, ref)
-    rows.append({"group": r["group"], "condition": r["label"], "successes": f"{r['successes']}/{r['situations']}",
-                 "rate": r["success_rate"], "ci low": r["ci95"][0], "ci high": r["ci95"][1],
-                 "gained": ch["gained"], "lost": ch["lost"],
-                 "p^S near words": r["cues"]["pS_events"], "p^S elsewhere": r["cues"]["pS_elsewhere"],
-                 "p^G attended": r["cues"]["pG_attended"]})
-table = pd.DataFrame(rows)
-display(table.style.format({c: "{:.2f}" for c in ("rate", "ci low", "ci high", "p^S near words", "p^S elsewhere",
-                                                  "p^G attended")}).hide(axis="index"))
+table = robustness.contrast_table(summary)
+table["finding"] = [hdi_rule((lo, hi), conv) for lo, hi, conv in zip(table.hdi_low, table.hdi_high, table.converged)]
+table["graceful"] = (table.contrast >= -0.02) & (table.hdi_low > -0.08)
+for t in teachers:
+    print(f"{t} teacher ({S} sessions x {M} situations)")
+    display(table[table.teacher == t].drop(columns=["teacher", "converged"]).round(3).set_index(["variant", "condition"]))
 
 # %%
-by_label = {r["label"]: r for r in results}
-no_cue = by_label["α = 0"]
-groups = ["alpha", "window W", "sensor noise", "pitch noise", "wrong cues"]
-fig, axs = plt.subplots(1, 2, figsize=(13, 6.5), gridspec_kw=dict(width_ratios=[1, 1.25]))
-
-# left: alpha as a curve (the baseline is alpha = 0.5)
-alpha_rows = sorted([r for r in results if r["group"] in ("alpha", "baseline")], key=lambda r: r["alpha"])
-al = np.array([r["alpha"] for r in alpha_rows])
-rate = np.array([r["success_rate"] for r in alpha_rows])
-ci = np.array([r["ci95"] for r in alpha_rows])
-axs[0].fill_between(al, ci[:, 0], ci[:, 1], color="C0", alpha=0.2, label="Wilson 95% interval")
-axs[0].plot(al, rate, "o-", color="C0", label="success rate")
-axs[0].axvline(0.5, color="0.5", ls=":", lw=0.9, label="paper: α = 0.5")
-axs[0].set_xlabel("α (weight of the social cues in Eq. 3)")
-axs[0].set_ylabel(f"success rate ({ref['situations']} episodes per point)")
-axs[0].set_ylim(-0.02, 1.02)
-axs[0].set_title("Sensitivity to α (naive teacher, 5 demonstrations)")
-axs[0].grid(alpha=0.3)
-axs[0].legend(fontsize=9, loc="lower right")
-
-# right: every other condition against the baseline and the no-cue robot
-others = [r for r in results if r["group"] not in ("alpha",)]
-labels = [r["label"] for r in others]
-colors = {g: f"C{k}" for k, g in enumerate(["baseline"] + groups)}
-rates = np.array([r["success_rate"] for r in others])
-cis = np.array([r["ci95"] for r in others])
-plots.plot_rates(axs[1], labels, rates, cis, reference=ref["success_rate"], reference_label="baseline")
-axs[1].axvline(no_cue["success_rate"], color="tab:red", ls=":", lw=1.2, label="no cues (α = 0, default sensors)")
-for tick, r in zip(axs[1].get_yticklabels(), others):
-    tick.set_color(colors[r["group"]])
-axs[1].set_title("W, noise and wrong cues (one factor changed at a time)")
-for g in ["baseline"] + groups[1:]:   # group legend by tick colour
-    axs[1].plot([], [], "s", color=colors[g], label=g)
-axs[1].legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.45, -0.09), ncol=4)
+shown = [c for c in robustness.CONDITIONS if c != "none"]
+style = {"alpha-tuned": ("s", "C1"), "bayes": ("o", "C0"), "bayes-gaze": ("^", "C2"), "bayes-speech": ("v", "C4")}
+fig, axes = plt.subplots(1, len(teachers), figsize=(6.2 * len(teachers), 0.42 * len(variants) + 1.8), sharey=True)
+y = np.arange(len(variants))[::-1]
+for ax, t in zip(np.atleast_1d(axes), teachers):
+    sub = table[table.teacher == t].set_index(["variant", "condition"])
+    for k, c in enumerate(shown):
+        r = sub.xs(c, level="condition").loc[variants]
+        off = (k - (len(shown) - 1) / 2) * 0.17
+        m, col = style[c]
+        ax.errorbar(r.contrast, y + off, xerr=[r.contrast - r.hdi_low, r.hdi_high - r.contrast], fmt=m, color=col,
+                    ms=5, lw=1, capsize=2, label=c)
+    ax.axvline(0, color="0.3", lw=0.9)
+    ax.axvspan(-0.08, -0.02, color="tab:red", alpha=0.08, lw=0, label="graceful rule's margins")
+    ax.set_yticks(y, [f"{v}" for v in variants])
+    for tick, v in zip(ax.get_yticklabels(), variants):
+        tick.set_color({"reference": "k", "cue fault": "tab:red", "sensor noise": "tab:brown",
+                        "speech window": "tab:blue", "pitch tracker": "tab:purple"}[groups[v]])
+    ax.set_xlabel("population success minus none's (94% HDI)")
+    ax.set_title(f"{t} teacher, {ds.attrs['demos']} demos: {S} sessions x {M} situations")
+    ax.grid(alpha=0.3, axis="x")
+np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
 fig.tight_layout()
 studies.savefig(fig, "robustness")
 plt.show()
 
 # %% [markdown]
 # ## Headline numbers and verdict
-#
-# A condition "degrades gracefully" here when its success rate does not fall below the robot
-# without cues ($\alpha = 0$, with the same sensor noise) by more than the noise of the comparison:
-# we count the conditions whose Wilson interval lies entirely below their no-cue rate.
+# Computed from the fits above with the rule stated at the top.
 
 # %%
-studies.headline("baseline_success", ref["success_rate"], ".2f", ci=ref["ci95"],
-                 description=f"naive teacher, 5 demos, alpha=0.5, W=0.5 s ({ref['situations']} episodes)")
-studies.headline("no_cue_success", no_cue["success_rate"], ".2f", ci=no_cue["ci95"],
-                 description="same sessions with alpha = 0 (no cue)")
-best_alpha = alpha_rows[int(np.argmax(rate))]
-studies.headline("best_alpha", best_alpha["alpha"], ".2f",
-                 description=f"alpha with the highest success rate ({best_alpha['success_rate']:.2f}) of those tried")
-for key, label in (("gaze_swap_success", "gaze swapped"), ("stress_swap_success", "stress swapped"),
-                   ("both_swapped_success", "gaze + stress swapped")):
-    r = by_label[label]
-    studies.headline(key, r["success_rate"], ".2f", ci=r["ci95"], description=f"wrong cues: {label}")
-with_cues = [r for r in results if r["alpha"] > 0]
-worst = min(with_cues, key=lambda r: r["success_rate"])
-studies.headline("worst_condition_success", worst["success_rate"], ".2f", ci=worst["ci95"],
-                 description=f"lowest success rate of the conditions with cues ({worst['label']})")
-def no_cue_for(r):
-    """The no-cue result with the same demonstrations' sensor noise."""
-    return next(q for q in results if q["alpha"] == 0.0 and q["sensor_noise"] == r["sensor_noise"])
+def row(t, v, c):
+    return table[(table.teacher == t) & (table.variant == v) & (table.condition == c)].iloc[0]
 
 
-below = [r["label"] for r in results if r["ci95"][1] < no_cue_for(r)["success_rate"]]
-noisy, noisy_ref = by_label["sensor noise × 2.5"], by_label["sensor noise × 2.5, α = 0"]
-studies.headline("noisy_sensors_success", noisy["success_rate"], ".2f", ci=noisy["ci95"],
-                 description="sensor noise x 2.5, alpha = 0.5")
-studies.headline("noisy_sensors_no_cue_success", noisy_ref["success_rate"], ".2f", ci=noisy_ref["ci95"],
-                 description="sensor noise x 2.5, alpha = 0 (no cue)")
-studies.headline("conditions_clearly_below_no_cue", len(below), "d",
-                 description="conditions whose 95% interval lies entirely below their no-cue rate")
-max_lost = max(paired_changes(r, ref)["lost"] for r in with_cues)
-print(f"conditions clearly below their no-cue rate: {below or 'none'}; most episodes lost against the baseline "
-      f"by one condition with cues: {max_lost} of {ref['situations']}");
-
-# %%
-wrong = [r for r in results if r["group"] == "wrong cues"]
-lines = [
-    f"Paper setting: {ref['successes']}/{ref['situations']} successes ({ref['success_rate']:.2f}, 95% interval "
-    f"{ref['ci95'][0]:.2f}-{ref['ci95'][1]:.2f}); without cues (α = 0) {no_cue['successes']}/{no_cue['situations']} "
-    f"({no_cue['success_rate']:.2f}).",
-    "α from 0 to 0.9 gives success rates " + ", ".join(f"{r['success_rate']:.2f}" for r in alpha_rows)
-    + f"; the best of those tried is α = {best_alpha['alpha']:g}.",
-    "Wrong cues: " + "; ".join(f"{r['label']} {r['success_rate']:.2f}" for r in wrong)
-    + f". The worst condition with cues is '{worst['label']}' at {worst['success_rate']:.2f}.",
-    f"Sensor noise × 2.5: {noisy['success_rate']:.2f} with cues against {noisy_ref['success_rate']:.2f} without "
-    f"(perfect sensors: {by_label['sensor noise × 0']['success_rate']:.2f} against "
-    f"{by_label['sensor noise × 0, α = 0']['success_rate']:.2f}); the cues' effect is the difference within a "
-    f"noise level, the noise's effect the difference between levels.",
-    f"{len(below)} of {len(results)} conditions fall clearly (whole 95% interval) below their no-cue rate"
-    + (f" ({', '.join(below)})" if below else "")
-    + f"; no condition with cues loses more than {max_lost} of the {ref['situations']} paired episodes against "
-    f"the baseline.",
-]
-if not below:
-    verdict = ("Verdict on the cues: within this study's resolution the robot degrades gracefully: no wrong or "
-               "noisy cue makes it clearly worse than ignoring the cues.")
-else:
-    verb = "falls" if len(below) == 1 else "fall"
-    verdict = (f"Verdict on the cues: not graceful everywhere: {', '.join(below)} {verb} clearly below the robot "
-               "without cues.")
-verdict += (f" The largest drop from the paper setting is '{worst['label']}' ({ref['success_rate']:.2f} to "
-            f"{worst['success_rate']:.2f})")
-verdict += (", noise that corrupts the demonstrations themselves, not only the cues."
-            if worst["group"] == "sensor noise" else ".")
-lines.append(verdict)
-half = np.mean([(r["ci95"][1] - r["ci95"][0]) / 2 for r in results])
-lines.append(f"With {ref['situations']} episodes per condition the intervals are about ±{half:.2f} wide: "
-             "differences smaller than that are not resolved by this study; the paired counts (gained/lost) "
-             "are the sharper comparison.")
-display(Markdown("\n".join(f"- {line}" for line in lines)))
+faults = [v for v in variants if groups[v] == "cue fault"]
+for t in teachers:
+    for c in ("bayes", "alpha-tuned", "bayes-gaze", "bayes-speech"):
+        r = row(t, "correct cues", c)
+        studies.headline(f"{t}_{c.replace('-', '_')}_minus_none", r.contrast, ".2f", ci=[r.hdi_low, r.hdi_high],
+                         description=f"{t} teacher, correct cues: {c} minus none (population, 94% HDI)")
+    for v in faults:
+        r = row(t, v, "bayes")
+        studies.headline(f"{t}_bayes_minus_none_{v.replace('-', '_')}", r.contrast, ".2f",
+                         ci=[r.hdi_low, r.hdi_high], description=f"{t} teacher, fault {v}: bayes minus none")
+bayes = table[table.condition == "bayes"]
+below = bayes[bayes.finding == "below"]
+not_graceful = bayes[~bayes.graceful & (bayes.variant != "correct cues")]
+worst = bayes.loc[bayes.contrast.idxmin()]
+studies.headline("bayes_cells_below_none", len(below), "d",
+                 description=f"(variant, teacher) cells where bayes is below none (94% HDI), of {len(bayes)}")
+studies.headline("bayes_cells_not_graceful", len(not_graceful), "d",
+                 description=f"variants x teachers where bayes misses the graceful rule, of {len(bayes) - len(teachers)}")
+lines = []
+for t in teachers:
+    ref = row(t, "correct cues", "bayes")
+    g, s_ = row(t, "correct cues", "bayes-gaze"), row(t, "correct cues", "bayes-speech")
+    lines.append(f"{t}: with correct cues (d) minus none {ref.contrast:+.2f} [{ref.hdi_low:+.2f}, {ref.hdi_high:+.2f}] "
+                 f"({ref.finding}); gaze alone {g.contrast:+.2f} [{g.hdi_low:+.2f}, {g.hdi_high:+.2f}] ({g.finding}), "
+                 f"speech alone {s_.contrast:+.2f} [{s_.hdi_low:+.2f}, {s_.hdi_high:+.2f}] ({s_.finding}); "
+                 f"tuned Eq. 3 {row(t, 'correct cues', 'alpha-tuned').contrast:+.2f}.")
+    lines.append(f"{t}, (d) under the faults: " + "; ".join(
+        f"{v} {row(t, v, 'bayes').contrast:+.2f} [{row(t, v, 'bayes').hdi_low:+.2f}, {row(t, v, 'bayes').hdi_high:+.2f}]"
+        f" ({row(t, v, 'bayes').finding})" for v in faults) + ".")
+lines.append(f"(d) is below none in {len(below)} of {len(bayes)} (variant, teacher) cells"
+             + (f": {', '.join(f'{r.variant} ({r.teacher})' for r in below.itertuples())}" if len(below) else "")
+             + f"; it misses the graceful rule in {len(not_graceful)} of {len(bayes) - len(teachers)} perturbed cells; "
+             f"the worst is {worst.variant} ({worst.teacher}) at {worst.contrast:+.2f}.")
+display(Markdown("\n".join(f"- {ln}" for ln in lines)))
 
 # %%
+t0 = teachers[0]
 studies.verdict(
-    question="Does the robot degrade gracefully when the cues are wrong or the sensors noisy?",
-    sentence=(f"Paper setting {ref['success_rate']:.2f}, without cues {no_cue['success_rate']:.2f}; "
-              f"{len(below)} of {len(results)} conditions fall clearly (whole 95% interval) below their no-cue "
-              f"rate, and the worst condition with cues is '{worst['label']}' at {worst['success_rate']:.2f}."),
+    question="Does the working cue model (d) stay at least as good as no cues when the cues are wrong or the "
+             "sensors, window or pitch tracker change?",
+    sentence=(f"Over {S} evaluation sessions x {M} situations per cell, (d) falls below no cues (94% HDI) in "
+              f"{len(below)} of {len(bayes)} variant x teacher cells and misses the graceful rule in "
+              f"{len(not_graceful)} perturbed cells; worst {worst.variant} ({worst.teacher}) "
+              f"{worst.contrast:+.2f} [{worst.hdi_low:+.2f}, {worst.hdi_high:+.2f}]; with correct cues the gaze "
+              f"alone gives {row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
+              f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0})."),
     key_figure="robustness",
-    key_numbers=["baseline_success", "no_cue_success", "worst_condition_success",
-                 "conditions_clearly_below_no_cue"])
+    key_numbers=["bayes_cells_below_none", "bayes_cells_not_graceful"]
+    + [f"{t}_bayes_minus_none" for t in teachers])
