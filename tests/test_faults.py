@@ -129,3 +129,19 @@ def test_the_experiment_records_its_sessions_fault():
     assert ds.attrs["cue_fault"] == "speech-off" and ds.attrs["sensor_noise"] == 1.0
     with pytest.raises(CuebenchError, match="cue fault"):
         run_experiment("naive", 2, [condition("none")], [SEED, SEED + 1], 1, cue_fault="off")
+
+
+def test_cli_demos_then_cues_keep_the_sessions_fault(tmp_path, capsys):
+    from cuebench.models.data import load_demo_set
+    from cuebench.sim.workbench.cli import main
+
+    raw, cued = tmp_path / "set.nc", tmp_path / "cued.nc"
+    assert main(["demos", "--teacher", "naive", "--n", "2", "--seed", "3", "--steps", "40", "--cue-fault", "swap-gaze",
+                 "--out", str(raw)]) == 0
+    assert load_demo_set(raw).attrs["cue_fault"] == "swap-gaze"
+    assert main(["cues", str(raw), "--no-speech", "--out", str(cued)]) == 0
+    assert load_demo_set(cued).attrs["cue_fault"] == "swap-gaze"
+    capsys.readouterr()
+    assert main(["cues", str(raw), "--no-speech", "--cue-fault", "gaze-off", "--out", str(tmp_path / "x.nc")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "swap-gaze lives in the teacher's head traces" in err[0]

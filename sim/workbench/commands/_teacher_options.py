@@ -31,17 +31,20 @@ def add_teacher_arguments(parser, default: str = "expert") -> None:
     add_cue_fault_argument(parser)
 
 
-def add_cue_fault_argument(parser) -> None:
-    """Add ``--cue-fault`` (one of :data:`cuebench.sim.teacher.profiles.CUE_FAULTS`, default none)."""
-    parser.add_argument("--cue-fault", default="none", metavar="FAULT",
-                        help=f"the session's cue fault, one of {', '.join(CUE_FAULTS)} (default none): the "
+def add_cue_fault_argument(parser, default: str | None = "none") -> None:
+    """Add ``--cue-fault`` (one of :data:`cuebench.sim.teacher.profiles.CUE_FAULTS`); ``default`` None
+    means the set's own (``cuebench cues``)."""
+    own = "the set's own" if default is None else default
+    parser.add_argument("--cue-fault", default=default, metavar="FAULT",
+                        help=f"the session's cue fault, one of {', '.join(CUE_FAULTS)} (default {own}): the "
                              "teacher looks at the other object before each event, stresses the other words, "
                              "gives both cues half the demonstration late, no gaze information, no stress")
 
 
-def cue_fault_from_args(args) -> str:
-    """``--cue-fault`` checked; a bad value raises :class:`CuebenchError` naming the option."""
-    if args.cue_fault not in CUE_FAULTS:
+def cue_fault_from_args(args) -> str | None:
+    """``--cue-fault`` checked (None: not given, where the default is the set's own); a bad value raises
+    :class:`CuebenchError` naming the option."""
+    if args.cue_fault is not None and args.cue_fault not in CUE_FAULTS:
         raise CuebenchError(f"--cue-fault: expected one of {', '.join(CUE_FAULTS)}, got {args.cue_fault!r}")
     return args.cue_fault
 

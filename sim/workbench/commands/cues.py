@@ -18,7 +18,7 @@ def configure(p):
     p.add_argument("--half-angle", type=float, default=5.0, help="cone of vision half angle (degrees)")
     p.add_argument("--seed", type=int, default=0, help="seeds the narration and gaze noise")
     p.add_argument("--model", default=None, help="speech detector (NPZ); default: the trained default")
-    add_cue_fault_argument(p)
+    add_cue_fault_argument(p, default=None)
     p.add_argument("--cues", default="gaze,speech",
                    help="comma-separated registered cues to compute (cuebench.sim.teacher.cue_sources.CUES)")
     p.add_argument("--no-speech", action="store_true", help="leave speech out of --cues")
