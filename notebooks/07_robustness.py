@@ -151,11 +151,16 @@ for t in teachers:
         studies.headline(f"{t}_bayes_minus_none_{v.replace('-', '_')}", r.contrast, ".2f",
                          ci=[r.hdi_low, r.hdi_high], description=f"{t} teacher, fault {v}: bayes minus none")
 bayes = table[table.condition == "bayes"]
-below = bayes[bayes.finding == "below"]
+converged = all(fit["diagnostics"]["converged"] for fit in summary.values())
+# the HDIs' position is read even when a fit misses its checks; the rule's finding then says "not converged"
+below = bayes[bayes.hdi_high < 0]
 not_graceful = bayes[~bayes.graceful & (bayes.variant != "correct cues")]
 worst = bayes.loc[bayes.contrast.idxmin()]
 studies.headline("bayes_cells_below_none", len(below), "d",
-                 description=f"(variant, teacher) cells where bayes is below none (94% HDI), of {len(bayes)}")
+                 description=f"(variant, teacher) cells where the 94% HDI of bayes minus none lies below 0, of "
+                             f"{len(bayes)}" + ("" if converged else " (success model not converged)"))
+studies.headline("success_model_converged", int(converged), "d",
+                 description="1 when the success fits of every teacher passed their checks (R-hat, ESS, divergences)")
 studies.headline("bayes_cells_not_graceful", len(not_graceful), "d",
                  description=f"variants x teachers where bayes misses the graceful rule, of {len(bayes) - len(teachers)}")
 lines = []
@@ -169,7 +174,11 @@ for t in teachers:
     lines.append(f"{t}, (d) under the faults: " + "; ".join(
         f"{v} {row(t, v, 'bayes').contrast:+.2f} [{row(t, v, 'bayes').hdi_low:+.2f}, {row(t, v, 'bayes').hdi_high:+.2f}]"
         f" ({row(t, v, 'bayes').finding})" for v in faults) + ".")
-lines.append(f"(d) is below none in {len(below)} of {len(bayes)} (variant, teacher) cells"
+if not converged:
+    lines.append("The success model missed its checks (R-hat max "
+                 + ", ".join(f"{t} {f['diagnostics']['r_hat_max']:.3f}" for t, f in summary.items())
+                 + "), so the rule concludes nothing; the intervals below are read as numbers only.")
+lines.append(f"(d)'s HDI lies below none's in {len(below)} of {len(bayes)} (variant, teacher) cells"
              + (f": {', '.join(f'{r.variant} ({r.teacher})' for r in below.itertuples())}" if len(below) else "")
              + f"; it misses the graceful rule in {len(not_graceful)} of {len(bayes) - len(teachers)} perturbed cells; "
              f"the worst is {worst.variant} ({worst.teacher}) at {worst.contrast:+.2f}.")
@@ -180,7 +189,8 @@ t0 = teachers[0]
 studies.verdict(
     question="Does the working cue model (d) stay at least as good as no cues when the cues are wrong or the "
              "sensors, window or pitch tracker change?",
-    sentence=(f"Over {S} evaluation sessions x {M} situations per cell, (d) falls below no cues (94% HDI) in "
+    sentence=(("" if converged else "Success model not converged, so no conclusion by the rule; as numbers: ")
+              + f"over {S} evaluation sessions x {M} situations per cell, (d)'s 94% HDI lies below no cues' in "
               f"{len(below)} of {len(bayes)} variant x teacher cells and misses the graceful rule in "
               f"{len(not_graceful)} perturbed cells; worst {worst.variant} ({worst.teacher}) "
               f"{worst.contrast:+.2f} [{worst.hdi_low:+.2f}, {worst.hdi_high:+.2f}]; with correct cues the gaze "
