@@ -80,7 +80,7 @@ def test_pointing_value_equals_an_independent_cone_ellipse_computation():
 def test_pointing_randomness_is_independent_of_gaze():
     base = _set("naive", seed=9, n=2)
     other_gaze = _set("naive", seed=9, n=2, cue_reliability={"gaze": 0.2, "gaze_timing": 0.3, "stress": 0.1},
-                      gaze_error="swap")
+                      cue_fault="swap-gaze")
     for v in ("pointing_position", "pointing_direction"):
         np.testing.assert_array_equal(base[v].values, other_gaze[v].values)
     assert not np.array_equal(base["head_direction"].values, other_gaze["head_direction"].values)
@@ -90,9 +90,10 @@ def test_pointing_randomness_is_independent_of_gaze():
         np.testing.assert_array_equal(base[v].values, other_hand[v].values)
     assert not np.array_equal(base["pointing_direction"].values, other_hand["pointing_direction"].values)
     # the cue's own noise: gaze parameters leave p_pointing unchanged
-    kw = dict(cues=("gaze", "pointing"), parameters={"pointing": {"pointing_error": 0.02}}, seed=4)
-    a = cues.annotate(base, half_angle=np.radians(10.0), gaze_error=0.05, **kw)
-    b = cues.annotate(base, **kw)
+    kw = dict(cues=("gaze", "pointing"), seed=4)
+    a = cues.annotate(base, half_angle=np.radians(10.0), **kw,
+                      parameters={"pointing": {"pointing_error": 0.02}, "gaze": {"angular_noise": 0.05}})
+    b = cues.annotate(base, **kw, parameters={"pointing": {"pointing_error": 0.02}})
     np.testing.assert_array_equal(a["p_pointing"].values, b["p_pointing"].values)
     assert not np.array_equal(a["p_gaze"].values, b["p_gaze"].values)
 

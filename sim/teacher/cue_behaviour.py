@@ -3,8 +3,8 @@
 Gaze (:func:`gaze_points`): the teacher looks at the cylinder before grasping, at the cube before
 releasing, then wanders over the table, sometimes back to the cylinder's initial place. Gaze
 targets are the objects' footprints on the table plane (Table II intersects the gaze cone with
-that plane). ``gaze_error="swap"`` looks at the wrong object each time, ``"wander"`` makes the
-gaze uninformative (random table points throughout).
+that plane). ``swap=True`` (the ``"swap-gaze"`` cue fault, :mod:`cuebench.sim.teacher.faults`)
+looks at the wrong object each time; the motion is unchanged.
 
 Speech (:func:`narration`): the times at which the teacher says "this" (grasp) and "there"
 (release), the events ``this`` and ``there``.
@@ -73,7 +73,7 @@ def unreliable_speech(ev, t, rng, rel) -> None:
         ev["there"] = ev["this"] + 1e-3
 
 
-def gaze_points(t, ev, s: Situation, rng, cue_rng, gaze_error, rel):
+def gaze_points(t, ev, s: Situation, rng, cue_rng, swap, rel):
     """Gaze points (n, 3) on the table plane: fixations joined by 0.2 s minimum-jerk shifts (Fig. 7).
 
     Parameters
@@ -84,7 +84,8 @@ def gaze_points(t, ev, s: Situation, rng, cue_rng, gaze_error, rel):
     s : Situation
     rng, cue_rng : numpy.random.Generator
         The motion stream (fixation times and places) and the cue stream (reliability).
-    gaze_error : {None, "swap", "wander"}
+    swap : bool
+        Look at the cube before the grasp and at the cylinder before the release.
     rel : CueReliability
 
     Returns
@@ -93,7 +94,7 @@ def gaze_points(t, ev, s: Situation, rng, cue_rng, gaze_error, rel):
     """
     foot = lambda p: np.r_[p[:2], TABLE_Z]  # noqa: E731
     cyl, cube = foot(s.cylinder), foot(s.cube)
-    first, second = (cube, cyl) if gaze_error == "swap" else (cyl, cube)
+    first, second = (cube, cyl) if swap else (cyl, cube)
 
     def wander(g=rng):
         rr = g.uniform(*REGION_RADIUS)
@@ -106,31 +107,25 @@ def gaze_points(t, ev, s: Situation, rng, cue_rng, gaze_error, rel):
         first, second = (a if crng.random() < rel.gaze else (a, b)[int(crng.integers(0, 2))] for a, b in right)
     fix = [(0.0, wander())]
     t_look = rng.uniform(0.1, 0.5)
-    if gaze_error == "wander":
-        tk = t_look
-        while tk < t[-1]:
-            fix.append((tk, wander()))
-            tk += rng.uniform(0.5, 1.2)
-    else:
-        fix.append((t_look, first))
-        if rng.random() < 0.3 and ev["grasp"] - t_look > 1.5:  # a glance at the other object while reaching
-            tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
-            fix += [(tgl, second), (tgl + 0.3, first)]
-        fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
-        n_pre = len(fix)
-        tk = ev["release"] + rng.uniform(0.1, 0.3)
-        # Half the time one of the first two fixations after the release is the cylinder's initial place.
-        k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
-        k = 0
-        while tk < t[-1]:
-            fix.append((tk, cyl if k == k_back else wander()))
-            tk += rng.uniform(0.4, 1.0)
-            k += 1
+    fix.append((t_look, first))
+    if rng.random() < 0.3 and ev["grasp"] - t_look > 1.5:  # a glance at the other object while reaching
+        tgl = rng.uniform(t_look + 0.3, ev["grasp"] - 1.0)
+        fix += [(tgl, second), (tgl + 0.3, first)]
+    fix.append((ev["grasp"] + rng.uniform(0.1, 0.3), second))
+    n_pre = len(fix)
+    tk = ev["release"] + rng.uniform(0.1, 0.3)
+    # Half the time one of the first two fixations after the release is the cylinder's initial place.
+    k_back = int(rng.integers(0, 2)) if rng.random() < 0.5 else -1
+    k = 0
+    while tk < t[-1]:
+        fix.append((tk, cyl if k == k_back else wander()))
+        tk += rng.uniform(0.4, 1.0)
+        k += 1
     noise = np.r_[rng.normal(0, 0.004, (len(fix), 2)).T, np.zeros((1, len(fix)))].T
     fix = [(tt, p + e) for (tt, p), e in zip(fix, noise)]
-    if gaze_error != "wander":  # the cues' randomness after the motion's, from the cue stream
-        t_leave = fix[n_pre][0] if len(fix) > n_pre else float(t[-1])
-        fix = unreliable_glances(fix[:n_pre], t_leave, t, crng, wander, rel) + fix[n_pre:]
+    # the cues' randomness after the motion's, from the cue stream
+    t_leave = fix[n_pre][0] if len(fix) > n_pre else float(t[-1])
+    fix = unreliable_glances(fix[:n_pre], t_leave, t, crng, wander, rel) + fix[n_pre:]
     fix.sort(key=lambda f: f[0])
     times = np.array([f[0] for f in fix])
     pts = np.array([f[1] for f in fix])

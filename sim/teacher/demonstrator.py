@@ -32,11 +32,10 @@ situation (the naive profile is ``spread=0.003``). Cue quality
 profile's population (expert and graded: reliable; naive and different: less so) unless
 ``cue_reliability`` fixes it.
 
-Robustness options: ``gaze_error="swap"`` makes the teacher look at the cube
-before grasping and at the cylinder before releasing (the wrong object each
-time); ``gaze_error="wander"`` makes the gaze uninformative (random table
-points throughout). ``sensor_noise`` scales the orientation-sensor errors
-(0 = perfect sensors).
+Robustness options: ``cue_fault`` (:mod:`cuebench.sim.teacher.faults`) is recorded in the set's
+attrs; of the faults only ``"swap-gaze"`` acts here: the teacher looks at the cube before
+grasping and at the cylinder before releasing (the wrong object each time), the hand's motion
+unchanged. ``sensor_noise`` scales the orientation-sensor errors (0 = perfect sensors).
 """
 from __future__ import annotations
 
@@ -56,7 +55,8 @@ from cuebench.sim.teacher.population import (
     CueReliability,
     check_cue_reliability,
 )
-from cuebench.sim.teacher.profiles import GAZE_ERRORS, MAX_SPREAD, NAIVE_SPREAD, PROFILES
+from cuebench.sim.teacher.faults import check_cue_fault
+from cuebench.sim.teacher.profiles import MAX_SPREAD, NAIVE_SPREAD, PROFILES
 from cuebench.sim.world.situations import MAX_DISTANCE, MIN_DISTANCE, TABLE_Z, Situation, check_situation
 
 RATE = sensors.RATE
@@ -73,8 +73,9 @@ class Teacher:
     profile : {"expert", "naive", "graded", "different"}
         See the module docstring.
     seed : int, numpy.random.Generator or None
-    gaze_error : {None, "swap", "wander"}
-        Wrong or uninformative gaze for robustness studies (module docstring).
+    cue_fault : str
+        One of :data:`cuebench.sim.teacher.faults.CUE_FAULTS` (default ``"none"``); the session's
+        cue fault, kept as ``cue_fault`` (module docstring).
     sensor_noise : float
         Scale of the orientation-sensor errors (1 = default X-Sens-like model, 0 = none).
     vision_noise : float
@@ -90,19 +91,17 @@ class Teacher:
         cues); else the settings themselves. Kept as ``cue_reliability``.
     """
 
-    def __init__(self, profile: str = "expert", seed=None, *, gaze_error: str | None = None,
+    def __init__(self, profile: str = "expert", seed=None, *, cue_fault: str = "none",
                  sensor_noise: float = 1.0, vision_noise: float = 0.001, spread: float | None = None,
                  cue_reliability=None):
         if profile not in PROFILES:
             raise CuebenchError(f"profile: expected one of {', '.join(PROFILES)}, got {profile!r}")
-        if gaze_error not in GAZE_ERRORS:
-            raise CuebenchError(f"gaze_error: expected None, 'swap' or 'wander', got {gaze_error!r}")
         if not (np.isfinite(sensor_noise) and sensor_noise >= 0):
             raise CuebenchError(f"sensor_noise: must be a non-negative number, got {sensor_noise}")
         if not (np.isfinite(vision_noise) and vision_noise >= 0):
             raise CuebenchError(f"vision_noise: must be a non-negative number, got {vision_noise}")
         self.profile = profile
-        self.gaze_error = gaze_error
+        self.cue_fault = check_cue_fault(cue_fault)
         self.sensor_noise = float(sensor_noise)
         self.vision_noise = float(vision_noise)
         if spread is not None:
@@ -155,8 +154,8 @@ class Teacher:
             m = motion.try_motion(situation, rate, self.rng, self.style)
             if m is not None:
                 ev = cue_behaviour.narration(m["events"], m["t"], self.rng, self.cue_rng, self.cue_reliability)
-                gaze = cue_behaviour.gaze_points(m["t"], ev, situation, self.rng, self.cue_rng, self.gaze_error,
-                                                 self.cue_reliability)
+                gaze = cue_behaviour.gaze_points(m["t"], ev, situation, self.rng, self.cue_rng,
+                                                 self.cue_fault == "swap-gaze", self.cue_reliability)
                 return dict(t=m["t"], hand=m["hand"], joints=m["joints"], elevation=m["elevation"],
                             gripper=m["gripper"], gaze_point=gaze,
                             pointing_fingertip=self.free_hand.fingertip(m["t"], ev, situation), events=ev)
@@ -274,7 +273,7 @@ class Teacher:
             raise CuebenchError(f"situations: got {len(sits)} for n = {n}")
         recs = [self._demonstrate_chosen(s) if chosen else self.demonstrate(s) for s in sits]
         ds = build_demo_set(recs, n_steps=n_steps, duration=duration, attrs=dict(
-            teacher=self.profile, gaze_error=str(self.gaze_error), modality="observational",
+            teacher=self.profile, cue_fault=self.cue_fault, modality="observational",
             seed=-1 if self.seed is None else int(self.seed), table_z=TABLE_Z, sensor_noise=self.sensor_noise,
             spread=-1.0 if self.spread is None else self.spread,
             **{f"cue_{k}": v for k, v in self.cue_reliability.as_dict().items()},
@@ -307,4 +306,4 @@ def add_speech_times(ds: xr.Dataset, recordings) -> xr.Dataset:
     return ds
 
 
-__all__ = ["add_speech_times", "Teacher", "PROFILES", "NAIVE_SPREAD", "MAX_SPREAD", "GAZE_ERRORS", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]
+__all__ = ["add_speech_times", "Teacher", "PROFILES", "NAIVE_SPREAD", "MAX_SPREAD", "MIN_DISTANCE", "MAX_DISTANCE", "minjerk"]
