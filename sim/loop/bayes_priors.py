@@ -14,6 +14,9 @@ variance factor per object frame and time step that replaces Eq. 3's
 * ``"d"``: the cue-tightness relation learned across expert sessions from the shape
   of their envelopes (:mod:`cuebench.models.bayes_shape`); the factor ``E[exp(2 b cbar)]``
   multiplies the new session's GMR covariances (``data/processed/shape_prior.json``).
+* ``"trust"``: model (d) weighted by the session's trust ``w`` in its cues, learned from the
+  session's own envelope (:mod:`cuebench.models.bayes_trust`); its Beta prior on ``w`` is learned
+  across a population of teachers with reliable and faulty cues (``data/processed/trust_prior.json``).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from cuebench.models.bayes_shape import (
     calibrate_shape,
     save_calibration,
 )
+from cuebench.models.bayes_trust import TrustPrior, calibrate_trust, posterior_trust
 from cuebench.models.errors import CuebenchError
 from cuebench.models.fusion import cue_traces, joint_cue
 from cuebench.models.skill import SkillModel, frame_data
@@ -45,6 +49,9 @@ CALIBRATION_SEEDS = (101, 102, 103)
 SHAPE_SEEDS = (101, 102, 103, 104, 105, 106)
 CALIBRATION_STRIDE = 8    # model (d) thins its envelope to every 10th step for the same reason
 MODELS = tuple(cue_models.CUE_MODELS)
+#: Models reproduction can use: the registry's letters, and ``"trust"`` (reproduction only: it has no
+#: held-out density in :mod:`cuebench.models.bayes_compare`).
+REPRODUCTION_MODELS = MODELS + ("trust",)
 #: Default for ``--priors bayes``: chosen on development sessions only (``DEFAULT_BAYES_MODEL`` in
 #: :mod:`cuebench.sim.loop.protocol`, which records how; a test keeps the two equal).
 DEFAULT_MODEL = "d"
@@ -188,6 +195,39 @@ SHAPE_PRIOR = Derived(
     companions=(SHAPE_IDATA,), needs=("speech_detector",), expected_s=70)
 
 
+#: The trust calibration's population of teachers, (teacher, cue fault) per session on seeds
+#: :data:`TRUST_SEEDS` (neither development nor evaluation sessions of :mod:`cuebench.sim.loop.protocol`):
+#: each teacher with right cues twice, the gaze swapped to the other object once and both cue traces
+#: late by half the demonstration once (:func:`cuebench.sim.loop.trust_study.faulty_session`). A prior
+#: learned on expert sessions alone sits at full trust; this population gives faulty cues half its sessions.
+TRUST_POPULATION = tuple((t, f) for t in ("expert", "graded", "naive") for f in ("none", "none", "swap-gaze", "shift"))
+TRUST_SEEDS = tuple(range(201, 201 + len(TRUST_POPULATION)))
+TRUST_DEMOS = 5
+
+
+def trust_shape_session(model: SkillModel) -> ShapeSession:
+    """A session's envelope shape against its joint cue, as model (d) and model (t) read it."""
+    return ShapeSession.from_envelope(model.local()[1], model.joint_cue().T)
+
+
+def build_trust_prior(path, population=TRUST_POPULATION, seeds=TRUST_SEEDS, n_demos: int = TRUST_DEMOS):
+    """Model (t): the trust prior learned across a population of reliable and faulty teachers; saved as JSON."""
+    from cuebench.sim.loop.trust_study import faulty_session
+
+    sessions, labels = [], []
+    for i, (s, (teacher, fault)) in enumerate(zip(seeds, population), 1):
+        ds = faulty_session(teacher, n_demos, int(s), fault)
+        sessions.append(trust_shape_session(learn(ds, random_state=int(s))))
+        labels.append(f"{teacher}/{fault}/{s}")
+        _progress(f"trust_prior: session {i}/{len(seeds)} ({teacher}, cue fault {fault}) encoded")
+    _progress("trust_prior: NUTS over the population")
+    try:
+        prior = calibrate_trust(sessions, seed=0, cores=available_cores(), labels=labels)
+    except CuebenchError as exc:    # not converged: recorded, so the same inputs are not refitted on every use
+        raise RefusedBuild(f"trust_prior: {exc}") from None
+    prior.save(path)
+
+
 def _usable(name: str, prior):
     """A loaded calibration, refused when its recorded fit failed the convergence gate."""
     record = prior.extra if isinstance(prior, CuePrior) else prior.summary
@@ -208,6 +248,20 @@ def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION
     return _usable("cue_prior", CuePrior.load(ensure(CUE_PRIOR, path, force=force)))
 
 
+TRUST_PRIOR = Derived(
+    "trust_prior", "trust_prior.json", build=build_trust_prior, check=lambda p: TrustPrior.load(p),
+    inputs=lambda: {"population": [list(p) for p in TRUST_POPULATION], "seeds": list(TRUST_SEEDS),
+                    "n_demos": TRUST_DEMOS, "code_sha256": source_digest(CALIBRATION_CODE + ("sim/loop/trust_study.py",)),
+                    "speech_detector": DETECTOR.key()["sha256"]},
+    description="model (t): slopes of envelope shape on cue across 12 reliable and faulty teachers (PyMC NUTS)",
+    needs=("speech_detector",), expected_s=120)
+
+
+def ensure_trust_prior(path=None, force: bool = False) -> TrustPrior:
+    """Model (t)'s trust prior learned across a population of teachers, built first when missing or stale."""
+    return TrustPrior.load(ensure(TRUST_PRIOR, path, force=force))
+
+
 def ensure_shape_prior(path=None, force: bool = False) -> ShapePrior:
     """Model (d)'s prior learned across expert sessions, built first when missing, stale or unreadable."""
     return _usable("shape_prior", ShapePrior.load(ensure(SHAPE_PRIOR, path, force=force)))
@@ -219,7 +273,7 @@ def calibration_idata_path(which: str) -> Path:
 
 
 def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None, seed: int = 0,
-                     part: str = "all", shape_prior=None, cue_prior=None, point: bool = False):
+                     part: str = "all", shape_prior=None, cue_prior=None, point: bool = False, trust_prior=None):
     """Posterior-mean variance factor (object, time) for ``priors="bayes"``, and a JSON-ready summary.
 
     ``which`` is a letter of :data:`cuebench.models.cue_models.CUE_MODELS` (default :data:`DEFAULT_MODEL`).
@@ -227,12 +281,15 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     into ``processed/`` (built on first use). ``point=True`` gives the same cue-strength
     relation at the posterior mean of its parameters, without posterior uncertainty:
     ``exp(E[log factor])``, for model (d) ``exp(2 E[b] cbar)`` instead of ``E[exp(2 b cbar)]``.
-    Model (b) is a MAP estimate with no posterior; its point factor is its factor.
+    Model (b) is a MAP estimate with no posterior; its point factor is its factor. ``"trust"``
+    (:func:`trust_scale`) takes ``trust_prior`` (default the built one).
     """
     which = DEFAULT_MODEL if which is None else which
-    if which not in MODELS:
-        raise CuebenchError(f"bayes model: expected one of {MODELS}, got {which!r}")
+    if which not in REPRODUCTION_MODELS:
+        raise CuebenchError(f"bayes model: expected one of {REPRODUCTION_MODELS}, got {which!r}")
     x, mean, cov, cue, t = envelope_inputs(ds, model)   # a clear error when the set has no cue traces
+    if which == "trust":
+        return trust_scale(model, seed, point, shape_prior, trust_prior)
     if which == "d":
         prior = shape_prior if shape_prior is not None else ensure_shape_prior()
         session = cue_models.Session(x, mean, cov, cue, t, joint=model.joint_cue())
@@ -254,3 +311,21 @@ def covariance_scale(ds: xr.Dataset, model: SkillModel, which: str | None = None
     return np.asarray(scale), {"model": which, "part": part, "point": bool(point),
                                "diagnostics": fitted.fit.diagnostics(),
                                "prior": None if prior is None else prior.to_dict()}
+
+
+def trust_scale(model: SkillModel, seed: int = 0, point: bool = False, shape_prior=None, trust_prior=None):
+    """Model (t)'s variance factor (object, time) for one session's paper model, and a JSON-ready summary.
+
+    The session's own envelope shape against its joint cue (:func:`trust_shape_session`) gives the
+    posterior probability ``w`` that its cues are reliable (in closed form,
+    :func:`cuebench.models.bayes_trust.posterior_trust`); the factor is ``w F_d + (1 - w)`` with
+    ``F_d`` model (d)'s factor (``shape_prior``, default the built one), or its point factor
+    ``exp(2 E[b] cbar)`` with ``point``. ``seed`` is unused (nothing is drawn).
+    """
+    prior = trust_prior if trust_prior is not None else ensure_trust_prior()
+    shape = shape_prior if shape_prior is not None else ensure_shape_prior()
+    post = posterior_trust(trust_shape_session(model), prior)
+    joint = model.joint_cue().T
+    d = shape.point_factor(joint) if point else shape.factor(joint)
+    w = post["w_mean"]
+    return np.asarray(w * d + (1.0 - w)), {"model": "trust", "point": bool(point), **post}

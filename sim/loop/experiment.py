@@ -32,10 +32,11 @@ from cuebench.models.fusion import check_alpha
 from cuebench.models.success import fit_success
 from cuebench.sim.cores import available_cores
 from cuebench.sim.loop.bayes_priors import (
-    MODELS,
+    REPRODUCTION_MODELS,
     covariance_scale,
     ensure_calibration,
     ensure_shape_prior,
+    ensure_trust_prior,
 )
 from cuebench.sim.loop.evaluate import backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
@@ -85,8 +86,8 @@ class Condition:
             raise CuebenchError(f"condition {self.name!r}: priors must be one of {PRIORS}, got {self.priors!r}")
         if self.priors == "alpha":
             check_alpha(self.alpha)
-        if self.priors == "bayes" and self.bayes_model not in MODELS:
-            raise CuebenchError(f"condition {self.name!r}: bayes model must be one of {MODELS}")
+        if self.priors == "bayes" and self.bayes_model not in REPRODUCTION_MODELS:
+            raise CuebenchError(f"condition {self.name!r}: bayes model must be one of {REPRODUCTION_MODELS}")
         if (self.point or self.placebo) and self.priors != "bayes":
             raise CuebenchError(f"condition {self.name!r}: point and placebo go with a Bayesian model")
 
@@ -223,6 +224,9 @@ def _shared_priors(conditions) -> dict:
         out["d"] = {"shape_prior": ensure_shape_prior()}
     if "c" in used:
         out["c"] = {"cue_prior": ensure_calibration()}
+    if "trust" in used:
+        out["trust"] = {"trust_prior": ensure_trust_prior(), "shape_prior": out.get("d", {}).get("shape_prior")
+                        or ensure_shape_prior()}
     return out
 
 

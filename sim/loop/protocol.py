@@ -13,7 +13,8 @@ Conditions by name (``cuebench experiment --conditions``): ``none``; ``alpha`` (
 ``--alpha``); ``alpha-tuned`` (Eq. 3 at :data:`TUNED_ALPHA`); ``bayes`` (model
 :data:`DEFAULT_BAYES_MODEL`); ``bayes-a`` .. ``bayes-d``; ``bayes-point`` (the default
 model at its posterior mean, without posterior uncertainty); ``bayes-placebo`` (the
-default model given the cue traces rolled in time by half the duration); ``tpgmm`` (TP-GMM/GMR,
+default model given the cue traces rolled in time by half the duration); ``bayes-trust`` (model (d)
+weighted by the session's learned trust in its cues, :mod:`cuebench.models.bayes_trust`); ``tpgmm`` (TP-GMM/GMR,
 :func:`cuebench.sim.loop.methods.learn_tpgmm`, no cues); ``tpgmm-bayes`` (TP-GMM whose object
 frames' component covariances are scaled by the default Bayesian model's factor, which must be a
 model of :data:`cuebench.sim.loop.experiment.SCALE_ANY_METHOD`); ``promp``, ``promp-via``,
@@ -94,7 +95,7 @@ TPGMM_PRODUCT_CHOICE = "given-time"
 TPGMM_CUE_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
-              "bayes-point", "bayes-placebo", "tpgmm", "tpgmm-bayes", "promp", "promp-via", "promp-oracle", "dmp")
+              "bayes-point", "bayes-placebo", "bayes-trust", "tpgmm", "tpgmm-bayes", "promp", "promp-via", "promp-oracle", "dmp")
 _COST_ORDER = ("d", "b", "c", "a")
 
 
@@ -111,6 +112,8 @@ def condition(name: str, alpha: float = 0.5, default_model: str = DEFAULT_BAYES_
         return Condition(name, "bayes", bayes_model=default_model, method="tpgmm")
     if name in ("alpha", "alpha-tuned"):
         return Condition(name, "alpha", check_alpha(alpha if name == "alpha" else tuned_alpha))
+    if name == "bayes-trust":
+        return Condition(name, "bayes", bayes_model="trust")
     which = name[-1] if name[-2:] in {f"-{m}" for m in MODELS} else default_model
     return Condition(name, "bayes", bayes_model=which, point=name == "bayes-point",
                      placebo=name == "bayes-placebo")
