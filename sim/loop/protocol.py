@@ -57,6 +57,15 @@ TUNED_ALPHA = 0.9
 #: whose calibration is refused is no candidate). Ties would go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
+#: Model (t) (``bayes-trust``, :mod:`cuebench.models.bayes_trust`) is measured against it but not
+#: the default: ``python -m cuebench.sim.loop.trust_study --split dev --sessions 4 --situations 5``
+#: (development sessions 1001-1004 x 5 situations, 5 demonstrations, pooled success none / (d) / (t)):
+#: graded, right cues 0.55 / 0.85 / 0.85, gaze swapped 0.55 / 0.00 / 0.55, cues shifted 0.55 / 0.35 / 0.55,
+#: speech off 0.55 / 0.85 / 0.65, gaze off 0.55 each; naive, right cues 0.05 / 0.45 / 0.40, gaze swapped
+#: 0.05 / 0.00 / 0.05, shifted 0.05 each, speech off 0.05 / 0.55 / 0.05, gaze off 0.05 each. (t) - none has
+#: a mean >= -0.002 under every fault, and (t) - (d) with right cues -0.001 [-0.14, 0.13] (graded) and
+#: -0.04 [-0.20, 0.12] (naive), HDIs containing 0: it wins by the rule of the degradation goal, whose HDI
+#: bound (lower end > -0.08) these 20 episodes per cell cannot resolve. The switch is the merger's to make.
 #: TP-GMM settings compared on development sessions (:func:`compare_tpgmm_settings`): the BIC's K range,
 #: EM's ``reg_covar`` and whether the fixed start frame is added. Ordered from the cheapest and
 #: plainest; ties go to the earlier. The chosen values are :data:`cuebench.sim.loop.methods.TPGMM_K_RANGE`,
