@@ -115,6 +115,9 @@ def contrasts(ds: xr.Dataset, draws: int = 1000, seed: int = 0) -> dict:
         pairs.append(("bayes-trust", "bayes"))
     out = fit_success(ds["success"].values, names, pairs=pairs, draws=draws, tune=draws, seed=seed,
                       cores=available_cores())
+    if not out["diagnostics"]["converged"]:   # once more, as the experiments' summary does; then reported as is
+        out = fit_success(ds["success"].values, names, pairs=pairs, draws=2 * draws, tune=2 * draws, seed=seed,
+                          target_accept=0.95, cores=available_cores())
     ok = bool(out["diagnostics"]["converged"])
     for row in out["contrasts"]:
         row["verdict"] = hdi_rule(row["hdi94"], ok)
