@@ -31,6 +31,7 @@ from cuebench.sim.loop.run_cache import RUN_CACHE_ENV, run_cache_dir
 from cuebench.sim.robot.arms import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.faults import check_cue_fault
+from cuebench.sim.teacher.population import CueReliability
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import Situation, cube_z, cylinder_z, nearest_distance, situation_features
 from cuebench.sim.world.stacking import StackingWorld
@@ -284,7 +285,7 @@ def _evaluate(teacher, n_demos, priors, n_situations, seed, *, alpha, covariance
         "bic_points": bic_points, "spread": demos.attrs.get("spread"),
         "cue_fault": str(demos.attrs.get("cue_fault", cue_fault)), "demonstrated": None if demonstrated is None
         else situation_features(demonstrated).tolist(),
-        "cue_reliability": {k[4:]: float(v) for k, v in demos.attrs.items() if k.startswith("cue_") and k != "cue_seed"},
+        "cue_reliability": {k: float(demos.attrs[f"cue_{k}"]) for k in CueReliability().as_dict() if f"cue_{k}" in demos.attrs},
         "outcomes": rows,
         "timings": {"demonstrations_s": t_demo - t0, "learning_s": t_learn - t_demo,
                     "reproduction_s": t_run - t_learn, "total_s": t_run - t0,

@@ -16,7 +16,8 @@ model at its posterior mean, without posterior uncertainty); ``bayes-placebo`` (
 default model given the cue traces rolled in time by half the duration); ``bayes-gaze`` and
 ``bayes-speech`` (the default model given one cue only, the other the constant 1, which carries no
 information for the product the cue models read: :func:`cuebench.sim.loop.experiment.one_cue`; for
-Eq. 3 the factor of that cue stays 1 likewise; the same stored calibration); ``tpgmm`` (TP-GMM/GMR,
+Eq. 3 the factor of that cue stays 1 likewise; the same stored calibration); ``bayes-trust`` (model (d)
+weighted by the session's learned trust in its cues, :mod:`cuebench.models.bayesian.bayes_trust`); ``tpgmm`` (TP-GMM/GMR,
 :func:`cuebench.sim.loop.methods.learn_tpgmm`, no cues); ``tpgmm-bayes`` (TP-GMM whose object
 frames' component covariances are scaled by the default Bayesian model's factor, which must be a
 model of :data:`cuebench.sim.loop.experiment.SCALE_ANY_METHOD`); ``promp``, ``promp-via``,
@@ -59,6 +60,15 @@ TUNED_ALPHA = 0.9
 #: whose calibration is refused is no candidate). Ties would go to the cheaper model (d, b, c, a).
 DEFAULT_BAYES_MODEL = "d"
 
+#: Model (t) (``bayes-trust``, :mod:`cuebench.models.bayesian.bayes_trust`) is measured against it but not
+#: the default: ``python -m cuebench.sim.loop.trust_study --split dev --sessions 4 --situations 5``
+#: (development sessions 1001-1004 x 5 situations, 5 demonstrations, pooled success none / (d) / (t)):
+#: graded, right cues 0.55 / 0.85 / 0.85, gaze swapped 0.55 / 0.00 / 0.55, cues shifted 0.55 / 0.35 / 0.55,
+#: speech off 0.55 / 0.85 / 0.65, gaze off 0.55 each; naive, right cues 0.05 / 0.45 / 0.40, gaze swapped
+#: 0.05 / 0.00 / 0.05, shifted 0.05 each, speech off 0.05 / 0.55 / 0.05, gaze off 0.05 each. (t) - none has
+#: a mean >= -0.002 under every fault, and (t) - (d) with right cues -0.001 [-0.14, 0.13] (graded) and
+#: -0.04 [-0.20, 0.12] (naive), HDIs containing 0: it wins by the rule of the degradation goal, whose HDI
+#: bound (lower end > -0.08) these 20 episodes per cell cannot resolve. The switch is the merger's to make.
 #: TP-GMM settings compared on development sessions (:func:`compare_tpgmm_settings`): the BIC's K range,
 #: EM's ``reg_covar`` and whether the fixed start frame is added. Ordered from the cheapest and
 #: plainest; ties go to the earlier. The chosen values are :data:`cuebench.sim.loop.methods.TPGMM_K_RANGE`,
@@ -97,8 +107,8 @@ TPGMM_PRODUCT_CHOICE = "given-time"
 TPGMM_CUE_MODEL = "d"
 
 CONDITIONS = ("none", "alpha", "alpha-tuned", "bayes", "bayes-a", "bayes-b", "bayes-c", "bayes-d",
-              "bayes-point", "bayes-placebo", "bayes-gaze", "bayes-speech", "tpgmm", "tpgmm-bayes", "promp",
-              "promp-via", "promp-oracle", "dmp")
+              "bayes-point", "bayes-placebo", "bayes-gaze", "bayes-speech", "bayes-trust", "tpgmm", "tpgmm-bayes",
+              "promp", "promp-via", "promp-oracle", "dmp")
 _COST_ORDER = ("d", "b", "c", "a")
 #: The one-cue conditions and the cue each keeps.
 ONE_CUE = {"bayes-gaze": "gaze", "bayes-speech": "speech"}
@@ -117,6 +127,8 @@ def condition(name: str, alpha: float = 0.5, default_model: str = DEFAULT_BAYES_
         return Condition(name, "bayes", bayes_model=default_model, method="tpgmm")
     if name in ("alpha", "alpha-tuned"):
         return Condition(name, "alpha", check_alpha(alpha if name == "alpha" else tuned_alpha))
+    if name == "bayes-trust":
+        return Condition(name, "bayes", bayes_model="trust")
     which = name[-1] if name[-2:] in {f"-{m}" for m in MODELS} else default_model
     return Condition(name, "bayes", bayes_model=which, point=name == "bayes-point",
                      placebo=name == "bayes-placebo", only_cue=ONE_CUE.get(name))
