@@ -2,8 +2,8 @@
 
 :class:`FactoredGaussianHMM` factors the state covariances once when an E-step begins (hmmlearn's
 ``_estep_begin`` hook) instead of once per training sequence, with the same calls and fallback, and
-solves with LAPACK's ``dtrtrs`` (what scipy's ``solve_triangular`` calls): the same numbers as
-hmmlearn (tested to the bit). Outside an E-step (scoring, decoding) it is hmmlearn's.
+solves with scipy's ``solve_triangular``, as hmmlearn does: the same numbers as hmmlearn (tested to
+the bit, on every scipy, whichever LAPACK or BLAS routine that function calls). Outside an E-step (scoring, decoding) it is hmmlearn's.
 """
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import functools
 
 import numpy as np
 from scipy import linalg
-from scipy.linalg import lapack
 
 #: hmmlearn's jitter when a covariance is not positive definite (stats._log_multivariate_normal_density_full).
 MIN_COVAR = 1.0e-7
@@ -67,9 +66,10 @@ def log_density_full(X: np.ndarray, means: np.ndarray, factors) -> np.ndarray:
     nf = means.shape[1]
     log_prob = []
     for mu, (chol, log_det) in zip(means, factors):
-        sol, info = lapack.dtrtrs(chol, (X - mu).T, lower=1)
-        if info != 0:
-            raise ValueError(f"singular Cholesky factor (LAPACK dtrtrs info {info})")
+        try:
+            sol = linalg.solve_triangular(chol, (X - mu).T, lower=True, check_finite=False)
+        except linalg.LinAlgError as err:
+            raise ValueError(f"singular Cholesky factor ({err})") from None
         log_prob.append(-.5 * (nf * np.log(2 * np.pi) + (sol.T ** 2).sum(axis=1) + log_det))
     return np.transpose(log_prob)
 
