@@ -174,8 +174,17 @@ def psislw(log_weights) -> tuple[np.ndarray, np.ndarray]:
     -------
     smoothed : ndarray of shape (..., n_draws)
     k : ndarray of shape (...)
+        ``inf`` with fewer than 25 draws (a tail too short to fit), on either stack.
     """
     lw = np.array(log_weights, float)        # a copy: ArviZ 0.x smooths its input in place on some versions
+    n = lw.shape[-1]
+    if (np.floor(3 * np.sqrt(n)) if n > 225 else n // 5) < 5:
+        # ArviZ 1's tail (S / 5 draws up to 225) is too short for the Pareto fit under 25 draws, where
+        # it raises; ArviZ 0.x's tail rounds up and fits from 21. Both stacks answer as ArviZ 0.x
+        # does for a short tail: k = inf and the weights normalized but not smoothed.
+        from scipy.special import logsumexp
+
+        return lw - logsumexp(lw, axis=-1, keepdims=True), np.full(lw.shape[:-1], np.inf)
     if ARVIZ_1:
         from arviz_stats.base import array_stats
 

@@ -87,6 +87,15 @@ def test_psislw_normalises_and_fits_the_tail():
         assert np.all(np.diff(srow[order]) >= -1e-12)
 
 
+@pytest.mark.parametrize("S", [2, 20, 24])
+def test_psislw_of_too_few_draws_is_infinite_k_and_normalised_weights(S):
+    # under 25 draws the tail (S / 5 draws) is too short for the Pareto fit, on either stack
+    lw = np.random.default_rng(S).normal(size=(3, S))
+    smoothed, k = compat.psislw(lw)
+    assert k.shape == (3,) and np.all(np.isinf(k))
+    np.testing.assert_allclose(smoothed, lw - logsumexp(lw, axis=-1, keepdims=True), rtol=0, atol=1e-12)
+
+
 def test_a_sampled_result_reads_the_same_on_either_stack():
     """PyMC's own NUTS on a conjugate normal model: the posterior through compat is the closed form."""
     import pymc as pm
