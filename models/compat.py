@@ -9,9 +9,10 @@ negative log weights) instead of the log weights; ``az.from_dict`` takes one
 mapping of groups instead of one keyword per group. The rest of the code calls these functions and
 never asks which stack it is on.
 
-nutpie 0.16.11 (the version Python 3.12+ installs; 3.11 stops at 0.16.8) added a required field,
-``shared_var_keys``, to the model object the project builds by hand around its compiled log densities
-(:func:`nutpie_compiled_model`).
+nutpie 0.16.11 (on 3.12+; 3.11 stops at 0.16.8) added a required field, ``shared_var_keys``, to the
+model object built by hand around the compiled log densities (:func:`nutpie_compiled_model`).
+PyTensor 3 (under PyMC 6) compiles with its Numba linker by default, PyTensor 2 with C ops
+(:func:`pytensor_links_c`).
 
 Two differences need no function here, because one call works on both stacks: ``pm.sample`` is
 always given ``nuts_sampler`` (PyMC 6 picks nutpie by itself when it is installed, PyMC 5 its own
@@ -194,6 +195,20 @@ def psislw(log_weights) -> tuple[np.ndarray, np.ndarray]:
     import arviz as az
 
     return az.psislw(lw)
+
+
+def pytensor_links_c() -> bool:
+    """Whether PyTensor's default mode compiles C ops (PyTensor 2) rather than Numba code (PyTensor 3).
+
+    Returns
+    -------
+    c : bool
+        True when the default linker is a C/VM linker, False for the Numba (or another) linker.
+    """
+    from pytensor.compile.mode import get_default_mode
+    from pytensor.link.vm import VMLinker
+
+    return isinstance(get_default_mode().linker, VMLinker) and get_default_mode().linker.c_thunks
 
 
 def nutpie_compiled_model(**fields):

@@ -116,3 +116,15 @@ def test_a_sampled_result_reads_the_same_on_either_stack():
     lo, hi = compat.hdi(draws, 0.94)
     assert lo < mean < hi and hi - lo == pytest.approx(2 * 1.881 * sd, rel=0.2)
     assert compat.group(pred, "posterior_predictive")["y"].shape == (2, 10, len(y))
+
+
+def test_pytensor_links_c_says_which_linker_compiles():
+    import pytensor
+    import pytensor.tensor as pt
+
+    A, v = pt.matrix("A"), pt.vector("v")
+    f = pytensor.function([A, v], A @ v)
+    linker = type(f.maker.linker).__name__
+    assert compat.pytensor_links_c() == (linker == "VMLinker")
+    a, x = np.arange(9.0).reshape(3, 3), np.arange(3.0)
+    np.testing.assert_allclose(f(a, x), a @ x)

@@ -13,6 +13,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from cuebench.models import compat
 from cuebench.models.errors import CuebenchError
 from cuebench.sim.workbench import report, studies
 from cuebench.sim.workbench.report import scheduling
@@ -730,7 +731,10 @@ def test_pytensor_links_scipys_openblas():
     res = subprocess.run([sys.executable, "-W", "error::UserWarning", "-c", code], env=env,
                          capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
-    assert res.stdout.startswith("True") and "CGemv" in res.stdout, res.stdout
+    # PyTensor 2 links C ops, and the product by a vector is then its BLAS op; PyTensor 3's default
+    # Numba linker keeps the plain Dot, and calls BLAS through numba instead
+    op = "CGemv" if compat.pytensor_links_c() else "Dot"
+    assert res.stdout.startswith("True") and op in res.stdout, res.stdout
     assert "could not link to a BLAS" not in res.stderr
 
 
