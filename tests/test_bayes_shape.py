@@ -40,7 +40,9 @@ def test_factor_is_lognormal_expectation():
 
 def test_recovers_true_cue_effect(tmp_path):
     b_true = -1.5
-    prior, idata, diag = calibrate_shape(synthetic_sessions(b_true), draws=500, tune=500, seed=2)
+    # the calibration's own draws and tuning: the convergence checks below hold for what production
+    # runs (with 500 of each, PyMC 6's NUTS leaves one divergence on this seed, PyMC 5's none)
+    prior, idata, diag = calibrate_shape(synthetic_sessions(b_true), seed=2)
     mu_b = idata.posterior["mu_b"].values.ravel()
     lo, hi = np.quantile(mu_b, [0.025, 0.975])
     assert lo < b_true < hi
