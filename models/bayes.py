@@ -642,7 +642,7 @@ def _nutpie_cached(model, key, draws, tune, chains, cores, seed, target_accept, 
         compiled = compiled.with_data(**updates)
     idata = nutpie.sample(compiled, draws=draws, tune=tune, chains=chains, cores=cores, target_accept=target_accept,
                           seed=int(seed), progress_bar=False,
-                          low_rank_modified_mass_matrix=low_rank)
+                          **compat.nutpie_mass_matrix(low_rank))
     return _with_observed(idata, model)
 
 
@@ -663,7 +663,7 @@ def _nutpie_kernel(model, kernel, draws, tune, chains, cores, seed, target_accep
 
     idata = nutpie.sample(nutpie_model(*kernel), draws=draws, tune=tune, chains=chains, cores=cores,
                           target_accept=target_accept, seed=int(seed), progress_bar=False,
-                          low_rank_modified_mass_matrix=low_rank)
+                          **compat.nutpie_mass_matrix(low_rank))
     return _with_observed(idata, model)
 
 
@@ -691,7 +691,7 @@ def _sample(model, draws, tune, chains, cores, seed, target_accept, sampler, low
             # time course, which a diagonal mass matrix mixes slowly.
             return pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, random_seed=seed,
                              target_accept=target_accept, nuts_sampler="nutpie", progressbar=False,
-                             nuts_sampler_kwargs={"low_rank_modified_mass_matrix": low_rank})
+                             nuts_sampler_kwargs=compat.nutpie_mass_matrix(low_rank))
         return pm.sample(draws=draws, tune=tune, chains=chains, cores=cores, random_seed=seed, nuts_sampler="pymc",
                          target_accept=target_accept, progressbar=False, compute_convergence_checks=False)
 

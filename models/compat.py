@@ -11,8 +11,8 @@ never asks which stack it is on.
 
 nutpie 0.16.11 (on 3.12+; 3.11 stops at 0.16.8) added a required field, ``shared_var_keys``, to the
 model object built by hand around the compiled log densities (:func:`nutpie_compiled_model`).
-PyTensor 3 (under PyMC 6) compiles with its Numba linker by default, PyTensor 2 with C ops
-(:func:`pytensor_links_c`).
+It renamed the low-rank mass matrix option (:func:`nutpie_mass_matrix`). PyTensor 3 (under PyMC 6)
+compiles with its Numba linker by default, PyTensor 2 with C ops (:func:`pytensor_links_c`).
 
 Two differences need no function here, because one call works on both stacks: ``pm.sample`` is
 always given ``nuts_sampler`` (PyMC 6 picks nutpie by itself when it is installed, PyMC 5 its own
@@ -209,6 +209,30 @@ def pytensor_links_c() -> bool:
     from pytensor.link.vm import VMLinker
 
     return isinstance(get_default_mode().linker, VMLinker) and get_default_mode().linker.c_thunks
+
+
+def nutpie_mass_matrix(low_rank: bool) -> dict:
+    """nutpie's keyword for its mass matrix adaptation: low rank (``True``) or diagonal (``False``).
+
+    nutpie 0.16.11 takes ``adaptation="low_rank"`` and deprecates ``low_rank_modified_mass_matrix``,
+    which it maps to the same adaptation; nutpie 0.16.8 knows only the latter.
+
+    Parameters
+    ----------
+    low_rank : bool
+
+    Returns
+    -------
+    kwargs : dict
+        One keyword argument for ``nutpie.sample`` (or ``pm.sample``'s ``nuts_sampler_kwargs``).
+    """
+    import inspect
+
+    import nutpie
+
+    if "adaptation" in inspect.signature(nutpie.sample).parameters:
+        return {"adaptation": "low_rank" if low_rank else "diag"}
+    return {"low_rank_modified_mass_matrix": bool(low_rank)}
 
 
 def nutpie_compiled_model(**fields):

@@ -128,3 +128,17 @@ def test_pytensor_links_c_says_which_linker_compiles():
     assert compat.pytensor_links_c() == (linker == "VMLinker")
     a, x = np.arange(9.0).reshape(3, 3), np.arange(3.0)
     np.testing.assert_allclose(f(a, x), a @ x)
+
+
+def test_nutpie_mass_matrix_is_a_keyword_nutpie_takes():
+    import inspect
+
+    import nutpie
+
+    params = inspect.signature(nutpie.sample).parameters
+    for low_rank in (True, False):
+        (name, value), = compat.nutpie_mass_matrix(low_rank).items()
+        assert name in params
+        assert value in ({"low_rank", True} if low_rank else {"diag", False})
+        if "adaptation" in params:          # nutpie 0.16.11 warns on the old name
+            assert name == "adaptation"
