@@ -87,6 +87,15 @@ def test_psislw_normalises_and_fits_the_tail():
         assert np.all(np.diff(srow[order]) >= -1e-12)
 
 
+@pytest.mark.parametrize("S", [2, 20, 24])
+def test_psislw_of_too_few_draws_is_infinite_k_and_normalised_weights(S):
+    # under 25 draws the tail (S / 5 draws) is too short for the Pareto fit, on either stack
+    lw = np.random.default_rng(S).normal(size=(3, S))
+    smoothed, k = compat.psislw(lw)
+    assert k.shape == (3,) and np.all(np.isinf(k))
+    np.testing.assert_allclose(smoothed, lw - logsumexp(lw, axis=-1, keepdims=True), rtol=0, atol=1e-12)
+
+
 def test_a_sampled_result_reads_the_same_on_either_stack():
     """PyMC's own NUTS on a conjugate normal model: the posterior through compat is the closed form."""
     import pymc as pm
@@ -107,3 +116,29 @@ def test_a_sampled_result_reads_the_same_on_either_stack():
     lo, hi = compat.hdi(draws, 0.94)
     assert lo < mean < hi and hi - lo == pytest.approx(2 * 1.881 * sd, rel=0.2)
     assert compat.group(pred, "posterior_predictive")["y"].shape == (2, 10, len(y))
+
+
+def test_pytensor_links_c_says_which_linker_compiles():
+    import pytensor
+    import pytensor.tensor as pt
+
+    A, v = pt.matrix("A"), pt.vector("v")
+    f = pytensor.function([A, v], A @ v)
+    linker = type(f.maker.linker).__name__
+    assert compat.pytensor_links_c() == (linker == "VMLinker")
+    a, x = np.arange(9.0).reshape(3, 3), np.arange(3.0)
+    np.testing.assert_allclose(f(a, x), a @ x)
+
+
+def test_nutpie_mass_matrix_is_a_keyword_nutpie_takes():
+    import inspect
+
+    import nutpie
+
+    params = inspect.signature(nutpie.sample).parameters
+    for low_rank in (True, False):
+        (name, value), = compat.nutpie_mass_matrix(low_rank).items()
+        assert name in params
+        assert value in ({"low_rank", True} if low_rank else {"diag", False})
+        if "adaptation" in params:          # nutpie 0.16.11 warns on the old name
+            assert name == "adaptation"

@@ -9,9 +9,10 @@ negative log weights) instead of the log weights; ``az.from_dict`` takes one
 mapping of groups instead of one keyword per group. The rest of the code calls these functions and
 never asks which stack it is on.
 
-nutpie 0.16.11 (the version Python 3.12+ installs; 3.11 stops at 0.16.8) added a required field,
-``shared_var_keys``, to the model object the project builds by hand around its compiled log densities
-(:func:`nutpie_compiled_model`).
+nutpie 0.16.11 (on 3.12+; 3.11 stops at 0.16.8) added a required field, ``shared_var_keys``, to the
+model object built by hand around the compiled log densities (:func:`nutpie_compiled_model`).
+It renamed the low-rank mass matrix option (:func:`nutpie_mass_matrix`). PyTensor 3 (under PyMC 6)
+compiles with its Numba linker by default, PyTensor 2 with C ops (:func:`pytensor_links_c`).
 
 Two differences need no function here, because one call works on both stacks: ``pm.sample`` is
 always given ``nuts_sampler`` (PyMC 6 picks nutpie by itself when it is installed, PyMC 5 its own
@@ -174,8 +175,17 @@ def psislw(log_weights) -> tuple[np.ndarray, np.ndarray]:
     -------
     smoothed : ndarray of shape (..., n_draws)
     k : ndarray of shape (...)
+        ``inf`` with fewer than 25 draws (a tail too short to fit), on either stack.
     """
     lw = np.array(log_weights, float)        # a copy: ArviZ 0.x smooths its input in place on some versions
+    n = lw.shape[-1]
+    if (np.floor(3 * np.sqrt(n)) if n > 225 else n // 5) < 5:
+        # ArviZ 1's tail (S / 5 draws up to 225) is too short for the Pareto fit under 25 draws, where
+        # it raises; ArviZ 0.x's tail rounds up and fits from 21. Both stacks answer as ArviZ 0.x
+        # does for a short tail: k = inf and the weights normalized but not smoothed.
+        from scipy.special import logsumexp
+
+        return lw - logsumexp(lw, axis=-1, keepdims=True), np.full(lw.shape[:-1], np.inf)
     if ARVIZ_1:
         from arviz_stats.base import array_stats
 
@@ -185,6 +195,44 @@ def psislw(log_weights) -> tuple[np.ndarray, np.ndarray]:
     import arviz as az
 
     return az.psislw(lw)
+
+
+def pytensor_links_c() -> bool:
+    """Whether PyTensor's default mode compiles C ops (PyTensor 2) rather than Numba code (PyTensor 3).
+
+    Returns
+    -------
+    c : bool
+        True when the default linker is a C/VM linker, False for the Numba (or another) linker.
+    """
+    from pytensor.compile.mode import get_default_mode
+    from pytensor.link.vm import VMLinker
+
+    return isinstance(get_default_mode().linker, VMLinker) and get_default_mode().linker.c_thunks
+
+
+def nutpie_mass_matrix(low_rank: bool) -> dict:
+    """nutpie's keyword for its mass matrix adaptation: low rank (``True``) or diagonal (``False``).
+
+    nutpie 0.16.11 takes ``adaptation="low_rank"`` and deprecates ``low_rank_modified_mass_matrix``,
+    which it maps to the same adaptation; nutpie 0.16.8 knows only the latter.
+
+    Parameters
+    ----------
+    low_rank : bool
+
+    Returns
+    -------
+    kwargs : dict
+        One keyword argument for ``nutpie.sample`` (or ``pm.sample``'s ``nuts_sampler_kwargs``).
+    """
+    import inspect
+
+    import nutpie
+
+    if "adaptation" in inspect.signature(nutpie.sample).parameters:
+        return {"adaptation": "low_rank" if low_rank else "diag"}
+    return {"low_rank_modified_mass_matrix": bool(low_rank)}
 
 
 def nutpie_compiled_model(**fields):
