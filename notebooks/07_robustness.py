@@ -197,5 +197,5 @@ studies.verdict(
               f"alone gives {row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
               f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0})."),
     key_figure="robustness",
-    key_numbers=["bayes_cells_below_none", "bayes_cells_not_graceful"]
-    + [f"{t}_bayes_minus_none" for t in teachers])
+    key_numbers=["bayes_cells_below_none", "bayes_cells_not_graceful", "naive_bayes_minus_none",
+                 "graded_bayes_minus_none"])
