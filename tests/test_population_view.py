@@ -73,9 +73,10 @@ def test_paired_lines_figure_draws_one_line_per_session():
 
 
 def test_designs_are_on_evaluation_sessions_at_the_stated_size():
-    for d in pe.DESIGNS.values():
+    for name, d in pe.DESIGNS.items():
         assert d["base_seed"] == EVALUATION_BASE_SEED and d["base_seed"] not in DEVELOPMENT_SEEDS
-        assert d["n_sessions"] >= 20
+        # the population designs; the second arm's (5x HOAP-3's CPU per episode) is a stated smaller size
+        assert d["n_sessions"] >= (4 if d.get("robot", "hoap3") != "hoap3" else 20), name
     assert pe.DESIGNS["naive"]["n_situations"] >= 20
     assert set(pe.DESIGNS["naive"]["conditions"].split(",")) >= {
         "none", "alpha", "alpha-tuned", "bayes", "bayes-point", "bayes-placebo"}

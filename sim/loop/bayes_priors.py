@@ -232,7 +232,7 @@ def shape_prior_for(cues) -> Derived:
 #: The trust calibration's population of teachers, (teacher, cue fault) per session on seeds
 #: :data:`TRUST_SEEDS` (neither development nor evaluation sessions of :mod:`cuebench.sim.loop.protocol`):
 #: each teacher with right cues twice, the gaze swapped to the other object once and both cue traces
-#: late by half the demonstration once (:func:`cuebench.sim.loop.trust_study.faulty_session`). A prior
+#: late by half the demonstration once (the session's cue fault, :mod:`cuebench.sim.teacher.faults`). A prior
 #: learned on expert sessions alone sits at full trust; this population gives faulty cues half its sessions.
 TRUST_POPULATION = tuple((t, f) for t in ("expert", "graded", "naive") for f in ("none", "none", "swap-gaze", "shift"))
 TRUST_SEEDS = tuple(range(201, 201 + len(TRUST_POPULATION)))
@@ -246,11 +246,11 @@ def trust_shape_session(model: SkillModel) -> ShapeSession:
 
 def build_trust_prior(path, population=TRUST_POPULATION, seeds=TRUST_SEEDS, n_demos: int = TRUST_DEMOS):
     """Model (t): the trust prior learned across a population of reliable and faulty teachers; saved as JSON."""
-    from cuebench.sim.loop.trust_study import faulty_session
+    from cuebench.sim.teacher.sessions import session_demos
 
     sessions, labels = [], []
     for i, (s, (teacher, fault)) in enumerate(zip(seeds, population), 1):
-        ds = faulty_session(teacher, n_demos, int(s), fault)
+        ds = session_demos(teacher, n_demos, int(s), cues=True, cue_fault=fault)
         sessions.append(trust_shape_session(learn(ds, random_state=int(s))))
         labels.append(f"{teacher}/{fault}/{s}")
         _progress(f"trust_prior: session {i}/{len(seeds)} ({teacher}, cue fault {fault}) encoded")
@@ -285,7 +285,7 @@ def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION
 TRUST_PRIOR = Derived(
     "trust_prior", "trust_prior.json", build=build_trust_prior, check=lambda p: TrustPrior.load(p),
     inputs=lambda: {"population": [list(p) for p in TRUST_POPULATION], "seeds": list(TRUST_SEEDS),
-                    "n_demos": TRUST_DEMOS, "code_sha256": source_digest(CALIBRATION_CODE + ("sim/loop/trust_study.py",)),
+                    "n_demos": TRUST_DEMOS, "code_sha256": source_digest(CALIBRATION_CODE + ("sim/teacher/faults.py",)),
                     "speech_detector": DETECTOR.key()["sha256"]},
     description="model (t): slopes of envelope shape on cue across 12 reliable and faulty teachers (PyMC NUTS)",
     needs=("speech_detector",), expected_s=120)
