@@ -142,3 +142,21 @@ def test_nutpie_mass_matrix_is_a_keyword_nutpie_takes():
         assert value in ({"low_rank", True} if low_rank else {"diag", False})
         if "adaptation" in params:          # nutpie 0.16.11 warns on the old name
             assert name == "adaptation"
+
+
+def test_posterior_predictive_keeps_the_posterior_of_data_dependent_variables():
+    """With the sampling's pm.Data as constant data, only the observed variable is redrawn: the
+    replicated z sits at the posterior of b (5), not at b's prior (0), as it would from a bare posterior."""
+    import pymc as pm
+
+    with pm.Model() as model:
+        b_prior = pm.Data("b_prior", np.array([0.0, 1.0]))
+        b = pm.Normal("b", b_prior[0], b_prior[1])
+        pm.Normal("z", b, 0.1, observed=np.full(20, 5.0))
+        idata = pm.sample(100, tune=100, chains=1, progressbar=False, random_seed=0,
+                          compute_convergence_checks=False)
+        post = compat.group(idata, "posterior")
+        trace = compat.with_constant_data(post, {v.name: v.get_value() for v in model.data_vars})
+        rep = pm.sample_posterior_predictive(trace, random_seed=1, progressbar=False)
+    z = compat.group(rep, "posterior_predictive")["z"].values
+    assert abs(z.mean() - float(post["b"].mean())) < 0.05 and z.std() < 0.2

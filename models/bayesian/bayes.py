@@ -747,7 +747,8 @@ def _attach(idata, model, data: EnvelopeData, spec, predictive: int, seed: int):
             n_keep = max(1, predictive // post.sizes["chain"])
             step = max(1, post.sizes["draw"] // n_keep)
             thin = post.sel(draw=slice(None, None, step))
-            post_pred = pm.sample_posterior_predictive(thin, random_seed=seed + 2, progressbar=False)
+            trace = compat.with_constant_data(thin, {v.name: v.get_value() for v in model.data_vars})
+            post_pred = pm.sample_posterior_predictive(trace, random_seed=seed + 2, progressbar=False)
         compat.extend(idata, prior_pred)
         compat.add_group(idata, "posterior_predictive", compat.group(post_pred, "posterior_predictive"))
     # Whole-demonstration log-likelihood, so az.loo over demonstrations is possible.

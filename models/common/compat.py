@@ -116,6 +116,32 @@ def from_dict(data: dict, **kwargs):
     return az.from_dict(data, **kwargs) if ARVIZ_1 else az.from_dict(**data, **kwargs)
 
 
+def with_constant_data(posterior: xr.Dataset, constant: dict):
+    """A trace of ``posterior`` draws with a ``constant_data`` group, for ``pm.sample_posterior_predictive``.
+
+    Given a bare posterior, PyMC takes every ``pm.Data`` as changed and redraws the variables that
+    depend on one from their prior (PyMC 5) or refuses them as implicitly frozen (PyMC 6); with the
+    data the posterior was sampled with, it draws only the observed variables.
+
+    Parameters
+    ----------
+    posterior : xarray.Dataset
+        Draws over (chain, draw, ...).
+    constant : dict
+        ``pm.Data`` name -> its value (ndarray).
+
+    Returns
+    -------
+    arviz.InferenceData (ArviZ 0.x) or xarray.DataTree (ArviZ 1)
+    """
+    import arviz as az
+
+    data = xr.Dataset({k: (tuple(f"{k}_dim_{i}" for i in range(np.ndim(v))), np.asarray(v)) for k, v in constant.items()})
+    if ARVIZ_1:
+        return xr.DataTree.from_dict({"posterior": posterior, "constant_data": data})
+    return az.InferenceData(posterior=posterior, constant_data=data)
+
+
 def dict_to_dataset(data: dict, coords=None, dims=None, sample_dims=("chain", "draw")) -> xr.Dataset:
     """A Dataset from ``{variable: array}``.
 
