@@ -7,7 +7,6 @@ learned instead of chosen.
 """
 from __future__ import annotations
 
-import json
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +16,7 @@ import numpy as np
 from ..common.checks import as_float_array, check_probability, check_spd
 from ..common.compute import sampler_cores
 from ..common.errors import CuebenchError
-from ..common.io import write_json, write_netcdf
+from ..common.io import read_json_record, write_json, write_netcdf
 
 
 def envelope_shape(cov, stride: int = 10) -> np.ndarray:
@@ -153,18 +152,7 @@ class ShapePrior:
         CuebenchError
             Missing, unreadable, or not a shape prior.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise CuebenchError(f"{path}: no such file")
-        try:
-            d = json.loads(path.read_text())
-            if d.get("kind") != "cuebench.ShapePrior":
-                raise CuebenchError(f"{path}: not a cuebench shape prior")
-            return cls(np.asarray(d["b_draws"], float), dict(d.get("summary", {})))
-        except CuebenchError:
-            raise
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CuebenchError(f"{path}: unreadable shape prior ({exc})") from None
+        return read_json_record(path, "cuebench.ShapePrior", "shape prior", lambda d: cls(np.asarray(d["b_draws"], float), dict(d.get("summary", {}))))
 
 
 def build_model(sessions):

@@ -11,7 +11,6 @@ is the posterior probability of the reliable component; the variance factor is t
 """
 from __future__ import annotations
 
-import json
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +21,7 @@ from .bayes_shape import ShapePrior, ShapeSession
 from ..common.checks import as_float_array, check_probability
 from ..common.compute import sampler_cores
 from ..common.errors import CuebenchError
-from ..common.io import write_json
+from ..common.io import read_json_record, write_json
 
 #: NUTS settings (draws, tune, target_accept) tried in turn; a fit failing all of them is refused.
 TRUST_ATTEMPTS = ((1000, 1000, 0.95), (2000, 2000, 0.995))
@@ -156,18 +155,7 @@ class TrustPrior:
         CuebenchError
             Missing, unreadable, or not a trust prior.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise CuebenchError(f"{path}: no such file")
-        try:
-            d = json.loads(path.read_text())
-            if d.get("kind") != "cuebench.TrustPrior":
-                raise CuebenchError(f"{path}: not a cuebench trust prior")
-            return cls(d["pi"], d["mu"], d["tau"], dict(d.get("summary", {})))
-        except CuebenchError:
-            raise
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CuebenchError(f"{path}: unreadable trust prior ({exc})") from None
+        return read_json_record(path, "cuebench.TrustPrior", "trust prior", lambda d: cls(d["pi"], d["mu"], d["tau"], dict(d.get("summary", {}))))
 
 
 def _check_session(session, name="session") -> ShapeSession:

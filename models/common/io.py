@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from cuebench.models.common.errors import CuebenchError
 
 #: Mode of a new file before the umask applies, as for ``open(path, "w")``.
 NEW_FILE_MODE = 0o666
@@ -148,6 +149,38 @@ def write_netcdf(ds, path) -> Path:
         else:
             ds.to_netcdf(tmp, engine="h5netcdf")
     return Path(path)
+
+
+def read_json_record(path, kind: str, what: str, build):
+    """``build(d)`` of the JSON object at ``path`` whose ``"kind"`` is ``kind``; every failure a CuebenchError.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : str
+        The ``"kind"`` the file must carry (e.g. ``"cuebench.ShapePrior"``).
+    what : str
+        What the file is, for the messages (e.g. ``"shape prior"``).
+    build : callable
+        ``dict -> object``; a missing key or a wrong type in it is reported as an unreadable file.
+
+    Returns
+    -------
+    object
+        What ``build`` returns.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CuebenchError(f"{path}: no such file")
+    try:
+        d = json.loads(path.read_text())
+        if not isinstance(d, dict) or d.get("kind") != kind:
+            raise CuebenchError(f"{path}: not a cuebench {what}")
+        return build(d)
+    except CuebenchError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CuebenchError(f"{path}: unreadable {what} ({exc})") from None
 
 
 def _json_default(o):
