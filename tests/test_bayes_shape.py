@@ -54,8 +54,8 @@ def test_recovers_true_cue_effect(tmp_path):
 
 
 def test_bad_inputs(tmp_path):
-    with pytest.raises(CuebenchError, match="at least 2 sessions"):
-        calibrate_shape(synthetic_sessions(-1.0, n_sessions=1))
+    with pytest.raises(CuebenchError, match="at least 1 session"):
+        calibrate_shape([])
     flat = ShapeSession(np.zeros((2, 20)), np.full((2, 20), 0.3))
     with pytest.raises(CuebenchError, match="hardly varies"):
         calibrate_shape([flat, flat])

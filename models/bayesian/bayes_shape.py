@@ -195,7 +195,8 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
     Parameters
     ----------
     sessions : sequence of ShapeSession
-        At least 2, each with a joint cue that varies (range >= 0.05).
+        At least 1, each with a joint cue that varies (range >= 0.05). With one session the spread of
+        ``b`` across sessions (``tau_b``) is its prior's, so ``b_new`` carries that uncertainty.
     draws, tune, chains : int, default=1000, 1000, 2
     seed : int, default=0
     target_accept : float, default=0.99
@@ -215,8 +216,8 @@ def calibrate_shape(sessions, draws: int = 1000, tune: int = 1000, chains: int =
     from .bayes import diagnostics
 
     sessions = list(sessions)
-    if len(sessions) < 2:
-        raise CuebenchError(f"sessions: shape calibration needs at least 2 sessions, got {len(sessions)}")
+    if not sessions:
+        raise CuebenchError("sessions: shape calibration needs at least 1 session, got none")
     for i, s in enumerate(sessions):
         if not isinstance(s, ShapeSession):
             raise CuebenchError(f"sessions[{i}]: expected a ShapeSession")

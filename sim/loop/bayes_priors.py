@@ -141,10 +141,11 @@ def build_calibration(path, seeds=CALIBRATION_SEEDS, n_demos: int = 6, stride: i
     cal.save(idata_path=path.with_name(CALIBRATION_IDATA), prior_path=path)
 
 
-def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6, cues=None):
+def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6, cues=None, idata_name=None):
     """Model (d): learn the envelope shape against the cues over expert sessions; save prior (JSON) and idata.
 
     ``cues``: the registered cues whose N-cue product is the joint cue (default gaze and speech).
+    ``idata_name``: the InferenceData's file name beside ``path`` (default by the cue set).
     """
     path = Path(path)
     sessions = []
@@ -156,7 +157,7 @@ def build_shape_prior(path, seeds=SHAPE_SEEDS, n_demos: int = 6, cues=None):
     prior, idata_data, _ = _gated(path.stem, lambda draws, tune, acc: calibrate_shape(
         sessions, seed=0, draws=draws, tune=tune, target_accept=acc, cores=available_cores()),
                              lambda res: res[2])
-    idata = path.with_name(SHAPE_IDATA if cues is None else f"shape_calibration_{'_'.join(cues)}.nc")
+    idata = path.with_name(idata_name or (SHAPE_IDATA if cues is None else f"shape_calibration_{'_'.join(cues)}.nc"))
     save_calibration(prior, idata_data, path, idata)
 
 
