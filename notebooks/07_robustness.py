@@ -47,7 +47,7 @@
 # -0.08 (the goal of the issue on wrong cues).
 
 # %%
-# needs: experiment_robustness  (derived data in data/processed this study reads; the report builds it first)
+# needs: experiment_robustness experiment_posterior_value  (derived data in data/processed this study reads; the report builds it first)
 import json
 
 import matplotlib.pyplot as plt
@@ -105,8 +105,9 @@ for t in teachers:
     display(table[table.teacher == t].drop(columns=["teacher", "converged"]).round(3).set_index(["variant", "condition"]))
 
 # %%
-shown = [c for c in robustness.CONDITIONS if c != "none"]
-style = {"alpha-tuned": ("s", "C1"), "bayes": ("o", "C0"), "bayes-gaze": ("^", "C2"), "bayes-speech": ("v", "C4")}
+shown = [str(c) for c in ds["condition"].values if c != "none"]
+style = {"alpha-tuned": ("s", "C1"), "bayes": ("o", "C0"), "bayes-gaze": ("^", "C2"), "bayes-speech": ("v", "C4"),
+         "bayes-trust": ("D", "C3")}
 fig, axes = plt.subplots(1, len(teachers), figsize=(6.2 * len(teachers), 0.42 * len(variants) + 1.8), sharey=True)
 y = np.arange(len(variants))[::-1]
 for ax, t in zip(np.atleast_1d(axes), teachers):
@@ -130,6 +131,77 @@ np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
 fig.tight_layout()
 studies.savefig(fig, "robustness")
 plt.show()
+
+# %% [markdown]
+# ## Model (t): trust in the cues learned per session
+# In the full size only (`make report-full`): `bayes-trust` weighs (d)'s factor by the posterior
+# probability `w` that the session's cues agree with its own envelope, `w F_d + (1 - w)`. It is not the
+# default: on development sessions it fails the graceful rule under some fault or gives up (d)'s gain
+# with correct cues (the constants' record in `cuebench.sim.loop.protocol`).
+
+# %%
+has_trust = "bayes-trust" in shown
+if has_trust:
+    trust = table[table.condition == "bayes-trust"].set_index(["teacher", "variant"])
+    dd = table[table.condition == "bayes"].set_index(["teacher", "variant"])
+    side = trust[["contrast", "hdi_low", "hdi_high", "graceful"]].join(
+        dd[["contrast", "hdi_low", "hdi_high", "graceful"]], lsuffix=" (t)", rsuffix=" (d)")
+    cue_faults = [v for v in variants if groups[v] == "cue fault"]
+    display(side.loc[[(t, v) for t in teachers for v in ["correct cues"] + cue_faults]].round(3))
+    perturbed = trust.drop(index="correct cues", level="variant")
+    studies.headline("trust_cells_not_graceful", int((~perturbed.graceful).sum()), "d",
+                     description=f"variants x teachers where bayes-trust misses the graceful rule, of {len(perturbed)}")
+else:
+    print("model (t) runs in the full size only (CUEBENCH_FULL=1, make report-full)")
+
+# %% [markdown]
+# ## When the posterior pays
+# `cuebench.sim.loop.posterior_value`: (d) (`bayes`, the posterior predictive factor `E[exp(2 b cbar)]`)
+# against `bayes-point` (`exp(2 E[b] cbar)`), with the cue strength calibrated on the first 1, 2, 3 or 6
+# expert sessions, on the same evaluation sessions, with correct cues and under the faults. By Jensen's
+# inequality the posterior's factor is the looser where the cues point, by `log_ratio` (mean log ratio
+# of the two factors where the joint cue exceeds 0.5): the fewer calibration sessions, the wider `b` and
+# the looser. **Rule (fixed before the numbers, `posterior_value.RULE`)**: per (teacher, fault,
+# calibration size), one hierarchical success fit per teacher; bayes - bayes-point's 94% HDI above 0:
+# the posterior pays; below: it costs; otherwise no measurable difference; an unconverged fit concludes
+# nothing. The small size (`make report`) runs 1 and 6 calibration sessions, correct cues and swapped
+# gaze; the full size every calibration size and fault. This belongs here rather than in study 05:
+# study 05 asks how well each model predicts held-out demonstrations, this asks what the posterior's
+# width does to reproduction under the faults, with this study's success model and fault sessions.
+
+# %%
+from cuebench.sim.loop import posterior_value  # noqa: E402
+
+pv_ds, pv_summary = posterior_value.load()
+pv = posterior_value.verdicts(pv_summary, pv_ds)
+pv_S, pv_M = pv_ds.sizes["session"], pv_ds.sizes["situation"]
+b_new = json.loads(pv_ds.attrs["b_new_json"])
+print(f"{pv_S} evaluation sessions x {pv_M} situations per cell; b_new by calibration sessions: "
+      + ", ".join(f"{n}: {v['mean']:+.2f} (sd {v['sd']:.2f})" for n, v in b_new.items()))
+for t, fit in pv_summary.items():
+    d = fit["diagnostics"]
+    print(f"{t}: success model R-hat max {d['r_hat_max']:.3f}, converged: {d['converged']}")
+display(pv.drop(columns=["converged"]).round(3).set_index(["teacher", "fault", "n_expert"]))
+pays, costs = pv[pv.finding == "the posterior pays"], pv[pv.finding == "the posterior costs"]
+pv_converged = bool(pv.converged.all())
+studies.headline("posterior_pays_cells", len(pays), "d",
+                 description=f"(teacher, fault, calibration size) cells where bayes - bayes-point's 94% HDI lies "
+                             f"above 0, of {len(pv)}" + ("" if pv_converged else " (success model not converged)"))
+studies.headline("posterior_costs_cells", len(costs), "d",
+                 description=f"cells where it lies below 0, of {len(pv)}")
+for n in sorted(pv.n_expert.unique()):
+    sub = pv[(pv.n_expert == n) & (pv.fault == "none")]
+    for r in sub.itertuples():
+        studies.headline(f"{r.teacher}_posterior_minus_point_n{n}", r.contrast, ".2f", ci=[r.hdi_low, r.hdi_high],
+                         description=f"{r.teacher}, correct cues, (d) calibrated on {n} expert session(s): "
+                                     "bayes minus bayes-point (population, 94% HDI)")
+widest = pv.loc[pv.contrast.abs().idxmax()]
+pv_sentence = (f"bayes - bayes-point over {pv_S} sessions x {pv_M} situations: the posterior pays in {len(pays)} and "
+               f"costs in {len(costs)} of {len(pv)} (teacher, fault, calibration size) cells; the largest difference "
+               f"{widest.contrast:+.2f} [{widest.hdi_low:+.2f}, {widest.hdi_high:+.2f}] ({widest.teacher}, "
+               f"{widest.fault}, {widest.n_expert} session(s)); the posterior loosens the cued envelope by "
+               f"{np.exp(pv.log_ratio.min()):.2f}x to {np.exp(pv.log_ratio.max()):.2f}x")
+display(Markdown(f"- {pv_sentence}."))
 
 # %% [markdown]
 # ## Headline numbers and verdict
@@ -195,7 +267,8 @@ studies.verdict(
               f"{len(not_graceful)} perturbed cells; worst {worst.variant} ({worst.teacher}) "
               f"{worst.contrast:+.2f} [{worst.hdi_low:+.2f}, {worst.hdi_high:+.2f}]; with correct cues the gaze "
               f"alone gives {row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
-              f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0})."),
+              f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0}). When the posterior pays: "
+              + ("" if pv_converged else "(success model not converged) ") + pv_sentence + "."),
     key_figure="robustness",
     key_numbers=["bayes_cells_below_none", "bayes_cells_not_graceful", "naive_bayes_minus_none",
                  "graded_bayes_minus_none"])

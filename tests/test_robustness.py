@@ -8,6 +8,8 @@ from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.loop.robustness import (
     CONDITIONS,
     SAME_MOTION,
+    SIZE_CONDITIONS,
+    SIZE_DRAWS,
     SIZES,
     VARIANTS,
     NoisyProsodyDetector,
@@ -114,6 +116,10 @@ def test_the_study_design(det):
         settings("W = 3 s")
     with pytest.raises(CuebenchError, match="size"):
         design("huge")
+    # model (t) is in the full size only, on top of the small size's conditions, and the full fits draw more
+    assert SIZE_CONDITIONS["small"] == CONDITIONS and SIZE_CONDITIONS["full"][:len(CONDITIONS)] == CONDITIONS
+    assert "bayes-trust" in design("full")["conditions"] and "bayes-trust" not in design("small")["conditions"]
+    assert SIZE_DRAWS["full"] > SIZE_DRAWS["small"]
 
 
 def test_contrast_table_reads_each_variants_contrast_to_none():

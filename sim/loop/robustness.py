@@ -1,7 +1,8 @@
 """Study 07's experiment: the working cue models under wrong cues, noisy sensors, another W, a poorer pitch tracker.
 
 One paired ``cuebench experiment`` per (variant, teacher) on evaluation sessions, the conditions
-:data:`CONDITIONS` (``none``, tuned Eq. 3, the default cue model (d), and (d) with one cue only). A variant (:data:`VARIANTS`)
+:data:`CONDITIONS` (``none``, tuned Eq. 3, the default cue model (d), and (d) with one cue only; the full
+size adds model (t), :data:`SIZE_CONDITIONS`). A variant (:data:`VARIANTS`)
 changes one thing from the default session:
 
 * a cue fault of :mod:`cuebench.sim.teacher.faults` (the teacher's cues wrong, every condition
@@ -34,7 +35,7 @@ from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.models.success_analysis.success import fit_success
 from cuebench.sim.cores import available_cores, count_from_env
 from cuebench.sim.derived import Derived, ensure, source_digest
-from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR
+from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR, TRUST_PRIOR
 from cuebench.sim.loop.peer_experiments import size_name
 from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV
 from cuebench.sim.loop.protocol import DEFAULT_BAYES_MODEL, EVALUATION_BASE_SEED, TUNED_ALPHA, run_protocol_experiment
@@ -140,6 +141,9 @@ def cue_summary(ds) -> dict:
 #: The conditions: no cue, Eq. 3 at the tuned alpha, the default cue model, and that model with one cue
 #: only (which cue carries the effect, and whether a fault of the other cue reaches it).
 CONDITIONS = ("none", "alpha-tuned", "bayes", "bayes-gaze", "bayes-speech")
+#: Conditions per size: the full size adds model (t) (``bayes-trust``), whose trust prior is a NUTS fit
+#: over 12 teacher sessions, more than the small size's budget leaves.
+SIZE_CONDITIONS = {"small": CONDITIONS, "full": CONDITIONS + ("bayes-trust",)}
 #: The teachers (profiles), 5 demonstrations each.
 TEACHERS = ("naive", "graded")
 N_DEMOS = 5
@@ -165,8 +169,10 @@ SAME_MOTION = {v: "correct cues" for v, (_, kw) in VARIANTS.items()
 SIZES = {"small": {"n_sessions": 10, "n_situations": 3}, "full": {"n_sessions": 10, "n_situations": 10}}
 #: Expected build time (s) on one core per size, the report scheduler's last fallback.
 EXPECTED_S = {"small": 300.0, "full": 900.0}
-#: Posterior draws per chain of the success model.
+#: Posterior draws per chain of the success model (the default); per size, what :func:`summarize_robustness`
+#: starts from: R-hat near the rule's 1.01 falls with more draws, and the full size's fits have ten times the data.
 DRAWS = 1000
+SIZE_DRAWS = {"small": 1000, "full": 2000}
 
 
 def settings(variant: str) -> dict:
@@ -194,15 +200,15 @@ def design(size: str) -> dict:
     if size not in SIZES:
         raise CuebenchError(f"robustness experiment size: expected one of {', '.join(SIZES)}, got {size!r}")
     return {"variants": {v: settings(v) for v in VARIANTS}, "teachers": list(TEACHERS),
-            "conditions": ",".join(CONDITIONS), "n_demos": N_DEMOS, **SIZES[size],
+            "conditions": ",".join(SIZE_CONDITIONS[size]), "n_demos": N_DEMOS, **SIZES[size],
             "base_seed": EVALUATION_BASE_SEED, "size": size}
 
 
 def run_variant(variant: str, teacher: str, n_sessions: int, n_situations: int, jobs: int = 1,
-                progress: bool = False) -> xr.Dataset:
+                progress: bool = False, conditions=CONDITIONS) -> xr.Dataset:
     """One (variant, teacher) experiment; ``none`` left out where :data:`SAME_MOTION` shares it."""
     s = settings(variant)
-    conds = [c for c in CONDITIONS if not (c == "none" and variant in SAME_MOTION)]
+    conds = [c for c in conditions if not (c == "none" and variant in SAME_MOTION)]
     return run_protocol_experiment(teacher, N_DEMOS, ",".join(conds), n_sessions, n_situations,
                                    EVALUATION_BASE_SEED, jobs=jobs, progress=progress, cue_fault=s["cue_fault"],
                                    sensor_noise=s["sensor_noise"], detector=variant_detector(variant))
@@ -214,7 +220,8 @@ def run_robustness(size: str, jobs: int = 1, progress: bool = False) -> xr.Datas
     runs, costs = {}, {}
     for teacher in TEACHERS:
         for variant in VARIANTS:
-            ds = run_variant(variant, teacher, d["n_sessions"], d["n_situations"], jobs, progress)
+            ds = run_variant(variant, teacher, d["n_sessions"], d["n_situations"], jobs, progress,
+                             conditions=SIZE_CONDITIONS[size])
             costs[f"{variant}|{teacher}"] = {k: float(ds.attrs[k]) for k in (
                 "preparation_cpu_s", "episodes_cpu_s", "preparation_s", "episodes_s")}
             costs[f"{variant}|{teacher}"]["episodes"] = int(ds["success"].size)
@@ -226,7 +233,7 @@ def run_robustness(size: str, jobs: int = 1, progress: bool = False) -> xr.Datas
             y = runs[(variant, teacher)]
             if variant in SAME_MOTION:
                 y = xr.concat([runs[(SAME_MOTION[variant], teacher)].sel(condition=["none"]), y], dim="condition")
-            per_teacher.append(y.sel(condition=list(CONDITIONS)))
+            per_teacher.append(y.sel(condition=list(SIZE_CONDITIONS[size])))
         cells.append(xr.concat(per_teacher, dim=pd.Index(list(TEACHERS), name="teacher")))
     success = xr.concat(cells, dim=pd.Index(list(VARIANTS), name="variant"))
     out = xr.Dataset({"success": success.astype(np.int8)})
@@ -279,9 +286,12 @@ def contrast_table(summary: dict) -> pd.DataFrame:
 
 
 def _inputs(size: str) -> dict:
-    return {"design": design(size), "tuned_alpha": TUNED_ALPHA, "bayes_default": DEFAULT_BAYES_MODEL,
-            "shape_prior": SHAPE_PRIOR.key()["sha256"], "speech_detector": DETECTOR.key()["sha256"],
-            "draws": DRAWS, "code_sha256": source_digest(CODE)}
+    out = {"design": design(size), "tuned_alpha": TUNED_ALPHA, "bayes_default": DEFAULT_BAYES_MODEL,
+           "shape_prior": SHAPE_PRIOR.key()["sha256"], "speech_detector": DETECTOR.key()["sha256"],
+           "draws": SIZE_DRAWS[size], "code_sha256": source_digest(CODE)}
+    if "bayes-trust" in SIZE_CONDITIONS[size]:
+        out["trust_prior"] = TRUST_PRIOR.key()["sha256"]
+    return out
 
 
 def summary_path(path: Path) -> Path:
@@ -299,7 +309,8 @@ def _builder(size: str):
     def build(path: Path) -> None:
         jobs = count_from_env(JOBS_ENV, available_cores(), "worker processes")
         ds = run_robustness(size, jobs=jobs, progress=True)
-        write_json(summarize_robustness(ds, seed=EVALUATION_BASE_SEED), summary_path(path))   # the summary first
+        write_json(summarize_robustness(ds, draws=SIZE_DRAWS[size], seed=EVALUATION_BASE_SEED),
+                   summary_path(path))   # the summary first
         write_netcdf(ds, path)
     return build
 
