@@ -67,16 +67,19 @@ def _fit(contrasts, converged=True):
 
 
 def test_the_rule_reads_where_the_hdi_lies():
-    ds = xr.Dataset({"log_ratio": (("teacher", "fault", "n_expert", "session"), np.full((2, 1, 2, 2), 0.3))},
-                    coords={"teacher": ["naive", "graded"], "fault": ["none"], "n_expert": [1, 6]})
+    ds = xr.Dataset({"log_ratio": (("teacher", "fault", "n_expert", "session"), np.full((2, 2, 2, 2), 0.3))},
+                    coords={"teacher": ["naive", "graded"], "fault": ["none", "shift"], "n_expert": [1, 6]})
     summary = {
         "naive": _fit([("none | bayes n=1", "none | bayes-point n=1", 0.1, (0.02, 0.2)),
                        ("none | bayes n=6", "none | bayes-point n=6", -0.1, (-0.2, -0.01)),
+                       ("shift | bayes n=1", "shift | bayes-point n=1", 0.0, (-0.1, 0.1)),
                        ("none | bayes n=1", "none | none", 0.3, (0.1, 0.5))]),    # a contrast to none: not a row
         "graded": _fit([("none | bayes n=1", "none | bayes-point n=1", 0.1, (0.02, 0.2)),
                         ("none | bayes n=6", "none | bayes-point n=6", 0.0, (-0.1, 0.1))], converged=False)}
-    out = pv.verdicts(summary, ds).set_index(["teacher", "n_expert"])
-    assert len(out) == 4
+    out = pv.verdicts(summary, ds).set_index(["teacher", "fault", "n_expert"])
+    assert len(out) == 5
+    assert out.loc[("naive", "shift", 1), "finding"] == "no measurable difference"
+    out = out.xs("none", level="fault")
     assert out.loc[("naive", 1), "finding"] == "the posterior pays"
     assert out.loc[("naive", 6), "finding"] == "the posterior costs"
     assert set(out.loc["graded", "finding"]) == {"not converged"}       # an unconverged fit concludes nothing

@@ -48,7 +48,7 @@ N_DEMOS = 5
 #: The rule, fixed before the numbers: per (teacher, fault, calibration size) the population contrast
 #: bayes - bayes-point with its 94% HDI; "the posterior pays" when the HDI lies above 0, "the posterior
 #: costs" when below, "no measurable difference" otherwise; an unconverged success fit concludes nothing.
-RULE = {"above": "the posterior pays", "below": "the posterior costs", "not told apart": "no measurable difference"}
+RULE = {"above": "the posterior pays", "below": "the posterior costs", "contains 0": "no measurable difference"}
 #: Sessions x situations per cell; the small size is what ``make report`` runs (its CPU is the report's).
 SIZES = {"small": {"teachers": TEACHERS, "faults": ("none", "swap-gaze"), "n_expert": (1, 6),
                    "n_sessions": 4, "n_situations": 3},
