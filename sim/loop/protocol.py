@@ -62,13 +62,18 @@ DEFAULT_BAYES_MODEL = "d"
 
 #: Model (t) (``bayes-trust``, :mod:`cuebench.models.bayesian.bayes_trust`) is measured against it but not
 #: the default: ``python -m cuebench.sim.loop.trust_study --split dev --sessions 4 --situations 5``
-#: (development sessions 1001-1004 x 5 situations, 5 demonstrations, pooled success none / (d) / (t)):
-#: graded, right cues 0.55 / 0.85 / 0.85, gaze swapped 0.55 / 0.00 / 0.55, cues shifted 0.55 / 0.35 / 0.55,
-#: speech off 0.55 / 0.85 / 0.65, gaze off 0.55 each; naive, right cues 0.05 / 0.45 / 0.40, gaze swapped
-#: 0.05 / 0.00 / 0.05, shifted 0.05 each, speech off 0.05 / 0.55 / 0.05, gaze off 0.05 each. (t) - none has
-#: a mean >= -0.002 under every fault, and (t) - (d) with right cues -0.001 [-0.14, 0.13] (graded) and
-#: -0.04 [-0.20, 0.12] (naive), HDIs containing 0: it wins by the rule of the degradation goal, whose HDI
-#: bound (lower end > -0.08) these 20 episodes per cell cannot resolve. The switch is the merger's to make.
+#: (development sessions 1001-1004 x 5 situations, 5 demonstrations, the faults of
+#: :mod:`cuebench.sim.teacher.faults`; pooled success none / (d) / (t)): graded, right cues 0.55 / 0.85 / 0.85,
+#: gaze swapped 0.55 / 0.00 / 0.55, speech swapped 0.55 / 0.85 / 0.85, shifted 0.55 / 0.25 / 0.55, gaze off
+#: 0.55 each, speech off 0.55 / 0.85 / 0.85; naive, right cues 0.05 / 0.45 / 0.45, gaze swapped 0.05 / 0.00 /
+#: 0.05, speech swapped 0.05 / 0.35 / 0.35, shifted 0.05 / 0.00 / 0.05, gaze off 0.05 each, speech off 0.05 /
+#: 0.35 / 0.35. (t) - none has a mean >= -0.001 under every fault ((d): -0.46 graded with the gaze swapped,
+#: -0.24 shifted) and (t) - (d) with right cues -0.001 [-0.14, 0.13] (graded), 0.000 [-0.16, 0.15] (naive):
+#: it wins the mean half of the degradation goal and keeps (d)'s gain. The goal's HDI half (lower end >
+#: -0.08) is beyond 20 episodes per cell: with the gaze off, where every condition gives the same episodes,
+#: the lower end is -0.11. So (t) is the better default by these numbers; it is not switched here because
+#: ``tpgmm-bayes`` scales TP-GMM only by a factor that reads the cues alone (:data:`SCALE_ANY_METHOD` of
+#: :mod:`cuebench.sim.loop.experiment`), and a switch re-runs every study.
 #: TP-GMM settings compared on development sessions (:func:`compare_tpgmm_settings`): the BIC's K range,
 #: EM's ``reg_covar`` and whether the fixed start frame is added. Ordered from the cheapest and
 #: plainest; ties go to the earlier. The chosen values are :data:`cuebench.sim.loop.methods.TPGMM_K_RANGE`,
