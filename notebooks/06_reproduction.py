@@ -39,7 +39,7 @@
 # Learning curves and kinesthetic scaffolding over sessions are in study 09.
 
 # %%
-# needs: experiment_naive experiment_expert experiment_panda  (derived data in data/processed this study reads; the report builds it first)
+# needs: experiment_naive experiment_expert experiment_panda experiment_voice  (derived data in data/processed this study reads; the report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 from cuebench.sim.loop import population_experiments
@@ -138,6 +138,43 @@ for cond, c in panda_s["conditions"].items():
                                  f"session (94% HDI; {panda_ds.sizes['session']} sessions x {panda_ds.sizes['situation']})")
 
 # %% [markdown]
+# ## The teacher's real voice
+# The narration above is espeak-ng's. Here the naive design's first sessions are heard in a real voice
+# (`cuebench experiment --voice real`, `cuebench.sim.teacher.real_voice`): recordings of a corpus speaker the
+# default speech detector was not trained on (`NARRATION_SPEAKERS` of `cuebench.sim.teacher.real_corpus`: the
+# held-out man and woman recorded at 16 kHz or more with the most audio; one of them per session), never
+# enrolled, with the phrase-final word of each event's phrase stressed by PSOLA at the teacher's "this" and
+# "there". The sessions, demonstrations and test situations are the naive experiment's; only the narration the
+# robot hears, and so the default cue model's covariance scale, differs. Same model and rule as above.
+
+# %%
+from cuebench.sim.loop import voice_experiment  # noqa: E402
+from cuebench.sim.teacher.real_corpus import NARRATION_SPEAKERS  # noqa: E402
+
+voice_ds, voice_s = voice_experiment.load()
+vd = voice_s["diagnostics"]
+print(f"real voice ({', '.join(NARRATION_SPEAKERS)}): naive teacher, {voice_ds.attrs['demos']} demos, "
+      f"{voice_ds.sizes['session']} sessions x {voice_ds.sizes['situation']} situations; success model R-hat max "
+      f"{vd['r_hat_max']:.3f}, bulk ESS min {vd['ess_bulk_min']:.0f}, divergences {vd['divergences']}, "
+      f"converged: {vd['converged']}; the real-voice run cost {voice_ds.attrs['real_preparation_cpu_s']:.0f} s CPU "
+      f"preparing sessions and {voice_ds.attrs['real_episodes_cpu_s']:.0f} s in episodes")
+display(pv.population_table(voice_s).round(3))
+display(pv.contrast_table(voice_s).round(3))
+print("-", pv.sentence(voice_s, "bayes-real", "bayes-espeak", "the Bayesian priors heard in the real voice",
+                       "heard in espeak"))
+for cond in ("bayes-espeak", "bayes-real"):
+    c = voice_s["conditions"][cond]["population"]
+    studies.headline(f"success_naive5_{cond.replace('-', '_')}", c["mean"], fmt=".2f", ci=c["hdi94"],
+                     scope=f"{voice_ds.sizes['session']} evaluation sessions",
+                     description=f"naive teacher, 5 demos, bayes narrated by {cond.split('-')[1]}: population success "
+                                 f"in a new session (94% HDI; {voice_ds.sizes['session']} sessions x "
+                                 f"{voice_ds.sizes['situation']}, paired)")
+vc = pv.contrast(voice_s, "bayes-real", "bayes-espeak")
+studies.headline("success_naive5_real_minus_espeak", vc["mean"], fmt="+.2f", ci=vc["hdi94"],
+                 scope=f"{voice_ds.sizes['session']} evaluation sessions",
+                 description="naive teacher, bayes: population success with the real voice minus espeak (94% HDI)")
+
+# %% [markdown]
 # ## One reproduction, animated
 
 # %%
@@ -165,7 +202,9 @@ lines = [pv.sentence(naive_s, "bayes", "none", "naive: the Bayesian priors", "no
          pv.sentence(naive_s, "alpha", "none", "naive: Eq. 3 at alpha 0.5", "no priors"),
          pv.sentence(naive_s, "bayes", "alpha-tuned", "naive: the Bayesian priors", "Eq. 3 at the tuned alpha"),
          pv.sentence(naive_s, "bayes-placebo", "none", "naive: the placebo (cues rolled in time)", "no priors"),
-         pv.sentence(expert_s, "alpha", "none", "expert: Eq. 3 at alpha 0.5", "no priors")]
+         pv.sentence(expert_s, "alpha", "none", "expert: Eq. 3 at alpha 0.5", "no priors"),
+         pv.sentence(voice_s, "bayes-real", "bayes-espeak", f"naive, first {voice_ds.sizes['session']} sessions: "
+                     "the Bayesian priors heard in the real voice", "heard in espeak")]
 for ln in lines:
     print("-", ln)
 pop = {name: {c: v["population"]["mean"] for c, v in s["conditions"].items()} for name, (_, s) in runs.items()}

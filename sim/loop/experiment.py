@@ -46,6 +46,7 @@ from cuebench.sim.robot.arms import check_robot, get_arm
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
 from cuebench.sim.teacher.faults import check_cue_fault, rolled_cues
 from cuebench.sim.teacher.population import CueReliability, check_cue_reliability
+from cuebench.sim.teacher.real_voice import check_voice
 from cuebench.sim.teacher.sessions import new_situations, seeds, session_demos
 from cuebench.sim.world.situations import YAW_LEVER
 
@@ -188,15 +189,15 @@ def _condition_plan(cond: Condition, ds, skills: dict, seed: int, priors_by_mode
 
 def prepare_session(seed: int, teacher: str, n_demos: int, conditions, n_situations: int, cues: bool = True,
                     priors_by_model: dict | None = None, *, spread: float | None = None, cue_reliability=None,
-                    cue_fault: str = "none", sensor_noise: float = 1.0, detector=None):
+                    cue_fault: str = "none", sensor_noise: float = 1.0, detector=None, voice: str = "espeak"):
     """One session: its test situations, per condition the learned skill and reproduction kwargs, and what
     the teacher showed (:func:`demonstrated`). Each method named by a condition is fitted once.
-    ``cue_fault``, ``sensor_noise`` and ``detector`` go to
+    ``cue_fault``, ``sensor_noise``, ``detector`` and ``voice`` go to
     :func:`cuebench.sim.teacher.sessions.session_demos` (the same demonstrations for every condition)."""
     names = session_cues(conditions)
     ds = session_demos(teacher, n_demos, seed, cues=cues and (True if names == DEFAULT_CUES else names),
                        spread=spread, cue_reliability=cue_reliability,
-                       cue_fault=cue_fault, sensor_noise=sensor_noise, detector=detector)
+                       cue_fault=cue_fault, sensor_noise=sensor_noise, detector=detector, voice=voice)
     skills = {"paper": learn_paper(ds, seed)}     # the cue factors read the paper's model too
     for c in conditions:
         if c.method not in skills:
@@ -300,7 +301,8 @@ def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
 def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_situations: int, *,
                    cues: bool = True, jobs: int = 1, scheduler=None, progress: bool = False,
                    spread: float | None = None, cue_reliability=None, cue_fault: str = "none",
-                   sensor_noise: float = 1.0, detector=None, robot: str = "hoap3") -> xr.Dataset:
+                   sensor_noise: float = 1.0, detector=None, robot: str = "hoap3",
+                   voice: str = "espeak") -> xr.Dataset:
     """Run every condition in every session on the same situations; the outcomes as a Dataset.
 
     Parameters
@@ -323,6 +325,8 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     detector : the speech detector of the cue traces (default the trained one); picklable
     robot : the arm that reproduces (:data:`cuebench.sim.robot.ROBOTS`), with its own IK;
         HOAP-3 (the paper's) by default
+    voice : who narrates the demonstrations (:data:`cuebench.sim.teacher.real_voice.VOICES`): espeak-ng, or
+        ``"real"``, a recorded speaker the detector never heard; seen by every condition, recorded in the attrs
     """
     from joblib import delayed
 
@@ -332,6 +336,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     conditions = check_design(teacher, n_demos, conditions, len(sess), n_situations, cues, spread=spread,
                               cue_reliability=cue_reliability)
     cue_fault = check_cue_fault(cue_fault)
+    voice = check_voice(voice)
     Teacher(teacher, seed=0, sensor_noise=sensor_noise)   # a clear error for a bad sensor noise
     if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise CuebenchError(f"jobs: must be a whole number >= 1, got {jobs!r}")
@@ -343,7 +348,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
         timed = _parallel([delayed(_cpu_timed)(prepare_session, s, teacher, n_demos, conditions, n_situations,
                                                cues, shared, spread=spread, cue_reliability=cue_reliability,
                                                cue_fault=cue_fault, sensor_noise=float(sensor_noise),
-                                               detector=detector)
+                                               detector=detector, voice=voice)
                            for s in sess], len(sess), int(jobs), scheduler, progress, "sessions")
         prep, prep_cpu = [t[0] for t in timed], sum(t[1] for t in timed)
         t_prep = time.perf_counter()
@@ -358,7 +363,7 @@ def run_experiment(teacher: str, n_demos: int, conditions, session_seed_list, n_
     rel = check_cue_reliability(cue_reliability)
     ds.attrs.update(teacher=teacher, demos=int(n_demos), cues=int(bool(cues)), package_version=__version__, robot=robot,
                     cue_names=",".join(session_cues(conditions)) if cues else "",
-                    spread=-1.0 if spread is None else float(spread), cue_fault=cue_fault,
+                    spread=-1.0 if spread is None else float(spread), cue_fault=cue_fault, voice=voice,
                     sensor_noise=float(sensor_noise),
                     cue_reliability=-1.0 if rel is None else (rel.gaze if _plain(rel) else -2.0),
                     cue_reliability_json="null" if rel is None else json.dumps(rel.as_dict()),
@@ -459,15 +464,17 @@ def contrast_pairs(names) -> list[tuple[str, str]]:
     return pairs
 
 
-def summarize(ds, draws: int = 1000, seed: int = 0) -> dict:
+def summarize(ds, draws: int = 1000, seed: int = 0, pairs=None) -> dict:
     """The SUMMARY.json content: the Bayesian analysis of the outcomes plus what was run.
+
+    ``pairs``: the contrasts ``(a, b)`` to report (default :func:`contrast_pairs` of the conditions).
 
     A fit that fails its checks (R-hat, bulk ESS, divergences) is refitted once with twice the
     draws and tuning and a higher target acceptance; ``diagnostics["attempts"]`` lists both, and a
     second failure stays ``"converged": false`` (never a silent number).
     """
     names = [str(c) for c in ds["condition"].values]
-    y, pairs = ds["success"].values, contrast_pairs(names)
+    y, pairs = ds["success"].values, contrast_pairs(names) if pairs is None else [tuple(p) for p in pairs]
     out = fit_success(y, names, pairs=pairs, draws=draws, tune=draws, seed=seed, cores=available_cores())
     attempts = [{"draws": int(draws), "tune": int(draws), "target_accept": 0.9, **out["diagnostics"]}]
     if not out["diagnostics"]["converged"]:

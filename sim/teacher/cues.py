@@ -11,7 +11,9 @@ registered cue it computes (:data:`cuebench.sim.teacher.cue_sources.CUES`), by d
 
 Each cue draws its noise from its own stream of the seed, so a cue's trace does not depend on
 which other cues are computed. A session's cue fault (``cue_fault``, :mod:`cuebench.sim.teacher.faults`)
-acts here on the traces (or, for ``swap-gaze``, already in the teacher's head traces).
+acts here on the traces (or, for ``swap-gaze``, already in the teacher's head traces). The teacher's
+voice (``teacher_voice``: espeak-ng or a recorded speaker, :mod:`cuebench.sim.teacher.real_voice`) is the
+set's own unless given.
 """
 from __future__ import annotations
 
@@ -22,7 +24,9 @@ from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.cue_sources import CUES, get
 from cuebench.sim.teacher.cue_sources.gaze import DEFAULT_HALF_ANGLE, gaze_traces, table_height
 from cuebench.sim.teacher.cue_sources.speech import has_audio, recorded_speech_trace, speech_source, speech_traces
+from cuebench.sim.teacher import real_voice
 from cuebench.sim.teacher.faults import check_cue_fault, narration_stress, set_fault, with_fault
+from cuebench.sim.teacher.real_voice import check_voice
 
 __all__ = ["DEFAULT_HALF_ANGLE", "annotate", "gaze_traces", "has_audio", "recorded_speech_trace", "speech_source",
            "speech_traces", "table_height"]
@@ -31,7 +35,7 @@ __all__ = ["DEFAULT_HALF_ANGLE", "annotate", "gaze_traces", "has_audio", "record
 def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = DEFAULT_HALF_ANGLE,
              cue_fault=None, voice=None, narrate=None, speech: bool = True,
              on_degenerate: str = "uniform", use_audio: bool = True, progress: bool = False,
-             cues=None, parameters=None) -> xr.Dataset:
+             cues=None, parameters=None, teacher_voice=None) -> xr.Dataset:
     """Return a copy of ``ds`` with the traces of the registered cues, by default ``p_gaze``,
     ``gaze_flag`` and (``speech=True``) ``p_speech``.
 
@@ -56,10 +60,11 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
         the set was recorded with (``attrs["cue_fault"]``, else ``"none"``). ``"swap-gaze"`` lives
         in the head traces, so it must be the set's own; it is recorded in ``attrs["cue_fault"]``.
     voice : optional
-        Passed to the narrator.
+        Passed to the narrator (with ``teacher_voice="real"`` the speaker, default
+        :func:`cuebench.sim.teacher.real_voice.session_speaker` of ``seed``).
     narrate : callable, optional
         ``narrate(grasp_t, release_t, duration, voice=None, rng=None) -> (audio, sr)``;
-        default :func:`cuebench.sim.teacher.voice.narrate`.
+        default the narrator of ``teacher_voice``.
     speech : bool
         ``False`` annotates gaze only (no audio synthesis); ignored when ``cues`` is given.
     on_degenerate : {"uniform", "zero"}
@@ -72,11 +77,20 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
         when ``speech=False``).
     parameters : dict of cue name -> dict, optional
         Further parameters of a cue (its module's ``PARAMETERS``), over the ones above.
+    teacher_voice : {"espeak", "real"}, optional
+        Who narrates (:data:`cuebench.sim.teacher.real_voice.VOICES`): espeak-ng
+        (:func:`cuebench.sim.teacher.voice.narrate`) or a recorded speaker the detector never heard
+        (:func:`cuebench.sim.teacher.real_voice.narrate`); default the set's own (``attrs["voice"]``,
+        else ``"espeak"``). Recorded in ``attrs["voice"]`` (and the speaker in ``attrs["narration_speaker"]``).
     """
     ds = validate_demo_set(ds)
     half_angle = float(as_float_array(half_angle, "half_angle", ndim=0))
     names = tuple(cues) if cues is not None else (("gaze", "speech") if speech else ("gaze",))
     fault = _fault(ds, cue_fault)
+    teacher_voice = check_voice(ds.attrs.get("voice") if teacher_voice is None else teacher_voice)
+    if teacher_voice == "real":
+        narrate = narrate or real_voice.narrate
+        voice = voice or real_voice.session_speaker(seed)
     own = {"gaze": dict(half_angle=half_angle, on_degenerate=on_degenerate),
            "speech": dict(detector=detector, stress=narration_stress(fault), voice=voice, narrate=narrate,
                           use_audio=use_audio, progress=progress)}
@@ -98,7 +112,10 @@ def annotate(ds: xr.Dataset, detector=None, seed: int = 0, half_angle: float = D
             out[extra].attrs.update(attrs)
     for name, tr in made.items():
         out.attrs.update(tr.set_attrs)
-    out.attrs.update(cue_seed=int(seed))
+    out.attrs.update(cue_seed=int(seed), voice=teacher_voice)
+    out.attrs.pop("narration_speaker", None)
+    if teacher_voice == "real":
+        out.attrs["narration_speaker"] = voice
     return validate_demo_set(with_fault(out, fault))
 
 

@@ -65,6 +65,7 @@ def _corpus_inputs() -> dict:
 
 def _items_and_features():
     items = speech_eval.real_items(real_corpus.manifest()) + speech_eval.espeak_items()
+    items = [it for it in items if it.speaker not in real_corpus.NARRATION_SPEAKERS]   # the teacher's real voices
     return items, speech_eval.extract_all(items, METHOD)
 
 

@@ -15,3 +15,5 @@ NAIVE_SPREAD = 0.003
 MAX_SPREAD = 0.05
 #: Cue faults of a session (:mod:`cuebench.sim.teacher.faults` says what each does).
 CUE_FAULTS = ("none", "swap-gaze", "swap-speech", "shift", "gaze-off", "speech-off")
+#: The teacher's narration voice (:mod:`cuebench.sim.teacher.real_voice`): espeak-ng, or a recorded speaker.
+VOICES = ("espeak", "real")

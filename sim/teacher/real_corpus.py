@@ -105,6 +105,10 @@ FILLETS_SPEAKERS = {
 }
 #: development speakers (one per source), for every design choice; the others are reported on
 DEVELOPMENT = ("june", "codec2_vk5qi", "fillets_nl_small")
+#: the simulated teacher's real voices (``--voice real``, :mod:`cuebench.sim.teacher.real_voice`), left out of
+#: the default detector's training: :func:`narration_speakers`'s rule, which looks at no detector result
+NARRATION_SPEAKERS = ("fillets_nl_big", "fillets_cs_small")
+NARRATION_MIN_RATE = 16000  # source rate (Hz) a narration voice needs: no telephone band
 PACKAGES = ("asterisk-core-sounds-en-wav", "asterisk-core-sounds-es-wav", "asterisk-core-sounds-fr-wav",
             "asterisk-core-sounds-it-wav", "asterisk-core-sounds-ru-wav", "asterisk-prompt-it-menardi-wav",
             "codec2-examples", "fillets-ng-data", "fillets-ng-data-cs", "fillets-ng-data-nl")
@@ -285,6 +289,31 @@ def select(seed: int = SEED) -> dict:
     return {"seed": seed, "duration_range_s": list(DURATION), "min_voiced_fraction": MIN_VOICED,
             "per_speaker": PER_SPEAKER, "development": list(DEVELOPMENT), "packages": list(PACKAGES),
             "conditions": CONDITIONS, "utterances": items}
+
+
+def narration_speakers(selection: dict) -> tuple[str, ...]:
+    """The rule behind :data:`NARRATION_SPEAKERS`: among the held-out speakers (evaluated, not development)
+    whose recordings are all at >= :data:`NARRATION_MIN_RATE`, the man and the woman with the most selected
+    (neutral) audio, the man first; ties go to the name first in sorted order."""
+    seconds: dict[str, float] = {}
+    lowest_rate: dict[str, int] = {}
+    sexes: dict[str, str] = {}
+    for it in selection["utterances"]:
+        if it["split"] != "heldout":
+            continue
+        x, sr = read_source(it["source"], it["start"], it["end"])
+        s = it["speaker"]
+        seconds[s] = seconds.get(s, 0.0) + x.size / sr
+        lowest_rate[s] = min(lowest_rate.get(s, sr), sr)
+        sexes[s] = it["sex"]
+    out = []
+    for sex in ("m", "f"):
+        cands = sorted((-v, s) for s, v in seconds.items() if sexes[s] == sex and lowest_rate[s] >= NARRATION_MIN_RATE)
+        if cands:
+            out.append(cands[0][1])
+    if not out:
+        raise CuebenchError(f"no held-out speaker recorded at >= {NARRATION_MIN_RATE} Hz to narrate")
+    return tuple(out)
 
 
 def selection_path() -> Path:

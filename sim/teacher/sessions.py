@@ -13,6 +13,7 @@ import xarray as xr
 from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.teacher.cues import annotate
 from cuebench.sim.teacher.demonstrator import PROFILES, Teacher
+from cuebench.sim.teacher.real_voice import check_voice
 from cuebench.sim.teacher.voice import narrate
 from cuebench.sim.world.situations import Situation, sample_situations
 
@@ -27,7 +28,7 @@ def seeds(seed: int) -> dict:
 
 def session_demos(teacher: str, n_demos: int, seed: int, cues=True, *, cue_fault: str = "none",
                   sensor_noise: float = 1.0, detector=None, spread: float | None = None,
-                  cue_reliability=None) -> xr.Dataset:
+                  cue_reliability=None, voice: str = "espeak") -> xr.Dataset:
     """The teacher's demonstrations of one session, annotated with cue traces when ``cues``.
 
     ``cues``: ``True`` for the default cues of :func:`cuebench.sim.teacher.cues.annotate` (gaze and
@@ -35,7 +36,8 @@ def session_demos(teacher: str, n_demos: int, seed: int, cues=True, *, cue_fault
     ``spread`` and ``cue_reliability`` go to :class:`cuebench.sim.teacher.demonstrator.Teacher`
     (near-copies with that spread; the session's cue quality, else drawn from the profile's population),
     and ``cue_fault`` (:mod:`cuebench.sim.teacher.faults`) to the teacher and the cues: a property of the
-    session, the same demonstrations for every condition.
+    session, the same demonstrations for every condition. ``voice`` is who narrates
+    (:data:`cuebench.sim.teacher.real_voice.VOICES`), recorded in ``attrs["voice"]``.
     """
     if teacher not in PROFILES:
         raise CuebenchError(f"teacher: expected one of {PROFILES}, got {teacher!r}")
@@ -44,6 +46,7 @@ def session_demos(teacher: str, n_demos: int, seed: int, cues=True, *, cue_fault
     s = seeds(seed)
     ds = Teacher(teacher, seed=s["teacher"], cue_fault=cue_fault, sensor_noise=sensor_noise, spread=spread,
                  cue_reliability=cue_reliability).demo_set(int(n_demos))
+    ds.attrs["voice"] = check_voice(voice)
     if cues is not False and cues is not None and (cues is True or len(cues)):
         ds = annotate(ds, detector=detector, seed=s["cues"], cues=None if cues is True else tuple(cues))
     return ds

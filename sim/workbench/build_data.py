@@ -2,7 +2,7 @@
 
 :data:`BUILDERS` lists every derivative (:class:`cuebench.sim.derived.Derived`):
 the real-voice speech corpus, its leave-one-speaker-out evaluation, the real-voice speech detector and its calibration, the default speech detector, the two cross-session calibrations of the
-Bayesian cue models, the report's population experiments and study 10's peer experiment. A file that is present, readable and keyed by the
+Bayesian cue models, the report's population experiments (with study 06's real-voice arm) and study 10's peer experiment. A file that is present, readable and keyed by the
 current inputs is left alone, so a second run is instant; a missing, stale
 (its inputs changed) or unreadable one is rebuilt with one line saying why;
 ``--force`` rebuilds. ``--list`` shows each file and its state.
@@ -23,6 +23,7 @@ from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR, shape_prior_f
 from cuebench.sim.loop.peer_experiments import PEER_EXPERIMENT
 from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT, PANDA_EXPERIMENT
 from cuebench.sim.loop.robustness import ROBUSTNESS_EXPERIMENT
+from cuebench.sim.loop.voice_experiment import VOICE_EXPERIMENT
 from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
 from cuebench.sim.teacher.speech_eval import LOSO
@@ -31,10 +32,11 @@ from cuebench.sim.workbench.where_cues import CUE_SETS
 # Order is build order in the report: what the population experiments need (the default detector builds the
 # real-voice corpus and its calibration on the way), the experiments (they unblock studies 04-06), then the
 # calibration of model (c) (study 05) and the speech evaluation (study 03). The peer experiment (study 10) is
-# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments), as is study 07's robustness
-# experiment (cuebench.sim.loop.robustness). Model (d) with the cue sets study 08 compares has a calibration per
-# set (cuebench.sim.workbench.where_cues.CUE_SETS).
-BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PANDA_EXPERIMENT,
+# built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments), as are study 07's robustness
+# experiment (cuebench.sim.loop.robustness) and study 06's real-voice arm (cuebench.sim.loop.voice_experiment).
+# Model (d) with the cue sets study 08 compares has a calibration per set (cuebench.sim.workbench.where_cues.CUE_SETS).
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, VOICE_EXPERIMENT,
+                                 PANDA_EXPERIMENT,
                                  PEER_EXPERIMENT, ROBUSTNESS_EXPERIMENT, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION,
                                  PAPER_DETECTOR,
                                  *(shape_prior_for(c) for c in CUE_SETS.values() if shape_prior_for(c) is not SHAPE_PRIOR))

@@ -14,7 +14,9 @@ onto the demo's own clock (``t_own = t_rescaled * duration / set_duration``); th
 listened to this teacher before: its running speaker estimate starts from the narration
 voice's neutral corpus sentences (:func:`cuebench.sim.teacher.voice.listened_state`), not
 from the narration's first frame (a 1-10 s narration alone is too short a baseline: its
-stressed words would raise the estimate they are compared with).
+stressed words would raise the estimate they are compared with). Any other narrator, such as the
+teacher's real voice (:func:`cuebench.sim.teacher.real_voice.narrate`, a speaker the detector was
+not trained on), is heard unenrolled: from the detector's speaker-independent cold start.
 
 ``stress``: passed to the narrator as ``narrate(..., stress=stress)``: ``"correct"``
 (default) stresses "this" and "there", ``"swap"`` "take" and "put it" (the wrong words, heard

@@ -1,5 +1,5 @@
 """``--teacher``, ``--spread``, ``--cue-reliability`` and ``--cue-fault``: defined once for ``demos``, ``evaluate``
-and ``experiment`` (``--cue-fault`` also for ``cues``).
+and ``experiment`` (``--cue-fault`` also for ``cues``); ``--voice`` for ``demos`` and ``experiment``.
 
 Not a command (the leading underscore keeps :mod:`cuebench.sim.workbench.cli` from listing it).
 The options are built from :mod:`cuebench.sim.teacher.profiles` so that help does not import the
@@ -9,7 +9,7 @@ so every command accepts and refuses the same settings.
 from __future__ import annotations
 
 from cuebench.models.common.errors import CuebenchError
-from cuebench.sim.teacher.profiles import CUE_FAULTS, MAX_SPREAD, PROFILES
+from cuebench.sim.teacher.profiles import CUE_FAULTS, MAX_SPREAD, PROFILES, VOICES
 
 
 def add_teacher_arguments(parser, default: str = "expert") -> None:
@@ -39,6 +39,14 @@ def add_cue_fault_argument(parser, default: str | None = "none") -> None:
                         help=f"the session's cue fault, one of {', '.join(CUE_FAULTS)} (default {own}): the "
                              "teacher looks at the other object before each event, stresses the other words, "
                              "gives both cues half the demonstration late, no gaze information, no stress")
+
+
+def add_voice_argument(parser) -> None:
+    """Add ``--voice`` (one of :data:`cuebench.sim.teacher.profiles.VOICES`, default espeak)."""
+    parser.add_argument("--voice", choices=VOICES, default="espeak",
+                        help="who narrates the demonstrations the robot hears (default espeak): espeak, the "
+                             "espeak-ng narration; real, recordings of a speaker the speech detector never heard, "
+                             "stressed by PSOLA at the teacher's 'this' and 'there'")
 
 
 def cue_fault_from_args(args) -> str | None:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._robot_option import add_robot_argument
-from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
+from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, add_voice_argument, teacher_from_args
 
 NAME = "demos"
 HELP = "record N stacking demonstrations by the simulated teacher into a NetCDF demonstration set"
@@ -13,6 +13,7 @@ HELP = "record N stacking demonstrations by the simulated teacher into a NetCDF 
 
 def configure(parser) -> None:
     add_teacher_arguments(parser, default="expert")
+    add_voice_argument(parser)
     parser.add_argument("--n", type=int, default=6, help="number of demonstrations (default 6)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--out", required=True, help="output file (.nc)")
@@ -61,10 +62,12 @@ def run(args) -> int:
         raise CuebenchError(f"--out: {out} is a directory")
     teacher = teacher_from_args(args, seed=args.seed, sensor_noise=args.sensor_noise)
     ds = teacher.demo_set(args.n, n_steps=args.steps, duration=args.duration)
+    ds.attrs["voice"] = args.voice   # who narrates when `cuebench cues` hears the set
     if args.robot != "hoap3":
         ds = with_robot_joints(ds, args.robot)
     save_demo_set(ds, out)
-    fault = "" if args.cue_fault == "none" else f", cue fault {args.cue_fault}"
+    fault = ("" if args.cue_fault == "none" else f", cue fault {args.cue_fault}") + \
+        ("" if args.voice == "espeak" else f", {args.voice} voice")
     print(f"wrote {out}: {args.n} demonstrations by the {args.teacher} teacher (seed {args.seed}{fault}), "
           f"{args.steps} steps over {args.duration:g} s" + ("" if args.robot == "hoap3" else f", for the {args.robot}"))
     return 0

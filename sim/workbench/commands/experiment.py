@@ -6,7 +6,7 @@ import sys
 
 from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.workbench.commands._robot_option import add_robot_argument
-from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, teacher_from_args
+from cuebench.sim.workbench.commands._teacher_options import add_teacher_arguments, add_voice_argument, teacher_from_args
 
 NAME = "experiment"
 HELP = "compare conditions over many teacher sessions (paired: same demonstrations and test situations)"
@@ -14,6 +14,7 @@ HELP = "compare conditions over many teacher sessions (paired: same demonstratio
 
 def configure(p):
     add_teacher_arguments(p, default="naive")
+    add_voice_argument(p)
     p.add_argument("--demos", type=int, default=5, help="demonstrations per session (>= 2)")
     p.add_argument("--conditions", default="none,alpha,bayes",
                    help="comma-separated: none, alpha, alpha-tuned, bayes, bayes-a..bayes-d, bayes-point, "
@@ -89,7 +90,8 @@ def run(args) -> int:
     ds = run_protocol_experiment(args.teacher, args.demos, conditions, args.sessions, args.situations, seed,
                                  alpha=args.alpha, cues=not args.no_cues, jobs=args.jobs,
                                  scheduler=args.scheduler, progress=progress, spread=args.spread,
-                                 cue_reliability=args.cue_reliability, cue_fault=args.cue_fault, robot=args.robot)
+                                 cue_reliability=args.cue_reliability, cue_fault=args.cue_fault, robot=args.robot,
+                                 voice=args.voice)
     summary = summarize(ds, draws=args.draws, seed=seed) if args.json else None
     write_netcdf(ds, args.out)
     if summary is not None:
