@@ -20,11 +20,22 @@ def _narration(stress, seed=3, voice=None):
                               return_segments=True)
 
 
-def _f0_median(audio, a, b):
-    """Median Praat f0 (Hz) of the voiced frames of ``audio[a:b]`` (s)."""
-    snd = parselmouth.Sound(audio[int(a * SR): int(b * SR)].astype(float), sampling_frequency=SR)
-    f0 = snd.to_pitch_ac(time_step=0.01, pitch_floor=75.0, pitch_ceiling=600.0).selected_array["frequency"]
-    return float(np.median(f0[f0 > 0]))
+def _raise_semitones(audio, word, flat, plain) -> float:
+    """Median pitch difference (semitones, Praat AC) between ``word`` of ``audio`` and ``plain`` of ``flat``,
+    compared at the same relative positions within each (the stressed word is lengthened uniformly)."""
+    def track(x):
+        pitch = parselmouth.Sound(x.astype(float), sampling_frequency=SR).to_pitch_ac(
+            time_step=0.005, pitch_floor=75.0, pitch_ceiling=600.0)
+        return pitch.xs(), pitch.selected_array["frequency"]
+    r = np.linspace(0.1, 0.9, 33)
+    (ts, fs), (tp, fp) = track(audio), track(flat)
+    def at(t, times, f0):   # the nearest frame's f0 (0 where unvoiced)
+        return f0[np.clip(np.rint((t - times[0]) / 0.005).astype(int), 0, f0.size - 1)]
+    a = at(word["start"] + r * (word["end"] - word["start"]), ts, fs)
+    b = at(plain["start"] + r * (plain["end"] - plain["start"]), tp, fp)
+    ok = (a > 0) & (b > 0)
+    assert ok.sum() > 10
+    return float(np.median(12 * np.log2(a[ok] / b[ok])))
 
 
 def _level_db(audio, a, b):
@@ -61,10 +72,10 @@ def test_the_stress_lies_at_the_grasp_and_release_times(voice):
         # the same word unstressed (same draws): pitch up by STRESS's semitones, louder by its gain
         plain = min((f for f in flat_segs), key=lambda f: abs((f["start"] + f["end"]) / 2 - event))
         assert (plain["start"] + plain["end"]) / 2 == pytest.approx(event, abs=2e-3)
-        semitones = 12 * np.log2(_f0_median(audio, s["start"], s["end"]) / _f0_median(flat, plain["start"], plain["end"]))
-        assert semitones == pytest.approx(real_voice.STRESS["shift_st"], abs=1.0)
+        assert _raise_semitones(audio, s, flat, plain) == pytest.approx(real_voice.STRESS["shift_st"], abs=1.0)
+        # louder: the gain less what PSOLA's raised, lengthened periods lose (a few dB at most)
         gain = _level_db(audio, s["start"], s["end"]) - _level_db(flat, plain["start"], plain["end"])
-        assert gain == pytest.approx(real_voice.STRESS["gain_db"], abs=2.0)
+        assert real_voice.STRESS["gain_db"] / 2 < gain < real_voice.STRESS["gain_db"] + 1.0
         assert (s["end"] - s["start"]) / (plain["end"] - plain["start"]) == pytest.approx(
             1 + real_voice.STRESS["slower"], abs=0.05)
 
