@@ -40,10 +40,12 @@ fi
 endef
 
 # uv installs the same pinned ranges as pip in about 20 s instead of about 2 minutes; pip (with the
-# machine's pip configuration) does it when uv cannot be had.
+# machine's pip configuration) does it when uv cannot be had. --compile-bytecode: uv, unlike pip, leaves the
+# packages uncompiled, and a command run outside make with PYTHONDONTWRITEBYTECODE set then compiles every
+# module it imports on every run (`cuebench speech` on 75 s of audio: about 2 s of its 3.5 s of CPU).
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(make_venv)
-	{ $(PY) -m pip install -q 'uv>=0.9,<0.14' && $(PY) -m uv pip install -q --python $(PY) -e '.[dev]'; } \
+	{ $(PY) -m pip install -q 'uv>=0.9,<0.14' && $(PY) -m uv pip install -q --compile-bytecode --python $(PY) -e '.[dev]'; } \
 		|| $(PY) -m pip install -q -e '.[dev]'
 	@touch $(STAMP)
 

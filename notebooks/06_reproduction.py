@@ -151,6 +151,8 @@ for cond, c in panda_s["conditions"].items():
 from cuebench.sim.loop import voice_experiment  # noqa: E402
 from cuebench.sim.teacher.real_corpus import NARRATION_SPEAKERS  # noqa: E402
 
+# what the default detector hears of each narrator (8 narrations each, the same event times)
+display(voice_experiment.hearing(n=8, seed=SEED).round(3))
 voice_ds, voice_s = voice_experiment.load()
 vd = voice_s["diagnostics"]
 print(f"real voice ({', '.join(NARRATION_SPEAKERS)}): naive teacher, {voice_ds.attrs['demos']} demos, "

@@ -119,3 +119,53 @@ def load() -> tuple[xr.Dataset, dict]:
     with xr.open_dataset(path) as ds:
         out = ds.load()
     return out, json.loads(pe.summary_path(path).read_text())
+
+
+def hearing(n: int = 8, seed: int = 0):
+    """What the default detector hears of each narrator: ``n`` narrations each, one row per narrator.
+
+    Every narration lasts 6-10 s with the grasp in its first half and the release 1.5 s or more
+    later (drawn from ``seed``; the same times for every narrator). The espeak narration is heard as
+    in the experiments (a listener who knows the voice, :func:`cuebench.sim.teacher.voice.listened_state`),
+    each real voice from the detector's cold start. Columns: the fraction of stressed words with
+    ``p^S > 0.5`` within the window W of the word, the fraction of frames farther than W from every
+    stressed word above 0.5, and the mean ``p^S`` near and far
+    (:func:`cuebench.sim.teacher.word_stress.stress_labels`).
+    """
+    import pandas as pd
+    from cuebench.sim.teacher import real_voice, voice
+    from cuebench.sim.teacher.detector import default_detector
+    from cuebench.sim.teacher.real_corpus import NARRATION_SPEAKERS
+    from cuebench.sim.teacher.word_stress import stress_labels
+
+    det = default_detector()
+    draw = np.random.default_rng(seed)
+    times = []
+    for _ in range(int(n)):
+        dur = draw.uniform(6.0, 10.0)
+        grasp = draw.uniform(1.5, dur / 2)
+        times.append((grasp, draw.uniform(grasp + 1.5, dur - 0.5), dur))
+    rows = []
+    for who in ("espeak", *NARRATION_SPEAKERS):
+        hits, near_all, far_all = [], [], []
+        for k, (g, r, dur) in enumerate(times):
+            rng = np.random.default_rng([seed, k])
+            if who == "espeak":
+                audio, sr, segs = voice.narrate(g, r, dur, rng=rng, return_segments=True)
+                t, p = det.attention(audio, sr, running=voice.listened_state(None, det.method))
+            else:
+                audio, sr, segs = real_voice.narrate(g, r, dur, voice=who, rng=rng, return_segments=True)
+                t, p = det.attention(audio, sr)
+            far = np.ones(t.size, bool)
+            for s in (s for s in segs if s["stressed"]):
+                near, far_s = stress_labels(t, (s["start"], s["end"]), det.window)
+                hits.append(bool(np.any(p[near] > 0.5)))
+                near_all.append(p[near])
+                far &= far_s
+            far_all.append(p[far])
+        near_p, far_p = np.concatenate(near_all), np.concatenate(far_all)
+        rows.append({"narrator": who if who == "espeak" else f"real: {who}", "narrations": int(n),
+                     "stressed words heard (p^S > 0.5 within W)": float(np.mean(hits)),
+                     "far frames above 0.5": float(np.mean(far_p > 0.5)),
+                     "mean p^S near": float(near_p.mean()), "mean p^S far": float(far_p.mean())})
+    return pd.DataFrame(rows)
