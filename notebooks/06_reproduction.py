@@ -162,8 +162,8 @@ print(f"real voice ({', '.join(NARRATION_SPEAKERS)}): naive teacher, {voice_ds.a
       f"preparing sessions and {voice_ds.attrs['real_episodes_cpu_s']:.0f} s in episodes")
 display(pv.population_table(voice_s).round(3))
 display(pv.contrast_table(voice_s).round(3))
-print("-", pv.sentence(voice_s, "bayes-real", "bayes-espeak", "the Bayesian priors heard in the real voice",
-                       "heard in espeak"))
+print("-", pv.sentence(voice_s, "bayes-real", "bayes-espeak", "the Bayesian priors with the real voice",
+                       "the same priors with espeak"))
 for cond in ("bayes-espeak", "bayes-real"):
     c = voice_s["conditions"][cond]["population"]
     studies.headline(f"success_naive5_{cond.replace('-', '_')}", c["mean"], fmt=".2f", ci=c["hdi94"],
@@ -206,7 +206,7 @@ lines = [pv.sentence(naive_s, "bayes", "none", "naive: the Bayesian priors", "no
          pv.sentence(naive_s, "bayes-placebo", "none", "naive: the placebo (cues rolled in time)", "no priors"),
          pv.sentence(expert_s, "alpha", "none", "expert: Eq. 3 at alpha 0.5", "no priors"),
          pv.sentence(voice_s, "bayes-real", "bayes-espeak", f"naive, first {voice_ds.sizes['session']} sessions: "
-                     "the Bayesian priors heard in the real voice", "heard in espeak")]
+                     "the Bayesian priors with the real voice", "the same priors with espeak")]
 for ln in lines:
     print("-", ln)
 pop = {name: {c: v["population"]["mean"] for c, v in s["conditions"].items()} for name, (_, s) in runs.items()}
