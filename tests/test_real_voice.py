@@ -156,3 +156,42 @@ def test_the_experiment_records_its_sessions_voice():
     assert ds.attrs["voice"] == "real"
     with pytest.raises(CuebenchError, match="voice: expected one of"):
         run_experiment("naive", 2, [condition("none")], [11, 12], 1, voice="human")
+
+
+def _outcomes(conditions, sessions, seed):
+    rng = np.random.default_rng(seed)
+    C, S, M = len(conditions), len(sessions), 3
+    dims = ("condition", "session", "situation")
+    import xarray as xr
+    place = np.random.default_rng(0)   # the same situations for every run
+    return xr.Dataset(
+        {"success": (dims, rng.integers(0, 2, (C, S, M)).astype(np.int8)),
+         "grasp_error": (dims, rng.random((C, S, M))), "drop_error": (dims, rng.random((C, S, M))),
+         "cylinder": (("session", "situation", "space"), place.random((S, M, 3))),
+         "cube": (("session", "situation", "space"), place.random((S, M, 3))),
+         "cylinder_yaw": (("session", "situation"), place.random((S, M))),
+         "cube_yaw": (("session", "situation"), place.random((S, M))),
+         "demo_cylinder": (("session", "demo", "space"), place.random((S, 2, 3))),
+         "demo_cube": (("session", "demo", "space"), place.random((S, 2, 3))),
+         "demo_cube_yaw": (("session", "demo"), place.random((S, 2)))},
+        coords={"condition": list(conditions), "session": np.asarray(sessions), "situation": np.arange(M)},
+        attrs={"teacher": "naive", "demos": 2, "base_seed": 1, "package_version": "x", "preparation_cpu_s": 1.0,
+               "episodes_cpu_s": 2.0})
+
+
+def test_the_voice_experiment_pairs_the_real_run_with_the_naive_one():
+    from cuebench.sim.loop.voice_experiment import CONDITIONS, paired
+
+    naive = _outcomes(["none", "alpha", "bayes"], [7, 8, 9], seed=1)
+    real = _outcomes(["bayes"], [7, 8, 9], seed=2)
+    out = paired(naive, real)
+    assert list(out["condition"].values) == list(CONDITIONS)
+    for cond, src, name in (("none", naive, "none"), ("bayes-espeak", naive, "bayes"), ("bayes-real", real, "bayes")):
+        for v in ("success", "grasp_error", "drop_error"):
+            np.testing.assert_array_equal(out[v].sel(condition=cond).values, src[v].sel(condition=name).values)
+    moved = real.copy(deep=True)
+    moved["cube"].values[0, 0, 0] += 0.01
+    with pytest.raises(CuebenchError, match="cube differs"):
+        paired(naive, moved)
+    with pytest.raises(CuebenchError, match="not among"):
+        paired(naive, _outcomes(["bayes"], [7, 10, 9], seed=2).assign_coords(session=[7, 10, 9]))
