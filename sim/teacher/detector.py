@@ -59,7 +59,8 @@ _CODE = ["models/cues/prosody.py", "models/cues/shr.py", "models/kernels/window_
 def _corpus_inputs() -> dict:
     return {"real_corpus": real_corpus.REAL_CORPUS.key()["sha256"],
             "espeak_manifest": file_digest(raw_dir("speech", "manifest.json")), "method": METHOD,
-            "narration_speakers": list(real_corpus.NARRATION_SPEAKERS), "random_state": RANDOM_STATE, "n_iter": speech_eval.N_ITER, "enrol": speech_eval.ENROL,
+            "narration_speakers": list(real_corpus.NARRATION_SPEAKERS), "random_state": RANDOM_STATE,
+            "n_iter": speech_eval.N_ITER, "enrol": speech_eval.ENROL,
             "code_sha256": source_digest(_CODE)}
 
 
