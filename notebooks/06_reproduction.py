@@ -39,7 +39,7 @@
 # Learning curves and kinesthetic scaffolding over sessions are in study 09.
 
 # %%
-# needs: experiment_naive experiment_expert experiment_panda  (derived data in data/processed this study reads; the report builds it first)
+# needs: experiment_naive experiment_expert arm_comparison_panda  (derived data in data/processed this study reads; the report builds it first)
 import matplotlib.pyplot as plt
 import numpy as np
 from cuebench.sim.loop import population_experiments
@@ -108,34 +108,33 @@ display(pd.DataFrame(rows).round(3))
 # The skill is learned in task space (object frames), so another arm reproduces the same
 # demonstrations through its own IK (`cuebench experiment --robot panda`): the Panda of
 # `pybullet_data`, mounted behind the table so that the situations (their HOAP-3 size) lie in its
-# workspace, its redundancy resolved in the null space toward a comfortable posture. The design is
-# small (the expert design's first sessions, 5 new situations each: the Panda's episodes cost about
-# twice HOAP-3's); HOAP-3's numbers beside it are from the expert design's same sessions.
+# workspace, its redundancy resolved in the null space toward a comfortable posture. This is a
+# comparison at a stated size, not a population design: the expert design's first 4 sessions (the
+# same demonstrations), 5 new situations each (`population_experiments.ARM_COMPARISON`; the Panda's
+# episodes cost about twice HOAP-3's), so its numbers are pooled success over those episodes with
+# Wilson intervals, and say nothing about a new session. HOAP-3's numbers beside it are from the
+# expert design's same sessions (their own 10 situations each).
 
 # %%
 from cuebench.sim.loop.evaluate import wilson  # noqa: E402
 
-panda_ds, panda_s = population_experiments.load("panda")
+panda_ds = population_experiments.load_arm_comparison()
 hoap_ds = runs["expert"][0].isel(session=slice(0, panda_ds.sizes["session"]))
 rows = []
-for robot, e_ds, summ in (("HOAP-3", hoap_ds, None), ("Panda", panda_ds, panda_s)):
+for robot, e_ds in (("HOAP-3", hoap_ds), ("Panda", panda_ds)):
     for cond in e_ds["condition"].values:
         e = e_ds["success"].sel(condition=cond)
         k, n = int(e.sum()), int(e.size)
-        row = {"arm": robot, "condition": str(cond), "sessions x situations": f"{e_ds.sizes['session']} x "
-               f"{e_ds.sizes['situation']}", "success": k / n,
-               "pooled 95% (Wilson)": tuple(round(v, 2) for v in wilson(k, n))}
-        if summ is not None:
-            pop = summ["conditions"][str(cond)]["population"]
-            row.update({"new session (mean)": pop["mean"], "94% HDI": tuple(round(v, 2) for v in pop["hdi94"])})
-        rows.append(row)
+        rows.append({"arm": robot, "condition": str(cond), "sessions x situations": f"{e_ds.sizes['session']} x "
+                     f"{e_ds.sizes['situation']}", "successes": f"{k}/{n}", "success": k / n,
+                     "pooled 95% (Wilson)": tuple(round(v, 2) for v in wilson(k, n))})
+        if robot == "Panda":
+            size = f"{panda_ds.sizes['session']} sessions x {panda_ds.sizes['situation']} situations"
+            studies.headline(f"success_panda_expert6_{str(cond).replace('-', '_')}", k / n, fmt=".2f",
+                             ci=wilson(k, n), scope=f"{size} (a stated-size comparison)",
+                             description=f"the Franka Panda, expert teacher, 6 demos, {cond}: pooled success "
+                                         f"over {n} episodes (95% Wilson interval)")
 display(pd.DataFrame(rows).round(3))
-print(f"Panda success model converged: {panda_s['diagnostics']['converged']}")
-for cond, c in panda_s["conditions"].items():
-    studies.headline(f"success_panda_expert6_{cond.replace('-', '_')}", c["population"]["mean"], fmt=".2f",
-                     ci=c["population"]["hdi94"], scope=f"{panda_ds.sizes['session']} evaluation sessions",
-                     description=f"the Franka Panda, expert teacher, 6 demos, {cond}: population success in a new "
-                                 f"session (94% HDI; {panda_ds.sizes['session']} sessions x {panda_ds.sizes['situation']})")
 
 # %% [markdown]
 # ## One reproduction, animated

@@ -7,6 +7,7 @@ import xarray as xr
 from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.derived import ensure, stale_reason
 from cuebench.sim.loop import population_experiments as pe
+from cuebench.sim.loop.experiment import session_seeds
 from cuebench.sim.loop.protocol import DEVELOPMENT_SEEDS, EVALUATION_BASE_SEED
 from cuebench.sim.workbench import population_view as pv
 
@@ -75,14 +76,32 @@ def test_paired_lines_figure_draws_one_line_per_session():
 def test_designs_are_on_evaluation_sessions_at_the_stated_size():
     for name, d in pe.DESIGNS.items():
         assert d["base_seed"] == EVALUATION_BASE_SEED and d["base_seed"] not in DEVELOPMENT_SEEDS
-        # the population designs; the second arm's (5x HOAP-3's CPU per episode) is a stated smaller size
-        assert d["n_sessions"] >= (4 if d.get("robot", "hoap3") != "hoap3" else 20), name
+        assert d["n_sessions"] >= 20, name
     assert pe.DESIGNS["naive"]["n_situations"] >= 20
     assert set(pe.DESIGNS["naive"]["conditions"].split(",")) >= {
         "none", "alpha", "alpha-tuned", "bayes", "bayes-point", "bayes-placebo"}
     assert pe.DESIGNS["expert"]["n_demos"] == 6 and {"none", "alpha"} <= set(pe.DESIGNS["expert"]["conditions"].split(","))
     with pytest.raises(CuebenchError, match="unknown experiment design"):
         pe.run_design("novice")
+
+
+def test_the_second_arm_is_a_stated_size_comparison_on_the_expert_sessions():
+    # Not a population design (too few sessions for one): its own name, file and loader, and the
+    # expert design's first sessions, demonstrations and conditions, reproduced by another arm.
+    c, expert = pe.ARM_COMPARISON, pe.DESIGNS["expert"]
+    assert c not in pe.DESIGNS.values() and pe.PANDA_COMPARISON not in pe.EXPERIMENTS.values()
+    assert c["robot"] != expert.get("robot", "hoap3")
+    assert {k: c[k] for k in ("teacher", "n_demos", "alpha", "base_seed")} == {
+        k: expert[k] for k in ("teacher", "n_demos", "alpha", "base_seed")}
+    assert set(c["conditions"].split(",")) <= set(expert["conditions"].split(","))
+    assert 2 <= c["n_sessions"] <= expert["n_sessions"]
+    assert session_seeds(c["base_seed"], c["n_sessions"]) == session_seeds(expert["base_seed"], expert["n_sessions"])[
+        :c["n_sessions"]]
+    d = pe.PANDA_COMPARISON
+    assert "population" not in d.name and not d.companions    # no population (hierarchical) summary
+    assert f"{c['n_sessions']} sessions x {c['n_situations']} situations" in d.description
+    with pytest.raises(CuebenchError, match="unknown experiment design"):
+        pe.load("panda")
 
 
 def _rates_only(ds, draws, seed):

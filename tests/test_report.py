@@ -215,7 +215,7 @@ def test_study_needs(tmp_path):
     # the shipped studies declare what they read
     nb = studies.ROOT / "notebooks"
     assert report.study_needs(nb / "05_bayes.py") == {"speech_detector", "shape_prior", "cue_prior", "experiment_naive"}
-    assert report.study_needs(nb / "06_reproduction.py") == {"experiment_naive", "experiment_expert", "experiment_panda"}
+    assert report.study_needs(nb / "06_reproduction.py") == {"experiment_naive", "experiment_expert", "arm_comparison_panda"}
     assert report.study_needs(nb / "01_encoding.py") == set()
     with pytest.raises(CuebenchError, match="workers"):
         report.build_report(tmp_path / "r", nb, workers=0)

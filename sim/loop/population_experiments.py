@@ -6,9 +6,7 @@ the development sessions the constants were tuned on):
 
 - ``naive``: the naive teacher, 5 demonstrations, the conditions ``none, alpha,
   alpha-tuned, bayes, bayes-point, bayes-placebo``, 20 sessions x 20 new situations;
-- ``expert``: the expert teacher, 6 demonstrations, ``none, alpha``, 20 sessions x 10;
-- ``panda``: the expert design's first 4 sessions (the same demonstrations), 5 new situations
-  each, reproduced by the Franka Panda (:mod:`cuebench.sim.robot.panda`) instead of HOAP-3.
+- ``expert``: the expert teacher, 6 demonstrations, ``none, alpha``, 20 sessions x 10.
 
 Each is derived data (:class:`cuebench.sim.derived.Derived`): the outcomes as NetCDF
 (``experiment_<name>.nc``, :func:`cuebench.sim.loop.experiment.to_dataset`) and the
@@ -17,6 +15,11 @@ hierarchical success analysis as JSON beside it (``experiment_<name>.json``,
 constants, model (d)'s shape prior, the speech detector and the source of every
 module an episode runs through. A study reads them with :func:`load`; the report
 builds them once, before the studies that declare ``# needs: experiment_naive``.
+
+:data:`ARM_COMPARISON` is no population design: the expert design's first 4 sessions (the
+same demonstrations), 5 new situations each, reproduced by the Franka Panda
+(:mod:`cuebench.sim.robot.panda`), a comparison at that stated size (pooled success over its
+episodes; :func:`load_arm_comparison`), too few sessions for a population estimate.
 """
 from __future__ import annotations
 
@@ -47,17 +50,18 @@ DESIGNS = {
     # 10 situations: the expert question needs sessions (>= 20), and its episodes are the dearest
     "expert": {"teacher": "expert", "n_demos": 6, "n_sessions": 20, "n_situations": 10,
                "conditions": "none,alpha", "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED},
-    # The second arm, small: its episodes cost about twice HOAP-3's (seven joints, a heavier scene).
-    "panda": {"teacher": "expert", "n_demos": 6, "n_sessions": 4, "n_situations": 5,
-              "conditions": "none,alpha", "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED, "robot": "panda"},
 }
+#: The second arm on the expert design's first sessions: a comparison at this stated size, not a population
+#: design (its episodes cost about twice HOAP-3's: seven joints, a heavier scene).
+ARM_COMPARISON = {"teacher": "expert", "n_demos": 6, "n_sessions": 4, "n_situations": 5, "conditions": "none,alpha",
+                  "alpha": 0.5, "base_seed": EVALUATION_BASE_SEED, "robot": "panda"}
 #: Everything an episode or a session's preparation runs through.
 CODE = ("models", "sim/robot", "sim/world", "sim/teacher", "sim/loop", "sim/derived.py", "sim/paths.py")
 #: Worker processes of a build (default: :func:`cuebench.sim.cores.available_cores`).
 JOBS_ENV = "CUEBENCH_EXPERIMENT_JOBS"
 #: Expected build time (s) on one core, the report scheduler's last fallback
 #: (:mod:`cuebench.sim.workbench.report.expected_times`).
-EXPECTED_S = {"naive": 336.0, "expert": 135.0, "panda": 90.0}
+EXPECTED_S = {"naive": 336.0, "expert": 135.0, "arm_comparison_panda": 90.0}
 #: Posterior draws per chain of the success model.
 DRAWS = 1000
 
@@ -72,6 +76,10 @@ def _inputs(name: str) -> dict:
             "code_sha256": source_digest(CODE)}
 
 
+def _comparison_inputs() -> dict:
+    return {"comparison": ARM_COMPARISON, "speech_detector": _key_of(DETECTOR), "code_sha256": source_digest(CODE)}
+
+
 def summary_path(path: Path) -> Path:
     return Path(path).with_suffix(".json")
 
@@ -84,7 +92,10 @@ def run_design(name: str, jobs: int = 1, progress: bool = False) -> xr.Dataset:
     """Run one of :data:`DESIGNS` (the outcomes; nothing written)."""
     if name not in DESIGNS:
         raise CuebenchError(f"unknown experiment design {name!r}; known: {', '.join(DESIGNS)}")
-    d = DESIGNS[name]
+    return _run(DESIGNS[name], jobs, progress)
+
+
+def _run(d: dict, jobs: int, progress: bool) -> xr.Dataset:
     return run_protocol_experiment(d["teacher"], d["n_demos"], d["conditions"], d["n_sessions"], d["n_situations"],
                                    d["base_seed"], alpha=d["alpha"], jobs=jobs, progress=progress,
                                    **({"robot": d["robot"]} if "robot" in d else {}))
@@ -123,10 +134,26 @@ def _derived(name: str) -> Derived:
                                + (f", the {d['robot']} arm" if "robot" in d else ""))
 
 
+def _build_comparison(path: Path) -> None:
+    write_netcdf(_run(ARM_COMPARISON, _jobs(), True), path)
+
+
+def _check_comparison(path: Path) -> None:
+    with xr.open_dataset(path) as ds:
+        if "success" not in ds or ds["success"].ndim != 3 or ds.attrs.get("robot") != ARM_COMPARISON["robot"]:
+            raise CuebenchError(f"{path}: not the arm comparison (no 3-d 'success' reproduced by "
+                                f"{ARM_COMPARISON['robot']})")
+
+
 NAIVE_EXPERIMENT = _derived("naive")
 EXPERT_EXPERIMENT = _derived("expert")
-PANDA_EXPERIMENT = _derived("panda")
-EXPERIMENTS = {"naive": NAIVE_EXPERIMENT, "expert": EXPERT_EXPERIMENT, "panda": PANDA_EXPERIMENT}
+EXPERIMENTS = {"naive": NAIVE_EXPERIMENT, "expert": EXPERT_EXPERIMENT}
+PANDA_COMPARISON = Derived(
+    "arm_comparison_panda", "arm_comparison_panda.nc", build=_build_comparison, inputs=_comparison_inputs,
+    check=_check_comparison, needs=("speech_detector",), expected_s=EXPECTED_S["arm_comparison_panda"],
+    description=f"the {ARM_COMPARISON['robot']} arm on the expert design's first {ARM_COMPARISON['n_sessions']} "
+                f"sessions x {ARM_COMPARISON['n_situations']} situations, {ARM_COMPARISON['conditions']} "
+                "(a stated-size comparison)")
 
 
 def load(name: str) -> tuple[xr.Dataset, dict]:
@@ -138,3 +165,8 @@ def load(name: str) -> tuple[xr.Dataset, dict]:
         out = ds.load()
     return out, json.loads(summary_path(path).read_text())
 
+
+def load_arm_comparison() -> xr.Dataset:
+    """The second arm's outcomes (:data:`ARM_COMPARISON`; built first when missing or stale)."""
+    with xr.open_dataset(ensure(PANDA_COMPARISON)) as ds:
+        return ds.load()

@@ -21,7 +21,7 @@ from cuebench.models.common.errors import CuebenchError
 from cuebench.sim.derived import Derived, ensure, stale_reason
 from cuebench.sim.loop.bayes_priors import CUE_PRIOR, SHAPE_PRIOR, shape_prior_for
 from cuebench.sim.loop.peer_experiments import PEER_EXPERIMENT
-from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT, PANDA_EXPERIMENT
+from cuebench.sim.loop.population_experiments import EXPERT_EXPERIMENT, NAIVE_EXPERIMENT, PANDA_COMPARISON
 from cuebench.sim.loop.robustness import ROBUSTNESS_EXPERIMENT
 from cuebench.sim.teacher.detector import CALIBRATION, DETECTOR, PAPER_DETECTOR
 from cuebench.sim.teacher.real_corpus import REAL_CORPUS
@@ -34,7 +34,7 @@ from cuebench.sim.workbench.where_cues import CUE_SETS
 # built at the size CUEBENCH_FULL selects (cuebench.sim.loop.peer_experiments), as is study 07's robustness
 # experiment (cuebench.sim.loop.robustness). Model (d) with the cue sets study 08 compares has a calibration per
 # set (cuebench.sim.workbench.where_cues.CUE_SETS).
-BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PANDA_EXPERIMENT,
+BUILDERS: tuple[Derived, ...] = (DETECTOR, SHAPE_PRIOR, NAIVE_EXPERIMENT, EXPERT_EXPERIMENT, PANDA_COMPARISON,
                                  PEER_EXPERIMENT, ROBUSTNESS_EXPERIMENT, CUE_PRIOR, REAL_CORPUS, LOSO, CALIBRATION,
                                  PAPER_DETECTOR,
                                  *(shape_prior_for(c) for c in CUE_SETS.values() if shape_prior_for(c) is not SHAPE_PRIOR))
