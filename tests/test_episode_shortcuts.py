@@ -71,16 +71,16 @@ def test_success_identical_on_99_percent(paired, runs, bayes_runs):
 
 @pytest.mark.slow
 def test_grasp_and_drop_errors_agree(paired, runs):
-    # Only the resting objects' micro-motion differs before the grasp (sleeping freezes it); with
-    # the rigid-body cube, a sleeping cube the arm brushes before the release can shift the drop
-    # error. On all 300 pairs: the same grasps and grasp errors to 0.1 mm. The
-    # plans with the Bayesian scale include failures where the arm pushes the cube, whose drop can
-    # move by centimetres between the paths, so the bound on the largest move holds for the
-    # no-cue plans (expert and naive) only, and drops to 1 mm on 95% of those; over all pairs on 90%.
+    # Only the resting cylinder's sub-micrometre motion differs before the grasp (sleep freezes it
+    # after its settling steps; the cube stays awake), and the coarse steps' arm path. On all 300
+    # pairs: the same grasps, grasp errors to 0.1 mm, drops to 1 mm on 95%. The plans with the
+    # Bayesian scale include failures where the arm or the held cylinder pushes the cube, whose
+    # drop can move by centimetres under perturbations of a nanoradian, so the bound on the
+    # largest move holds for the no-cue plans (expert and naive) only.
     drops = _errors_agree(paired)
-    assert np.mean(np.array(drops) < 1e-3) >= 0.90, sorted(drops)[-5:]
+    assert np.mean(np.array(drops) < 1e-3) >= 0.95, sorted(drops)[-5:]
     no_cue = _errors_agree(list(zip(runs["reference"], runs["production"])))
-    assert np.mean(np.array(no_cue) < 1e-3) >= 0.95 and max(no_cue) < 0.025, sorted(no_cue)[-5:]
+    assert max(no_cue) < 0.025, sorted(no_cue)[-5:]
 
 
 @pytest.fixture(scope="module")

@@ -17,8 +17,8 @@ servos get position targets without velocity feed-forward; rolling friction
 1e-3; the scene is rebuilt before each episode after the first, so an
 episode's outcome depends only on its situation and commands; the table, floor
 and cube are Bullet rigid bodies (its rigid-body solver), the cylinder a
-multibody like the robot. Objects resting
-untouched sleep, and an episode ends once the released objects are at rest
+multibody like the robot. The cylinder resting
+untouched sleeps, and an episode ends once the released objects are at rest
 and the arm clear of them (``run_episode``; ``reference=True`` simulates every
 body at every step to the end). Where the commanded arm and the cylinder it
 holds keep clear of everything, eight physics steps are taken as one.
@@ -117,12 +117,15 @@ REST_SPIN = 0.05          # rad/s
 REST_TIME = 0.25          # s
 REST_EVERY = 4            # physics steps between rest checks
 ARM_CLEARANCE = hoap3.CLEARANCE
-# Coarse steps (the production episode, _ProductionEpisode): COARSE physics steps merged into one where the commanded
-# arm keeps its clearance from the objects and LAG (tracking lag) plus its radius above the table,
-# and the held cylinder LAG above the table and clear of the cube; every step within FINE_AROUND
-# steps of a gripper change is simulated.
+# Coarse steps (the production episode, _ProductionEpisode): while the cylinder is held, COARSE physics
+# steps merged into one where the commanded arm keeps its clearance from the cube and LAG (tracking
+# lag) plus its radius above the table, and the held cylinder LAG above the table and clear of the
+# cube; every step within FINE_AROUND steps of a gripper change is simulated.
 COARSE = 8
-FINE_START = 8            # the objects' sleep takes hold after step 0 and is first polled at step 4
+# The objects are placed at their resting height and settle for a few steps (the cylinder moved by up
+# to 10 um over its first 45 steps, and by under 0.01 um after them); they are simulated awake for
+# SETTLE_STEPS steps, so that sleep freezes the cylinder where the full simulation leaves it resting.
+SETTLE_STEPS = 96
 FINE_AROUND = 24
 LAG = 0.012               # m
 
@@ -247,6 +250,10 @@ class StackingWorld:
         for body in (self.table, self.cylinder, self.cube):
             p.changeDynamics(body, -1, lateralFriction=FRICTION, restitution=0.0, rollingFriction=ROLLING_FRICTION,
                              spinningFriction=ROLLING_FRICTION, **c)
+        # Friction anchors (positional friction correction) on the rigid-body cube: without them a
+        # cube resting on the level table crept at a constant speed of up to 0.08 mm/s in some poses
+        # (Bullet's velocity-level friction lets the position drift), which no resting object does.
+        p.changeDynamics(self.cube, -1, frictionAnchor=1, **c)
         # The hand, finger and forearm wrap the cylinder when grasping; their contact is the grasp constraint.
         for link in self.wraps:
             p.setCollisionFilterPair(self.robot, self.cylinder, link, -1, 0, **c)
@@ -373,12 +380,13 @@ class StackingWorld:
             Simulate the reference episode (:class:`_ReferenceEpisode`: every body awake at every
             physics step, to the end of the trajectory and the settling), which the tests compare
             the production episode with. By default (False), the production episode
-            (:class:`_ProductionEpisode`): the cylinder and the cube sleep while they rest untouched
-            (Bullet's deactivation: not simulated; woken for good at the grasp, at the release, or
-            the step anything moves them); before the release, where the commanded arm keeps
-            ARM_CLEARANCE from the resting objects and LAG above the table, and the held cylinder
+            (:class:`_ProductionEpisode`): after SETTLE_STEPS steps the cylinder sleeps while it
+            rests untouched (Bullet's deactivation: not simulated; woken for good at the grasp, at
+            the release, or the step anything moves it; the cube stays awake); holding the cylinder
+            before the release, where the commanded arm keeps
+            ARM_CLEARANCE from the cube and LAG above the table, and the held cylinder
             LAG above the table and clear of the cube, over a block of COARSE steps and
-            FINE_AROUND steps after it, away from gripper changes and while the objects sleep,
+            FINE_AROUND steps after it, away from gripper changes and while the cube rests untouched,
             Bullet takes one step of COARSE timesteps, its servo gain and command matched to the
             single steps'; and after the release the episode ends once both objects have been at
             rest for ``REST_TIME`` while the rest of the commanded arm path passes at least the
@@ -544,7 +552,7 @@ class _Episode:
         self.stop_at_rest = stop_at_rest
         self.grasp_error = self.drop_error = np.nan
         self.grasped, self.track_err, self.stopped, self.n_done = False, 0.0, "", len(Qc)
-        self.asleep: list = []
+        self.resting: list = []   # objects resting untouched since the settling steps (the cylinder asleep)
         self.released = None      # step of the release
         self.rest_since = None    # first step of the current run of at-rest checks after the release
         self._path = None         # commanded elbow and hand positions from the release on
@@ -557,7 +565,7 @@ class _Episode:
         if closed and w._grasp is None and np.isnan(self.grasp_error):
             self.grasp_error = w._try_grasp()
             self.grasped = self.grasped or w._grasp is not None
-            if self.grasped and w.cylinder in self.asleep:
+            if self.grasped and w.cylinder in self.resting:
                 self._wake(w.cylinder)
             return not self.grasped
         if not closed and w._grasp is not None:
@@ -566,20 +574,23 @@ class _Episode:
             self.drop_error = float(np.linalg.norm(cp[:2] - bp[:2]))
             w._release()
             self.released = i
-            for body in list(self.asleep):
+            for body in list(self.resting):
                 self._wake(body)
         return False
 
     def _wake(self, body) -> None:
-        self.w._set_sleeping(body, False)
-        self.asleep.remove(body)
+        """``body`` no longer rests untouched: awake for good (only the cylinder sleeps)."""
+        if body == self.w.cylinder:
+            self.w._set_sleeping(body, False)
+        self.resting.remove(body)
 
     def _wake_moved(self) -> None:
         # A sleeping body is solved whenever a moving body's bounding box overlaps its own (one
         # island), and freezes again once they part: a body pushed faster than the rest speeds
-        # stays awake from then on, so it can slide or fall on as it would have.
+        # stays awake from then on, so it can slide or fall on as it would have (and the resting
+        # cube, awake, is no longer untouched: the coarse steps end).
         p, cid = self.w.p, self.w.cid
-        for body in list(self.asleep):
+        for body in list(self.resting):
             lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
             if _moving(lin, ang):
                 self._wake(body)
@@ -674,27 +685,19 @@ class _ReferenceEpisode(_Episode):
         return images
 
 
-def _clear_steps(f, clearance: float, cylinder, cube, offset=None) -> np.ndarray:
+def _clear_steps(f, clearance: float, cube, offset) -> np.ndarray:
     """Per physics step, whether the commanded arm, and the cylinder it holds, touch nothing.
 
     ``f``: the arm's :class:`cuebench.sim.robot.arm.Capsules` along the commanded joints (n
-    steps). Before the grasp (``offset`` None): the segments that do not wrap the grasped
-    cylinder at least ``clearance`` from the resting ``cylinder`` centre (HOAP-3: the upper arm;
-    its hand, finger and forearm never collide with it), every segment from the ``cube`` centre,
-    and every segment's moving ends above the table by its radius plus LAG. Holding: the same
-    for the cube and the table, and the held cylinder, upright at ``offset`` (3,) from the hand
-    point in the hand frame (``hand_rot``), with its bottom LAG above the table and either LAG
-    above the cube top or horizontally clear of the cube by LAG.
+    steps): every segment at least ``clearance`` from the ``cube`` centre, every segment's
+    moving ends above the table by its radius plus LAG, and the held cylinder, upright at
+    ``offset`` (3,) from the hand point in the hand frame (``hand_rot``), with its bottom LAG
+    above the table and either LAG above the cube top or horizontally clear of the cube by LAG.
     """
     ok = np.ones(len(f.hand), bool)
     for (a, b), radius in zip(f.segments, f.radii):
         ok &= _segment_distance(cube, a, b) >= clearance
         ok &= np.min([e[:, 2] for e in (a, b) if np.ndim(e) == 2], axis=0) >= TABLE_Z + radius + LAG
-    if offset is None:
-        for (a, b), wraps in zip(f.segments, f.wraps):
-            if not wraps:
-                ok &= _segment_distance(cylinder, a, b) >= clearance
-        return ok
     hand = f.hand
     centre = hand + np.einsum("nij,j->ni", f.hand_rot, offset)
     bottom = centre[:, 2] - CYL_HEIGHT / 2
@@ -706,42 +709,43 @@ def _clear_steps(f, clearance: float, cylinder, cube, offset=None) -> np.ndarray
 class _ProductionEpisode(_Episode):
     """The production episode (:meth:`StackingWorld.run_episode`'s default).
 
-    Resting objects sleep until something moves them (their velocities polled every
-    ``REST_EVERY`` steps: a body moved by the arm is solved by Bullet from the first step anyway,
-    the poll only decides when it may no longer fall asleep); a command equal to the previous one
+    After SETTLE_STEPS steps the resting cylinder sleeps until something moves it (the objects'
+    velocities polled every ``REST_EVERY`` steps: a body moved by the arm is solved by Bullet from
+    the first step anyway, the poll only decides when it may no longer fall asleep). The cube stays
+    awake: a sleeping cube joined the island of the arm or the held cylinder whenever their
+    bounding boxes overlapped, and each such wake-up (a step without gravity's velocity) moved it
+    by about 1 um, which a push later turned into drops several mm (up to 25 mm) off the full
+    simulation's. A command equal to the previous one
     is not sent again; with ``stop_at_rest``, the episode ends once, after the release, nothing can
     move the objects any more (:meth:`_Episode._at_rest`).
 
-    Before the release, where the commanded arm (and the held cylinder) keeps clear of the
-    objects and the table (:func:`_clear_steps`) over a block of COARSE steps and FINE_AROUND
-    steps after it, no gripper change lies within FINE_AROUND steps and the objects still sleep,
+    Holding the cylinder before the release, where the commanded arm and the held cylinder keep
+    clear of the cube and the table (:func:`_clear_steps`) over a block of COARSE steps and
+    FINE_AROUND steps after it, no gripper change lies within FINE_AROUND steps and the cube still
+    rests untouched,
     Bullet takes one step of COARSE timesteps, with the servo gain that closes the fraction of the
     tracking error COARSE single steps close (``_KC``) and the command COARSE_DELAY steps before
     the block's end. Grasp, release, contacts and settling run at the physics rate.
     """
 
-    def _coarse_starts(self, offset=None) -> list:
+    def _coarse_starts(self, offset) -> list:
         """Per step, whether a coarse block may start there (only at multiples of COARSE): over its
-        COARSE steps the arm (and the held cylinder at ``offset``) touches nothing, all within the
-        phase (from FINE_START to the first gripper change before the grasp; holding, from the
-        grasp to the next change), none within FINE_AROUND steps of a change."""
+        COARSE steps the arm and the cylinder it holds at ``offset`` touch nothing, all from the
+        grasp to the next gripper change, none within FINE_AROUND steps of a change."""
         K, n, g = COARSE, len(self.Qc), self.Gc
         w, c = self.w, dict(physicsClientId=self.w.cid)
         changes = [int(x) for x in np.flatnonzero(np.diff(np.r_[False, g].astype(np.int8)))]
-        if offset is None:
-            lo, hi = FINE_START, (changes[0] if changes else n)
-        else:
-            lo, hi = changes[0] + FINE_AROUND, (changes[1] if len(changes) > 1 else n)
+        lo, hi = changes[0] + FINE_AROUND, (changes[1] if len(changes) > 1 else n)
         hi = min(hi - FINE_AROUND, self.n_run)
         lo = -(-lo // K) * K                          # blocks start at multiples of K
         starts = [None] * n
         if hi - lo < K:
             return starts
-        cyl, cube = (np.array(w.p.getBasePositionAndOrientation(b, **c)[0]) for b in (w.cylinder, w.cube))
+        cube = np.array(w.p.getBasePositionAndOrientation(w.cube, **c)[0])
         # Clear over the block and FINE_AROUND steps after it: the arm's small lead or lag after
         # coarse steps dies out (by (1 - kp)^FINE_AROUND) before anything can touch.
         ahead = min(hi + FINE_AROUND, n)
-        clear = _clear_steps(w.arm_spec.capsules(self.Qc[lo:ahead]), w.arm_spec.clearance, cyl, cube, offset)
+        clear = _clear_steps(w.arm_spec.capsules(self.Qc[lo:ahead]), w.arm_spec.clearance, cube, offset)
         clear = np.r_[clear, np.ones(hi + FINE_AROUND - ahead, bool)]
         m = (hi - lo) // K
         window = np.lib.stride_tricks.sliding_window_view(clear, K + FINE_AROUND)[:m * K:K]
@@ -757,9 +761,6 @@ class _ProductionEpisode(_Episode):
 
     def simulate(self, *, stop_on_miss: bool, every: int, size) -> list:
         w = self.w
-        self.asleep = [w.cylinder, w.cube]
-        for body in self.asleep:
-            w._set_sleeping(body, True)
         try:
             return self._steps(stop_on_miss, every, size)
         finally:   # the world's timestep as it was, whatever happened
@@ -769,7 +770,11 @@ class _ProductionEpisode(_Episode):
         w, p, Qc, K = self.w, self.w.p, self.Qc, COARSE
         cid, robot, arm = w.cid, w.robot, w.arm
         targets, gc = Qc.tolist(), self.Gc.tolist()
-        starts = self._coarse_starts()
+        # No coarse steps before the grasp: the resting cube, awake, takes them too, and a cube
+        # integrated over COARSE timesteps rests a little differently; before the grasp, where the
+        # blocks are longest, that moved drops by up to 10 mm. While holding, the blocks are fewer
+        # and the agreement holds (tests/test_episode_shortcuts.py).
+        starts = [None] * len(targets)
         control, step, joint_states = p.setJointMotorControlArray, p.stepSimulation, p.getJointStates
         mode, motor, gains = p.POSITION_CONTROL, w.motor, w.gains
         closed, images, grasp, k_now, sent = False, [], None, 1, None
@@ -778,7 +783,9 @@ class _ProductionEpisode(_Episode):
         # cube woken before the grasp) ends the coarse blocks.
         quiet = [w.cylinder, w.cube]
         while i < n:
-            k = K if starts[i] is not None and all(b in self.asleep for b in quiet) else 1
+            if i == SETTLE_STEPS:
+                self._fall_asleep()
+            k = K if starts[i] is not None and all(b in self.resting for b in quiet) else 1
             j = i + k - 1                              # the block's last step
             if k != k_now:
                 p.setTimeStep(k * w.timestep, physicsClientId=cid)
@@ -799,7 +806,7 @@ class _ProductionEpisode(_Episode):
             if grasp is not None:
                 self._hold(grasp)
             step(physicsClientId=cid)
-            if self.asleep and (k > 1 or j % REST_EVERY == 0 and j >= 1):
+            if self.resting and (k > 1 or j % REST_EVERY == 0 and j >= 1):
                 self._wake_moved()
             if j < n_run and (j // 8 != (i - 1) // 8 or i == 0):
                 now, target = joint_states(robot, arm, physicsClientId=cid), targets[j]
@@ -811,6 +818,20 @@ class _ProductionEpisode(_Episode):
                 break
             i = j + 1
         return images
+
+    def _fall_asleep(self) -> None:
+        """After the settling steps, mark the objects resting untouched (neither held, nor released,
+        nor moving; one that moves is simulated to the end) and put the resting cylinder to sleep."""
+        w = self.w
+        if self.released is not None:
+            return
+        for body in (w.cylinder, w.cube):
+            if body == w.cylinder and w._grasp is not None:
+                continue
+            if not _moving(*w.p.getBaseVelocity(body, physicsClientId=w.cid)):
+                if body == w.cylinder:
+                    w._set_sleeping(body, True)
+                self.resting.append(body)
 
     def _held_offset(self) -> np.ndarray:
         """The held cylinder's centre from the hand point in the hand frame (3,), as measured now."""
