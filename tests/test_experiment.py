@@ -34,6 +34,18 @@ def test_session_seeds_are_derived_distinct_and_not_development():
         exp.session_seed(0, -2)
 
 
+def test_forked_workers_give_the_single_process_numbers():
+    # Workers are forked from this process (they inherit its modules); the outcomes and the
+    # situations are those of one process, to the bit, in the same order.
+    def run(jobs):
+        ds = exp.run_experiment("naive", 2, TWO, exp.session_seeds(EVALUATION_BASE_SEED, 2), 2, jobs=jobs)
+        ds.attrs = {k: v for k, v in ds.attrs.items() if not k.endswith("_s")}   # the timings
+        return ds
+    one, two = run(1), run(2)
+    assert two.identical(one)
+    assert one["success"].shape == (2, 2, 2)
+
+
 def test_condition_names():
     assert DEFAULT_MODEL == DEFAULT_BAYES_MODEL   # `cuebench evaluate --priors bayes` uses the same default
     assert condition("alpha-tuned").alpha == TUNED_ALPHA and condition("alpha", 0.3).alpha == 0.3

@@ -39,7 +39,7 @@ from cuebench.sim.loop.bayes_priors import (
     ensure_shape_prior,
     ensure_trust_prior,
 )
-from cuebench.sim.loop.evaluate import backend, run_episode
+from cuebench.sim.loop.evaluate import _ignore_interrupts, backend, run_episode
 from cuebench.sim.loop.methods import METHODS, SCALABLE, learn_paper
 from cuebench.sim.teacher.cue_sources import CUES, parse_cues
 from cuebench.sim.robot.arms import check_robot, get_arm
@@ -286,10 +286,24 @@ def _shared_priors(conditions) -> dict:
 def _parallel(tasks, n: int, jobs: int, scheduler, progress: bool, desc: str):
     from joblib import Parallel
 
-    if scheduler is None and jobs == 1:
-        it = (f(*a, **k) for f, a, k in tasks)
-    else:
-        it = Parallel(n_jobs=-1 if scheduler else jobs, return_as="generator")(tasks)
+    if scheduler is not None:
+        return _collect(Parallel(n_jobs=-1, return_as="generator")(tasks), n, progress, desc)
+    if jobs == 1:
+        return _collect((f(*a, **k) for f, a, k in tasks), n, progress, desc)
+    # Forked workers (as cuebench.sim.loop.evaluate.run_situations): they start with this process's
+    # modules imported, where a fresh worker process would import them again; results in task order.
+    import multiprocessing
+
+    with multiprocessing.get_context("fork").Pool(jobs, initializer=_ignore_interrupts) as pool:
+        return _collect(pool.imap(_call, tasks), n, progress, desc)
+
+
+def _call(task):
+    f, args, kwargs = task
+    return f(*args, **kwargs)
+
+
+def _collect(it, n: int, progress: bool, desc: str) -> list:
     if not progress:   # tqdm.auto warns on import in a notebook kernel without ipywidgets
         return list(it)
     from tqdm.auto import tqdm
