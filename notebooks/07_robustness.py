@@ -261,14 +261,16 @@ t0 = teachers[0]
 studies.verdict(
     question="Does the working cue model (d) stay at least as good as no cues when the cues are wrong or the "
              "sensors, window or pitch tracker change?",
-    sentence=(("" if converged else "Success model not converged, so no conclusion by the rule; as numbers: ")
+    # the posterior-value sentence in full is printed above; the verdict keeps its counts (one line, <= 400)
+    sentence=(("" if converged else "Not converged, so no conclusion by the rule; as numbers: ")
               + f"over {S} evaluation sessions x {M} situations per cell, (d)'s 94% HDI lies below no cues' in "
               f"{len(below)} of {len(bayes)} variant x teacher cells and misses the graceful rule in "
               f"{len(not_graceful)} perturbed cells; worst {worst.variant} ({worst.teacher}) "
-              f"{worst.contrast:+.2f} [{worst.hdi_low:+.2f}, {worst.hdi_high:+.2f}]; with correct cues the gaze "
-              f"alone gives {row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
-              f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0}). When the posterior pays: "
-              + ("" if pv_converged else "(success model not converged) ") + pv_sentence + "."),
+              f"{worst.contrast:+.2f}; with correct cues the gaze alone gives "
+              f"{row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
+              f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0}); bayes vs bayes-point: "
+              + ("" if pv_converged else "(not converged) ")
+              + f"pays in {len(pays)}, costs in {len(costs)} of {len(pv)} cells."),
     key_figure="robustness",
     key_numbers=["bayes_cells_below_none", "bayes_cells_not_graceful", "naive_bayes_minus_none",
                  "graded_bayes_minus_none"])
