@@ -262,12 +262,12 @@ studies.verdict(
     question="Does the working cue model (d) stay at least as good as no cues when the cues are wrong or the "
              "sensors, window or pitch tracker change?",
     # the posterior-value sentence in full is printed above; the verdict keeps its counts (one line, <= 400)
-    sentence=(("" if converged else "Not converged, so no conclusion by the rule; as numbers: ")
-              + f"over {S} evaluation sessions x {M} situations per cell, (d)'s 94% HDI lies below no cues' in "
+    sentence=(("" if converged else "Not converged (no conclusion by the rule): ")
+              + f"over {S} evaluation sessions x {M} situations, (d)'s 94% HDI lies below no cues' in "
               f"{len(below)} of {len(bayes)} variant x teacher cells and misses the graceful rule in "
               f"{len(not_graceful)} perturbed cells; worst {worst.variant} ({worst.teacher}) "
-              f"{worst.contrast:+.2f}; with correct cues the gaze alone gives "
-              f"{row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f} and the speech alone "
+              f"{worst.contrast:+.2f}; with correct cues gaze alone "
+              f"{row(t0, 'correct cues', 'bayes-gaze').contrast:+.2f}, speech alone "
               f"{row(t0, 'correct cues', 'bayes-speech').contrast:+.2f} over none ({t0}); bayes vs bayes-point: "
               + ("" if pv_converged else "(not converged) ")
               + f"pays in {len(pays)}, costs in {len(costs)} of {len(pv)} cells."),
