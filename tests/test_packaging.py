@@ -202,8 +202,10 @@ def test_non_editable_install_imports_and_finds_its_data(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.strip() == str(tmp_path / "home" / ".local" / "share" / "cuebench")
     wav = ROOT / "data" / "raw" / "speech" / "heldout" / "neutral" / "n01.wav"
+    # the first speech command of a fresh install builds the default detector in the user's data folder
+    # (the corpus, its calibration, the HMMs): minutes on a loaded 2-core machine; the timeout only catches a hang
     sp = subprocess.run([str(venv / "bin" / "cuebench"), "speech", str(wav)], capture_output=True, text=True,
-                        env=env, cwd=tmp_path, timeout=300)
+                        env=env, cwd=tmp_path, timeout=900)
     assert sp.returncode == 0, sp.stderr[-2000:]
     assert (tmp_path / "home" / ".local" / "share" / "cuebench" / "processed" / "speech_detector.npz").is_file()
 
