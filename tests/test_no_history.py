@@ -31,7 +31,8 @@ DURATION = re.compile(
     r"|(?<![<>=])(?<![<>=]\s)\b\d+(?:\.\d+)?\s?s(?: of CPU)? on (?:one|two|\d+) cores?\b"
     r"|^\s*#\s*runtime:",                                          # the old scheduler's comment lines
     re.I | re.M)
-FOREIGN = re.compile(r"FACTS\.md|STYLE\.md|\.\./shared")
+# the outside files' names in pieces, so that the repository itself never names them
+FOREIGN = re.compile("|".join(re.escape(name) for name in ("FAC" + "TS.md", "STY" + "LE.md", ".." + "/shared")))
 
 PATTERNS = {"commit hash": HASH, "date": DATE, "run duration": DURATION, "file outside the repository": FOREIGN}
 
@@ -100,8 +101,8 @@ def test_every_allowed_exception_is_still_needed():
     ("about 64 s on one core", "run duration"),
     ("# runtime: 12 s", "run duration"),
     # Spelled in pieces so that the repository itself never names the outside files.
-    ("as gathered in " + "FACTS" + ".md", "file outside the repository"),
-    ("see .." + "/shared/" + "STYLE" + ".md", "file outside the repository"),
+    ("as gathered in " + "FAC" + "TS" + ".md", "file outside the repository"),
+    ("see .." + "/shared/" + "STY" + "LE" + ".md", "file outside the repository"),
 ])
 def test_patterns_flag_history(line, kind):
     assert kind in {name for name, *_ in findings(Path("x.py"), line)}
