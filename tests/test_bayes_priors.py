@@ -73,11 +73,11 @@ def test_stored_calibration_that_failed_the_gate_is_refused():
     from cuebench.sim.loop import bayes_priors as bp
 
     good = CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.001, "divergences": 0}})
-    assert bp._usable("cue_prior", good) is good
+    assert bp.converged_prior("cue_prior", good) is good
     with pytest.raises(CuebenchError, match="did not converge .*2 divergences"):
-        bp._usable("cue_prior", CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.0, "divergences": 2}}))
+        bp.converged_prior("cue_prior", CuePrior(-1.0, 0.5, extra={"diagnostics": {"rhat_max": 1.0, "divergences": 2}}))
     with pytest.raises(CuebenchError, match="no convergence diagnostics"):
-        bp._usable("shape_prior", ShapePrior(np.array([-1.0, -0.9]), {}))
+        bp.converged_prior("shape_prior", ShapePrior(np.array([-1.0, -0.9]), {}))
 
 
 def test_the_calibrations_are_keyed_by_the_detector_they_read(monkeypatch):

@@ -263,7 +263,7 @@ def build_trust_prior(path, population=TRUST_POPULATION, seeds=TRUST_SEEDS, n_de
     prior.save(path)
 
 
-def _usable(name: str, prior):
+def converged_prior(name: str, prior):
     """A loaded calibration, refused when its recorded fit failed the convergence gate."""
     record = prior.extra if isinstance(prior, CuePrior) else prior.summary
     diag = (record or {}).get("diagnostics")
@@ -280,7 +280,7 @@ def ensure_calibration(path=None, force: bool = False, stride: int = CALIBRATION
         path = Path(path) if path is not None else CUE_PRIOR.path.with_name(f"cue_prior_stride{stride}.json")
         build_calibration(path, stride=stride)
         return CuePrior.load(path)
-    return _usable("cue_prior", CuePrior.load(ensure(CUE_PRIOR, path, force=force)))
+    return converged_prior("cue_prior", CuePrior.load(ensure(CUE_PRIOR, path, force=force)))
 
 
 TRUST_PRIOR = Derived(
@@ -304,7 +304,7 @@ def ensure_shape_prior(path=None, force: bool = False, cues=None) -> ShapePrior:
     :data:`SHAPE_PRIOR`); another set has a calibration of its own (:func:`shape_prior_for`).
     """
     derived = shape_prior_for(cue_set(cues))
-    return _usable(derived.name, ShapePrior.load(ensure(derived, path, force=force)))
+    return converged_prior(derived.name, ShapePrior.load(ensure(derived, path, force=force)))
 
 
 def calibration_idata_path(which: str) -> Path:

@@ -28,8 +28,8 @@ from cuebench.sim.derived import Derived, ensure, source_digest
 from cuebench.sim.loop.bayes_priors import (
     SHAPE_PRIOR,
     SHAPE_SEEDS,
-    _usable,
     build_shape_prior,
+    converged_prior,
     ensure_shape_prior,
 )
 from cuebench.sim.loop.evaluate import run_episode
@@ -78,7 +78,7 @@ def calibration_prior(n: int) -> ShapePrior:
     if n == len(SHAPE_SEEDS):
         return ensure_shape_prior()
     d = calibration_derived(n)
-    return _usable(d.name, ShapePrior.load(ensure(d)))
+    return converged_prior(d.name, ShapePrior.load(ensure(d)))
 
 
 def condition_name(model: str, n: int) -> str:
