@@ -81,7 +81,16 @@ def _comparison_inputs() -> dict:
 
 
 def summary_path(path: Path) -> Path:
+    """The JSON summary that lies beside an experiment's NetCDF file."""
     return Path(path).with_suffix(".json")
+
+
+def load_with_summary(derived) -> tuple[xr.Dataset, dict]:
+    """A derived experiment's outcomes and the summary beside them (built first when missing or stale)."""
+    path = ensure(derived)
+    with xr.open_dataset(path) as ds:
+        out = ds.load()
+    return out, json.loads(summary_path(path).read_text())
 
 
 def _jobs() -> int:
@@ -160,10 +169,7 @@ def load(name: str) -> tuple[xr.Dataset, dict]:
     """One design's outcomes and summary (built first when missing or stale)."""
     if name not in EXPERIMENTS:
         raise CuebenchError(f"unknown experiment design {name!r}; known: {', '.join(EXPERIMENTS)}")
-    path = ensure(EXPERIMENTS[name])
-    with xr.open_dataset(path) as ds:
-        out = ds.load()
-    return out, json.loads(summary_path(path).read_text())
+    return load_with_summary(EXPERIMENTS[name])
 
 
 def load_arm_comparison() -> xr.Dataset:

@@ -36,7 +36,7 @@ from cuebench.sim.loop.evaluate import run_episode
 from cuebench.sim.loop.experiment import _condition_plan, _parallel, demonstrated, session_seeds, to_dataset
 from cuebench.sim.loop.methods import learn_paper
 from cuebench.sim.loop.peer_experiments import size_name
-from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV
+from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV, load_with_summary, summary_path
 from cuebench.sim.teacher.detector import DETECTOR
 from cuebench.sim.teacher.faults import CUE_FAULTS
 from cuebench.sim.teacher.sessions import new_situations, session_demos
@@ -227,10 +227,6 @@ def _inputs(size: str) -> dict:
             "speech_detector": DETECTOR.key()["sha256"], "code_sha256": source_digest(CODE)}
 
 
-def summary_path(path: Path) -> Path:
-    return Path(path).with_suffix(".json")
-
-
 def _check(path: Path) -> None:
     with xr.open_dataset(path) as ds:
         if "success" not in ds or ds["success"].dims != ("teacher", "fault", "condition", "session", "situation"):
@@ -266,7 +262,4 @@ POSTERIOR_VALUE_EXPERIMENT = posterior_value_derived(size_name())
 
 def load() -> tuple[xr.Dataset, dict]:
     """The experiment of the selected size and its success fits (built first when missing or stale)."""
-    path = ensure(POSTERIOR_VALUE_EXPERIMENT)
-    with xr.open_dataset(path) as ds:
-        out = ds.load()
-    return out, json.loads(summary_path(path).read_text())
+    return load_with_summary(POSTERIOR_VALUE_EXPERIMENT)

@@ -34,10 +34,10 @@ from cuebench.models.common.io import write_json, write_netcdf
 from cuebench.models.cues.prosody import SpeechDetector
 from cuebench.models.success_analysis.success import fit_success
 from cuebench.sim.cores import available_cores, count_from_env
-from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.derived import Derived, source_digest
 from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR, TRUST_PRIOR
 from cuebench.sim.loop.peer_experiments import size_name
-from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV
+from cuebench.sim.loop.population_experiments import CODE, JOBS_ENV, load_with_summary, summary_path
 from cuebench.sim.loop.protocol import DEFAULT_BAYES_MODEL, EVALUATION_BASE_SEED, TUNED_ALPHA, run_protocol_experiment
 from cuebench.sim.teacher.detector import DETECTOR, default_detector
 from cuebench.sim.teacher.faults import CUE_FAULTS
@@ -294,10 +294,6 @@ def _inputs(size: str) -> dict:
     return out
 
 
-def summary_path(path: Path) -> Path:
-    return Path(path).with_suffix(".json")
-
-
 def _check(path: Path) -> None:
     with xr.open_dataset(path) as ds:
         if "success" not in ds or ds["success"].dims != ("variant", "teacher", "condition", "session", "situation"):
@@ -332,7 +328,4 @@ ROBUSTNESS_EXPERIMENT = robustness_derived(size_name())
 
 def load() -> tuple[xr.Dataset, dict]:
     """The robustness experiment of the selected size and its success fits (built first when missing or stale)."""
-    path = ensure(ROBUSTNESS_EXPERIMENT)
-    with xr.open_dataset(path) as ds:
-        out = ds.load()
-    return out, json.loads(summary_path(path).read_text())
+    return load_with_summary(ROBUSTNESS_EXPERIMENT)

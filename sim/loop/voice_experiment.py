@@ -22,7 +22,7 @@ import numpy as np
 import xarray as xr
 from cuebench.models.common.errors import CuebenchError
 from cuebench.models.common.io import write_json, write_netcdf
-from cuebench.sim.derived import Derived, ensure, source_digest
+from cuebench.sim.derived import Derived, source_digest
 from cuebench.sim.loop import population_experiments as pe
 from cuebench.sim.loop.bayes_priors import SHAPE_PRIOR
 from cuebench.sim.loop.experiment import summarize
@@ -115,10 +115,7 @@ VOICE_EXPERIMENT = voice_derived(size_name())
 
 def load() -> tuple[xr.Dataset, dict]:
     """The paired outcomes and their summary at the selected size (built first when missing or stale)."""
-    path = ensure(VOICE_EXPERIMENT)
-    with xr.open_dataset(path) as ds:
-        out = ds.load()
-    return out, json.loads(pe.summary_path(path).read_text())
+    return pe.load_with_summary(VOICE_EXPERIMENT)
 
 
 def hearing(n: int = 8, seed: int = 0):
